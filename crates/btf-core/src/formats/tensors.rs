@@ -1,0 +1,172 @@
+//! A thin layer over the `safetensors` crate: typed reads with shape checks, and an atomic writer.
+//! Shared by sample files and model files.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use half::f16;
+use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+
+use crate::error::{Error, Result};
+
+#[cfg(not(target_endian = "little"))]
+compile_error!("safetensors data is little-endian; this crate reinterprets it in place");
+
+/// A safetensors file read into memory, with its `__metadata__` map.
+pub struct TensorFile {
+    path: PathBuf,
+    bytes: Vec<u8>,
+    metadata: HashMap<String, String>,
+}
+
+impl TensorFile {
+    /// Reads and validates the header (the safetensors crate checks every tensor's offsets
+    /// against the buffer's length).
+    pub fn open(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let metadata = {
+            let (_, meta) = SafeTensors::read_metadata(&bytes)
+                .map_err(|e| Error::format(path, format!("not a valid safetensors file: {e}")))?;
+            SafeTensors::deserialize(&bytes)
+                .map_err(|e| Error::format(path, format!("not a valid safetensors file: {e}")))?;
+            meta.metadata().clone().unwrap_or_default()
+        };
+        Ok(Self { path: path.to_path_buf(), bytes, metadata })
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The `__metadata__` string map.
+    pub fn metadata(&self) -> &HashMap<String, String> {
+        &self.metadata
+    }
+
+    /// A metadata entry that must exist.
+    pub fn require_meta(&self, key: &str) -> Result<&str> {
+        self.metadata
+            .get(key)
+            .map(String::as_str)
+            .ok_or_else(|| Error::format(&self.path, format!("metadata entry '{key}' is missing")))
+    }
+
+    fn view(&self, name: &str) -> Result<TensorView<'_>> {
+        let st = SafeTensors::deserialize(&self.bytes)
+            .map_err(|e| Error::format(&self.path, format!("not a valid safetensors file: {e}")))?;
+        st.tensor(name).map_err(|_| Error::format(&self.path, format!("tensor '{name}' is missing")))
+    }
+
+    /// Names of all tensors, sorted.
+    pub fn names(&self) -> Result<Vec<String>> {
+        let st = SafeTensors::deserialize(&self.bytes)
+            .map_err(|e| Error::format(&self.path, format!("not a valid safetensors file: {e}")))?;
+        let mut n: Vec<String> = st.names().into_iter().map(str::to_string).collect();
+        n.sort();
+        Ok(n)
+    }
+
+    /// Shape and dtype of a tensor.
+    pub fn shape(&self, name: &str) -> Result<(Vec<usize>, Dtype)> {
+        let v = self.view(name)?;
+        Ok((v.shape().to_vec(), v.dtype()))
+    }
+
+    fn check_shape(&self, name: &str, got: &[usize], expected: Option<&[usize]>) -> Result<()> {
+        if let Some(e) = expected
+            && e != got
+        {
+            return Err(Error::format(&self.path, format!("tensor '{name}' has shape {got:?}, expected {e:?}")));
+        }
+        Ok(())
+    }
+
+    /// An f32 tensor (F32, or F16 widened), with an optional expected shape. Non-finite values
+    /// are an error.
+    pub fn f32(&self, name: &str, expected_shape: Option<&[usize]>) -> Result<(Vec<usize>, Vec<f32>)> {
+        let v = self.view(name)?;
+        self.check_shape(name, v.shape(), expected_shape)?;
+        let data: Vec<f32> = match v.dtype() {
+            Dtype::F32 => bytemuck::pod_collect_to_vec(v.data()),
+            Dtype::F16 => bytemuck::pod_collect_to_vec::<u8, f16>(v.data()).into_iter().map(f16::to_f32).collect(),
+            d => {
+                return Err(Error::format(&self.path, format!("tensor '{name}' has dtype {d:?}, expected F32 or F16")));
+            }
+        };
+        if let Some(i) = data.iter().position(|x| !x.is_finite()) {
+            return Err(Error::NonFinite {
+                what: format!("{}: tensor '{name}' element {i}", self.path.display()),
+                value: data[i],
+            });
+        }
+        Ok((v.shape().to_vec(), data))
+    }
+
+    /// An F16 tensor as stored, with an optional expected shape.
+    pub fn f16(&self, name: &str, expected_shape: Option<&[usize]>) -> Result<(Vec<usize>, Vec<f16>)> {
+        let v = self.view(name)?;
+        self.check_shape(name, v.shape(), expected_shape)?;
+        if v.dtype() != Dtype::F16 {
+            return Err(Error::format(&self.path, format!("tensor '{name}' has dtype {:?}, expected F16", v.dtype())));
+        }
+        let data: Vec<f16> = bytemuck::pod_collect_to_vec(v.data());
+        if let Some(i) = data.iter().position(|x| !x.is_finite()) {
+            return Err(Error::NonFinite {
+                what: format!("{}: tensor '{name}' element {i}", self.path.display()),
+                value: data[i].to_f32(),
+            });
+        }
+        Ok((v.shape().to_vec(), data))
+    }
+}
+
+/// Collects tensors and metadata, then writes one safetensors file atomically.
+#[derive(Default)]
+pub struct TensorWriter {
+    tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)>,
+    metadata: HashMap<String, String>,
+}
+
+impl TensorWriter {
+    /// An empty writer.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds a metadata entry.
+    pub fn meta(&mut self, key: &str, value: impl Into<String>) -> &mut Self {
+        self.metadata.insert(key.to_string(), value.into());
+        self
+    }
+
+    /// Adds an f32 tensor.
+    pub fn f32(&mut self, name: &str, shape: &[usize], data: &[f32]) -> &mut Self {
+        debug_assert_eq!(shape.iter().product::<usize>(), data.len());
+        self.tensors.push((name.to_string(), Dtype::F32, shape.to_vec(), bytemuck::cast_slice(data).to_vec()));
+        self
+    }
+
+    /// Adds an f16 tensor.
+    pub fn f16(&mut self, name: &str, shape: &[usize], data: &[f16]) -> &mut Self {
+        debug_assert_eq!(shape.iter().product::<usize>(), data.len());
+        self.tensors.push((name.to_string(), Dtype::F16, shape.to_vec(), bytemuck::cast_slice(data).to_vec()));
+        self
+    }
+
+    /// Writes the file atomically.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let views = self
+            .tensors
+            .iter()
+            .map(|(n, d, s, b)| {
+                TensorView::new(*d, s.clone(), b)
+                    .map(|v| (n.clone(), v))
+                    .map_err(|e| Error::InvalidArgument(format!("tensor '{n}': {e}")))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let bytes = safetensors::serialize(views, Some(self.metadata.clone()))
+            .map_err(|e| Error::InvalidArgument(format!("cannot serialise {}: {e}", path.display())))?;
+        crate::fs::write_bytes_atomic(path, &bytes)
+    }
+}

@@ -1,0 +1,483 @@
+//! Procedural "measured-like" BTFs: a virtual gonioreflectometer over procedural heightfields.
+//!
+//! # What it models
+//!
+//! Each [`Material`] is a set of continuous fields over the infinite plane, in texel units:
+//! a height h(p) (0 to a few texels of relief, [`Material::default_relief`]), a diffuse albedo,
+//! a GGX roughness alpha, a specular F0 and, for fibres, a sheen weight. Every random choice is an
+//! integer hash of lattice coordinates and the seed, so a seed gives the same material on every
+//! machine. A [`ProceduralBtf`] "measures" a window [0, N)^2 of such a field the way a
+//! gonioreflectometer with rectified images would: for texel (x, y), view v and light l it
+//!
+//! 1. marches the view ray that meets the reference plane z = 0 (the sample holder, the base of
+//!    the relief) at p = (x + 0.5, y + 0.5) from above the relief down to its first hit q
+//!    (parallax: tall features shift along the view azimuth; masking: valleys hide at grazing
+//!    views), in half-texel steps with a bisection and secant refinement;
+//! 2. takes the shading normal at q from the interpolated height gradient;
+//! 3. marches from q towards the light until it clears the relief: self-shadowing that moves
+//!    with the light, with a narrow penumbra (about 2 degrees of apparent light size) so that
+//!    shadow edges do not alias;
+//! 4. returns [albedo / pi + GGX specular (+ sheen)] x max(0, n.l) x visibility: the canonical
+//!    quantity [`Quantity::ReflectanceCosine`], the radiance for a light of unit irradiance
+//!    perpendicular to its beam.
+//!
+//! The patch is a window of the infinite field and, like a measured patch, is not periodic:
+//! rays near its border see the field beyond it (the grids are precomputed with a margin that
+//! covers every direction up to 80 degrees from the normal; [`ProceduralBtf::evaluate`] falls back
+//! to evaluating the field itself anywhere else). [`GeneratorOptions::tileable`] makes the field
+//! periodic instead, for tests of tiling that need a seamless example.
+//!
+//! # Why
+//!
+//! The measured databases this project targets (UBO2014, UBO2003) cannot be downloaded here, and
+//! a synthesis method must be judged on data that shows what makes a BTF more than a texture of
+//! BRDFs: parallax, masking and cast shadows that move with the light. An SVBRDF (albedo, normal
+//! and roughness maps) would make every by-example method look better than it is on real data;
+//! the tests of this module check that these data differ from any SVBRDF. The generator also
+//! gives what no measurement can: the exact continuous ground truth at any position and any
+//! pair of directions ([`ProceduralBtf::evaluate`]), and the height and albedo maps.
+//!
+//! # What it does not model
+//!
+//! No interreflection (deep grooves and carpet pile are darker than real ones), no subsurface
+//! scattering or translucency (leather, fabric and paper look harder than they are), no fibre
+//! scattering models beyond a sheen lobe, no spectral effects, no pixel footprint integration
+//! (one ray per texel, like a pinhole camera with point sampling: grazing views alias a little
+//! more than real images), and none of a real device's noise, registration error, HDR clipping or
+//! light fall-off. Values are in "relative" units.
+//!
+//! # Rejected alternatives
+//!
+//! - An SVBRDF texture (normal map + BRDF parameters): cheap and smooth, but it has no parallax
+//!   and no cast shadows, which are the effects the synthesis must survive.
+//! - Horizon maps (precomputed per-texel horizon angles in a few azimuths): faster shadows, but
+//!   they quantise the light azimuth and give no parallax; ray marching the one-texel grid is
+//!   exact for the discretised surface and costs well under a microsecond a sample.
+//! - Marching the analytic field directly: consistent at any resolution but about a hundred
+//!   times slower; kept only as the fallback outside the precomputed window.
+//! - Full path tracing (interreflection, subsurface): orders of magnitude slower and noisy; its
+//!   missing effects are listed above instead.
+//! - A tileable patch by default, the `rand` crate, or a `sin()` hash: measured patches are not
+//!   tileable (seams are part of what tiling must face), and seeded integer hashing is
+//!   deterministic across machines and portable to WGSL.
+
+mod materials;
+mod noise;
+mod shading;
+#[cfg(test)]
+mod tests;
+
+use std::fmt;
+use std::sync::Mutex;
+
+use glam::{Vec2, Vec3};
+use half::f16;
+use rayon::prelude::*;
+
+use crate::Progress;
+use crate::direction::{Direction, DirectionSet};
+use crate::error::{Error, Result};
+use crate::image::Image;
+use crate::samples::{BtfMeta, BtfSamples, Precision, Quantity, SampleSource, SampleValues};
+
+use materials::Field;
+use shading::{Grid, OnDemand, Setup};
+
+/// The largest patch side accepted, texels.
+pub const MAX_SIZE: u32 = 4096;
+
+/// The largest [`GeneratorOptions::relief_scale`] accepted (bounds the grid's padding and
+/// therefore its memory: a 4096 carpet patch needs about 0.6 GiB of grids at 1x, 0.7 GiB at 4x).
+pub const MAX_RELIEF_SCALE: f32 = 4.0;
+
+/// The steepest direction (degrees from the normal) for which the precomputed grids hold every
+/// lookup of a patch texel; steeper ones fall back to evaluating the field directly.
+pub const GRID_MAX_THETA_DEG: f32 = 80.0;
+
+/// A procedural material class, in the spirit of UBO2014's classes (plus bricks).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Material {
+    /// Bumpy grain cells between creases; dark, moderately glossy.
+    Leather,
+    /// Tall rounded fibre tufts with deep gaps; rough, strong shadows, a little sheen.
+    Carpet,
+    /// A fine plain weave of two-tone threads; sheen.
+    Fabric,
+    /// Warped growth-ring stripes and pores; low relief, varnished.
+    Wood,
+    /// Rough fBm relief with grey mineral speckles.
+    Stone,
+    /// A printed flower-and-trellis motif on embossed paper.
+    Wallpaper,
+    /// Running-bond bricks with recessed mortar grooves: the strongly structured case that
+    /// blending-based synthesis is known to break.
+    Bricks,
+}
+
+impl Material {
+    /// Every material, in a fixed order.
+    pub const ALL: [Material; 7] = [
+        Material::Leather,
+        Material::Carpet,
+        Material::Fabric,
+        Material::Wood,
+        Material::Stone,
+        Material::Wallpaper,
+        Material::Bricks,
+    ];
+
+    /// The lowercase name ("leather", ...), as accepted by [`Material::by_name`].
+    pub fn name(self) -> &'static str {
+        match self {
+            Material::Leather => "leather",
+            Material::Carpet => "carpet",
+            Material::Fabric => "fabric",
+            Material::Wood => "wood",
+            Material::Stone => "stone",
+            Material::Wallpaper => "wallpaper",
+            Material::Bricks => "bricks",
+        }
+    }
+
+    /// The material called `name` (case-insensitive). Errors with the list of known names.
+    pub fn by_name(name: &str) -> Result<Material> {
+        Material::ALL.into_iter().find(|m| m.name().eq_ignore_ascii_case(name.trim())).ok_or_else(|| {
+            Error::UnknownName {
+                kind: "material",
+                name: name.to_string(),
+                known: Material::ALL.map(Material::name).join(", "),
+            }
+        })
+    }
+
+    /// One sentence on what the material looks like.
+    pub fn description(self) -> &'static str {
+        match self {
+            Material::Leather => "leather: dark bumpy grain cells between creases, moderately glossy",
+            Material::Carpet => "carpet: tall rounded fibre tufts with deep gaps, rough, strong self-shadowing",
+            Material::Fabric => "fabric: fine two-tone plain weave of threads passing over and under, with sheen",
+            Material::Wood => "wood: warped growth-ring stripes and elongated pores, low relief, varnished",
+            Material::Stone => "stone: rough fractal relief with dark and light mineral speckles",
+            Material::Wallpaper => "wallpaper: printed flower-and-trellis motif on embossed paper",
+            Material::Bricks => "bricks: running bond with recessed mortar grooves and tinted bevelled bricks",
+        }
+    }
+
+    /// Whether the material has a regular, periodic layout (bricks, the weave, the wallpaper
+    /// motif): the structure that blending-based synthesis is known to lose.
+    pub fn is_structured(self) -> bool {
+        matches!(self, Material::Bricks | Material::Fabric | Material::Wallpaper)
+    }
+
+    /// Peak-to-base height of the relief at relief scale 1, texels.
+    pub fn default_relief(self) -> f32 {
+        match self {
+            Material::Leather => 1.2,
+            Material::Carpet => 4.0,
+            Material::Fabric => 1.0,
+            Material::Wood => 0.4,
+            Material::Stone => 3.0,
+            Material::Wallpaper => 0.6,
+            Material::Bricks => 2.5,
+        }
+    }
+
+    /// The nominal period (x, y) of a structured material's layout, texels (a non-tileable
+    /// patch uses it as it is; a tileable one snaps it to divide the patch, see
+    /// [`ProceduralBtf::layout_period`]).
+    pub fn nominal_period(self) -> Option<Vec2> {
+        match self {
+            Material::Bricks => Some(Vec2::new(24.0, 20.0)),
+            Material::Fabric => Some(Vec2::new(8.0, 8.0)),
+            Material::Wallpaper => Some(Vec2::new(16.0, 16.0)),
+            _ => None,
+        }
+    }
+}
+
+impl fmt::Display for Material {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Material {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Material::by_name(s)
+    }
+}
+
+/// Options of a [`ProceduralBtf`] beyond material, size and seed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GeneratorOptions {
+    /// Make the field periodic with the patch size (a seamless example). Lattice sizes and
+    /// layout periods are snapped to divide the size, so the material changes slightly.
+    /// Default false: a window of the infinite, non-repeating field, like a measured patch.
+    pub tileable: bool,
+    /// Multiplies the material's relief ([`Material::default_relief`]); 0 gives a flat surface,
+    /// i.e. the SVBRDF of the same material (no parallax, no shadows). Range 0..=4, default 1.
+    pub relief_scale: f32,
+}
+
+impl Default for GeneratorOptions {
+    fn default() -> Self {
+        Self { tileable: false, relief_scale: 1.0 }
+    }
+}
+
+impl GeneratorOptions {
+    fn validate(&self) -> Result<()> {
+        if !self.relief_scale.is_finite() || !(0.0..=MAX_RELIEF_SCALE).contains(&self.relief_scale) {
+            return Err(Error::InvalidArgument(format!(
+                "relief scale {} is outside 0..={MAX_RELIEF_SCALE}",
+                self.relief_scale
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// What one evaluation found: the hit point, its normal, how lit it is, and the value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    /// Where the view ray first meets the surface: (x, y) in texels, z the height above the
+    /// reference plane in texels.
+    pub position: Vec3,
+    /// Unit shading normal there.
+    pub normal: Vec3,
+    /// Fraction of the light reaching it, [0, 1] (0 = cast shadow; 0.5 = shadow edge).
+    pub visibility: f32,
+    /// Diffuse albedo there.
+    pub albedo: Vec3,
+    /// The sample value ([`Quantity::ReflectanceCosine`]), as [`ProceduralBtf::evaluate`] returns.
+    pub value: Vec3,
+}
+
+/// A procedural BTF patch, evaluated on the fly (see the module docs).
+#[derive(Clone)]
+pub struct ProceduralBtf {
+    material: Material,
+    size: u32,
+    seed: u64,
+    options: GeneratorOptions,
+    relief: f32,
+    views: DirectionSet,
+    lights: DirectionSet,
+    meta: BtfMeta,
+    field: Field,
+    grid: Grid,
+}
+
+impl fmt::Debug for ProceduralBtf {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("ProceduralBtf")
+            .field("material", &self.material)
+            .field("size", &self.size)
+            .field("seed", &self.seed)
+            .field("options", &self.options)
+            .field("views", &self.views.name())
+            .field("lights", &self.lights.name())
+            .finish_non_exhaustive()
+    }
+}
+
+impl ProceduralBtf {
+    /// A `size` x `size` patch of `material` for `seed`, sampled at `views` x `lights`, with the
+    /// default options. Errors on a size outside 1..=[`MAX_SIZE`].
+    pub fn new(material: Material, size: u32, views: DirectionSet, lights: DirectionSet, seed: u64) -> Result<Self> {
+        Self::with_options(material, size, views, lights, seed, GeneratorOptions::default())
+    }
+
+    /// [`ProceduralBtf::new`] with explicit options. Precomputes the height and attribute grids
+    /// (in parallel): about (size + 2 pad)^2 nodes of 36 bytes, pad = 2 relief tan(80 deg) + 3.
+    pub fn with_options(
+        material: Material,
+        size: u32,
+        views: DirectionSet,
+        lights: DirectionSet,
+        seed: u64,
+        options: GeneratorOptions,
+    ) -> Result<Self> {
+        if size == 0 || size > MAX_SIZE {
+            return Err(Error::InvalidSize(format!("procedural patch size {size} (must be 1..={MAX_SIZE})")));
+        }
+        options.validate()?;
+        let relief = material.default_relief() * options.relief_scale;
+        let field = Field::new(material, seed, options.tileable.then_some(size));
+        let pad = Setup::padding(relief, GRID_MAX_THETA_DEG.to_radians().tan());
+        let grid = Grid::build(&field, size, pad, relief)?;
+        let mut source = format!("procedural:{} seed={seed} size={size}", material.name());
+        if options.tileable {
+            source.push_str(" tileable");
+        }
+        if options.relief_scale != 1.0 {
+            source.push_str(&format!(" relief={}", options.relief_scale));
+        }
+        let mut meta = BtfMeta::new(source);
+        meta.quantity = Quantity::ReflectanceCosine;
+        meta.material = Some(material.name().to_string());
+        meta.units = "relative".to_string();
+        Ok(Self { material, size, seed, options, relief, views, lights, meta, field, grid })
+    }
+
+    /// The material.
+    pub fn material(&self) -> Material {
+        self.material
+    }
+
+    /// The patch side, texels.
+    pub fn size(&self) -> u32 {
+        self.size
+    }
+
+    /// The seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// The options it was built with.
+    pub fn options(&self) -> GeneratorOptions {
+        self.options
+    }
+
+    /// Peak-to-base height of the relief, texels (default relief x relief scale).
+    pub fn relief(&self) -> f32 {
+        self.relief
+    }
+
+    /// The period (x, y) of a structured material's layout in this patch, texels (snapped to
+    /// divide the size when tileable); `None` for unstructured materials.
+    pub fn layout_period(&self) -> Option<Vec2> {
+        self.field.layout_period()
+    }
+
+    /// The value at continuous texel position `p` (texel (x, y) is p = (x + 0.5, y + 0.5)) for
+    /// any pair of directions: the continuous ground truth, defined on the whole plane (outside
+    /// the precomputed window it is evaluated from the field itself, about a hundred times
+    /// slower). Finite and non-negative; a non-finite `p` gives zero.
+    pub fn evaluate(&self, p: Vec2, view: Direction, light: Direction) -> Vec3 {
+        self.evaluate_detailed(p, view, light).value
+    }
+
+    /// [`ProceduralBtf::evaluate`] with the hit point, normal, visibility and albedo it used.
+    pub fn evaluate_detailed(&self, p: Vec2, view: Direction, light: Direction) -> Hit {
+        let s = Setup::new(view, light, self.relief);
+        let t = self.trace(&s, p, false);
+        Hit { position: t.position, normal: t.normal, visibility: t.visibility, albedo: t.albedo, value: t.value }
+    }
+
+    /// One evaluation through the grid when every lookup lies inside it, else through the field.
+    #[inline]
+    fn trace(&self, s: &Setup, p: Vec2, early_out: bool) -> shading::Trace {
+        if !p.is_finite() {
+            return shading::Trace {
+                position: Vec3::ZERO,
+                normal: Vec3::Z,
+                visibility: 0.0,
+                albedo: Vec3::ZERO,
+                value: Vec3::ZERO,
+            };
+        }
+        let (lo, hi) = self.grid.interior();
+        if p.min_element() - s.reach >= lo && p.max_element() + s.reach <= hi {
+            shading::trace(&self.grid, s, p, early_out)
+        } else {
+            let nodes = OnDemand { field: &self.field, relief: self.relief };
+            shading::trace(&nodes, s, p, early_out)
+        }
+    }
+
+    /// The node grid's value of `what` at every texel centre of the patch.
+    fn map(&self, what: impl Fn(usize, usize) -> Vec3) -> Result<Image> {
+        let mut img = Image::new(self.size, self.size)?;
+        for y in 0..self.size {
+            for x in 0..self.size {
+                let (i, j) = self.grid.index_of_texel(x, y);
+                img.set(x, y, what(i, j));
+            }
+        }
+        Ok(img)
+    }
+
+    /// Heights at the texel centres, texels above the reference plane, as a grey image.
+    pub fn height_map(&self) -> Result<Image> {
+        self.map(|i, j| Vec3::splat(self.grid.node_height(i, j)))
+    }
+
+    /// Diffuse albedo at the texel centres, linear RGB.
+    pub fn albedo_map(&self) -> Result<Image> {
+        self.map(|i, j| self.grid.node_attr(i, j).albedo())
+    }
+
+    /// Unit shading normals at the texel centres, raw components (x, y, z) in [-1, 1].
+    pub fn normal_map(&self) -> Result<Image> {
+        self.map(|i, j| self.grid.node_attr(i, j).normal())
+    }
+}
+
+impl SampleSource for ProceduralBtf {
+    fn views(&self) -> &DirectionSet {
+        &self.views
+    }
+    fn lights(&self) -> &DirectionSet {
+        &self.lights
+    }
+    fn width(&self) -> u32 {
+        self.size
+    }
+    fn height(&self) -> u32 {
+        self.size
+    }
+    fn meta(&self) -> &BtfMeta {
+        &self.meta
+    }
+    /// [`ProceduralBtf::evaluate`] at the texel centre; panics on out-of-range direction indices.
+    fn sample(&self, view: usize, light: usize, x: u32, y: u32) -> Vec3 {
+        let s = Setup::new(self.views.directions()[view], self.lights.directions()[light], self.relief);
+        self.trace(&s, Vec2::new(x as f32 + 0.5, y as f32 + 0.5), true).value
+    }
+}
+
+/// Materialises every (view, light, texel) sample of `src` into a dense container, in parallel
+/// over (view, light) slices. `progress(done, total)` is called once per finished slice, from
+/// worker threads but one call at a time (under a lock, so keep it short) and with `done`
+/// increasing by one, ending at (total, total).
+pub fn generate(src: &ProceduralBtf, precision: Precision, progress: Progress) -> Result<BtfSamples> {
+    let mut out =
+        BtfSamples::zeros(src.views.clone(), src.lights.clone(), src.size, src.size, precision, src.meta.clone())?;
+    let slice = out.slice_len();
+    let nl = src.lights.len();
+    let total = (src.views.len() * nl) as u64;
+    let done = Mutex::new(0u64);
+    let finish = || {
+        // A panic inside `progress` poisons the lock; the count itself is still valid.
+        let mut d = done.lock().unwrap_or_else(|e| e.into_inner());
+        *d += 1;
+        progress(*d, total);
+    };
+    let fill = |i: usize, put: &mut dyn FnMut(usize, Vec3)| {
+        let s = Setup::new(src.views.directions()[i / nl], src.lights.directions()[i % nl], src.relief);
+        for y in 0..src.size {
+            for x in 0..src.size {
+                let v = src.trace(&s, Vec2::new(x as f32 + 0.5, y as f32 + 0.5), true).value;
+                put((y * src.size + x) as usize * 3, v);
+            }
+        }
+    };
+    match out.values_mut() {
+        SampleValues::F32(values) => values.par_chunks_mut(slice).enumerate().for_each(|(i, chunk)| {
+            fill(i, &mut |o, v| chunk[o..o + 3].copy_from_slice(&v.to_array()));
+            finish();
+        }),
+        SampleValues::F16(values) => values.par_chunks_mut(slice).enumerate().for_each(|(i, chunk)| {
+            fill(i, &mut |o, v| {
+                for c in 0..3 {
+                    chunk[o + c] = f16::from_f32(v[c]);
+                }
+            });
+            finish();
+        }),
+    }
+    Ok(out)
+}

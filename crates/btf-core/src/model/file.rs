@@ -1,0 +1,1 @@
+//! Model files (safetensors, `docs/FORMATS.md` "Model file"). Filled in below.

@@ -1,0 +1,91 @@
+//! Learned representations of a BTF: the Triple Plane model and its baselines.
+//!
+//! - [`neural::NeuralModel`] with [`Repr::TriplePlane`]: positional plane f_U (wraps),
+//!   half-vector plane f_H and difference plane f_D (clamp), concatenated and recombined by an
+//!   MLP (24 -> 32 -> 32 -> 32 -> 3 by default). The seed paper's representation.
+//! - [`neural::NeuralModel`] with [`Repr::NeuMip`]: "NeuMIP-like", the seed's modified NeuMIP:
+//!   positional plane only, the MLP fed the raw view and light (x, y).
+//! - [`pca::PcaModel`]: per-texel ABRDF PCA with K components per channel (PCA-15 = 5 per
+//!   channel in the seed's comparison).
+//!
+//! Every representation answers the same [`Query`] through [`BtfModel::eval_batch`]; positions
+//! may come from a synthesis method through [`PositionalFeatures`] without changing the model.
+
+pub mod file;
+pub mod mlp;
+pub mod neural;
+pub mod pca;
+pub mod plane;
+pub mod train;
+
+use glam::Vec3;
+
+use crate::direction::Direction;
+use crate::position::PlanePoint;
+
+/// One query: where on the (infinite) plane, from where it is seen, and where the light is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Query {
+    /// Position in example units.
+    pub pos: PlanePoint,
+    /// Towards the camera.
+    pub view: Direction,
+    /// Towards the light.
+    pub light: Direction,
+    /// Size of the query's footprint in example units (0 = a point sample); synthesis methods
+    /// use it to pick prefiltered data under minification.
+    pub footprint: f32,
+}
+
+impl Query {
+    /// A point query.
+    pub fn new(pos: PlanePoint, view: Direction, light: Direction) -> Self {
+        Self { pos, view, light, footprint: 0.0 }
+    }
+}
+
+/// A source of positional features for a query position: the example plane tiled (the default),
+/// or a dynamic synthesis method over it.
+pub trait PositionalFeatures: Sync {
+    /// Features per position.
+    fn channels(&self) -> usize;
+    /// Writes the features at `pos` (footprint in example units) into `out[..channels]`.
+    fn fetch(&self, pos: PlanePoint, footprint: f32, out: &mut [f32]);
+}
+
+/// Which representation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Repr {
+    /// f_U, f_H, f_D and an MLP (the seed's).
+    TriplePlane,
+    /// f_U and an MLP fed raw view and light (x, y).
+    #[serde(rename = "neumip")]
+    NeuMip,
+    /// Per-texel ABRDF PCA.
+    Pca,
+}
+
+impl Repr {
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Repr::TriplePlane => "triple-plane",
+            Repr::NeuMip => "neumip",
+            Repr::Pca => "pca",
+        }
+    }
+}
+
+/// What every representation offers.
+pub trait BtfModel: Sync {
+    /// Evaluates `queries` into `out` (same length), multi-threaded.
+    fn eval_batch(&self, queries: &[Query], out: &mut [Vec3]);
+    /// Bytes of parameters the representation stores (f32).
+    fn stored_bytes(&self) -> u64;
+    /// The representation.
+    fn repr(&self) -> Repr;
+    /// Multiply-adds per query spent in dense layers (0 for PCA's dot products, which are
+    /// reported as `K * 3`).
+    fn macs_per_query(&self) -> usize;
+}

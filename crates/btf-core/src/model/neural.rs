@@ -1,0 +1,473 @@
+//! The neural representations: Triple Plane (the seed's) and NeuMIP-like, sharing planes, MLP
+//! and evaluation code.
+//!
+//! Encoding of one query (input rows of the MLP, in this order):
+//! 1. f_U at the query position (`u_channels` features; wraps), through a
+//!    [`PositionalFeatures`] source (the plane tiled by default, or a synthesis method);
+//! 2. Triple Plane: f_H at the concentric-map coordinates of h, then f_D at those of d (clamp);
+//!    NeuMIP-like: view.x, view.y, light.x, light.y.
+//!
+//! GPU twin: `shaders/triple_plane.wgsl` (same order of inputs).
+#![allow(
+    clippy::needless_range_loop,
+    reason = "explicit lane and row indices keep the kernels in the shape LLVM vectorises, and comparable to the WGSL twin"
+)]
+
+use glam::{Vec2, Vec3};
+use rayon::prelude::*;
+
+use super::mlp::{Activations, Kernel, LANES, Mlp, MlpGrads};
+use super::plane::{Addressing, FeaturePlane, Taps};
+use super::{BtfModel, PositionalFeatures, Query, Repr};
+use crate::concentric::hemisphere_to_plane;
+use crate::error::{Error, Result};
+use crate::position::PlanePoint;
+use crate::rusinkiewicz::half_diff;
+
+/// Configuration of a neural representation (stored in the model file).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NeuralConfig {
+    /// `triple-plane` or `neumip`.
+    pub repr: Repr,
+    /// Channels of the positional plane (seed: 8).
+    pub u_channels: usize,
+    /// Channels of each direction plane (seed: 8; unused by NeuMIP-like).
+    pub dir_channels: usize,
+    /// Side of the direction planes in texels (default 32).
+    pub dir_resolution: u32,
+    /// Hidden layer widths (seed: [32, 32, 32]).
+    pub hidden: Vec<usize>,
+    /// ReLU on the output layer (seed: yes).
+    pub output_relu: bool,
+}
+
+impl NeuralConfig {
+    /// The seed's Triple Plane: 8 + 8 + 8 -> 32 -> 32 -> 32 -> 3, direction planes 32 x 32.
+    pub fn triple_plane() -> Self {
+        Self {
+            repr: Repr::TriplePlane,
+            u_channels: 8,
+            dir_channels: 8,
+            dir_resolution: 32,
+            hidden: vec![32, 32, 32],
+            output_relu: true,
+        }
+    }
+
+    /// NeuMIP-like with the same positional plane and hidden widths.
+    pub fn neumip() -> Self {
+        Self { repr: Repr::NeuMip, ..Self::triple_plane() }
+    }
+
+    /// MLP input width.
+    pub fn mlp_inputs(&self) -> usize {
+        match self.repr {
+            Repr::TriplePlane => self.u_channels + 2 * self.dir_channels,
+            _ => self.u_channels + 4,
+        }
+    }
+
+    /// MLP widths, input first.
+    pub fn widths(&self) -> Vec<usize> {
+        let mut w = vec![self.mlp_inputs()];
+        w.extend(&self.hidden);
+        w.push(3);
+        w
+    }
+
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        if !matches!(self.repr, Repr::TriplePlane | Repr::NeuMip) {
+            return Err(Error::InvalidArgument(format!("{} is not a neural representation", self.repr.name())));
+        }
+        if self.u_channels == 0 || self.u_channels > super::plane::MAX_CHANNELS {
+            return Err(Error::InvalidArgument(format!("u_channels {} outside 1..=64", self.u_channels)));
+        }
+        if self.repr == Repr::TriplePlane {
+            if self.dir_channels == 0 || self.dir_channels > super::plane::MAX_CHANNELS {
+                return Err(Error::InvalidArgument(format!("dir_channels {} outside 1..=64", self.dir_channels)));
+            }
+            if !(2..=1024).contains(&self.dir_resolution) {
+                return Err(Error::InvalidArgument(format!("dir_resolution {} outside 2..=1024", self.dir_resolution)));
+            }
+        }
+        if self.hidden.is_empty() || self.hidden.len() > 16 {
+            return Err(Error::InvalidArgument("1 to 16 hidden layers".into()));
+        }
+        Ok(())
+    }
+}
+
+/// A trained (or training) neural BTF.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NeuralModel {
+    /// The configuration.
+    pub config: NeuralConfig,
+    /// f_U: example width x height x u_channels.
+    pub plane_u: FeaturePlane,
+    /// f_H (Triple Plane only).
+    pub plane_h: Option<FeaturePlane>,
+    /// f_D (Triple Plane only).
+    pub plane_d: Option<FeaturePlane>,
+    /// The MLP.
+    pub mlp: Mlp,
+}
+
+/// Plane coordinates (or raw inputs) of a (view, light) pair, precomputable per measured pair.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DirectionCode {
+    /// Concentric-map coordinates of h (Triple Plane) or (view.x, view.y) (NeuMIP-like).
+    pub a: Vec2,
+    /// Concentric-map coordinates of d (Triple Plane) or (light.x, light.y) (NeuMIP-like).
+    pub b: Vec2,
+}
+
+/// The tiled example plane: the default positional source.
+pub struct TiledPlane<'a>(pub &'a FeaturePlane);
+
+impl PositionalFeatures for TiledPlane<'_> {
+    fn channels(&self) -> usize {
+        self.0.channels()
+    }
+    #[inline]
+    fn fetch(&self, pos: PlanePoint, _footprint: f32, out: &mut [f32]) {
+        self.0.fetch(&self.0.taps(pos.frac, Addressing::Wrap), out)
+    }
+}
+
+/// Taps of one block, kept for the backward pass.
+#[derive(Clone, Debug)]
+pub(crate) struct BlockTaps {
+    pub(crate) u: [Taps; LANES],
+    pub(crate) h: [Taps; LANES],
+    pub(crate) d: [Taps; LANES],
+}
+
+impl Default for BlockTaps {
+    fn default() -> Self {
+        let t = Taps { offsets: [0; 4], weights: [0.0; 4] };
+        Self { u: [t; LANES], h: [t; LANES], d: [t; LANES] }
+    }
+}
+
+impl NeuralModel {
+    /// A freshly initialised model for an example of `width` x `height` texels: planes with
+    /// small seeded noise (N(0, 0.1^2)), He-uniform MLP, output biases at `mean_rgb`.
+    pub fn new(config: NeuralConfig, width: u32, height: u32, mean_rgb: Vec3, seed: u64) -> Result<Self> {
+        config.validate()?;
+        let mut rng = crate::rng::Rng::new(seed ^ 0xB7F);
+        let mut noise_plane = |w: u32, h: u32, c: usize| -> Result<FeaturePlane> {
+            let mut p = FeaturePlane::zeros(w, h, c)?;
+            p.data_mut().iter_mut().for_each(|v| *v = 0.1 * rng.normal());
+            Ok(p)
+        };
+        let plane_u = noise_plane(width, height, config.u_channels)?;
+        let (plane_h, plane_d) = if config.repr == Repr::TriplePlane {
+            let r = config.dir_resolution;
+            (Some(noise_plane(r, r, config.dir_channels)?), Some(noise_plane(r, r, config.dir_channels)?))
+        } else {
+            (None, None)
+        };
+        let mlp = Mlp::new(&config.widths(), config.output_relu, &mean_rgb.to_array(), seed)?;
+        Ok(Self { config, plane_u, plane_h, plane_d, mlp })
+    }
+
+    /// Checks that planes and MLP agree with the configuration (after loading).
+    pub fn validate(&self) -> Result<()> {
+        self.config.validate()?;
+        self.mlp.validate()?;
+        if self.mlp.widths() != self.config.widths() {
+            return Err(Error::ShapeMismatch(format!(
+                "MLP widths {:?} do not match the configuration {:?}",
+                self.mlp.widths(),
+                self.config.widths()
+            )));
+        }
+        if self.plane_u.channels() != self.config.u_channels {
+            return Err(Error::ShapeMismatch("positional plane channels differ from the configuration".into()));
+        }
+        if self.config.repr == Repr::TriplePlane {
+            for (name, p) in [("f_H", &self.plane_h), ("f_D", &self.plane_d)] {
+                let p = p.as_ref().ok_or_else(|| Error::ShapeMismatch(format!("{name} is missing")))?;
+                if p.channels() != self.config.dir_channels
+                    || p.width() != self.config.dir_resolution
+                    || p.height() != self.config.dir_resolution
+                {
+                    return Err(Error::ShapeMismatch(format!("{name} shape differs from the configuration")));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The direction code of a (view, light) pair.
+    #[inline]
+    pub fn direction_code(&self, view: crate::Direction, light: crate::Direction) -> DirectionCode {
+        match self.config.repr {
+            Repr::TriplePlane => {
+                let hd = half_diff(view, light);
+                DirectionCode { a: hemisphere_to_plane(hd.half), b: hemisphere_to_plane(hd.diff) }
+            }
+            _ => DirectionCode { a: view.vec().truncate(), b: light.vec().truncate() },
+        }
+    }
+
+    /// Fills the input rows of lane `l` from the positional features already in `u` and a
+    /// direction code; records the direction taps for training.
+    #[inline]
+    fn encode_directions(&self, l: usize, code: DirectionCode, acts: &mut Activations, taps: &mut BlockTaps) {
+        let cu = self.config.u_channels;
+        let input = acts.input_mut();
+        match (&self.plane_h, &self.plane_d) {
+            (Some(ph), Some(pd)) => {
+                let cd = self.config.dir_channels;
+                let mut f = [0.0f32; super::plane::MAX_CHANNELS];
+                taps.h[l] = ph.taps(code.a, Addressing::Clamp);
+                ph.fetch(&taps.h[l], &mut f);
+                for c in 0..cd {
+                    input[cu + c][l] = f[c];
+                }
+                taps.d[l] = pd.taps(code.b, Addressing::Clamp);
+                pd.fetch(&taps.d[l], &mut f);
+                for c in 0..cd {
+                    input[cu + cd + c][l] = f[c];
+                }
+            }
+            _ => {
+                let raw = [code.a.x, code.a.y, code.b.x, code.b.y];
+                for (c, v) in raw.iter().enumerate() {
+                    input[cu + c][l] = *v;
+                }
+            }
+        }
+    }
+
+    /// Evaluates `queries` with positional features from `source`, multi-threaded.
+    pub fn eval_batch_with(&self, source: &dyn PositionalFeatures, queries: &[Query], out: &mut [Vec3]) {
+        assert_eq!(queries.len(), out.len(), "eval_batch: one output per query");
+        assert_eq!(source.channels(), self.config.u_channels, "positional source channel count");
+        let kernel = Kernel::detect();
+        const CHUNK: usize = 64 * LANES;
+        queries.par_chunks(CHUNK).zip(out.par_chunks_mut(CHUNK)).for_each_init(
+            || (Activations::new(&self.mlp), BlockTaps::default()),
+            |(acts, taps), (qs, os)| {
+                for (qb, ob) in qs.chunks(LANES).zip(os.chunks_mut(LANES)) {
+                    self.eval_block(kernel, source, qb, acts, taps);
+                    let o = acts.output();
+                    for (l, dst) in ob.iter_mut().enumerate() {
+                        *dst = Vec3::new(o[0][l], o[1][l], o[2][l]);
+                    }
+                }
+            },
+        );
+    }
+
+    fn eval_block(
+        &self,
+        kernel: Kernel,
+        source: &dyn PositionalFeatures,
+        qs: &[Query],
+        acts: &mut Activations,
+        taps: &mut BlockTaps,
+    ) {
+        let cu = self.config.u_channels;
+        let mut f = [0.0f32; super::plane::MAX_CHANNELS];
+        for l in 0..LANES {
+            // Short blocks repeat their last query; the extra lanes are not read back.
+            let q = &qs[l.min(qs.len() - 1)];
+            source.fetch(q.pos, q.footprint, &mut f);
+            let input = acts.input_mut();
+            for c in 0..cu {
+                input[c][l] = f[c];
+            }
+            let code = self.direction_code(q.view, q.light);
+            self.encode_directions(l, code, acts, taps);
+        }
+        self.mlp.forward(kernel, acts);
+    }
+
+    /// One query, scalar path (tests, the GPU twin's reference).
+    pub fn eval_one(&self, q: &Query) -> Vec3 {
+        let mut input = vec![0.0f32; self.config.mlp_inputs()];
+        TiledPlane(&self.plane_u).fetch(q.pos, q.footprint, &mut input);
+        let code = self.direction_code(q.view, q.light);
+        let cu = self.config.u_channels;
+        match (&self.plane_h, &self.plane_d) {
+            (Some(ph), Some(pd)) => {
+                let cd = self.config.dir_channels;
+                ph.fetch(&ph.taps(code.a, Addressing::Clamp), &mut input[cu..cu + cd]);
+                pd.fetch(&pd.taps(code.b, Addressing::Clamp), &mut input[cu + cd..cu + 2 * cd]);
+            }
+            _ => input[cu..cu + 4].copy_from_slice(&[code.a.x, code.a.y, code.b.x, code.b.y]),
+        }
+        let o = self.mlp.eval_one(&input);
+        Vec3::new(o[0], o[1], o[2])
+    }
+
+    /// Every parameter group's length, in the flat order used by training:
+    /// f_U, f_H, f_D (when present), then the MLP (per layer: weights, biases).
+    pub fn param_groups(&self) -> Vec<(&'static str, usize)> {
+        let mut g = vec![("plane_u", self.plane_u.data().len())];
+        if let (Some(h), Some(d)) = (&self.plane_h, &self.plane_d) {
+            g.push(("plane_h", h.data().len()));
+            g.push(("plane_d", d.data().len()));
+        }
+        g.push(("mlp", self.mlp.param_count()));
+        g
+    }
+
+    /// Fills the input rows from training-style samples (texel-centre positions, precomputed
+    /// direction codes); short blocks repeat their last sample.
+    fn encode_samples(&self, samples: &[TrainSample], acts: &mut Activations, taps: &mut BlockTaps) {
+        let cu = self.config.u_channels;
+        let mut f = [0.0f32; super::plane::MAX_CHANNELS];
+        for l in 0..LANES {
+            let s = &samples[l.min(samples.len() - 1)];
+            taps.u[l] = self.plane_u.taps(s.uv, Addressing::Wrap);
+            self.plane_u.fetch(&taps.u[l], &mut f);
+            let input = acts.input_mut();
+            for c in 0..cu {
+                input[c][l] = f[c];
+            }
+            self.encode_directions(l, s.code, acts, taps);
+        }
+    }
+
+    /// Forward pass over one block of training-style samples (validation).
+    pub(crate) fn eval_samples(
+        &self,
+        kernel: Kernel,
+        block: &[TrainSample],
+        acts: &mut Activations,
+        taps: &mut BlockTaps,
+    ) -> Vec<Vec3> {
+        self.encode_samples(block, acts, taps);
+        self.mlp.forward(kernel, acts);
+        let o = acts.output();
+        (0..block.len()).map(|l| Vec3::new(o[0][l], o[1][l], o[2][l])).collect()
+    }
+
+    /// Forward and backward over one block of training samples at texel centres with precomputed
+    /// direction codes. Returns the sum of |error| over the block's valid lanes; accumulates
+    /// parameter gradients (scaled by `grad_scale`, e.g. 1 / batch size, for the L1 mean) into
+    /// `plane_grads` (f_U, f_H, f_D data-shaped buffers) and `mlp_grads`.
+    #[allow(clippy::too_many_arguments, reason = "the hot training kernel takes its buffers explicitly")]
+    pub(crate) fn train_block(
+        &self,
+        kernel: Kernel,
+        samples: &[TrainSample],
+        grad_scale: f32,
+        acts: &mut Activations,
+        taps: &mut BlockTaps,
+        mlp_grads: &mut MlpGrads,
+        plane_grads: &mut [Vec<f32>; 3],
+    ) -> f64 {
+        let n = samples.len();
+        let cu = self.config.u_channels;
+        self.encode_samples(samples, acts, taps);
+        self.mlp.forward(kernel, acts);
+        let mut loss = 0.0f64;
+        {
+            let out: Vec<[f32; LANES]> = acts.output().to_vec();
+            let g = mlp_grads.output_grad_mut();
+            for c in 0..3 {
+                for l in 0..LANES {
+                    if l < n {
+                        let e = out[c][l] - samples[l].target[c];
+                        loss += e.abs() as f64;
+                        g[c][l] = if e > 0.0 {
+                            grad_scale
+                        } else if e < 0.0 {
+                            -grad_scale
+                        } else {
+                            0.0
+                        };
+                    } else {
+                        g[c][l] = 0.0;
+                    }
+                }
+            }
+        }
+        self.mlp.backward(kernel, acts, mlp_grads);
+        let gin = mlp_grads.input_grad();
+        let mut gf = [0.0f32; super::plane::MAX_CHANNELS];
+        for l in 0..n {
+            for c in 0..cu {
+                gf[c] = gin[c][l];
+            }
+            self.plane_u.scatter_grad(&taps.u[l], &gf[..cu], &mut plane_grads[0]);
+            if let (Some(ph), Some(pd)) = (&self.plane_h, &self.plane_d) {
+                let cd = self.config.dir_channels;
+                for c in 0..cd {
+                    gf[c] = gin[cu + c][l];
+                }
+                ph.scatter_grad(&taps.h[l], &gf[..cd], &mut plane_grads[1]);
+                for c in 0..cd {
+                    gf[c] = gin[cu + cd + c][l];
+                }
+                pd.scatter_grad(&taps.d[l], &gf[..cd], &mut plane_grads[2]);
+            }
+        }
+        loss
+    }
+}
+
+/// A training sample: texel-centre position, precomputed direction code, measured value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrainSample {
+    /// Position in [0, 1)^2.
+    pub uv: Vec2,
+    /// Direction code of the measured (view, light) pair.
+    pub code: DirectionCode,
+    /// The measured RGB.
+    pub target: Vec3,
+}
+
+impl BtfModel for NeuralModel {
+    fn eval_batch(&self, queries: &[Query], out: &mut [Vec3]) {
+        self.eval_batch_with(&TiledPlane(&self.plane_u), queries, out)
+    }
+    fn stored_bytes(&self) -> u64 {
+        let planes = self.plane_u.data().len()
+            + self.plane_h.as_ref().map_or(0, |p| p.data().len())
+            + self.plane_d.as_ref().map_or(0, |p| p.data().len());
+        4 * (planes + self.mlp.param_count()) as u64
+    }
+    fn repr(&self) -> Repr {
+        self.config.repr
+    }
+    fn macs_per_query(&self) -> usize {
+        self.mlp.macs()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Direction;
+
+    /// Batched (blocked, FMA) and scalar evaluation agree within float rounding through four
+    /// layers: 1e-4 absolute on outputs of order 0.1-1.
+    const BATCH_VS_SCALAR: f32 = 1e-4;
+
+    #[test]
+    fn batch_matches_scalar_for_both_reprs() {
+        for cfg in [NeuralConfig::triple_plane(), NeuralConfig::neumip()] {
+            let m = NeuralModel::new(cfg, 8, 6, Vec3::splat(0.3), 4).unwrap();
+            let mut rng = crate::rng::Rng::new(2);
+            let qs: Vec<Query> = (0..37)
+                .map(|_| {
+                    let v = Direction::from_spherical(rng.f32() * 1.5, rng.f32() * 6.0).unwrap();
+                    let l = Direction::from_spherical(rng.f32() * 1.5, rng.f32() * 6.0).unwrap();
+                    Query::new(PlanePoint::from_uv(Vec2::new(rng.f32() * 3.0 - 1.0, rng.f32())), v, l)
+                })
+                .collect();
+            let mut out = vec![Vec3::ZERO; qs.len()];
+            m.eval_batch(&qs, &mut out);
+            for (q, o) in qs.iter().zip(&out) {
+                let s = m.eval_one(q);
+                assert!((s - *o).abs().max_element() < BATCH_VS_SCALAR, "{:?}: {s} vs {o}", m.config.repr);
+            }
+        }
+    }
+}

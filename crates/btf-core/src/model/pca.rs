@@ -1,0 +1,1 @@
+//! PCA baseline (being written).

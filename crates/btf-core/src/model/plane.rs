@@ -1,0 +1,281 @@
+//! Feature planes: 2D grids of C-channel features with bilinear fetches and their gradients.
+//!
+//! Texel (x, y) has its centre at ((x + 0.5) / width, (y + 0.5) / height) in plane coordinates, so
+//! a fetch at a texel centre returns that texel exactly. The positional plane f_U wraps (the
+//! example is treated as periodic); the direction planes f_H and f_D clamp to the edge.
+//! The four taps are weighted in f32 (never hardware filtering), so the GPU twin
+//! `shaders/plane_fetch.wgsl` gives the same result within float rounding.
+
+use glam::Vec2;
+
+use crate::error::{Error, Result};
+
+/// How coordinates outside [0, 1) are addressed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Addressing {
+    /// Periodic (the positional plane).
+    Wrap,
+    /// Clamp to the edge texel (the direction planes).
+    Clamp,
+}
+
+/// The most features a plane texel may carry.
+pub const MAX_CHANNELS: usize = 64;
+
+/// A width x height grid of `channels` f32 features, stored row-major with channels innermost.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FeaturePlane {
+    width: u32,
+    height: u32,
+    channels: usize,
+    data: Vec<f32>,
+}
+
+/// The four texels and weights of one bilinear fetch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Taps {
+    /// Offsets of the first feature of each texel in the plane's data.
+    pub offsets: [u32; 4],
+    /// Bilinear weights, summing to 1.
+    pub weights: [f32; 4],
+}
+
+impl FeaturePlane {
+    /// A zero plane. Errors on zero or oversized dimensions.
+    pub fn zeros(width: u32, height: u32, channels: usize) -> Result<Self> {
+        Self::check(width, height, channels)?;
+        let n = width as usize * height as usize * channels;
+        Ok(Self { width, height, channels, data: crate::samples::try_zeroed(n)? })
+    }
+
+    /// A plane around existing data (row-major, channels innermost).
+    pub fn from_data(width: u32, height: u32, channels: usize, data: Vec<f32>) -> Result<Self> {
+        Self::check(width, height, channels)?;
+        if data.len() != width as usize * height as usize * channels {
+            return Err(Error::ShapeMismatch(format!("{} values for a {width}x{height}x{channels} plane", data.len())));
+        }
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(Error::NonFinite { what: format!("feature plane value #{i}"), value: data[i] });
+        }
+        Ok(Self { width, height, channels, data })
+    }
+
+    fn check(width: u32, height: u32, channels: usize) -> Result<()> {
+        if width == 0 || height == 0 || width > 1 << 14 || height > 1 << 14 {
+            return Err(Error::InvalidSize(format!("feature plane {width}x{height} (sides 1..=16384)")));
+        }
+        if channels == 0 || channels > MAX_CHANNELS {
+            return Err(Error::InvalidSize(format!("{channels} feature channels (1..={MAX_CHANNELS})")));
+        }
+        Ok(())
+    }
+
+    /// Width in texels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+    /// Height in texels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+    /// Features per texel.
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+    /// The data, row-major, channels innermost.
+    pub fn data(&self) -> &[f32] {
+        &self.data
+    }
+    /// The data, mutable.
+    pub fn data_mut(&mut self) -> &mut [f32] {
+        &mut self.data
+    }
+
+    /// The features of texel (x, y).
+    pub fn texel(&self, x: u32, y: u32) -> &[f32] {
+        let o = (y as usize * self.width as usize + x as usize) * self.channels;
+        &self.data[o..o + self.channels]
+    }
+
+    /// Bilinear taps at plane coordinates `uv` (1 = the plane's side).
+    #[inline]
+    pub fn taps(&self, uv: Vec2, addressing: Addressing) -> Taps {
+        let (w, h) = (self.width as i32, self.height as i32);
+        let p = uv * Vec2::new(w as f32, h as f32) - 0.5;
+        let p0 = p.floor();
+        let f = p - p0;
+        let (ix, iy) = (p0.x as i32, p0.y as i32);
+        let (x0, x1, y0, y1) = match addressing {
+            Addressing::Wrap => {
+                let x0 = ix.rem_euclid(w);
+                let y0 = iy.rem_euclid(h);
+                (x0, (x0 + 1) % w, y0, (y0 + 1) % h)
+            }
+            Addressing::Clamp => {
+                (ix.clamp(0, w - 1), (ix + 1).clamp(0, w - 1), iy.clamp(0, h - 1), (iy + 1).clamp(0, h - 1))
+            }
+        };
+        let c = self.channels as u32;
+        let off = |x: i32, y: i32| (y as u32 * self.width + x as u32) * c;
+        Taps {
+            offsets: [off(x0, y0), off(x1, y0), off(x0, y1), off(x1, y1)],
+            weights: [(1.0 - f.x) * (1.0 - f.y), f.x * (1.0 - f.y), (1.0 - f.x) * f.y, f.x * f.y],
+        }
+    }
+
+    /// Writes the bilinear blend of the taps into `out` (length = channels).
+    #[inline]
+    pub fn fetch(&self, taps: &Taps, out: &mut [f32]) {
+        let c = self.channels;
+        out[..c].fill(0.0);
+        for k in 0..4 {
+            let o = taps.offsets[k] as usize;
+            let w = taps.weights[k];
+            for (dst, src) in out[..c].iter_mut().zip(&self.data[o..o + c]) {
+                *dst += w * src;
+            }
+        }
+    }
+
+    /// Adds the gradient of a fetch (d loss / d features = `grad`) into `plane_grad`, a buffer
+    /// shaped like this plane's data.
+    #[inline]
+    pub fn scatter_grad(&self, taps: &Taps, grad: &[f32], plane_grad: &mut [f32]) {
+        let c = self.channels;
+        for k in 0..4 {
+            let o = taps.offsets[k] as usize;
+            let w = taps.weights[k];
+            for (dst, g) in plane_grad[o..o + c].iter_mut().zip(&grad[..c]) {
+                *dst += w * g;
+            }
+        }
+    }
+}
+
+/// Separable Gaussian blur of a plane's data (standard deviation `sigma` texels, kernel radius
+/// ceil(3 sigma)), with the plane's addressing at the borders. The kernel is symmetric, so the
+/// same function blurs gradients (the adjoint of a symmetric blur is itself, for wrap; for clamp
+/// it is the transpose, applied by [`blur_adjoint`]).
+pub fn blur(plane: &FeaturePlane, sigma: f32, addressing: Addressing) -> FeaturePlane {
+    let mut out = plane.clone();
+    if sigma <= 0.0 {
+        return out;
+    }
+    let k = gaussian(sigma);
+    let tmp = pass(&plane.data, plane.width, plane.height, plane.channels, &k, addressing, true, false);
+    out.data = pass(&tmp, plane.width, plane.height, plane.channels, &k, addressing, false, false);
+    out
+}
+
+/// The adjoint (transpose) of [`blur`] applied to a gradient buffer shaped like `plane`.
+pub fn blur_adjoint(grad: &[f32], plane: &FeaturePlane, sigma: f32, addressing: Addressing) -> Vec<f32> {
+    if sigma <= 0.0 {
+        return grad.to_vec();
+    }
+    let k = gaussian(sigma);
+    let tmp = pass(grad, plane.width, plane.height, plane.channels, &k, addressing, false, true);
+    pass(&tmp, plane.width, plane.height, plane.channels, &k, addressing, true, true)
+}
+
+fn gaussian(sigma: f32) -> Vec<f32> {
+    let r = (3.0 * sigma).ceil() as i32;
+    let mut k: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
+    let s: f32 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= s);
+    k
+}
+
+/// One 1D pass along x (`horizontal`) or y. `adjoint` scatters instead of gathering, which is the
+/// transpose for clamped borders (for wrap both coincide).
+#[allow(clippy::too_many_arguments, reason = "a private helper with one caller pattern")]
+fn pass(
+    src: &[f32],
+    w: u32,
+    h: u32,
+    c: usize,
+    k: &[f32],
+    addressing: Addressing,
+    horizontal: bool,
+    adjoint: bool,
+) -> Vec<f32> {
+    let (w, h) = (w as i32, h as i32);
+    let r = (k.len() / 2) as i32;
+    let mut dst = vec![0.0f32; src.len()];
+    let idx = |x: i32, y: i32| -> usize {
+        let (x, y) = match addressing {
+            Addressing::Wrap => (x.rem_euclid(w), y.rem_euclid(h)),
+            Addressing::Clamp => (x.clamp(0, w - 1), y.clamp(0, h - 1)),
+        };
+        (y * w + x) as usize * c
+    };
+    for y in 0..h {
+        for x in 0..w {
+            let here = idx(x, y);
+            for (t, &kw) in k.iter().enumerate() {
+                let d = t as i32 - r;
+                let there = if horizontal { idx(x + d, y) } else { idx(x, y + d) };
+                let (to, from) = if adjoint { (there, here) } else { (here, there) };
+                for ch in 0..c {
+                    dst[to + ch] += kw * src[from + ch];
+                }
+            }
+        }
+    }
+    dst
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ramp(w: u32, h: u32, c: usize) -> FeaturePlane {
+        let data = (0..w * h).flat_map(|i| (0..c).map(move |ch| (i * 10 + ch as u32) as f32)).collect();
+        FeaturePlane::from_data(w, h, c, data).unwrap()
+    }
+
+    #[test]
+    fn texel_centres_are_exact() {
+        let p = ramp(5, 4, 2);
+        let mut out = [0.0; 2];
+        for y in 0..4 {
+            for x in 0..5 {
+                let uv = Vec2::new((x as f32 + 0.5) / 5.0, (y as f32 + 0.5) / 4.0);
+                for a in [Addressing::Wrap, Addressing::Clamp] {
+                    p.fetch(&p.taps(uv, a), &mut out);
+                    assert_eq!(&out[..], p.texel(x, y), "({x}, {y}) {a:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn wrap_and_clamp_differ_at_the_border() {
+        let p = ramp(4, 1, 1);
+        let mut out = [0.0];
+        p.fetch(&p.taps(Vec2::new(1.0, 0.5), Addressing::Wrap), &mut out);
+        assert!((out[0] - 15.0).abs() < 1e-4, "halfway between texel 3 (30) and 0 (0): {}", out[0]);
+        p.fetch(&p.taps(Vec2::new(1.0, 0.5), Addressing::Clamp), &mut out);
+        assert!((out[0] - 30.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn blur_adjoint_is_the_transpose() {
+        // <blur(a), b> = <a, blur_adjoint(b)> for both addressings.
+        for addr in [Addressing::Wrap, Addressing::Clamp] {
+            let a = ramp(7, 5, 2);
+            let b = FeaturePlane::from_data(7, 5, 2, (0..70).map(|i| ((i * 37) % 11) as f32).collect()).unwrap();
+            let lhs: f64 = blur(&a, 1.3, addr).data().iter().zip(b.data()).map(|(x, y)| (*x * *y) as f64).sum();
+            let adj = blur_adjoint(b.data(), &a, 1.3, addr);
+            let rhs: f64 = a.data().iter().zip(&adj).map(|(x, y)| (*x * *y) as f64).sum();
+            assert!((lhs - rhs).abs() < 1e-6 * lhs.abs().max(1.0), "{addr:?}: {lhs} vs {rhs}");
+        }
+    }
+
+    #[test]
+    fn bad_shapes() {
+        assert!(FeaturePlane::zeros(0, 3, 2).is_err());
+        assert!(FeaturePlane::zeros(3, 3, 0).is_err());
+        assert!(FeaturePlane::from_data(2, 2, 1, vec![0.0; 3]).is_err());
+        assert!(FeaturePlane::from_data(1, 1, 1, vec![f32::NAN]).is_err());
+    }
+}

@@ -1,0 +1,511 @@
+//! CPU training of the neural representations from any [`SampleSource`].
+//!
+//! One step: draw a minibatch of (texel, measured view-light pair) samples from the training
+//! pairs; evaluate the model on (optionally blurred) planes; L1 loss; backpropagate by hand
+//! through the MLP into the planes; Adam. Written for speed: the batch is cut into one chunk per
+//! thread, each chunk runs the blocked SIMD kernels of [`super::mlp`] with its own gradient
+//! buffers (no per-sample allocation), and the chunks' gradients are reduced in chunk order, so a
+//! run is deterministic for a given seed and thread count.
+//!
+//! Schedule: the learning rates decay exponentially from their start values to
+//! `final_lr_ratio` times them over the run. Coarse to fine: the planes are blurred by a Gaussian
+//! whose standard deviation falls linearly from `blur_start` texels to 0 over the first
+//! `blur_fraction` of the run (the gradient goes through the blur's adjoint).
+//!
+//! Validation: a held-out set of (view, light) pairs (never trained on) gives L1 and PSNR
+//! (peak 1) on a fixed sample of their texels.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use glam::{Vec2, Vec3};
+use rayon::prelude::*;
+
+use super::mlp::{Activations, Kernel, LANES, MlpGrads};
+use super::neural::{BlockTaps, DirectionCode, NeuralModel, TrainSample};
+use super::plane::{Addressing, blur, blur_adjoint};
+use crate::error::{Error, Result};
+use crate::rng::Rng;
+use crate::samples::{SampleIndex, SampleSource};
+
+/// Training hyper-parameters.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainConfig {
+    /// Optimiser steps (the run ends at this step or when `time_budget` runs out).
+    pub steps: u64,
+    /// Wall-clock budget in seconds (None = steps only).
+    pub time_budget_s: Option<f64>,
+    /// Samples per step.
+    pub batch: usize,
+    /// Adam learning rate of the planes at the start.
+    pub lr_planes: f32,
+    /// Adam learning rate of the MLP at the start.
+    pub lr_mlp: f32,
+    /// Final learning rate as a fraction of the start.
+    pub final_lr_ratio: f32,
+    /// Initial blur of the planes, texels (0 = none).
+    pub blur_start: f32,
+    /// Fraction of the run over which the blur falls to 0.
+    pub blur_fraction: f32,
+    /// Fraction of measured (view, light) pairs held out for validation.
+    pub holdout_fraction: f32,
+    /// Seed of initialisation, sampling and the held-out split.
+    pub seed: u64,
+    /// Chunks per step (= threads used); fixes the reduction order.
+    pub chunks: usize,
+    /// Validate every this many steps (and at the end).
+    pub validate_every: u64,
+    /// Held-out samples used for validation.
+    pub validation_samples: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            steps: 2000,
+            time_budget_s: None,
+            batch: 1 << 15,
+            lr_planes: 1e-2,
+            lr_mlp: 2e-3,
+            final_lr_ratio: 0.05,
+            blur_start: 2.0,
+            blur_fraction: 0.4,
+            holdout_fraction: 0.05,
+            seed: 1,
+            chunks: rayon::current_num_threads().max(1),
+            validate_every: 250,
+            validation_samples: 1 << 15,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::InvalidArgument(m));
+        if self.steps == 0 && self.time_budget_s.is_none() {
+            return bad("training needs --steps > 0 or a --time budget".into());
+        }
+        if self.batch < LANES || self.batch > 1 << 24 {
+            return bad(format!("batch {} outside {LANES}..=16777216", self.batch));
+        }
+        if !(self.lr_planes > 0.0 && self.lr_mlp > 0.0 && self.lr_planes < 10.0 && self.lr_mlp < 10.0) {
+            return bad("learning rates must be in (0, 10)".into());
+        }
+        if !(0.0..1.0).contains(&self.holdout_fraction) {
+            return bad("holdout fraction must be in [0, 1)".into());
+        }
+        if self.chunks == 0 || self.chunks > 1024 {
+            return bad("chunks must be 1..=1024".into());
+        }
+        Ok(())
+    }
+}
+
+/// Adam (Kingma and Ba 2015) state of one parameter group.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Adam {
+    /// First moments.
+    pub m: Vec<f32>,
+    /// Second moments.
+    pub v: Vec<f32>,
+}
+
+/// Adam's beta1.
+pub const ADAM_BETA1: f32 = 0.9;
+/// Adam's beta2.
+pub const ADAM_BETA2: f32 = 0.99;
+/// Adam's epsilon.
+pub const ADAM_EPS: f32 = 1e-8;
+
+impl Adam {
+    /// Zero state for `n` parameters.
+    pub fn new(n: usize) -> Self {
+        Self { m: vec![0.0; n], v: vec![0.0; n] }
+    }
+
+    /// One update of `params` with `grads` at step `t` (1-based) and learning rate `lr`.
+    pub fn update(&mut self, params: &mut [f32], grads: &[f32], lr: f32, t: u64) {
+        let b1t = 1.0 - ADAM_BETA1.powi(t as i32);
+        let b2t = 1.0 - ADAM_BETA2.powi(t as i32);
+        let step = lr * b2t.sqrt() / b1t;
+        params
+            .par_chunks_mut(1 << 14)
+            .zip(grads.par_chunks(1 << 14))
+            .zip(self.m.par_chunks_mut(1 << 14).zip(self.v.par_chunks_mut(1 << 14)))
+            .for_each(|((p, g), (m, v))| {
+                for i in 0..p.len() {
+                    m[i] = ADAM_BETA1 * m[i] + (1.0 - ADAM_BETA1) * g[i];
+                    v[i] = ADAM_BETA2 * v[i] + (1.0 - ADAM_BETA2) * g[i] * g[i];
+                    p[i] -= step * m[i] / (v[i].sqrt() + ADAM_EPS);
+                }
+            });
+    }
+}
+
+/// What a progress callback sees.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainStatus {
+    /// Steps done.
+    pub step: u64,
+    /// Steps planned.
+    pub total_steps: u64,
+    /// Mean L1 of the last step's minibatch.
+    pub loss: f64,
+    /// Latest validation PSNR (dB, peak 1), if any.
+    pub val_psnr: Option<f64>,
+    /// Latest validation L1.
+    pub val_l1: Option<f64>,
+    /// Wall-clock seconds spent training in this process.
+    pub elapsed_s: f64,
+    /// Training throughput, samples per second (forward + backward + update).
+    pub samples_per_s: f64,
+}
+
+/// Optimiser state that a checkpoint carries besides the model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OptimizerState {
+    /// Steps done.
+    pub step: u64,
+    /// Adam state per parameter group, in [`NeuralModel::param_groups`] order.
+    pub adam: Vec<Adam>,
+}
+
+/// A training run.
+pub struct Trainer<'a> {
+    source: &'a dyn SampleSource,
+    /// The model being trained.
+    pub model: NeuralModel,
+    /// Hyper-parameters.
+    pub config: TrainConfig,
+    state: OptimizerState,
+    train_pairs: Vec<u32>,
+    heldout_pairs: Vec<u32>,
+    codes: Vec<DirectionCode>,
+    validation: Vec<TrainSample>,
+    kernel: Kernel,
+    last_val: Option<(f64, f64)>,
+    best_loss: f64,
+    /// Where checkpoints go, and how often (steps).
+    pub checkpoint: Option<(PathBuf, u64)>,
+}
+
+impl<'a> Trainer<'a> {
+    /// Starts from a fresh model (or from `resume`: a model and optimiser state from a
+    /// checkpoint) on `source`.
+    pub fn new(
+        source: &'a dyn SampleSource,
+        model: NeuralModel,
+        config: TrainConfig,
+        resume: Option<OptimizerState>,
+    ) -> Result<Self> {
+        config.validate()?;
+        model.validate()?;
+        if model.plane_u.width() != source.width() || model.plane_u.height() != source.height() {
+            return Err(Error::ShapeMismatch(format!(
+                "model plane is {}x{}, data is {}x{}",
+                model.plane_u.width(),
+                model.plane_u.height(),
+                source.width(),
+                source.height()
+            )));
+        }
+        let (nv, nl) = (source.views().len(), source.lights().len());
+        let n_pairs = nv * nl;
+        if n_pairs > u32::MAX as usize {
+            return Err(Error::InvalidSize("too many direction pairs".into()));
+        }
+        let codes: Vec<DirectionCode> = (0..n_pairs)
+            .map(|p| model.direction_code(source.views().directions()[p / nl], source.lights().directions()[p % nl]))
+            .collect();
+        // Held-out split: a seeded shuffle of the pairs.
+        let mut order: Vec<u32> = (0..n_pairs as u32).collect();
+        let mut rng = Rng::new(config.seed ^ 0x5A17);
+        for i in (1..order.len()).rev() {
+            order.swap(i, rng.below(i as u32 + 1) as usize);
+        }
+        let n_held = if config.holdout_fraction > 0.0 && n_pairs > 1 {
+            ((n_pairs as f32 * config.holdout_fraction).round() as usize).clamp(1, n_pairs - 1)
+        } else {
+            0
+        };
+        let heldout_pairs = order[..n_held].to_vec();
+        let train_pairs = order[n_held..].to_vec();
+        let state = match resume {
+            Some(s) => {
+                let groups = model.param_groups();
+                if s.adam.len() != groups.len()
+                    || s.adam.iter().zip(&groups).any(|(a, g)| a.m.len() != g.1 || a.v.len() != g.1)
+                {
+                    return Err(Error::ShapeMismatch("checkpoint optimiser state does not match the model".into()));
+                }
+                s
+            }
+            None => OptimizerState { step: 0, adam: model.param_groups().iter().map(|g| Adam::new(g.1)).collect() },
+        };
+        let mut t = Self {
+            source,
+            model,
+            config,
+            state,
+            train_pairs,
+            heldout_pairs,
+            codes,
+            validation: Vec::new(),
+            kernel: Kernel::detect(),
+            last_val: None,
+            best_loss: f64::INFINITY,
+            checkpoint: None,
+        };
+        t.validation =
+            t.draw(&t.heldout_pairs.clone(), t.config.validation_samples, &mut Rng::new(t.config.seed ^ 0xFA11));
+        Ok(t)
+    }
+
+    /// Steps done so far.
+    pub fn step(&self) -> u64 {
+        self.state.step
+    }
+
+    /// The optimiser state (for checkpoints).
+    pub fn optimizer_state(&self) -> &OptimizerState {
+        &self.state
+    }
+
+    /// Held-out (view, light) pair indices (view * lights + light).
+    pub fn heldout_pairs(&self) -> &[u32] {
+        &self.heldout_pairs
+    }
+
+    /// Draws `n` samples (random texel of a random pair from `pairs`).
+    fn draw(&self, pairs: &[u32], n: usize, rng: &mut Rng) -> Vec<TrainSample> {
+        if pairs.is_empty() || n == 0 {
+            return Vec::new();
+        }
+        let (w, h) = (self.source.width(), self.source.height());
+        let nl = self.source.lights().len() as u32;
+        let idx: Vec<(SampleIndex, u32)> = (0..n)
+            .map(|_| {
+                let p = pairs[rng.below(pairs.len() as u32) as usize];
+                (SampleIndex { view: p / nl, light: p % nl, x: rng.below(w), y: rng.below(h) }, p)
+            })
+            .collect();
+        let only: Vec<SampleIndex> = idx.iter().map(|i| i.0).collect();
+        let mut values = vec![Vec3::ZERO; n];
+        self.source.sample_batch(&only, &mut values);
+        idx.iter()
+            .zip(values)
+            .map(|((i, p), target)| TrainSample {
+                uv: Vec2::new((i.x as f32 + 0.5) / w as f32, (i.y as f32 + 0.5) / h as f32),
+                code: self.codes[*p as usize],
+                target,
+            })
+            .collect()
+    }
+
+    fn progress_fraction(&self) -> f32 {
+        (self.state.step as f32 / self.config.steps.max(1) as f32).min(1.0)
+    }
+
+    /// The plane blur at the current step, texels.
+    pub fn current_blur(&self) -> f32 {
+        let f = self.progress_fraction();
+        if self.config.blur_fraction <= 0.0 || f >= self.config.blur_fraction {
+            0.0
+        } else {
+            self.config.blur_start * (1.0 - f / self.config.blur_fraction)
+        }
+    }
+
+    /// The learning-rate factor at the current step.
+    pub fn lr_factor(&self) -> f32 {
+        self.config.final_lr_ratio.powf(self.progress_fraction())
+    }
+
+    /// One optimiser step; returns the minibatch's mean L1.
+    pub fn train_step(&mut self) -> Result<f64> {
+        let chunks = self.config.chunks;
+        let per_chunk = self.config.batch.div_ceil(chunks);
+        let step = self.state.step;
+        let sigma = self.current_blur();
+        let blurred;
+        let fwd: &NeuralModel = if sigma > 0.0 {
+            let mut m = self.model.clone();
+            m.plane_u = blur(&self.model.plane_u, sigma, Addressing::Wrap);
+            // Direction planes are small; blur them proportionally to their size.
+            let sd = sigma * self.model.config.dir_resolution as f32 / self.model.plane_u.width().max(1) as f32;
+            if let Some(p) = &self.model.plane_h {
+                m.plane_h = Some(blur(p, sd, Addressing::Clamp));
+            }
+            if let Some(p) = &self.model.plane_d {
+                m.plane_d = Some(blur(p, sd, Addressing::Clamp));
+            }
+            blurred = m;
+            &blurred
+        } else {
+            &self.model
+        };
+        let scale = 1.0 / self.config.batch as f32;
+        let sizes = [
+            fwd.plane_u.data().len(),
+            fwd.plane_h.as_ref().map_or(0, |p| p.data().len()),
+            fwd.plane_d.as_ref().map_or(0, |p| p.data().len()),
+        ];
+        let n_mlp = fwd.mlp.param_count();
+        let kernel = self.kernel;
+        let this = &*self;
+        let results: Vec<(f64, [Vec<f32>; 3], Vec<f32>)> = (0..chunks)
+            .into_par_iter()
+            .map(|c| {
+                let n = per_chunk.min(this.config.batch.saturating_sub(c * per_chunk));
+                let mut rng = Rng::stream(this.config.seed, step * chunks as u64 + c as u64);
+                let samples = this.draw(&this.train_pairs, n, &mut rng);
+                let mut acts = Activations::new(&fwd.mlp);
+                let mut taps = BlockTaps::default();
+                let mut mg = MlpGrads::new(&fwd.mlp);
+                let mut pg = [vec![0.0f32; sizes[0]], vec![0.0f32; sizes[1]], vec![0.0f32; sizes[2]]];
+                let mut loss = 0.0;
+                for block in samples.chunks(LANES) {
+                    loss += fwd.train_block(kernel, block, scale, &mut acts, &mut taps, &mut mg, &mut pg);
+                }
+                let mut flat = vec![0.0f32; n_mlp];
+                mg.reduce_into(&mut flat);
+                (loss, pg, flat)
+            })
+            .collect();
+        // Reduce in chunk order (deterministic).
+        let mut iter = results.into_iter();
+        let (mut loss, mut pg, mut mg) = iter.next().expect("invariant: at least one chunk");
+        for (l, p, m) in iter {
+            loss += l;
+            for g in 0..3 {
+                pg[g].iter_mut().zip(&p[g]).for_each(|(a, b)| *a += b);
+            }
+            mg.iter_mut().zip(&m).for_each(|(a, b)| *a += b);
+        }
+        let mean_loss = loss / (3 * self.config.batch) as f64;
+        let finite = mean_loss.is_finite()
+            && mg.iter().all(|g| g.is_finite())
+            && pg.iter().all(|p| p.iter().all(|g| g.is_finite()));
+        if !finite || mean_loss > 1e3 * self.best_loss.max(1e-6) {
+            return Err(Error::Diverged {
+                step: step + 1,
+                loss: mean_loss,
+                checkpoint: self.checkpoint.as_ref().map(|c| c.0.clone()),
+            });
+        }
+        self.best_loss = self.best_loss.min(mean_loss);
+        if sigma > 0.0 {
+            pg[0] = blur_adjoint(&pg[0], &self.model.plane_u, sigma, Addressing::Wrap);
+            let sd = sigma * self.model.config.dir_resolution as f32 / self.model.plane_u.width().max(1) as f32;
+            if let Some(p) = &self.model.plane_h {
+                pg[1] = blur_adjoint(&pg[1], p, sd, Addressing::Clamp);
+            }
+            if let Some(p) = &self.model.plane_d {
+                pg[2] = blur_adjoint(&pg[2], p, sd, Addressing::Clamp);
+            }
+        }
+        // Adam per group.
+        let t = step + 1;
+        let f = self.lr_factor();
+        let (lr_p, lr_m) = (self.config.lr_planes * f, self.config.lr_mlp * f);
+        let mut g = 0;
+        self.state.adam[g].update(self.model.plane_u.data_mut(), &pg[0], lr_p, t);
+        g += 1;
+        if let Some(p) = self.model.plane_h.as_mut() {
+            self.state.adam[g].update(p.data_mut(), &pg[1], lr_p, t);
+            g += 1;
+        }
+        if let Some(p) = self.model.plane_d.as_mut() {
+            self.state.adam[g].update(p.data_mut(), &pg[2], lr_p, t);
+            g += 1;
+        }
+        let mut params = self.model.mlp.params();
+        self.state.adam[g].update(&mut params, &mg, lr_m, t);
+        self.model.mlp.set_params(&params);
+        self.state.step = t;
+        Ok(mean_loss)
+    }
+
+    /// L1 and PSNR (peak 1) on the held-out samples; None without held-out pairs.
+    pub fn validate(&mut self) -> Option<(f64, f64)> {
+        if self.validation.is_empty() {
+            return None;
+        }
+        let (l1, se) = self
+            .validation
+            .par_chunks(1024)
+            .map(|chunk| {
+                let mut acts = Activations::new(&self.model.mlp);
+                let mut taps = BlockTaps::default();
+                let (mut l1, mut se) = (0.0f64, 0.0f64);
+                for block in chunk.chunks(LANES) {
+                    let out = self.model.eval_samples(self.kernel, block, &mut acts, &mut taps);
+                    for (s, o) in block.iter().zip(out) {
+                        let e = o - s.target;
+                        l1 += e.abs().element_sum() as f64;
+                        se += e.dot(e) as f64;
+                    }
+                }
+                (l1, se)
+            })
+            .reduce(|| (0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+        let n = (3 * self.validation.len()) as f64;
+        let r = (l1 / n, crate::metrics::psnr_from_mse(se / n, 1.0));
+        self.last_val = Some(r);
+        Some(r)
+    }
+
+    /// Runs to the end of the step count or time budget, calling `progress` after each step and
+    /// `on_checkpoint` every `checkpoint` interval (and at the end). Returns the final status.
+    pub fn run(
+        &mut self,
+        progress: &mut dyn FnMut(&TrainStatus),
+        on_checkpoint: &mut dyn FnMut(&Trainer<'_>) -> Result<()>,
+    ) -> Result<TrainStatus> {
+        let start = Instant::now();
+        let budget = self.config.time_budget_s.map(Duration::from_secs_f64);
+        let total = self.config.steps;
+        let mut status = TrainStatus {
+            step: self.state.step,
+            total_steps: total,
+            loss: f64::NAN,
+            val_psnr: None,
+            val_l1: None,
+            elapsed_s: 0.0,
+            samples_per_s: 0.0,
+        };
+        let steps_at_start = self.state.step;
+        while self.state.step < total {
+            if budget.is_some_and(|b| start.elapsed() >= b) {
+                break;
+            }
+            status.loss = self.train_step()?;
+            status.step = self.state.step;
+            if self.config.validate_every > 0
+                && self.state.step.is_multiple_of(self.config.validate_every)
+                && let Some((l1, psnr)) = self.validate()
+            {
+                status.val_l1 = Some(l1);
+                status.val_psnr = Some(psnr);
+            }
+            status.elapsed_s = start.elapsed().as_secs_f64();
+            status.samples_per_s =
+                (self.state.step - steps_at_start) as f64 * self.config.batch as f64 / status.elapsed_s.max(1e-9);
+            progress(&status);
+            if let Some((_, every)) = &self.checkpoint
+                && *every > 0
+                && self.state.step.is_multiple_of(*every)
+            {
+                on_checkpoint(self)?;
+            }
+        }
+        if let Some((l1, psnr)) = self.validate() {
+            status.val_l1 = Some(l1);
+            status.val_psnr = Some(psnr);
+        }
+        status.elapsed_s = start.elapsed().as_secs_f64();
+        on_checkpoint(self)?;
+        Ok(status)
+    }
+}

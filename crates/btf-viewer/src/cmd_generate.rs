@@ -1,0 +1,155 @@
+//! `btf generate` and (for now) `btf demo`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use btf_core::formats::samples_file::save_samples;
+use btf_core::generate::{Material, ProceduralBtf, generate};
+use btf_core::image::Tonemap;
+use btf_core::{DirectionSet, Precision, SampleSource};
+use clap::Args;
+
+use crate::progress;
+
+fn material_help() -> String {
+    Material::ALL.iter().map(|m| format!("{} ({})", m.name(), m.description())).collect::<Vec<_>>().join("; ")
+}
+
+/// Arguments of `btf generate`.
+#[derive(Args)]
+#[command(after_help = format!("Materials: {}", material_help()))]
+pub(crate) struct GenerateArgs {
+    /// Material to generate (see the list below).
+    #[arg(long, default_value = "leather")]
+    material: String,
+    /// Side of the square example in texels.
+    #[arg(long, default_value_t = 64)]
+    size: u32,
+    /// Direction set used for views and lights: ubo151 (UBO2014 dome) or ubo81 (UBO2003 dome).
+    #[arg(long, default_value = "ubo81")]
+    dirs: String,
+    /// Seed of the micro-geometry and albedo fields.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Scalar storage: f16 (half the size) or f32.
+    #[arg(long, default_value = "f16", value_parser = ["f16", "f32"])]
+    precision: String,
+    /// Output samples file (.safetensors).
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+pub(crate) fn run(a: GenerateArgs) -> Result<()> {
+    let material = Material::by_name(&a.material)?;
+    let dirs = DirectionSet::by_name(&a.dirs)?;
+    let precision = if a.precision == "f32" { Precision::F32 } else { Precision::F16 };
+    let src = ProceduralBtf::new(material, a.size, dirs.clone(), dirs, a.seed)?;
+    let bytes = btf_core::samples::checked_scalar_count(
+        src.views().len(),
+        src.lights().len(),
+        src.width(),
+        src.height(),
+        precision,
+    )? as u64
+        * precision.bytes();
+    eprintln!(
+        "generating {} {}x{} on {} x {} directions ({:.1} MiB, {:?})",
+        material.name(),
+        a.size,
+        a.size,
+        src.views().len(),
+        src.lights().len(),
+        bytes as f64 / (1 << 20) as f64,
+        precision
+    );
+    let t0 = Instant::now();
+    let pb = progress::bar(0, "generate");
+    let btf = generate(&src, precision, &progress::callback(&pb))?;
+    pb.finish_and_clear();
+    save_samples(&btf, &a.output).with_context(|| format!("writing {}", a.output.display()))?;
+    eprintln!("wrote {} in {:.1} s", a.output.display(), t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// Arguments of `btf demo`.
+#[derive(Args)]
+pub(crate) struct DemoArgs {
+    /// Output folder.
+    #[arg(short, long, default_value_os_t = crate::default_out_dir().join("demo"))]
+    output: PathBuf,
+    /// Material of the demo.
+    #[arg(long, default_value = "leather")]
+    material: String,
+    /// Side of the example in texels.
+    #[arg(long, default_value_t = 64)]
+    size: u32,
+}
+
+/// The demo as far as the pipeline exists: the procedural material, its maps, and slices that
+/// show what makes it a BTF (parallax, moving shadows).
+pub(crate) fn demo(a: DemoArgs) -> Result<()> {
+    if a.size == 0 || a.size > 1024 {
+        bail!("--size must be 1..=1024 texels for the demo, got {}", a.size);
+    }
+    let t0 = Instant::now();
+    let material = Material::by_name(&a.material)?;
+    let dirs = DirectionSet::ubo2003();
+    let src = ProceduralBtf::new(material, a.size, dirs.clone(), dirs.clone(), 1)?;
+    std::fs::create_dir_all(&a.output).with_context(|| format!("creating {}", a.output.display()))?;
+    eprintln!("[cpu] procedural {} {}x{} on the UBO2003 dome", material.name(), a.size, a.size);
+
+    let tm = Tonemap { exposure: 1.0 };
+    let save = |img: &btf_core::image::Image, name: &str| -> Result<PathBuf> {
+        let p = a.output.join(name);
+        img.save(&p, tm)?;
+        Ok(p)
+    };
+    let mut written = vec![save(&src.height_map()?, "height.png")?, save(&src.albedo_map()?, "albedo.png")?];
+
+    // A contact sheet: rows = view polar angle (0, 45, 75 deg), columns = light azimuth at 60 deg.
+    let views = [(0.0, 0.0), (45.0, 0.0), (75.0, 0.0)];
+    let lights = [(60.0, 0.0), (60.0, 90.0), (60.0, 180.0), (60.0, 270.0), (0.0, 0.0)];
+    let pb = progress::bar((views.len() * lights.len()) as u64, "slices");
+    let mut rows = Vec::new();
+    for &(tv, pv) in &views {
+        let mut row: Option<btf_core::image::Image> = None;
+        for &(tl, pl) in &lights {
+            let v = dirs.nearest(btf_core::Direction::from_spherical_deg(tv, pv)?);
+            let l = dirs.nearest(btf_core::Direction::from_spherical_deg(tl, pl)?);
+            let mut img = btf_core::image::Image::new(a.size, a.size)?;
+            for y in 0..a.size {
+                for x in 0..a.size {
+                    img.set(x, y, src.sample(v, l, x, y));
+                }
+            }
+            row = Some(match row {
+                None => img,
+                Some(r) => r.hconcat(&img)?,
+            });
+            pb.inc(1);
+        }
+        rows.push(row.expect("invariant: at least one light"));
+    }
+    pb.finish_and_clear();
+    let mut sheet = btf_core::image::Image::new(rows[0].width(), rows[0].height() * rows.len() as u32)?;
+    for (r, row) in rows.iter().enumerate() {
+        for y in 0..row.height() {
+            for x in 0..row.width() {
+                sheet.set(x, r as u32 * row.height() + y, row.get(x, y));
+            }
+        }
+    }
+    written.push(save(&sheet, "slices.png")?);
+    written.push(save(&sheet, "slices.exr")?);
+    for p in &written {
+        println!("{}", p.display());
+    }
+    eprintln!(
+        "done in {:.1} s on the CPU. slices.png: rows view 0/45/75 deg, columns light azimuth \
+         0/90/180/270 at 60 deg and light at the normal.",
+        t0.elapsed().as_secs_f64()
+    );
+    eprintln!("not yet in the demo: training, synthesis and rendering (issues 4 to 8).");
+    Ok(())
+}

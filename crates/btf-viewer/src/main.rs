@@ -1,0 +1,66 @@
+//! `btf`: the command line of dynamic by-example BTF synthesis.
+//!
+//! Each subcommand is a thin wrapper over btf-core / btf-gpu; no algorithm lives here.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cmd_generate;
+mod cmd_info;
+mod cmd_slice;
+mod progress;
+
+/// Dynamic by-example BTF synthesis: generate, inspect and synthesise measured materials.
+#[derive(Parser)]
+#[command(name = "btf", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the main job on the built-in procedural material and write images and a report.
+    Demo(cmd_generate::DemoArgs),
+    /// Generate a procedural measured-like BTF (virtual gonioreflectometer) into a samples file.
+    Generate(cmd_generate::GenerateArgs),
+    /// Describe a BTF file: format, sizes, directions, metadata, value range.
+    Info(cmd_info::InfoArgs),
+    /// Write one (view, light) slice of a BTF file as an EXR or PNG image.
+    Slice(cmd_slice::SliceArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Demo(a) => cmd_generate::demo(a),
+        Command::Generate(a) => cmd_generate::run(a),
+        Command::Info(a) => cmd_info::run(a),
+        Command::Slice(a) => cmd_slice::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Parses "THETA,PHI" in degrees.
+fn parse_angles(s: &str) -> Result<btf_core::Direction, String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 2 {
+        return Err(format!("'{s}': expected THETA,PHI in degrees, e.g. 30,90"));
+    }
+    let t: f32 = parts[0].parse().map_err(|_| format!("'{}' is not a number", parts[0]))?;
+    let p: f32 = parts[1].parse().map_err(|_| format!("'{}' is not a number", parts[1]))?;
+    btf_core::Direction::from_spherical_deg(t, p).map_err(|e| e.to_string())
+}
+
+/// The default output folder of commands that write several files.
+fn default_out_dir() -> PathBuf {
+    PathBuf::from("out")
+}
