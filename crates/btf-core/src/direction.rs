@@ -268,7 +268,8 @@ mod tests {
             assert!((d.theta() - t).abs() < 1e-6, "theta {} vs {t}", d.theta());
             if t > 0.0 {
                 let dp = (d.phi() - p).rem_euclid(std::f32::consts::TAU);
-                assert!(dp < 1e-5 || dp > std::f32::consts::TAU - 1e-5, "phi {} vs {p}", d.phi());
+                let wrapped = dp.min(std::f32::consts::TAU - dp);
+                assert!(wrapped < 1e-5, "phi {} vs {p}", d.phi());
             }
         }
     }

@@ -84,6 +84,12 @@ pub(crate) struct DemoArgs {
     /// Side of the example in texels.
     #[arg(long, default_value_t = 64)]
     size: u32,
+    /// Training steps of the Triple Plane model.
+    #[arg(long, default_value_t = 400)]
+    steps: u64,
+    /// Linear exposure of the PNG images.
+    #[arg(long, default_value_t = 4.0)]
+    exposure: f32,
 }
 
 /// The demo as far as the pipeline exists: the procedural material, its maps, and slices that
@@ -99,13 +105,17 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&a.output).with_context(|| format!("creating {}", a.output.display()))?;
     eprintln!("[cpu] procedural {} {}x{} on the UBO2003 dome", material.name(), a.size, a.size);
 
-    let tm = Tonemap { exposure: 1.0 };
+    let tm = Tonemap { exposure: a.exposure };
     let save = |img: &btf_core::image::Image, name: &str| -> Result<PathBuf> {
         let p = a.output.join(name);
         img.save(&p, tm)?;
         Ok(p)
     };
-    let mut written = vec![save(&src.height_map()?, "height.png")?, save(&src.albedo_map()?, "albedo.png")?];
+    // Heights are in texels; scale by the relief so the PNG spans black (base) to white (peak).
+    let relief = src.relief().max(1e-6);
+    let mut height = src.height_map()?;
+    height.pixels_mut().iter_mut().for_each(|p| *p /= relief);
+    let mut written = vec![save(&height, "height.png")?, save(&src.albedo_map()?, "albedo.png")?];
 
     // A contact sheet: rows = view polar angle (0, 45, 75 deg), columns = light azimuth at 60 deg.
     let views = [(0.0, 0.0), (45.0, 0.0), (75.0, 0.0)];
@@ -146,10 +156,80 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         println!("{}", p.display());
     }
     eprintln!(
-        "done in {:.1} s on the CPU. slices.png: rows view 0/45/75 deg, columns light azimuth \
-         0/90/180/270 at 60 deg and light at the normal.",
+        "slices.png: rows view 0/45/75 deg, columns light azimuth 0/90/180/270 at 60 deg and light at the normal."
+    );
+    // Train a Triple Plane on the procedural source (samples drawn on demand, nothing
+    // materialised) and compare it with the reference on held-out (view, light) pairs.
+    let model_path = a.output.join("model.safetensors");
+    let spec = format!("procedural:{}:{}:ubo81:1", material.name(), a.size);
+    crate::cmd_train::train_quiet(&spec, &model_path, a.steps)?;
+    let (model, info) = btf_core::model::file::load_model(&model_path)?;
+    let heldout: Vec<u32> = info.training["heldout_pairs"]
+        .as_array()
+        .map(|v| v.iter().filter_map(|x| x.as_u64().map(|x| x as u32)).collect())
+        .unwrap_or_default();
+    let nl = dirs.len() as u32;
+    let mut cmp: Option<btf_core::image::Image> = None;
+    let mut rows_txt = Vec::new();
+    for &p in heldout.iter().take(3) {
+        let (v, l) = ((p / nl) as usize, (p % nl) as usize);
+        let (vd, ld) = (dirs.directions()[v], dirs.directions()[l]);
+        let mut reference = btf_core::image::Image::new(a.size, a.size)?;
+        let mut queries = Vec::new();
+        for y in 0..a.size {
+            for x in 0..a.size {
+                reference.set(x, y, src.sample(v, l, x, y));
+                let uv = glam::Vec2::new((x as f32 + 0.5) / a.size as f32, (y as f32 + 0.5) / a.size as f32);
+                queries.push(btf_core::model::Query::new(btf_core::position::PlanePoint::from_uv(uv), vd, ld));
+            }
+        }
+        let mut out = vec![glam::Vec3::ZERO; queries.len()];
+        btf_core::model::BtfModel::eval_batch(&model, &queries, &mut out);
+        let predicted = btf_core::image::Image::from_pixels(a.size, a.size, out)?;
+        let m = btf_core::metrics::all(&reference, &predicted, 1.0, tm)?;
+        rows_txt.push(format!(
+            "  view {:4.1},{:6.1} light {:4.1},{:6.1}: PSNR {:.2} dB, DSSIM {:.4}, FLIP {:.4}, L1 {:.4}",
+            vd.theta().to_degrees(),
+            vd.phi().to_degrees(),
+            ld.theta().to_degrees(),
+            ld.phi().to_degrees(),
+            m.psnr,
+            m.dssim,
+            m.flip,
+            m.l1
+        ));
+        let pair = reference.hconcat(&predicted)?;
+        cmp = Some(match cmp {
+            None => pair,
+            Some(c) => {
+                let mut all = btf_core::image::Image::new(c.width(), c.height() + pair.height())?;
+                for y in 0..c.height() {
+                    for x in 0..c.width() {
+                        all.set(x, y, c.get(x, y));
+                    }
+                }
+                for y in 0..pair.height() {
+                    for x in 0..pair.width() {
+                        all.set(x, c.height() + y, pair.get(x, y));
+                    }
+                }
+                all
+            }
+        });
+    }
+    if let Some(c) = cmp {
+        let p = a.output.join("model-vs-reference.png");
+        c.save(&p, tm)?;
+        println!("{}", p.display());
+    }
+    println!("{}", model_path.display());
+    eprintln!("[cpu] Triple Plane vs reference on held-out (view, light) pairs (left: reference, right: model):");
+    for r in rows_txt {
+        eprintln!("{r}");
+    }
+    eprintln!(
+        "done in {:.1} s. Not yet in the demo: synthesis, rendering and report.html (issues 5 to 8).",
         t0.elapsed().as_secs_f64()
     );
-    eprintln!("not yet in the demo: training, synthesis and rendering (issues 4 to 8).");
     Ok(())
 }

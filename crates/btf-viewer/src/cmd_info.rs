@@ -59,28 +59,32 @@ pub(crate) fn run(a: InfoArgs) -> Result<()> {
             bail!("{}: not a BTF file this build knows (expected a safetensors samples file)", a.file.display())
         }
     };
+    let mut out = String::new();
+    use std::fmt::Write as _;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&info)?);
+        writeln!(out, "{}", serde_json::to_string_pretty(&info)?)?;
     } else {
-        println!("{}", a.file.display());
-        println!(
+        writeln!(out, "{}", a.file.display())?;
+        writeln!(
+            out,
             "  format     {} v{}",
             info["format"].as_str().unwrap_or("?"),
             info["format_version"].as_str().unwrap_or("?")
-        );
-        println!("  texels     {} x {}", info["width"], info["height"]);
-        println!("  views      {} ({})", info["views"]["count"], info["views"]["set"].as_str().unwrap_or("?"));
-        println!("  lights     {} ({})", info["lights"]["count"], info["lights"]["set"].as_str().unwrap_or("?"));
-        println!("  precision  {}", info["precision"].as_str().unwrap_or("?"));
-        println!("  quantity   {}", info["meta"]["quantity"].as_str().unwrap_or("?"));
-        println!("  source     {}", info["meta"]["source"].as_str().unwrap_or("?"));
-        println!(
+        )?;
+        writeln!(out, "  texels     {} x {}", info["width"], info["height"])?;
+        writeln!(out, "  views      {} ({})", info["views"]["count"], info["views"]["set"].as_str().unwrap_or("?"))?;
+        writeln!(out, "  lights     {} ({})", info["lights"]["count"], info["lights"]["set"].as_str().unwrap_or("?"))?;
+        writeln!(out, "  precision  {}", info["precision"].as_str().unwrap_or("?"))?;
+        writeln!(out, "  quantity   {}", info["meta"]["quantity"].as_str().unwrap_or("?"))?;
+        writeln!(out, "  source     {}", info["meta"]["source"].as_str().unwrap_or("?"))?;
+        writeln!(
+            out,
             "  values     min {:.4}  mean {:.4}  max {:.4}",
             info["values"]["min"].as_f64().unwrap_or(f64::NAN),
             info["values"]["mean"].as_f64().unwrap_or(f64::NAN),
             info["values"]["max"].as_f64().unwrap_or(f64::NAN)
-        );
-        println!("  size       {:.2} MiB on disk", bytes as f64 / (1 << 20) as f64);
+        )?;
+        writeln!(out, "  size       {:.2} MiB on disk", bytes as f64 / (1 << 20) as f64)?;
     }
-    Ok(())
+    crate::print_stdout(&out)
 }

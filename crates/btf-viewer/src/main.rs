@@ -10,7 +10,9 @@ use clap::{Parser, Subcommand};
 mod cmd_generate;
 mod cmd_info;
 mod cmd_slice;
+mod cmd_train;
 mod progress;
+mod source;
 
 /// Dynamic by-example BTF synthesis: generate, inspect and synthesise measured materials.
 #[derive(Parser)]
@@ -28,6 +30,8 @@ enum Command {
     Generate(cmd_generate::GenerateArgs),
     /// Describe a BTF file: format, sizes, directions, metadata, value range.
     Info(cmd_info::InfoArgs),
+    /// Train a Triple Plane (or NeuMIP-like) model on measured data, with checkpoints and --resume.
+    Train(cmd_train::TrainArgs),
     /// Write one (view, light) slice of a BTF file as an EXR or PNG image.
     Slice(cmd_slice::SliceArgs),
 }
@@ -39,6 +43,7 @@ fn main() -> ExitCode {
         Command::Generate(a) => cmd_generate::run(a),
         Command::Info(a) => cmd_info::run(a),
         Command::Slice(a) => cmd_slice::run(a),
+        Command::Train(a) => cmd_train::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -63,4 +68,13 @@ fn parse_angles(s: &str) -> Result<btf_core::Direction, String> {
 /// The default output folder of commands that write several files.
 fn default_out_dir() -> PathBuf {
     PathBuf::from("out")
+}
+
+/// Prints to stdout; a closed pipe (`btf info F | head`) ends quietly instead of panicking.
+fn print_stdout(s: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    match std::io::stdout().lock().write_all(s.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => Ok(r?),
+    }
 }

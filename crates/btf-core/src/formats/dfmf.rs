@@ -985,9 +985,9 @@ mod tests {
     #[test]
     fn rgb_to_yuv_is_the_inverse() {
         let inv = rgb_to_yuv_matrix();
-        for i in 0..3 {
+        for (i, row) in YUV_TO_RGB.iter().enumerate() {
             for j in 0..3 {
-                let s: f64 = (0..3).map(|k| YUV_TO_RGB[i][k] as f64 * inv[k][j]).sum();
+                let s: f64 = row.iter().zip(&inv).map(|(r, inv_row)| *r as f64 * inv_row[j]).sum();
                 assert!((s - if i == j { 1.0 } else { 0.0 }).abs() < 1e-12);
             }
         }

@@ -9,6 +9,7 @@ pub mod convert;
 pub mod dfmf;
 pub mod samples_file;
 pub mod tensors;
+pub mod ubo2003;
 
 use std::io::Read;
 use std::path::Path;

@@ -1,1 +1,172 @@
-//! Model files (safetensors, `docs/FORMATS.md` "Model file"). Filled in below.
+//! Model files and training checkpoints (safetensors; `docs/FORMATS.md`, "Model file").
+//!
+//! Tensors: `plane_u` [H, W, C_u], `plane_h` and `plane_d` [R, R, C_d] (Triple Plane only),
+//! `mlp.{k}.weight` [out, in] and `mlp.{k}.bias` [out] for every layer k (input first). A
+//! checkpoint adds `adam.{group}.m` and `adam.{group}.v` (flat) for every parameter group.
+//! Metadata: `format` = `btf-synth.model`, `format_version` = `1`, `config` (JSON of
+//! [`NeuralConfig`]), `conventions` (JSON: frame, plane addressing, concentric map, quantity),
+//! `source` (JSON of the data's [`BtfMeta`] and shape), `training` (JSON summary), and for a
+//! checkpoint `checkpoint_step` and `train_config`.
+
+use std::path::Path;
+
+use super::mlp::{Layer, Mlp};
+use super::neural::{NeuralConfig, NeuralModel};
+use super::plane::FeaturePlane;
+use super::train::{Adam, OptimizerState, TrainConfig};
+use crate::error::{Error, Result};
+use crate::formats::tensors::{TensorFile, TensorWriter};
+
+/// The `format` metadata value of a model file.
+pub const MODEL_FORMAT: &str = "btf-synth.model";
+/// The version this build writes and reads.
+pub const MODEL_FORMAT_VERSION: &str = "1";
+
+/// The conventions every model file states.
+pub fn conventions() -> serde_json::Value {
+    serde_json::json!({
+        "frame": "z = normal, x = tangent (increasing u), y = bitangent",
+        "directions": "view towards the camera, light towards the light",
+        "rusinkiewicz": "MERL: h = normalize(view + light); d = Ry(-theta_h) Rz(-phi_h) light",
+        "plane_coordinates": "inverse Shirley-Chiu concentric map of (x, y), then [-1,1] -> [0,1]",
+        "texel_centres": "(i + 0.5) / size",
+        "addressing": { "plane_u": "wrap", "plane_h": "clamp", "plane_d": "clamp" },
+        "input_order": "f_U, f_H, f_D (triple-plane) or f_U, view.x, view.y, light.x, light.y (neumip)",
+        "activation": "ReLU after every hidden layer; after the output when config.output_relu",
+        "quantity": "reflectance-cosine (BTF x cos theta_light)",
+        "rows": "y = 0 is the top row",
+    })
+}
+
+/// Descriptive metadata stored with a model.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ModelInfo {
+    /// JSON describing the training data.
+    pub source: serde_json::Value,
+    /// JSON summary of training.
+    pub training: serde_json::Value,
+}
+
+fn plane_shape(p: &FeaturePlane) -> [usize; 3] {
+    [p.height() as usize, p.width() as usize, p.channels()]
+}
+
+fn writer(model: &NeuralModel, info: &ModelInfo) -> TensorWriter {
+    let mut w = TensorWriter::new();
+    w.meta("format", MODEL_FORMAT)
+        .meta("format_version", MODEL_FORMAT_VERSION)
+        .meta("config", serde_json::to_string(&model.config).expect("invariant: config serialises"))
+        .meta("conventions", conventions().to_string())
+        .meta("source", info.source.to_string())
+        .meta("training", info.training.to_string())
+        .f32("plane_u", &plane_shape(&model.plane_u), model.plane_u.data());
+    if let (Some(h), Some(d)) = (&model.plane_h, &model.plane_d) {
+        w.f32("plane_h", &plane_shape(h), h.data()).f32("plane_d", &plane_shape(d), d.data());
+    }
+    for (k, l) in model.mlp.layers.iter().enumerate() {
+        w.f32(&format!("mlp.{k}.weight"), &[l.n_out, l.n_in], &l.weight).f32(
+            &format!("mlp.{k}.bias"),
+            &[l.n_out],
+            &l.bias,
+        );
+    }
+    w
+}
+
+/// Writes a model file atomically.
+pub fn save_model(model: &NeuralModel, info: &ModelInfo, path: &Path) -> Result<()> {
+    writer(model, info).write(path)
+}
+
+/// Writes a checkpoint (model + optimiser state) atomically.
+pub fn save_checkpoint(
+    model: &NeuralModel,
+    info: &ModelInfo,
+    state: &OptimizerState,
+    config: &TrainConfig,
+    path: &Path,
+) -> Result<()> {
+    let mut w = writer(model, info);
+    w.meta("checkpoint_step", state.step.to_string())
+        .meta("train_config", serde_json::to_string(config).expect("invariant: config serialises"));
+    for ((name, _), adam) in model.param_groups().iter().zip(&state.adam) {
+        w.f32(&format!("adam.{name}.m"), &[adam.m.len()], &adam.m).f32(
+            &format!("adam.{name}.v"),
+            &[adam.v.len()],
+            &adam.v,
+        );
+    }
+    w.write(path)
+}
+
+fn read_plane(f: &TensorFile, name: &str) -> Result<FeaturePlane> {
+    let (shape, data) = f.f32(name, None)?;
+    if shape.len() != 3 {
+        return Err(Error::format(f.path(), format!("tensor '{name}' has shape {shape:?}, expected [H, W, C]")));
+    }
+    let (h, w) = (u32::try_from(shape[0]), u32::try_from(shape[1]));
+    let (Ok(h), Ok(w)) = (h, w) else { return Err(Error::format(f.path(), format!("tensor '{name}' too large"))) };
+    FeaturePlane::from_data(w, h, shape[2], data).map_err(|e| Error::format(f.path(), format!("tensor '{name}': {e}")))
+}
+
+fn read_model(f: &TensorFile) -> Result<(NeuralModel, ModelInfo)> {
+    let path = f.path();
+    let format = f.require_meta("format")?;
+    if format != MODEL_FORMAT {
+        return Err(Error::format(path, format!("format is '{format}', expected '{MODEL_FORMAT}'")));
+    }
+    let version = f.require_meta("format_version")?;
+    if version != MODEL_FORMAT_VERSION {
+        return Err(Error::UnsupportedVersion {
+            path: path.into(),
+            found: version.into(),
+            supported: MODEL_FORMAT_VERSION.into(),
+        });
+    }
+    let config: NeuralConfig = serde_json::from_str(f.require_meta("config")?)
+        .map_err(|e| Error::format(path, format!("metadata 'config' is not valid: {e}")))?;
+    config.validate().map_err(|e| Error::format(path, format!("metadata 'config': {e}")))?;
+    let plane_u = read_plane(f, "plane_u")?;
+    let (plane_h, plane_d) = if config.repr == super::Repr::TriplePlane {
+        (Some(read_plane(f, "plane_h")?), Some(read_plane(f, "plane_d")?))
+    } else {
+        (None, None)
+    };
+    let widths = config.widths();
+    let mut layers = Vec::new();
+    for k in 0..widths.len() - 1 {
+        let (n_in, n_out) = (widths[k], widths[k + 1]);
+        let (_, weight) = f.f32(&format!("mlp.{k}.weight"), Some(&[n_out, n_in]))?;
+        let (_, bias) = f.f32(&format!("mlp.{k}.bias"), Some(&[n_out]))?;
+        layers.push(Layer { n_in, n_out, weight, bias });
+    }
+    let model = NeuralModel { mlp: Mlp { layers, output_relu: config.output_relu }, config, plane_u, plane_h, plane_d };
+    model.validate().map_err(|e| Error::format(path, e.to_string()))?;
+    let json =
+        |k: &str| f.metadata().get(k).and_then(|s| serde_json::from_str(s).ok()).unwrap_or(serde_json::Value::Null);
+    Ok((model, ModelInfo { source: json("source"), training: json("training") }))
+}
+
+/// Reads a model file (or the model part of a checkpoint).
+pub fn load_model(path: &Path) -> Result<(NeuralModel, ModelInfo)> {
+    read_model(&TensorFile::open(path)?)
+}
+
+/// Reads a checkpoint: model, info, optimiser state and the training configuration it ran with.
+pub fn load_checkpoint(path: &Path) -> Result<(NeuralModel, ModelInfo, OptimizerState, TrainConfig)> {
+    let f = TensorFile::open(path)?;
+    let (model, info) = read_model(&f)?;
+    let step: u64 = f
+        .require_meta("checkpoint_step")?
+        .parse()
+        .map_err(|_| Error::format(path, "metadata 'checkpoint_step' is not a number"))?;
+    let config: TrainConfig = serde_json::from_str(f.require_meta("train_config")?)
+        .map_err(|e| Error::format(path, format!("metadata 'train_config' is not valid: {e}")))?;
+    let mut adam = Vec::new();
+    for (name, n) in model.param_groups() {
+        let (_, m) = f.f32(&format!("adam.{name}.m"), Some(&[n]))?;
+        let (_, v) = f.f32(&format!("adam.{name}.v"), Some(&[n]))?;
+        adam.push(Adam { m, v });
+    }
+    Ok((model, info, OptimizerState { step, adam }, config))
+}

@@ -470,4 +470,112 @@ mod tests {
             }
         }
     }
+
+    /// Finite differences of the L1 loss agree with the hand-written backward pass, for every
+    /// parameter group (f_U, f_H, f_D, every MLP layer). Targets lie far below the outputs, so
+    /// the L1 loss has no sign kink near the probe; a parameter whose +-step crosses a hidden
+    /// ReLU kink has a one-sided derivative, so a small fraction `FD_KINK_FRACTION` may disagree.
+    #[test]
+    fn gradient_check_every_group() {
+        const FD_STEP: f32 = 1e-3;
+        /// Absolute + relative agreement: outputs carry f32 rounding ~1e-7 absolute, which over
+        /// 2 * step is ~1e-4 at worst; 1% covers the rest.
+        const FD_ABS: f32 = 2e-4;
+        const FD_REL: f32 = 1e-2;
+        const FD_KINK_FRACTION: f64 = 0.03;
+        let cfg = NeuralConfig {
+            u_channels: 2,
+            dir_channels: 2,
+            dir_resolution: 4,
+            hidden: vec![8, 8],
+            output_relu: false,
+            repr: Repr::TriplePlane,
+        };
+        let mut model = NeuralModel::new(cfg, 4, 4, Vec3::splat(0.2), 9).unwrap();
+        // Larger plane values so the planes matter.
+        let mut rng = crate::rng::Rng::new(77);
+        for p in [Some(&mut model.plane_u), model.plane_h.as_mut(), model.plane_d.as_mut()].into_iter().flatten() {
+            p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
+        }
+        let samples: Vec<TrainSample> = (0..LANES)
+            .map(|_| {
+                let v = crate::Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.0).unwrap();
+                let l = crate::Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.0).unwrap();
+                TrainSample {
+                    uv: Vec2::new(rng.f32(), rng.f32()),
+                    code: model.direction_code(v, l),
+                    target: Vec3::new(rng.f32(), rng.f32(), rng.f32()) - 20.0,
+                }
+            })
+            .collect();
+        let scale = 1.0 / (3 * LANES) as f32;
+        let kernel = Kernel::detect();
+        let loss = |m: &NeuralModel| -> f64 {
+            let mut a = Activations::new(&m.mlp);
+            let mut t = BlockTaps::default();
+            let out = m.eval_samples(kernel, &samples, &mut a, &mut t);
+            out.iter().zip(&samples).map(|(o, s)| (*o - s.target).abs().element_sum() as f64).sum::<f64>()
+                * scale as f64
+        };
+        // Analytic gradients (train_block scales by grad_scale per output component).
+        let mut a = Activations::new(&model.mlp);
+        let mut t = BlockTaps::default();
+        let mut mg = MlpGrads::new(&model.mlp);
+        let sizes = [
+            model.plane_u.data().len(),
+            model.plane_h.as_ref().unwrap().data().len(),
+            model.plane_d.as_ref().unwrap().data().len(),
+        ];
+        let mut pg = [vec![0.0; sizes[0]], vec![0.0; sizes[1]], vec![0.0; sizes[2]]];
+        model.train_block(kernel, &samples, scale, &mut a, &mut t, &mut mg, &mut pg);
+        let mut mlp_grad = vec![0.0; model.mlp.param_count()];
+        mg.reduce_into(&mut mlp_grad);
+
+        let mut checked = 0usize;
+        let mut bad = 0usize;
+        let mut check = |group: &str, i: usize, analytic: f32, plus: f64, minus: f64| {
+            let fd = ((plus - minus) / (2.0 * FD_STEP as f64)) as f32;
+            checked += 1;
+            if (fd - analytic).abs() > FD_ABS + FD_REL * analytic.abs().max(fd.abs()) {
+                bad += 1;
+                eprintln!("{group}[{i}]: analytic {analytic}, finite difference {fd}");
+            }
+        };
+        for g in 0..3 {
+            for i in 0..sizes[g] {
+                let mut m = model.clone();
+                fn plane(m: &mut NeuralModel, g: usize) -> &mut FeaturePlane {
+                    match g {
+                        0 => &mut m.plane_u,
+                        1 => m.plane_h.as_mut().unwrap(),
+                        _ => m.plane_d.as_mut().unwrap(),
+                    }
+                }
+                plane(&mut m, g).data_mut()[i] += FD_STEP;
+                let plus = loss(&m);
+                plane(&mut m, g).data_mut()[i] -= 2.0 * FD_STEP;
+                let minus = loss(&m);
+                check(["plane_u", "plane_h", "plane_d"][g], i, pg[g][i], plus, minus);
+            }
+        }
+        let base = model.mlp.params();
+        for i in 0..base.len() {
+            let mut m = model.clone();
+            let mut p = base.clone();
+            p[i] += FD_STEP;
+            m.mlp.set_params(&p);
+            let plus = loss(&m);
+            p[i] -= 2.0 * FD_STEP;
+            m.mlp.set_params(&p);
+            let minus = loss(&m);
+            check("mlp", i, mlp_grad[i], plus, minus);
+        }
+        let frac = bad as f64 / checked as f64;
+        println!("gradient check: {checked} parameters, {bad} disagree (kinks)");
+        assert!(frac <= FD_KINK_FRACTION, "{bad} of {checked} gradients disagree with finite differences");
+        // Every group must actually receive gradient.
+        for (g, name) in ["plane_u", "plane_h", "plane_d"].iter().enumerate() {
+            assert!(pg[g].iter().any(|v| *v != 0.0), "{name} received no gradient");
+        }
+    }
 }

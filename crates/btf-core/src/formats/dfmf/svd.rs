@@ -34,7 +34,7 @@ impl Gaussian {
     }
 
     /// One standard normal number.
-    pub fn next(&mut self) -> f64 {
+    pub fn sample(&mut self) -> f64 {
         if let Some(s) = self.spare.take() {
             return s;
         }
@@ -145,7 +145,7 @@ mod tests {
     #[test]
     fn gaussian_moments() {
         let mut g = Gaussian::new(3);
-        let xs: Vec<f64> = (0..20000).map(|_| g.next()).collect();
+        let xs: Vec<f64> = (0..20000).map(|_| g.sample()).collect();
         let mean = xs.iter().sum::<f64>() / xs.len() as f64;
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
         assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "mean {mean} var {var}");
@@ -155,9 +155,9 @@ mod tests {
     fn orthonormal_columns_and_dependent_ones_vanish() {
         let (n, p) = (7, 4);
         let mut g = Gaussian::new(1);
-        let mut a: Vec<f64> = (0..n * p).map(|_| g.next()).collect();
+        let mut a: Vec<f64> = (0..n * p).map(|_| g.sample()).collect();
         for r in 0..n {
-            a[r * p + 2] = 2.0 * a[r * p + 0] - a[r * p + 1]; // dependent
+            a[r * p + 2] = 2.0 * a[r * p] - a[r * p + 1]; // dependent
         }
         orthonormalize_columns(&mut a, n, p);
         for i in 0..p {
@@ -178,7 +178,7 @@ mod tests {
         // A random symmetric 6x6: A v = lambda v.
         let p = 6;
         let mut g = Gaussian::new(9);
-        let b: Vec<f64> = (0..p * p).map(|_| g.next()).collect();
+        let b: Vec<f64> = (0..p * p).map(|_| g.sample()).collect();
         let a: Vec<f64> = (0..p * p).map(|i| b[i] + b[(i % p) * p + i / p]).collect();
         let (vals, vecs) = symmetric_eigen(&a, p);
         for j in 0..p {

@@ -561,7 +561,7 @@ pub fn factorize<S: SampleSource + ?Sized>(
 
     // Range finder: Q = orth(A X), then power iterations Q = orth(A orth(A^T Q)).
     let mut rng = Gaussian::new(opts.seed);
-    let x: [Vec<f64>; 3] = std::array::from_fn(|_| (0..cols * p).map(|_| rng.next()).collect());
+    let x: [Vec<f64>; 3] = std::array::from_fn(|_| (0..cols * p).map(|_| rng.sample()).collect());
     let (mut q, norms) = row_pass(&m, &x, p, &tally)?;
     q.iter_mut().for_each(|qc| orthonormalize_columns(qc, rows, p));
     for _ in 0..opts.power_iterations {
@@ -608,10 +608,8 @@ pub fn factorize<S: SampleSource + ?Sized>(
     }
     let channels: [FactorChannel; 3] = channels.try_into().map_err(|_| invalid("invariant: three channels"))?;
     let mut header = opts.header.clone();
-    if header.pixels_per_mm == 0.0 {
-        if let Some(mm) = src.meta().texel_mm.filter(|mm| *mm > 0.0) {
-            header.pixels_per_mm = 1.0 / mm;
-        }
+    if let Some(mm) = src.meta().texel_mm.filter(|mm| *mm > 0.0 && header.pixels_per_mm == 0.0) {
+        header.pixels_per_mm = 1.0 / mm;
     }
     let factors = DfmfFactors {
         header,

@@ -1,0 +1,106 @@
+//! The `btf` command line end to end: every subcommand on tiny data, and its errors.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn btf(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_btf")).args(args).output().expect("running btf")
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = btf(args);
+    assert!(
+        o.status.success(),
+        "btf {args:?} failed:\n{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn fails(args: &[&str], needle: &str) {
+    let o = btf(args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "btf {args:?} should fail");
+    assert!(err.contains(needle), "btf {args:?}: expected '{needle}' in:\n{err}");
+    assert!(!err.contains("panicked"), "btf {args:?} panicked:\n{err}");
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/test-output/cli").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    println!("test output: {}", d.display());
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn help_lists_every_subcommand() {
+    let h = ok(&["--help"]);
+    for cmd in ["demo", "generate", "info", "slice", "train"] {
+        assert!(h.contains(cmd), "--help lacks {cmd}:\n{h}");
+    }
+    let g = ok(&["generate", "--help"]);
+    assert!(g.contains("bricks") && g.contains("leather"), "generate --help lists materials:\n{g}");
+}
+
+#[test]
+fn generate_info_slice() {
+    let d = dir("generate");
+    let f = d.join("stone.safetensors");
+    ok(&["generate", "--material", "stone", "--size", "12", "--dirs", "ubo81", "--seed", "3", "-o", s(&f)]);
+    let info: serde_json::Value = serde_json::from_str(&ok(&["info", s(&f), "--json"])).unwrap();
+    assert_eq!(info["width"], 12);
+    assert_eq!(info["views"]["count"], 81);
+    assert_eq!(info["meta"]["quantity"], "reflectance-cosine");
+    assert!(info["values"]["max"].as_f64().unwrap() > 0.0);
+    let text = ok(&["info", s(&f)]);
+    assert!(text.contains("ubo81") && text.contains("f16"), "{text}");
+    for ext in ["png", "exr"] {
+        let out = d.join(format!("slice.{ext}"));
+        ok(&["slice", s(&f), "--view", "30,0", "--light", "60,90", "-o", s(&out)]);
+        let img = btf_core::image::Image::load(&out).unwrap();
+        assert_eq!((img.width(), img.height()), (12, 12));
+        assert!(img.mean().max_element() > 0.0, "slice is black");
+    }
+}
+
+#[test]
+fn train_checkpoint_and_resume() {
+    let d = dir("train");
+    let m = d.join("model.safetensors");
+    let common = ["--batch", "2048", "--checkpoint-every", "10", "--hidden", "16,16"];
+    let mut a = vec!["train", "procedural:leather:16", "-o", s(&m), "--steps", "20"];
+    a.extend(common);
+    ok(&a);
+    assert!(m.exists() && d.join("model.safetensors.ckpt").exists());
+    let (model, info) = btf_core::model::file::load_model(&m).unwrap();
+    assert_eq!(model.plane_u.width(), 16);
+    assert_eq!(info.training["status"]["step"], 20);
+    // Resume to 30 steps.
+    let mut a = vec!["train", "procedural:leather:16", "-o", s(&m), "--steps", "30", "--resume"];
+    a.extend(common);
+    ok(&a);
+    let (_, info) = btf_core::model::file::load_model(&m).unwrap();
+    assert_eq!(info.training["status"]["step"], 30);
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let d = dir("bad");
+    let junk = d.join("junk.safetensors");
+    std::fs::write(&junk, b"not a file we know").unwrap();
+    fails(&["info", s(&junk)], "not a BTF file");
+    fails(&["info", s(&d.join("missing.safetensors"))], "No such file");
+    fails(&["generate", "--material", "velvet", "-o", s(&d.join("x"))], "unknown material 'velvet'");
+    fails(&["generate", "--size", "0", "-o", s(&d.join("x"))], "size");
+    fails(&["generate", "--dirs", "ubo7", "-o", s(&d.join("x"))], "unknown direction set");
+    fails(&["slice", s(&junk), "--view", "100,0", "-o", s(&d.join("x.png"))], "theta must lie in [0, pi/2]");
+    fails(&["slice", s(&junk), "--light", "nan,0", "-o", s(&d.join("x.png"))], "not finite");
+    fails(&["train", "procedural:leather:16", "-o", s(&d.join("m")), "--resume"], "no checkpoint");
+    fails(&["train", "procedural:leather:16", "-o", s(&d.join("m")), "--time", "0s"], "must be positive");
+}
