@@ -32,3 +32,20 @@ pub fn software_gpu() -> Option<btf_gpu::Gpu> {
         ),
     }
 }
+
+/// The virtual environment's Python: `BTF_PYTHON`, or `target/pyenv` made by scripts/test-all.sh.
+pub fn python() -> Option<std::path::PathBuf> {
+    if skip_requested("BTF_SKIP_PYTHON") {
+        eprintln!("BTF_SKIP_PYTHON=1: skipping a Python cross-check on request");
+        return None;
+    }
+    let p = std::env::var_os("BTF_PYTHON")
+        .map(Into::into)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/pyenv/bin/python"));
+    assert!(
+        p.exists(),
+        "{} is missing: run scripts/test-all.sh (it creates the Python environment) or set BTF_SKIP_PYTHON=1",
+        p.display()
+    );
+    Some(p)
+}

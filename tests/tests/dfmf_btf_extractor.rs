@@ -161,7 +161,11 @@ fn btf_extractor_reads_what_we_write() {
             colour_model: fx.model,
             scalar: fx.scalar,
             cosine_flag: fx.cosine_flag,
-            header: DfmfHeader { version: fx.version, xml: format!("<fixture name=\"{}\"/>", fx.name), ..Default::default() },
+            header: DfmfHeader {
+                version: fx.version,
+                xml: format!("<fixture name=\"{}\"/>", fx.name),
+                ..Default::default()
+            },
             rotations: fx.rotations.then(|| rotations(fx.n)),
             ..Default::default()
         };
@@ -246,8 +250,7 @@ fn btf_extractor_reads_our_ubo2003_archives() {
     let dir = btf_tests::output_dir("ubo2003_btf_extractor");
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("python/check_ubo2003.py");
     let deg = |list: &[[f32; 2]]| {
-        DirectionSet::from_angles("deg", list.iter().map(|a| [a[0].to_radians(), a[1].to_radians()]).collect())
-            .unwrap()
+        DirectionSet::from_angles("deg", list.iter().map(|a| [a[0].to_radians(), a[1].to_radians()]).collect()).unwrap()
     };
     let views = deg(&[[0.0, 0.0], [15.0, 60.0], [30.0, 90.0]]);
     let lights = deg(&[[0.0, 0.0], [45.0, 180.0], [60.0, 300.0], [75.0, 15.0]]);

@@ -7,23 +7,6 @@ use btf_core::formats::samples_file::save_samples;
 use btf_core::{BtfMeta, BtfSamples, DirectionSet, Precision, SampleSource};
 use glam::Vec3;
 
-/// The virtual environment's Python: `BTF_PYTHON`, or `target/pyenv` made by scripts/test-all.sh.
-fn python() -> Option<std::path::PathBuf> {
-    if btf_tests::skip_requested("BTF_SKIP_PYTHON") {
-        eprintln!("BTF_SKIP_PYTHON=1: skipping a Python cross-check on request");
-        return None;
-    }
-    let p = std::env::var_os("BTF_PYTHON")
-        .map(Into::into)
-        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/pyenv/bin/python"));
-    assert!(
-        p.exists(),
-        "{} is missing: run scripts/test-all.sh (it creates the Python environment) or set BTF_SKIP_PYTHON=1",
-        p.display()
-    );
-    Some(p)
-}
-
 /// f16 storage: relative error at most 2^-11 on values <= 1, so 1e-3 absolute bounds it.
 const F16_TOLERANCE: f64 = 1e-3;
 /// f32 storage: values are written exactly; the JSON round trip of f32 -> f64 is exact too.
@@ -31,7 +14,7 @@ const F32_TOLERANCE: f64 = 1e-7;
 
 #[test]
 fn python_reads_what_we_write() {
-    let Some(py) = python() else { return };
+    let Some(py) = btf_tests::python() else { return };
     let dir = btf_tests::output_dir("python_safetensors");
     let script = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("python/check_samples.py");
     for (precision, tol) in [(Precision::F16, F16_TOLERANCE), (Precision::F32, F32_TOLERANCE)] {

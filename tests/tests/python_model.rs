@@ -1,0 +1,54 @@
+//! The model file can be rebuilt in Python from docs/FORMATS.md alone: the documented snippet
+//! (extracted from the document by the script) evaluates the same values as btf-core.
+
+use std::process::Command;
+
+use btf_core::Direction;
+use btf_core::model::Query;
+use btf_core::model::file::{ModelInfo, save_model};
+use btf_core::model::neural::{NeuralConfig, NeuralModel};
+use btf_core::position::PlanePoint;
+use btf_core::rng::Rng;
+use glam::{Vec2, Vec3};
+
+/// f32 (ours) against float64 (numpy) through 4 layers of width 32 on outputs of order 1:
+/// a few f32 ulps per multiply-add, ~1e-5 in all.
+const PYTHON_MODEL_TOLERANCE: f64 = 1e-4;
+
+#[test]
+fn python_rebuilds_the_model_from_the_docs() {
+    let Some(py) = btf_tests::python() else { return };
+    let dir = btf_tests::output_dir("python_model");
+    let mut model = NeuralModel::new(NeuralConfig::triple_plane(), 12, 10, Vec3::splat(0.4), 5).unwrap();
+    // Make the planes matter (fresh planes are small noise).
+    let mut rng = Rng::new(8);
+    for p in [Some(&mut model.plane_u), model.plane_h.as_mut(), model.plane_d.as_mut()].into_iter().flatten() {
+        p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
+    }
+    let path = dir.join("model.safetensors");
+    save_model(&model, &ModelInfo::default(), &path).unwrap();
+    let mut queries = Vec::new();
+    for _ in 0..40 {
+        let u = Vec2::new(rng.f32(), rng.f32());
+        let v = Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.28).unwrap();
+        let l = Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.28).unwrap();
+        let o = model.eval_one(&Query::new(PlanePoint::from_uv(u), v, l));
+        let (v, l) = (v.vec(), l.vec());
+        queries.push(serde_json::json!([u.x, u.y, v.x, v.y, v.z, l.x, l.y, l.z, o.x, o.y, o.z]));
+    }
+    let exp = dir.join("expected.json");
+    std::fs::write(&exp, serde_json::json!({ "queries": queries, "tolerance": PYTHON_MODEL_TOLERANCE }).to_string())
+        .unwrap();
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let out = Command::new(&py)
+        .arg(root.join("tests/python/check_model.py"))
+        .arg(root.join("docs/FORMATS.md"))
+        .arg(&path)
+        .arg(&exp)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "python model check failed: {stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.starts_with("ok 40 queries"), "{stdout}");
+    println!("{stdout}");
+}
