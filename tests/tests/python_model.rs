@@ -30,8 +30,8 @@ fn python_rebuilds_the_model_from_the_docs() {
     let mut queries = Vec::new();
     for _ in 0..40 {
         let u = Vec2::new(rng.f32(), rng.f32());
-        let v = Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.28).unwrap();
-        let l = Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.28).unwrap();
+        let v = Direction::from_spherical(rng.f32() * 1.4, rng.f32() * std::f32::consts::TAU).unwrap();
+        let l = Direction::from_spherical(rng.f32() * 1.4, rng.f32() * std::f32::consts::TAU).unwrap();
         let o = model.eval_one(&Query::new(PlanePoint::from_uv(u), v, l));
         let (v, l) = (v.vec(), l.vec());
         queries.push(serde_json::json!([u.x, u.y, v.x, v.y, v.z, l.x, l.y, l.z, o.x, o.y, o.z]));

@@ -401,3 +401,80 @@ fn f16_overflow_is_refused_by_the_writer() {
     let r = factorize(&src, &opts(1, ColourModel::Rgb, Precision::F16), &no_progress);
     assert!(r.is_err_and(|e| e.to_string().contains("write f32 scalars")));
 }
+
+/// The randomized SVD (2 power iterations, 10 extra columns) keeps within 1% of the optimal
+/// rank-K residual, which the exact eigenvalues of A A^T give (Eckart-Young).
+const RANDOMIZED_SVD_SLACK: f64 = 1.01;
+
+#[test]
+fn randomized_svd_is_near_optimal() {
+    use btf_core::formats::dfmf::svd::symmetric_eigen;
+    let d = dirs(5);
+    let src = ProceduralBtf::new(Material::Leather, 8, d.clone(), d, 5).unwrap();
+    let (rows, cols) = (25usize, 64usize);
+    for k in [2usize, 6] {
+        let (_, report) = factorize(&src, &opts(k, ColourModel::Rgb, Precision::F32), &no_progress).unwrap();
+        for c in 0..3 {
+            let mut a = vec![0f64; rows * cols];
+            for r in 0..rows {
+                for col in 0..cols {
+                    let (x, y_file) = ((col % 8) as u32, (col / 8) as u32);
+                    a[r * cols + col] = src.sample(r / 5, r % 5, x, 7 - y_file)[c] as f64;
+                }
+            }
+            let mut g = vec![0f64; rows * rows];
+            for i in 0..rows {
+                for j in 0..rows {
+                    g[i * rows + j] = (0..cols).map(|t| a[i * cols + t] * a[j * cols + t]).sum();
+                }
+            }
+            let (vals, _) = symmetric_eigen(&g, rows);
+            let total: f64 = vals.iter().sum();
+            let optimal = (vals[k..].iter().map(|v| v.max(0.0)).sum::<f64>() / total).sqrt();
+            let got = report.relative_residual[c];
+            assert!(got <= optimal * RANDOMIZED_SVD_SLACK + 1e-7, "K {k} channel {c}: {got} vs optimal {optimal}");
+        }
+    }
+}
+
+/// A file from another writer, without rotations, whose meta size starts with the byte 'R':
+/// the reader falls back to reading that byte as the size (btflib-style readers fail here).
+#[test]
+fn a_meta_size_starting_with_r_still_reads() {
+    let src = low_rank(1, 1, 1, 1, 1);
+    let header = DfmfHeader { version: 3, xml: "x".repeat(65), ..Default::default() };
+    let o = FactorizeOptions { header, ..opts(1, ColourModel::Rgb, Precision::F32) };
+    let (f, _) = factorize(&src, &o, &no_progress).unwrap();
+    let mut b = f.to_bytes().unwrap();
+    let file = DfmfFile::from_bytes(b.clone(), "r.btf").unwrap();
+    let (size_at, xml_at) = (field(&file, "meta.size"), field(&file, "meta.xml_length"));
+    assert_eq!(u32::from_le_bytes(b[size_at..size_at + 4].try_into().unwrap()), 0x151);
+    put(&mut b, size_at, 0x152);
+    put(&mut b, xml_at, 66);
+    b.insert(xml_at + 4 + 65, b'y');
+    assert_eq!(b[SIGNATURE.len()], b'R');
+    let back = DfmfFile::from_bytes(b, "r.btf").unwrap();
+    assert!(!back.info().rotations_present);
+    assert_eq!(back.info().xml.as_deref().map(str::len), Some(66));
+    assert!(max_diff(&src, &back) < 1e-6);
+}
+
+/// What `btf convert` does: samples -> DFMF -> crop -> dense samples, and DFMF -> cropped DFMF.
+#[test]
+fn convert_pipeline_keeps_values_and_orientation() {
+    use btf_core::formats::convert::{Crop, to_dense};
+    let src = low_rank(3, 3, 10, 8, 2);
+    let path = tmp("pipeline.btf");
+    write_dfmf(&src, &path, &opts(2, ColourModel::Rgb, Precision::F32), &no_progress).unwrap();
+    let file = DfmfFile::open(&path).unwrap();
+    let crop = Crop::new(&file, 3, 2, 5, 4).unwrap();
+    let dense = to_dense(&crop, Precision::F32, &no_progress).unwrap();
+    let want = Crop::new(&src, 3, 2, 5, 4).unwrap();
+    assert!(max_diff(&dense, &want) < 1e-5);
+    assert!(dense.meta().source.ends_with("crop=3,2,5,4"));
+    let again = tmp("pipeline-crop.btf");
+    write_dfmf(&crop, &again, &opts(2, ColourModel::Rgb, Precision::F32), &no_progress).unwrap();
+    let back = DfmfFile::open(&again).unwrap();
+    assert_eq!((back.width(), back.height()), (5, 4));
+    assert!(max_diff(&back, &want) < 1e-5);
+}

@@ -72,6 +72,7 @@ fn jpeg_archives_round_trip() {
         println!("JPEG deflate={deflate}: worst code error {worst}");
         assert!(worst <= JPEG_CODE_TOLERANCE, "worst code error {worst} > {JPEG_CODE_TOLERANCE}");
         assert!(a.info().summary().contains("UBO2003"));
+        assert_eq!(&Ubo2003Archive::inspect(&path).unwrap(), a.info());
     }
     // Linear transfer: sample = code / 255.
     let path = tmp("jpeg-linear.zip");

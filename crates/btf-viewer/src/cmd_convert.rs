@@ -168,7 +168,12 @@ pub(crate) fn run(a: ConvertArgs) -> Result<()> {
             let dense = to_dense(src, precision, &progress::callback(&pb))?;
             pb.finish_and_clear();
             samples_file::save_samples(&dense, &a.output)?;
-            println!("wrote {} (samples, {:?}, {:.1} MiB)", a.output.display(), precision, dense.byte_len() as f64 / (1u64 << 20) as f64);
+            println!(
+                "wrote {} (samples, {:?}, {:.1} MiB)",
+                a.output.display(),
+                precision,
+                dense.byte_len() as f64 / (1u64 << 20) as f64
+            );
         }
         _ => bail!("{}: the output must end in .btf (DFMF) or .safetensors (samples)", a.output.display()),
     }

@@ -36,6 +36,10 @@
 //!   says its values already include the cosine they are returned as they are; when it says they
 //!   do not (flag 0, or a version 1 header, which has no flag) they are multiplied by
 //!   cos(theta_light) on the fly. [`DfmfFile::raw_sample`] returns the file's own quantity.
+//! - **The `R` marker** after the signature is ambiguous: a file without rotations whose meta
+//!   block is 0x52 modulo 256 bytes long starts its size with `R` too. A file that does not parse
+//!   with rotations is read again without them (btflib-style readers fail on such files); our
+//!   writer pads the XML so that it never writes one.
 //! - **One light list.** DFMF stores a light list per view; every UBO2014 file repeats the same
 //!   one. This reader requires them identical (a clear error otherwise) so that the file is a
 //!   plain views x lights grid like every other [`SampleSource`].
@@ -56,7 +60,6 @@ use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 use half::f16;
-use half::slice::HalfFloatSliceExt;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -297,14 +300,14 @@ impl DfmfInfo {
         if let Some(x) = &self.xml {
             line("xml", format!("{} bytes", x.len()));
         }
-        line(
-            "size",
-            format!(
-                "{:.2} MiB on disk, {:.1} GiB expanded to f32",
-                self.file_bytes as f64 / (1u64 << 20) as f64,
-                self.dense_f32_bytes() as f64 / (1u64 << 30) as f64
-            ),
-        );
+        let bytes = |n: u64| {
+            if n >= 1 << 30 {
+                format!("{:.2} GiB", n as f64 / (1u64 << 30) as f64)
+            } else {
+                format!("{:.2} MiB", n as f64 / (1u64 << 20) as f64)
+            }
+        };
+        line("size", format!("{} on disk, {} expanded to f32", bytes(self.file_bytes), bytes(self.dense_f32_bytes())));
         s
     }
 }
@@ -462,6 +465,19 @@ pub struct DfmfFile {
     to_canonical: Vec<f32>,
 }
 
+/// Everything [`DfmfFile`] holds but its bytes and path.
+struct Parsed {
+    info: DfmfInfo,
+    fields: Vec<HeaderField>,
+    views: DirectionSet,
+    lights: DirectionSet,
+    meta: BtfMeta,
+    colour_model: ColourModel,
+    channels: [Channel; 3],
+    rotations: Vec<[f32; 9]>,
+    to_canonical: Vec<f32>,
+}
+
 impl std::fmt::Debug for DfmfFile {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("DfmfFile").field("path", &self.path).field("info", &self.info).finish_non_exhaustive()
@@ -500,9 +516,21 @@ impl DfmfFile {
         Self::parse(Backing::Owned(bytes), name.into())
     }
 
+    /// Parses and validates everything. A byte `R` after the signature is the rotation marker,
+    /// unless the file only parses as the first byte of the meta size (a file without rotations
+    /// whose meta block is 0x52 modulo 256 bytes long, which btflib-style readers misread).
     fn parse(bytes: Backing, path: PathBuf) -> Result<Self> {
-        let b: &[u8] = &bytes;
-        let mut r = Reader { b, pos: 0, path: &path, fields: Vec::new() };
+        let marker = bytes.starts_with(SIGNATURE) && bytes.get(SIGNATURE.len()) == Some(&b'R');
+        let parts = match Self::parse_parts(&bytes, &path, marker) {
+            Err(e) if marker => Self::parse_parts(&bytes, &path, false).map_err(|_| e)?,
+            other => other?,
+        };
+        let Parsed { info, fields, views, lights, meta, colour_model, channels, rotations, to_canonical } = parts;
+        Ok(Self { path, bytes, info, fields, views, lights, meta, colour_model, channels, rotations, to_canonical })
+    }
+
+    fn parse_parts(b: &[u8], path: &Path, rotations_present: bool) -> Result<Parsed> {
+        let mut r = Reader { b, pos: 0, path, fields: Vec::new() };
 
         // 1. Signature.
         let head = &b[..b.len().min(SIGNATURE.len())];
@@ -514,7 +542,6 @@ impl DfmfFile {
             )));
         }
         r.take(SIGNATURE.len(), &|| "the signature".into())?;
-        let rotations_present = b.get(r.pos) == Some(&b'R');
         if rotations_present {
             r.pos += 1;
         }
@@ -525,7 +552,7 @@ impl DfmfFile {
         let version = r.u32("meta.version")?;
         if !(1..=4).contains(&version) {
             return Err(Error::UnsupportedVersion {
-                path: path.clone(),
+                path: path.to_path_buf(),
                 found: format!("meta block {version}"),
                 supported: "meta block 1 to 4".into(),
             });
@@ -703,8 +730,8 @@ impl DfmfFile {
         for (c, &(scalar, k, singular, u_off, sxv)) in layout.iter().enumerate() {
             let u_bytes = &b[u_off..sxv];
             let sxv_len = cols as usize * k * scalar.bytes() as usize;
-            check_factors(&path, c, "U", u_bytes, scalar, k)?;
-            check_factors(&path, c, "SxV", &b[sxv..sxv + sxv_len], scalar, k)?;
+            check_factors(path, c, "U", u_bytes, scalar, k)?;
+            check_factors(path, c, "SxV", &b[sxv..sxv + sxv_len], scalar, k)?;
             let mut u = try_zeroed::<f32>(rows as usize * k)?;
             decode_into(u_bytes, scalar, &mut u);
             channels.push(Channel { scalar, k, u, sxv, singular });
@@ -748,7 +775,7 @@ impl DfmfFile {
             channels: channels.iter().map(|c| ChannelInfo { scalar: c.scalar, components: c.k as u32 }).collect(),
         };
         let fields = std::mem::take(&mut r.fields);
-        Ok(Self { path, bytes, info, fields, views, lights, meta, colour_model, channels, rotations, to_canonical })
+        Ok(Parsed { info, fields, views, lights, meta, colour_model, channels, rotations, to_canonical })
     }
 
     /// The file.
@@ -814,12 +841,57 @@ impl DfmfFile {
         self.colour_model.to_rgb(self.channels(view, light, x, y))
     }
 
-    /// Fills `out` for `idx` serially.
+    /// Fills `out` for `idx` serially, prefetching the factor rows of the sample
+    /// [`PREFETCH_AHEAD`] places ahead (random batches are bound by memory latency).
     fn batch_serial(&self, idx: &[SampleIndex], out: &mut [Vec3]) {
-        for (o, i) in out.iter_mut().zip(idx) {
+        for (n, (o, i)) in out.iter_mut().zip(idx).enumerate() {
+            if let Some(next) = idx.get(n + PREFETCH_AHEAD) {
+                self.prefetch(next);
+            }
             *o = self.sample(i.view as usize, i.light as usize, i.x, i.y);
         }
     }
+
+    /// Hints the cache to load the factor rows of sample `i` (never faults, any index).
+    #[inline]
+    fn prefetch(&self, i: &SampleIndex) {
+        let row = i.view as usize * self.info.lights + i.light as usize;
+        let col = (self.info.height.wrapping_sub(1).wrapping_sub(i.y) as usize)
+            .wrapping_mul(self.info.width as usize)
+            .wrapping_add(i.x as usize);
+        let base = self.bytes.as_ptr();
+        for ch in &self.channels {
+            let u = ch.u.as_ptr().wrapping_add(row.wrapping_mul(ch.k)) as *const u8;
+            let len_u = ch.k * 4;
+            let v = base.wrapping_add(ch.sxv.wrapping_add(col.wrapping_mul(ch.k * ch.scalar.bytes() as usize)));
+            let len_v = ch.k * ch.scalar.bytes() as usize;
+            for (p, len) in [(u, len_u), (v, len_v)] {
+                let mut off = 0;
+                while off < len.min(256) {
+                    prefetch_line(p.wrapping_add(off));
+                    off += 64;
+                }
+                prefetch_line(p.wrapping_add(len.min(256) - 1));
+            }
+        }
+    }
+}
+
+/// How many samples ahead a batch prefetches.
+const PREFETCH_AHEAD: usize = 8;
+
+/// A cache prefetch hint for the line holding `p` (x86-64; a no-op elsewhere). Prefetches do
+/// not fault and do not read memory architecturally, so any address is fine.
+#[inline(always)]
+fn prefetch_line(p: *const u8) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        // SAFETY: a prefetch is a hint: it never dereferences `p` architecturally and cannot fault.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(p as *const i8) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
 }
 
 impl SampleSource for DfmfFile {
@@ -901,8 +973,17 @@ fn decode_into(bytes: &[u8], scalar: Precision, out: &mut [f32]) {
     }
 }
 
-/// Components decoded at a time on the stack.
-const DOT_BLOCK: usize = 64;
+/// 2^112 as f32: rescales the exponent of an f16 moved into f32 bit positions.
+const F16_EXP_SCALE: f32 = f32::from_bits(0x7780_0000);
+
+/// f16 bits -> f32 for finite values (normals and subnormals alike; every factor was checked
+/// finite at open): the magnitude bits shifted into place, rescaled by 2^112, then the sign.
+/// Branch-free, so the dot product below vectorises.
+#[inline(always)]
+fn f16_bits_to_f32(h: u16) -> f32 {
+    let mag = f32::from_bits(((h & 0x7fff) as u32) << 13) * F16_EXP_SCALE;
+    f32::from_bits(mag.to_bits() | (((h & 0x8000) as u32) << 16))
+}
 
 /// sum_k u[k] * v[k] with v stored as little-endian scalars. Eight lanes, reduced as
 /// ((l0 + l4) + (l1 + l5)) + ((l2 + l6) + (l3 + l7)): the summation order of btf-extractor's
@@ -910,46 +991,34 @@ const DOT_BLOCK: usize = 64;
 #[inline]
 fn dot(u: &[f32], v: &[u8], scalar: Precision) -> f32 {
     let mut acc = [0f32; 8];
-    let mut fv = [0f32; DOT_BLOCK];
     match scalar {
         Precision::F16 => {
-            let mut hv = [f16::ZERO; DOT_BLOCK];
-            for (uc, vc) in u.chunks(DOT_BLOCK).zip(v.chunks(DOT_BLOCK * 2)) {
-                let n = uc.len();
-                for (h, b) in hv[..n].iter_mut().zip(vc.chunks_exact(2)) {
-                    *h = f16::from_bits(u16::from_le_bytes([b[0], b[1]]));
+            let mut uc = u.chunks_exact(8);
+            let mut vc = v.chunks_exact(16);
+            for (a, b) in (&mut uc).zip(&mut vc) {
+                for j in 0..8 {
+                    acc[j] += a[j] * f16_bits_to_f32(u16::from_le_bytes([b[2 * j], b[2 * j + 1]]));
                 }
-                hv[..n].convert_to_f32_slice(&mut fv[..n]);
-                lanes(&mut acc, uc, &fv[..n]);
+            }
+            for (j, (a, b)) in uc.remainder().iter().zip(vc.remainder().chunks_exact(2)).enumerate() {
+                acc[j] += a * f16_bits_to_f32(u16::from_le_bytes([b[0], b[1]]));
             }
         }
         Precision::F32 => {
-            for (uc, vc) in u.chunks(DOT_BLOCK).zip(v.chunks(DOT_BLOCK * 4)) {
-                let n = uc.len();
-                for (f, b) in fv[..n].iter_mut().zip(vc.chunks_exact(4)) {
-                    *f = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+            let mut uc = u.chunks_exact(8);
+            let mut vc = v.chunks_exact(32);
+            for (a, b) in (&mut uc).zip(&mut vc) {
+                for j in 0..8 {
+                    acc[j] += a[j] * f32::from_le_bytes([b[4 * j], b[4 * j + 1], b[4 * j + 2], b[4 * j + 3]]);
                 }
-                lanes(&mut acc, uc, &fv[..n]);
+            }
+            for (j, (a, b)) in uc.remainder().iter().zip(vc.remainder().chunks_exact(4)).enumerate() {
+                acc[j] += a * f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
             }
         }
     }
     let s: [f32; 4] = std::array::from_fn(|j| acc[j] + acc[j + 4]);
     (s[0] + s[1]) + (s[2] + s[3])
-}
-
-/// acc[j] += a[8i + j] * b[8i + j].
-#[inline]
-fn lanes(acc: &mut [f32; 8], a: &[f32], b: &[f32]) {
-    let mut ca = a.chunks_exact(8);
-    let mut cb = b.chunks_exact(8);
-    for (x, y) in (&mut ca).zip(&mut cb) {
-        for j in 0..8 {
-            acc[j] += x[j] * y[j];
-        }
-    }
-    for (j, (x, y)) in ca.remainder().iter().zip(cb.remainder()).enumerate() {
-        acc[j] += x * y;
-    }
 }
 
 #[cfg(test)]
@@ -993,6 +1062,16 @@ mod tests {
         }
         // The familiar BT.601 luma weights.
         assert!((inv[0][0] - 0.299).abs() < 1e-4 && (inv[0][1] - 0.587).abs() < 1e-4);
+    }
+
+    #[test]
+    fn f16_bit_conversion_is_exact_for_every_finite_value() {
+        for h in 0..=u16::MAX {
+            let x = f16::from_bits(h);
+            if x.is_finite() {
+                assert_eq!(f16_bits_to_f32(h).to_bits(), x.to_f32().to_bits(), "bits {h:#06x}");
+            }
+        }
     }
 
     #[test]

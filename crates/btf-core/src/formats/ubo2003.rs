@@ -196,6 +196,21 @@ enum Pixels {
     F16(Vec<f16>),
 }
 
+/// The result of parsing: the summary only, or the decoded archive.
+enum Parsed {
+    Info(Ubo2003Info),
+    Archive(Box<Ubo2003Archive>),
+}
+
+impl Parsed {
+    fn archive(self) -> Result<Ubo2003Archive> {
+        match self {
+            Parsed::Archive(a) => Ok(*a),
+            Parsed::Info(_) => Err(Error::InvalidArgument("invariant: the archive was decoded".into())),
+        }
+    }
+}
+
 /// An open UBO2003 / ATRIUM archive: every image decoded, a [`SampleSource`].
 pub struct Ubo2003Archive {
     info: Ubo2003Info,
@@ -322,15 +337,25 @@ impl Ubo2003Archive {
     /// Opens and decodes an archive (memory-mapped while decoding).
     pub fn open_with(path: impl AsRef<Path>, opts: Ubo2003Options) -> Result<Self> {
         let path = path.as_ref();
-        Self::parse(&Backing::map(path)?, path, opts)
+        Self::parse(&Backing::map(path)?, path, opts, true)?.archive()
     }
 
     /// Decodes an archive already in memory; `name` stands for it in messages.
     pub fn from_bytes(bytes: &[u8], name: impl Into<PathBuf>, opts: Ubo2003Options) -> Result<Self> {
-        Self::parse(bytes, &name.into(), opts)
+        Self::parse(bytes, &name.into(), opts, true)?.archive()
     }
 
-    fn parse(bytes: &[u8], path: &Path, opts: Ubo2003Options) -> Result<Self> {
+    /// What an archive holds, from its names and its first image's header only (nothing is
+    /// decoded; the checks of [`open`](Self::open) on names, gaps and the size bound apply).
+    pub fn inspect(path: impl AsRef<Path>) -> Result<Ubo2003Info> {
+        let path = path.as_ref();
+        match Self::parse(&Backing::map(path)?, path, Ubo2003Options::default(), false)? {
+            Parsed::Info(i) => Ok(i),
+            Parsed::Archive(a) => Ok(a.info),
+        }
+    }
+
+    fn parse(bytes: &[u8], path: &Path, opts: Ubo2003Options, decode_images: bool) -> Result<Parsed> {
         let mut zip = zip::ZipArchive::new(Cursor::new(bytes))
             .map_err(|e| Error::format(path, format!("not a readable ZIP archive: {e}")))?;
         // 1. Names -> angles.
@@ -432,6 +457,21 @@ impl Ubo2003Archive {
             let d = decode(&data, kind).map_err(|e| Error::format(path, format!("'{name}': {e}")))?;
             Ok((name, d))
         };
+        let info = Ubo2003Info {
+            file_bytes: bytes.len() as u64,
+            kind,
+            images: nv * nl,
+            views: nv,
+            lights: nl,
+            width,
+            height,
+            jpeg_transfer: opts.jpeg_transfer,
+            skipped,
+            decoded_bytes: total * scalar,
+        };
+        if !decode_images {
+            return Ok(Parsed::Info(info));
+        }
         // 4. Decode in parallel, each worker with its own handle on the archive.
         let pixels = match kind {
             ImageKind::Jpeg => {
@@ -483,19 +523,7 @@ impl Ubo2003Archive {
             units: "relative".into(),
             texel_mm: None,
         };
-        let info = Ubo2003Info {
-            file_bytes: bytes.len() as u64,
-            kind,
-            images: nv * nl,
-            views: nv,
-            lights: nl,
-            width,
-            height,
-            jpeg_transfer: opts.jpeg_transfer,
-            skipped,
-            decoded_bytes: total * scalar,
-        };
-        Ok(Self { info, views, lights, meta, pixels, lut })
+        Ok(Parsed::Archive(Box::new(Self { info, views, lights, meta, pixels, lut })))
     }
 
     /// What the archive holds.

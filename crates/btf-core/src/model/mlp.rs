@@ -2,10 +2,31 @@
 //!
 //! Activations are stored feature-major ("structure of arrays"): one `[f32; LANES]` row per
 //! neuron, so each weight is broadcast against a whole row and the inner loop is one fused
-//! multiply-add per lane. Four output neurons are computed together so that one load of an
-//! input row feeds four FMAs. The same generic kernel is compiled three times, for AVX-512,
-//! AVX2 + FMA and plain SSE2, and picked at run time ([`Kernel::detect`]); the results differ
-//! only by FMA rounding (a few ulps).
+//! multiply-add per lane. Three variants are picked at run time ([`Kernel::detect`]):
+//!
+//! - `Avx512` and `Avx2Fma` are written with `std::arch` intrinsics (modules `avx512`, `avx2`):
+//!   LLVM did not vectorise the generic code across lanes well (scalar FMAs, spilled
+//!   accumulators, ~6 GFLOP/s). Forward keeps up to 16 output neurons' accumulators in
+//!   registers so one load of an input row feeds 16 FMAs, weights broadcast from memory.
+//!   Backward keeps 8 input rows and their d loss / d input sums in registers while the output
+//!   neurons stream past, so the only memory traffic per multiply-add is the per-lane weight
+//!   gradient's read-modify-write.
+//! - `Baseline` is the portable generic code (SSE2 on x86-64, no FMA): the fallback, and the
+//!   reference the SIMD kernels are tested against. Four output neurons share each input load.
+//!
+//! All variants sum in the same order (except the SIMD forward's blocks of fewer than 8 (AVX-512)
+//! or 4 (AVX2) neurons, which split each sum over even and odd inputs to hide FMA latency), so
+//! results differ only by rounding (a few ulps).
+//!
+//! Measured on the 2-core AVX-512 development machine (`benches/mlp.rs`, one thread, default
+//! widths): forward ~0.75 us per block (~125 GFLOP/s, ~85% of a plain FMA loop's ~147),
+//! backward ~4.4 us. Backward is bound by the per-lane weight-gradient accumulators, not by
+//! FMAs: 2,912 lanes x 64 B = 186 KB, more than L1, read and written once per block. Rejected:
+//! output-major backward order (sequential gradient streams, but delta_in read-modify-written
+//! per neuron: ~25% slower) and software prefetch of the next gradient rows (no gain). Summing
+//! over the block's lanes first (weight gradient = delta_out x^T into a flat [n_out][n_in]
+//! buffer that fits L1) measured ~2.2 us in a prototype, but changes what
+//! [`MlpGrads::weight`] holds.
 //!
 //! GPU twin: `shaders/mlp.wgsl` (one query per invocation; same weight layout, same order).
 #![allow(
@@ -240,13 +261,19 @@ fn forward_generic<const F: bool>(mlp: &Mlp, a: &mut Activations) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 fn forward_avx512(mlp: &Mlp, a: &mut Activations) {
-    forward_generic::<true>(mlp, a)
+    for (k, layer) in mlp.layers.iter().enumerate() {
+        let (lo, hi) = a.acts.split_at_mut(k + 1);
+        avx512::layer_forward(layer, &lo[k], &mut hi[0], mlp.relu_after(k));
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn forward_avx2(mlp: &Mlp, a: &mut Activations) {
-    forward_generic::<true>(mlp, a)
+    for (k, layer) in mlp.layers.iter().enumerate() {
+        let (lo, hi) = a.acts.split_at_mut(k + 1);
+        avx2::layer_forward(layer, &lo[k], &mut hi[0], mlp.relu_after(k));
+    }
 }
 
 /// Gradient accumulators of an MLP, kept per lane during a minibatch (no horizontal sums in the
@@ -351,13 +378,437 @@ fn backward_generic<const F: bool>(mlp: &Mlp, a: &Activations, g: &mut MlpGrads)
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 fn backward_avx512(mlp: &Mlp, a: &Activations, g: &mut MlpGrads) {
-    backward_generic::<true>(mlp, a, g)
+    for k in (0..mlp.layers.len()).rev() {
+        let (lo, hi) = g.delta.split_at_mut(k + 1);
+        avx512::layer_backward(
+            &mlp.layers[k],
+            mlp.relu_after(k),
+            &a.acts[k],
+            &a.acts[k + 1],
+            &mut hi[0],
+            &mut lo[k],
+            &mut g.weight[k],
+            &mut g.bias[k],
+        );
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn backward_avx2(mlp: &Mlp, a: &Activations, g: &mut MlpGrads) {
-    backward_generic::<true>(mlp, a, g)
+    for k in (0..mlp.layers.len()).rev() {
+        let (lo, hi) = g.delta.split_at_mut(k + 1);
+        avx2::layer_backward(
+            &mlp.layers[k],
+            mlp.relu_after(k),
+            &a.acts[k],
+            &a.acts[k + 1],
+            &mut hi[0],
+            &mut lo[k],
+            &mut g.weight[k],
+            &mut g.bias[k],
+        );
+    }
+}
+
+/// The AVX-512F + FMA kernels: one zmm register per [`Lane`].
+///
+/// Forward: blocks of up to 16 output neurons, each with its accumulator in a register, so one
+/// load of an input row feeds up to 16 FMAs whose weights are broadcast from memory (LLVM folds
+/// `set1` of a load into the FMA's `{1to16}` operand). Backward: blocks of 8 input rows, whose
+/// values and d loss / d input accumulators stay in registers while the output neurons stream
+/// past; the per-lane weight gradients are read, fused-multiply-added and written once each.
+/// Sums run in the Baseline's order except in forward blocks of fewer than 8 neurons (even and
+/// odd inputs summed apart), so results differ from it only by rounding.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    use super::{LANES, Lane, Layer};
+
+    const _: () = assert!(LANES == 16, "one zmm register holds one Lane");
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn load(l: &Lane) -> __m512 {
+        // SAFETY: `l` is 16 readable f32 (64 bytes) and `loadu` has no alignment requirement.
+        unsafe { _mm512_loadu_ps(l.as_ptr()) }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn store(l: &mut Lane, v: __m512) {
+        // SAFETY: `l` is 16 writable f32 (64 bytes) and `storeu` has no alignment requirement.
+        unsafe { _mm512_storeu_ps(l.as_mut_ptr(), v) }
+    }
+
+    /// Output rows `j0..j0 + R` of one layer: act(bias[j] + sum_i weight[j][i] * input[i]).
+    #[target_feature(enable = "avx512f,fma")]
+    #[inline]
+    fn forward_rows<const R: usize>(layer: &Layer, j0: usize, input: &[Lane], output: &mut [Lane], relu: bool) {
+        let n_in = layer.n_in;
+        let input = &input[..n_in];
+        let w = &layer.weight[j0 * n_in..(j0 + R) * n_in];
+        // Weights are read unchecked below: indexing `w` leaves a bounds check per FMA (LLVM cannot
+        // prove r * n_in + i < R * n_in), which measured ~1.6x slower.
+        let zero = _mm512_setzero_ps();
+        let mut acc = [zero; R];
+        for r in 0..R {
+            acc[r] = _mm512_set1_ps(layer.bias[j0 + r]);
+        }
+        // Fewer than 8 accumulators cannot hide the FMA latency: interleave a second set over
+        // odd inputs (compile-time choice; it only changes the rounding order).
+        let mut odd = [zero; R];
+        let split = R < 8;
+        let mut i = 0;
+        if split {
+            for pair in input.chunks_exact(2) {
+                let (x0, x1) = (load(&pair[0]), load(&pair[1]));
+                for r in 0..R {
+                    // SAFETY: r < R and i + 1 < n_in (`pair` is inputs i and i + 1 of
+                    // `input[..n_in]`), so both indices are below R * n_in = w.len().
+                    let (w0, w1) = unsafe { (*w.get_unchecked(r * n_in + i), *w.get_unchecked(r * n_in + i + 1)) };
+                    acc[r] = _mm512_fmadd_ps(_mm512_set1_ps(w0), x0, acc[r]);
+                    odd[r] = _mm512_fmadd_ps(_mm512_set1_ps(w1), x1, odd[r]);
+                }
+                i += 2;
+            }
+        }
+        for x in &input[i..] {
+            let x = load(x);
+            for r in 0..R {
+                // SAFETY: r < R and i < n_in (`x` is input i of `input[..n_in]`), so the index is
+                // below R * n_in = w.len().
+                let wi = unsafe { *w.get_unchecked(r * n_in + i) };
+                acc[r] = _mm512_fmadd_ps(_mm512_set1_ps(wi), x, acc[r]);
+            }
+            i += 1;
+        }
+        let out = &mut output[j0..j0 + R];
+        for r in 0..R {
+            let mut v = if split { _mm512_add_ps(acc[r], odd[r]) } else { acc[r] };
+            if relu {
+                v = _mm512_max_ps(v, zero);
+            }
+            store(&mut out[r], v);
+        }
+    }
+
+    /// One layer over a block: output[j] = act(bias[j] + sum_i weight[j][i] * input[i]).
+    #[target_feature(enable = "avx512f,fma")]
+    pub(super) fn layer_forward(layer: &Layer, input: &[Lane], output: &mut [Lane], relu: bool) {
+        let n_out = layer.n_out;
+        let mut j = 0;
+        while n_out - j >= 16 {
+            forward_rows::<16>(layer, j, input, output, relu);
+            j += 16;
+        }
+        if n_out - j >= 8 {
+            forward_rows::<8>(layer, j, input, output, relu);
+            j += 8;
+        }
+        match n_out - j {
+            0 => {}
+            1 => forward_rows::<1>(layer, j, input, output, relu),
+            2 => forward_rows::<2>(layer, j, input, output, relu),
+            3 => forward_rows::<3>(layer, j, input, output, relu),
+            4 => forward_rows::<4>(layer, j, input, output, relu),
+            5 => forward_rows::<5>(layer, j, input, output, relu),
+            6 => forward_rows::<6>(layer, j, input, output, relu),
+            _ => forward_rows::<7>(layer, j, input, output, relu),
+        }
+    }
+
+    /// Input rows `i0..i0 + C` of one layer's backward pass: weight-gradient lanes
+    /// g[j][i] += delta_out[j] * x[i] and delta_in[i] = sum_j weight[j][i] * delta_out[j].
+    #[target_feature(enable = "avx512f,fma")]
+    #[inline]
+    fn backward_cols<const C: usize>(
+        layer: &Layer,
+        i0: usize,
+        x: &[Lane],
+        delta_out: &[Lane],
+        delta_in: &mut [Lane],
+        gw: &mut [Lane],
+    ) {
+        let n_in = layer.n_in;
+        let zero = _mm512_setzero_ps();
+        let mut xs = [zero; C];
+        for c in 0..C {
+            xs[c] = load(&x[i0 + c]);
+        }
+        let mut di = [zero; C];
+        let rows = layer.weight.chunks_exact(n_in).zip(gw.chunks_exact_mut(n_in));
+        for (d, (wrow, grow)) in delta_out[..layer.n_out].iter().zip(rows) {
+            let d = load(d);
+            let w = &wrow[i0..i0 + C];
+            let g = &mut grow[i0..i0 + C];
+            for c in 0..C {
+                let gc = _mm512_fmadd_ps(d, xs[c], load(&g[c]));
+                store(&mut g[c], gc);
+                di[c] = _mm512_fmadd_ps(_mm512_set1_ps(w[c]), d, di[c]);
+            }
+        }
+        let out = &mut delta_in[i0..i0 + C];
+        for c in 0..C {
+            store(&mut out[c], di[c]);
+        }
+    }
+
+    /// One layer's backward pass over a block: masks `delta_out` by the ReLU (post-activation
+    /// `y` > 0, in place), accumulates the bias and weight gradient lanes, writes `delta_in`.
+    #[allow(clippy::too_many_arguments, reason = "the hot kernel takes its buffers explicitly")]
+    #[target_feature(enable = "avx512f,fma")]
+    pub(super) fn layer_backward(
+        layer: &Layer,
+        relu: bool,
+        x: &[Lane],
+        y: &[Lane],
+        delta_out: &mut [Lane],
+        delta_in: &mut [Lane],
+        gw: &mut [Lane],
+        gb: &mut [Lane],
+    ) {
+        let (n_in, n_out) = (layer.n_in, layer.n_out);
+        let zero = _mm512_setzero_ps();
+        for ((d, y), b) in delta_out[..n_out].iter_mut().zip(&y[..n_out]).zip(&mut gb[..n_out]) {
+            let mut dv = load(d);
+            if relu {
+                // Not (y <= 0), as the Baseline's test: a NaN activation keeps its delta.
+                let live = _mm512_cmp_ps_mask::<_CMP_NLE_UQ>(load(y), zero);
+                dv = _mm512_maskz_mov_ps(live, dv);
+                store(d, dv);
+            }
+            store(b, _mm512_add_ps(load(b), dv));
+        }
+        let delta_out = &*delta_out;
+        let mut i = 0;
+        while n_in - i >= 8 {
+            backward_cols::<8>(layer, i, x, delta_out, delta_in, gw);
+            i += 8;
+        }
+        match n_in - i {
+            0 => {}
+            1 => backward_cols::<1>(layer, i, x, delta_out, delta_in, gw),
+            2 => backward_cols::<2>(layer, i, x, delta_out, delta_in, gw),
+            3 => backward_cols::<3>(layer, i, x, delta_out, delta_in, gw),
+            4 => backward_cols::<4>(layer, i, x, delta_out, delta_in, gw),
+            5 => backward_cols::<5>(layer, i, x, delta_out, delta_in, gw),
+            6 => backward_cols::<6>(layer, i, x, delta_out, delta_in, gw),
+            _ => backward_cols::<7>(layer, i, x, delta_out, delta_in, gw),
+        }
+    }
+}
+
+/// The AVX2 + FMA kernels: two ymm registers per [`Lane`], the same blocking as [`avx512`]
+/// scaled to 16 registers (4 output neurons forward, 2 input rows backward).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{LANES, Lane, Layer};
+
+    const _: () = assert!(LANES == 16, "two ymm registers hold one Lane");
+
+    /// One Lane in two ymm registers (lanes 0..8, 8..16).
+    #[derive(Clone, Copy)]
+    struct V(__m256, __m256);
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn zero() -> V {
+        V(_mm256_setzero_ps(), _mm256_setzero_ps())
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn splat(s: f32) -> V {
+        V(_mm256_set1_ps(s), _mm256_set1_ps(s))
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn load(l: &Lane) -> V {
+        let (lo, hi) = l.split_at(8);
+        // SAFETY: `lo` and `hi` are 8 readable f32 (32 bytes) each and `loadu` has no alignment
+        // requirement.
+        unsafe { V(_mm256_loadu_ps(lo.as_ptr()), _mm256_loadu_ps(hi.as_ptr())) }
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn store(l: &mut Lane, v: V) {
+        let (lo, hi) = l.split_at_mut(8);
+        // SAFETY: `lo` and `hi` are 8 writable f32 (32 bytes) each and `storeu` has no alignment
+        // requirement.
+        unsafe {
+            _mm256_storeu_ps(lo.as_mut_ptr(), v.0);
+            _mm256_storeu_ps(hi.as_mut_ptr(), v.1);
+        }
+    }
+
+    /// a * b + c, fused.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn fmadd(a: V, b: V, c: V) -> V {
+        V(_mm256_fmadd_ps(a.0, b.0, c.0), _mm256_fmadd_ps(a.1, b.1, c.1))
+    }
+
+    /// s * b + c, fused, for a scalar s broadcast once.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn fmadd_s(s: f32, b: V, c: V) -> V {
+        let s = _mm256_set1_ps(s);
+        V(_mm256_fmadd_ps(s, b.0, c.0), _mm256_fmadd_ps(s, b.1, c.1))
+    }
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn add(a: V, b: V) -> V {
+        V(_mm256_add_ps(a.0, b.0), _mm256_add_ps(a.1, b.1))
+    }
+
+    /// Output rows `j0..j0 + R` of one layer: act(bias[j] + sum_i weight[j][i] * input[i]).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn forward_rows<const R: usize>(layer: &Layer, j0: usize, input: &[Lane], output: &mut [Lane], relu: bool) {
+        let n_in = layer.n_in;
+        let input = &input[..n_in];
+        let w = &layer.weight[j0 * n_in..(j0 + R) * n_in];
+        // Weights are read unchecked below: indexing `w` leaves a bounds check per FMA (LLVM cannot
+        // prove r * n_in + i < R * n_in), which measured ~1.6x slower.
+        let mut acc = [zero(); R];
+        for r in 0..R {
+            acc[r] = splat(layer.bias[j0 + r]);
+        }
+        // Fewer than 4 neurons (8 registers) cannot hide the FMA latency: interleave a second
+        // set over odd inputs (compile-time choice; it only changes the rounding order).
+        let mut odd = [zero(); R];
+        let split = R < 4;
+        let mut i = 0;
+        if split {
+            for pair in input.chunks_exact(2) {
+                let (x0, x1) = (load(&pair[0]), load(&pair[1]));
+                for r in 0..R {
+                    // SAFETY: r < R and i + 1 < n_in (`pair` is inputs i and i + 1 of
+                    // `input[..n_in]`), so both indices are below R * n_in = w.len().
+                    let (w0, w1) = unsafe { (*w.get_unchecked(r * n_in + i), *w.get_unchecked(r * n_in + i + 1)) };
+                    acc[r] = fmadd_s(w0, x0, acc[r]);
+                    odd[r] = fmadd_s(w1, x1, odd[r]);
+                }
+                i += 2;
+            }
+        }
+        for x in &input[i..] {
+            let x = load(x);
+            for r in 0..R {
+                // SAFETY: r < R and i < n_in (`x` is input i of `input[..n_in]`), so the index is
+                // below R * n_in = w.len().
+                let wi = unsafe { *w.get_unchecked(r * n_in + i) };
+                acc[r] = fmadd_s(wi, x, acc[r]);
+            }
+            i += 1;
+        }
+        let z = _mm256_setzero_ps();
+        let out = &mut output[j0..j0 + R];
+        for r in 0..R {
+            let mut v = if split { add(acc[r], odd[r]) } else { acc[r] };
+            if relu {
+                v = V(_mm256_max_ps(v.0, z), _mm256_max_ps(v.1, z));
+            }
+            store(&mut out[r], v);
+        }
+    }
+
+    /// One layer over a block: output[j] = act(bias[j] + sum_i weight[j][i] * input[i]).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn layer_forward(layer: &Layer, input: &[Lane], output: &mut [Lane], relu: bool) {
+        let n_out = layer.n_out;
+        let mut j = 0;
+        while n_out - j >= 4 {
+            forward_rows::<4>(layer, j, input, output, relu);
+            j += 4;
+        }
+        match n_out - j {
+            0 => {}
+            1 => forward_rows::<1>(layer, j, input, output, relu),
+            2 => forward_rows::<2>(layer, j, input, output, relu),
+            _ => forward_rows::<3>(layer, j, input, output, relu),
+        }
+    }
+
+    /// Input rows `i0..i0 + C` of one layer's backward pass: weight-gradient lanes
+    /// g[j][i] += delta_out[j] * x[i] and delta_in[i] = sum_j weight[j][i] * delta_out[j].
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn backward_cols<const C: usize>(
+        layer: &Layer,
+        i0: usize,
+        x: &[Lane],
+        delta_out: &[Lane],
+        delta_in: &mut [Lane],
+        gw: &mut [Lane],
+    ) {
+        let n_in = layer.n_in;
+        let mut xs = [zero(); C];
+        for c in 0..C {
+            xs[c] = load(&x[i0 + c]);
+        }
+        let mut di = [zero(); C];
+        let rows = layer.weight.chunks_exact(n_in).zip(gw.chunks_exact_mut(n_in));
+        for (d, (wrow, grow)) in delta_out[..layer.n_out].iter().zip(rows) {
+            let d = load(d);
+            let w = &wrow[i0..i0 + C];
+            let g = &mut grow[i0..i0 + C];
+            for c in 0..C {
+                let gc = fmadd(d, xs[c], load(&g[c]));
+                store(&mut g[c], gc);
+                di[c] = fmadd_s(w[c], d, di[c]);
+            }
+        }
+        let out = &mut delta_in[i0..i0 + C];
+        for c in 0..C {
+            store(&mut out[c], di[c]);
+        }
+    }
+
+    /// One layer's backward pass over a block: masks `delta_out` by the ReLU (post-activation
+    /// `y` > 0, in place), accumulates the bias and weight gradient lanes, writes `delta_in`.
+    #[allow(clippy::too_many_arguments, reason = "the hot kernel takes its buffers explicitly")]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn layer_backward(
+        layer: &Layer,
+        relu: bool,
+        x: &[Lane],
+        y: &[Lane],
+        delta_out: &mut [Lane],
+        delta_in: &mut [Lane],
+        gw: &mut [Lane],
+        gb: &mut [Lane],
+    ) {
+        let (n_in, n_out) = (layer.n_in, layer.n_out);
+        let z = _mm256_setzero_ps();
+        for ((d, y), b) in delta_out[..n_out].iter_mut().zip(&y[..n_out]).zip(&mut gb[..n_out]) {
+            let mut dv = load(d);
+            if relu {
+                // Not (y <= 0), as the Baseline's test: a NaN activation keeps its delta.
+                let yv = load(y);
+                let live = V(_mm256_cmp_ps::<_CMP_NLE_UQ>(yv.0, z), _mm256_cmp_ps::<_CMP_NLE_UQ>(yv.1, z));
+                dv = V(_mm256_and_ps(live.0, dv.0), _mm256_and_ps(live.1, dv.1));
+                store(d, dv);
+            }
+            store(b, add(load(b), dv));
+        }
+        let delta_out = &*delta_out;
+        let mut i = 0;
+        while n_in - i >= 2 {
+            backward_cols::<2>(layer, i, x, delta_out, delta_in, gw);
+            i += 2;
+        }
+        if n_in - i == 1 {
+            backward_cols::<1>(layer, i, x, delta_out, delta_in, gw);
+        }
+    }
 }
 
 impl Mlp {
@@ -437,32 +888,115 @@ mod tests {
     /// layer.
     const KERNEL_TOLERANCE: f32 = 1e-4;
 
+    /// Agreement of each kernel's gradients with the Baseline's, relative to
+    /// max(1, |Baseline value|): both sum the same products in the same order, FMA versus
+    /// separate rounding, ~1e-6 relative per layer over 4 layers and 3 accumulated blocks.
+    const GRAD_TOLERANCE: f32 = 1e-4;
+
+    /// Widths that exercise every blocking: the default model, then widths that leave tails
+    /// after the 16-, 8-, 4- and 2-neuron blocks, and a single-neuron layer.
+    const WIDTH_CASES: [&[usize]; 3] = [&[24, 32, 32, 32, 3], &[13, 31, 17, 7, 5], &[9, 1, 22, 3]];
+
+    /// Every kernel variant this CPU runs, Baseline first.
+    fn kernels() -> Vec<Kernel> {
+        let mut kernels = vec![Kernel::Baseline];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if Kernel::detect() == Kernel::Avx512 {
+                kernels.push(Kernel::Avx512);
+            }
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                kernels.push(Kernel::Avx2Fma);
+            }
+        }
+        kernels
+    }
+
+    /// Seeded inputs, one Vec per lane.
+    fn lane_inputs(n_in: usize, seed: u64) -> Vec<Vec<f32>> {
+        let mut rng = Rng::new(seed);
+        (0..LANES).map(|_| (0..n_in).map(|_| rng.normal()).collect()).collect()
+    }
+
+    fn fill_input(a: &mut Activations, inputs: &[Vec<f32>]) {
+        for (i, row) in a.input_mut().iter_mut().enumerate() {
+            for l in 0..LANES {
+                row[l] = inputs[l][i];
+            }
+        }
+    }
+
     #[test]
     fn blocked_matches_scalar_on_every_kernel() {
-        let mlp = Mlp::new(&[24, 32, 32, 32, 3], true, &[0.3, 0.2, 0.1], 5).unwrap();
-        let mut rng = Rng::new(1);
-        let inputs: Vec<Vec<f32>> = (0..LANES).map(|_| (0..24).map(|_| rng.normal()).collect()).collect();
-        let mut kernels = vec![Kernel::Baseline];
-        if Kernel::detect() != Kernel::Baseline {
-            kernels.push(Kernel::detect());
-        }
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            kernels.push(Kernel::Avx2Fma);
-        }
-        for k in kernels {
-            let mut a = Activations::new(&mlp);
-            for (i, row) in a.input_mut().iter_mut().enumerate() {
-                for l in 0..LANES {
-                    row[l] = inputs[l][i];
+        for (case, widths) in WIDTH_CASES.iter().enumerate() {
+            for output_relu in [true, false] {
+                let n_out = widths[widths.len() - 1];
+                let mlp = Mlp::new(widths, output_relu, &[0.3, 0.2, 0.1], 5 + case as u64).unwrap();
+                let inputs = lane_inputs(widths[0], 1 + case as u64);
+                for k in kernels() {
+                    let mut a = Activations::new(&mlp);
+                    fill_input(&mut a, &inputs);
+                    mlp.forward(k, &mut a);
+                    for l in 0..LANES {
+                        let want = mlp.eval_one(&inputs[l]);
+                        for c in 0..n_out {
+                            let got = a.output()[c][l];
+                            assert!(
+                                (got - want[c]).abs() < KERNEL_TOLERANCE,
+                                "{k:?} widths {widths:?} relu {output_relu} lane {l} ch {c}: {got} vs {} (tolerance {KERNEL_TOLERANCE})",
+                                want[c]
+                            );
+                        }
+                    }
                 }
             }
-            mlp.forward(k, &mut a);
-            for l in 0..LANES {
-                let want = mlp.eval_one(&inputs[l]);
-                for c in 0..3 {
-                    let got = a.output()[c][l];
-                    assert!((got - want[c]).abs() < KERNEL_TOLERANCE, "{k:?} lane {l} ch {c}: {got} vs {}", want[c]);
+        }
+    }
+
+    #[test]
+    fn backward_matches_baseline_on_every_kernel() {
+        /// Blocks accumulated into the same gradients, so accumulation is checked too.
+        const BLOCKS: u64 = 3;
+        for (case, widths) in WIDTH_CASES.iter().enumerate() {
+            for output_relu in [true, false] {
+                let mlp = Mlp::new(widths, output_relu, &[0.3, 0.2, 0.1], 11 + case as u64).unwrap();
+                let run = |k: Kernel| {
+                    let mut a = Activations::new(&mlp);
+                    let mut g = MlpGrads::new(&mlp);
+                    let mut input_grads = Vec::new();
+                    for b in 0..BLOCKS {
+                        fill_input(&mut a, &lane_inputs(widths[0], 100 * case as u64 + b));
+                        mlp.forward(k, &mut a);
+                        let mut rng = Rng::new(1000 + b);
+                        g.output_grad_mut().iter_mut().flatten().for_each(|v| *v = rng.normal());
+                        mlp.backward(k, &a, &mut g);
+                        input_grads.push(g.input_grad().to_vec());
+                    }
+                    let mut flat = vec![0.0; mlp.param_count()];
+                    g.reduce_into(&mut flat);
+                    (g.weight, g.bias, input_grads, flat)
+                };
+                let (want_w, want_b, want_in, want_flat) = run(Kernel::Baseline);
+                // ReLU masks must have zeroed some lanes, or the test would not cover them.
+                assert!(want_w.iter().flatten().flatten().any(|&v| v == 0.0), "no masked lane in {widths:?}");
+                for k in kernels().into_iter().skip(1) {
+                    let (got_w, got_b, got_in, got_flat) = run(k);
+                    let groups = [
+                        ("weight lanes", got_w.concat().concat(), want_w.concat().concat()),
+                        ("bias lanes", got_b.concat().concat(), want_b.concat().concat()),
+                        ("input grad lanes", got_in.concat().concat(), want_in.concat().concat()),
+                        ("reduced", got_flat, want_flat.clone()),
+                    ];
+                    for (what, got, want) in groups {
+                        assert_eq!(got.len(), want.len(), "{k:?} {what}");
+                        for (n, (g, w)) in got.iter().zip(&want).enumerate() {
+                            let tol = GRAD_TOLERANCE * w.abs().max(1.0);
+                            assert!(
+                                (g - w).abs() <= tol,
+                                "{k:?} widths {widths:?} relu {output_relu} {what}[{n}]: {g} vs Baseline {w} (tolerance {tol})"
+                            );
+                        }
+                    }
                 }
             }
         }
