@@ -53,10 +53,28 @@ pub(crate) fn run(a: InfoArgs) -> Result<()> {
                 "values": { "min": lo, "max": hi, "mean": sum / n as f64 },
             })
         }
-        FileKind::Dfmf => bail!("{}: UBO2014 DFMF files are not readable yet (issue 3)", a.file.display()),
-        FileKind::Zip => bail!("{}: UBO2003 archives are not readable yet (issue 3)", a.file.display()),
+        FileKind::Dfmf => {
+            let f = btf_core::formats::dfmf::DfmfFile::open(&a.file)?;
+            let info = json!({
+                "path": a.file, "format": "ubo2014-dfmf", "file_bytes": bytes,
+                "width": f.width(), "height": f.height(),
+                "views": { "set": f.views().name(), "count": f.views().len() },
+                "lights": { "set": f.lights().name(), "count": f.lights().len() },
+                "meta": f.meta(), "dfmf": f.info(),
+            });
+            return print_summary(&a, &info, &f.info().summary());
+        }
+        FileKind::Zip => {
+            let i = btf_core::formats::ubo2003::Ubo2003Archive::inspect(&a.file)?;
+            let info = json!({ "path": a.file, "format": "ubo2003-zip", "file_bytes": bytes,
+                "width": i.width, "height": i.height, "archive": i });
+            return print_summary(&a, &info, &i.summary());
+        }
         FileKind::Unknown => {
-            bail!("{}: not a BTF file this build knows (expected a safetensors samples file)", a.file.display())
+            bail!(
+                "{}: not a BTF file this build knows (expected a safetensors samples file, a UBO2014 .btf or a UBO2003 .zip)",
+                a.file.display()
+            )
         }
     };
     let mut out = String::new();
@@ -87,4 +105,13 @@ pub(crate) fn run(a: InfoArgs) -> Result<()> {
         writeln!(out, "  size       {:.2} MiB on disk", bytes as f64 / (1 << 20) as f64)?;
     }
     crate::print_stdout(&out)
+}
+
+/// Prints a format's own summary (text) or its JSON description.
+fn print_summary(a: &InfoArgs, info: &serde_json::Value, text: &str) -> Result<()> {
+    if a.json {
+        crate::print_stdout(&format!("{}\n", serde_json::to_string_pretty(info)?))
+    } else {
+        crate::print_stdout(&format!("{}\n{text}", a.file.display()))
+    }
 }

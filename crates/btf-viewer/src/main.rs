@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod cmd_convert;
 mod cmd_generate;
 mod cmd_info;
 mod cmd_slice;
@@ -24,6 +25,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Convert between DFMF .btf, UBO2003 .zip and samples .safetensors (--components, --crop).
+    Convert(cmd_convert::ConvertArgs),
     /// Run the main job on the built-in procedural material and write images and a report.
     Demo(cmd_generate::DemoArgs),
     /// Generate a procedural measured-like BTF (virtual gonioreflectometer) into a samples file.
@@ -39,6 +42,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Convert(a) => cmd_convert::run(a),
         Command::Demo(a) => cmd_generate::demo(a),
         Command::Generate(a) => cmd_generate::run(a),
         Command::Info(a) => cmd_info::run(a),

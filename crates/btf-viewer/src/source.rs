@@ -9,7 +9,7 @@ use btf_core::generate::{Material, ProceduralBtf};
 use btf_core::{DirectionSet, SampleSource};
 
 /// Help text for data arguments.
-pub(crate) const DATA_HELP: &str = "a samples file (.safetensors), or procedural:MATERIAL[:SIZE[:DIRS[:SEED]]] \
+pub(crate) const DATA_HELP: &str = "a samples file (.safetensors), a UBO2014 .btf (DFMF), a UBO2003 .zip, or procedural:MATERIAL[:SIZE[:DIRS[:SEED]]] \
      (e.g. procedural:leather:64:ubo81:1), evaluated on the fly";
 
 /// Opens `spec` as a sample source.
@@ -34,8 +34,8 @@ pub(crate) fn open(spec: &str) -> Result<Box<dyn SampleSource>> {
     let path = Path::new(spec);
     match sniff(path)? {
         FileKind::Safetensors => Ok(Box::new(samples_file::load_samples(path)?)),
-        FileKind::Dfmf => bail!("{spec}: UBO2014 DFMF files are not readable yet (issue 3)"),
-        FileKind::Zip => bail!("{spec}: UBO2003 archives are not readable yet (issue 3)"),
+        FileKind::Dfmf => Ok(Box::new(btf_core::formats::dfmf::DfmfFile::open(path)?)),
+        FileKind::Zip => Ok(Box::new(btf_core::formats::ubo2003::Ubo2003Archive::open(path)?)),
         FileKind::Unknown => bail!("{spec}: not a BTF file this build knows ({DATA_HELP})"),
     }
 }

@@ -104,3 +104,22 @@ fn bad_input_is_a_clear_error() {
     fails(&["train", "procedural:leather:16", "-o", s(&d.join("m")), "--resume"], "no checkpoint");
     fails(&["train", "procedural:leather:16", "-o", s(&d.join("m")), "--time", "0s"], "must be positive");
 }
+
+#[test]
+fn convert_between_formats_and_train_on_dfmf() {
+    let d = dir("convert");
+    let st = d.join("wood.safetensors");
+    let bt = d.join("wood.btf");
+    let back = d.join("back.safetensors");
+    ok(&["generate", "--material", "wood", "--size", "12", "-o", s(&st)]);
+    ok(&["convert", s(&st), s(&bt), "--components", "8"]);
+    let info: serde_json::Value = serde_json::from_str(&ok(&["info", s(&bt), "--json"])).unwrap();
+    assert_eq!(info["format"], "ubo2014-dfmf");
+    assert_eq!(info["width"], 12);
+    assert!(ok(&["info", s(&bt)]).contains("12"));
+    ok(&["convert", s(&bt), s(&back), "--crop", "2,3,8,6"]);
+    let info: serde_json::Value = serde_json::from_str(&ok(&["info", s(&back), "--json"])).unwrap();
+    assert_eq!((info["width"].as_u64(), info["height"].as_u64()), (Some(8), Some(6)));
+    ok(&["train", s(&bt), "-o", s(&d.join("m.safetensors")), "--steps", "3", "--batch", "1024", "--hidden", "8"]);
+    fails(&["convert", s(&st), s(&d.join("x.txt"))], "");
+}

@@ -1,1 +1,279 @@
-//! PCA baseline (being written).
+//! The PCA baseline: per-texel ABRDF PCA with K components per colour channel (the seed compares
+//! PCA-15 = 5 per channel).
+//!
+//! Each texel's apparent BRDF (its values over every measured (view, light) pair, one colour
+//! channel) is a vector of length pairs; PCA over texels gives a mean ABRDF and K basis ABRDFs per
+//! channel, and K coefficients per texel and channel. A query blends the coefficient plane
+//! bilinearly in space (wrapping, like f_U) and the basis over measured directions with the
+//! reference lookup's weights (`crate::lookup::direction_weights`).
+//!
+//! Fitting is a randomized truncated SVD (Halko, Martinsson and Tropp 2011: Gaussian test
+//! matrix, two power iterations, a small symmetric eigenproblem) on the centred texels x pairs
+//! matrix held in memory per channel, in f64. The dense matrix bounds what can be fitted
+//! ([`MAX_PCA_VALUES`]): a UBO2014 material at full size (400^2 texels x 151^2 pairs) is far
+//! beyond it and needs a crop; that is the baseline's cost, not hidden.
+
+use glam::{Vec2, Vec3};
+use rayon::prelude::*;
+
+use super::plane::{Addressing, FeaturePlane};
+use super::{BtfModel, Query, Repr};
+use crate::direction::DirectionSet;
+use crate::error::{Error, Result};
+use crate::formats::dfmf::svd::{Gaussian, orthonormalize_columns, symmetric_eigen};
+use crate::lookup::direction_weights;
+use crate::samples::SampleSource;
+
+/// The most texel x pair values one channel's matrix may hold (2^28, 2 GiB in f64).
+pub const MAX_PCA_VALUES: u64 = 1 << 28;
+
+/// Extra random directions of the range finder.
+const OVERSAMPLING: usize = 8;
+/// Power iterations of the range finder.
+const POWER_ITERATIONS: usize = 2;
+
+/// A fitted PCA representation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PcaModel {
+    /// Components per channel.
+    pub k: usize,
+    /// Coefficients: width x height x (3 K), channel-major (c * K + k).
+    pub coeffs: FeaturePlane,
+    /// Mean ABRDF, [pairs][3].
+    pub mean: Vec<[f32; 3]>,
+    /// Basis ABRDFs, [pairs][3][K] flattened.
+    pub basis: Vec<f32>,
+    /// View directions of the pairs.
+    pub views: DirectionSet,
+    /// Light directions of the pairs.
+    pub lights: DirectionSet,
+}
+
+fn matmul_xt_y(x: &[f64], y: &[f64], n: usize, m: usize, p: usize) -> Vec<f64> {
+    // x: n x m, y: n x p  ->  x^T y: m x p
+    (0..m)
+        .into_par_iter()
+        .flat_map_iter(|j| {
+            let mut row = vec![0.0; p];
+            for i in 0..n {
+                let a = x[i * m + j];
+                for (r, b) in row.iter_mut().zip(&y[i * p..(i + 1) * p]) {
+                    *r += a * b;
+                }
+            }
+            row
+        })
+        .collect()
+}
+
+fn matmul_x_y(x: &[f64], y: &[f64], n: usize, m: usize, p: usize) -> Vec<f64> {
+    // x: n x m, y: m x p  ->  x y: n x p
+    (0..n)
+        .into_par_iter()
+        .flat_map_iter(|i| {
+            let mut row = vec![0.0; p];
+            for j in 0..m {
+                let a = x[i * m + j];
+                for (r, b) in row.iter_mut().zip(&y[j * p..(j + 1) * p]) {
+                    *r += a * b;
+                }
+            }
+            row
+        })
+        .collect()
+}
+
+impl PcaModel {
+    /// Fits K components per channel to every texel and measured pair of `src`.
+    pub fn fit(src: &dyn SampleSource, k: usize, seed: u64) -> Result<Self> {
+        let (w, h) = (src.width(), src.height());
+        let (nv, nl) = (src.views().len(), src.lights().len());
+        let n = w as usize * h as usize;
+        let m = nv * nl;
+        if k == 0 || k > 64 || k > m.min(n) {
+            return Err(Error::InvalidArgument(format!("PCA components {k} outside 1..={}", m.min(n).min(64))));
+        }
+        if (n as u64) * (m as u64) > MAX_PCA_VALUES {
+            return Err(Error::InvalidSize(format!(
+                "PCA of {n} texels x {m} direction pairs exceeds {MAX_PCA_VALUES} values per channel; fit a crop"
+            )));
+        }
+        let p = (k + OVERSAMPLING).min(m).min(n);
+        let mut coeffs = FeaturePlane::zeros(w, h, 3 * k)?;
+        let mut mean = vec![[0.0f32; 3]; m];
+        let mut basis = vec![0.0f32; m * 3 * k];
+        // Gather all values once: rows = texels, columns = pairs, per channel.
+        let mut data = vec![vec![0.0f64; n * m]; 3];
+        {
+            let rows: Vec<Vec<Vec3>> = (0..n)
+                .into_par_iter()
+                .map(|t| {
+                    let (x, y) = ((t % w as usize) as u32, (t / w as usize) as u32);
+                    (0..m).map(|pair| src.sample(pair / nl, pair % nl, x, y)).collect()
+                })
+                .collect();
+            for (t, row) in rows.iter().enumerate() {
+                for (pair, v) in row.iter().enumerate() {
+                    for c in 0..3 {
+                        data[c][t * m + pair] = v[c] as f64;
+                    }
+                }
+            }
+        }
+        for (c, x) in data.iter_mut().enumerate() {
+            // Centre the columns (mean ABRDF over texels).
+            for pair in 0..m {
+                let mu = (0..n).map(|t| x[t * m + pair]).sum::<f64>() / n as f64;
+                mean[pair][c] = mu as f32;
+                for t in 0..n {
+                    x[t * m + pair] -= mu;
+                }
+            }
+            // Range finder: Y = X Omega, then power iterations Y = X (X^T Y).
+            let mut g = Gaussian::new(seed ^ ((c as u64 + 1) * 0x9E37));
+            let omega: Vec<f64> = (0..m * p).map(|_| g.sample()).collect();
+            let mut y = matmul_x_y(x, &omega, n, m, p);
+            orthonormalize_columns(&mut y, n, p);
+            for _ in 0..POWER_ITERATIONS {
+                let mut z = matmul_xt_y(x, &y, n, m, p);
+                orthonormalize_columns(&mut z, m, p);
+                y = matmul_x_y(x, &z, n, m, p);
+                orthonormalize_columns(&mut y, n, p);
+            }
+            // B = Q^T X (p x m) as its transpose Bt = X^T Q (m x p); B B^T = Bt^T Bt (p x p).
+            let bt = matmul_xt_y(x, &y, n, m, p);
+            let mut bbt = vec![0.0; p * p];
+            for row in bt.chunks_exact(p) {
+                for i in 0..p {
+                    for j in 0..p {
+                        bbt[i * p + j] += row[i] * row[j];
+                    }
+                }
+            }
+            let (eval, evec) = symmetric_eigen(&bbt, p);
+            // Right singular vectors V[:, kk] = Bt evec[:, kk] / s_kk; coefficients = X V.
+            for kk in 0..k {
+                let s = eval[kk].max(0.0).sqrt();
+                let mut v = vec![0.0f64; m];
+                if s > 0.0 {
+                    for (pair, row) in bt.chunks_exact(p).enumerate() {
+                        v[pair] = (0..p).map(|i| row[i] * evec[i * p + kk]).sum::<f64>() / s;
+                    }
+                }
+                for pair in 0..m {
+                    basis[(pair * 3 + c) * k + kk] = v[pair] as f32;
+                }
+                let data_c = coeffs.data_mut();
+                for t in 0..n {
+                    let a: f64 = (0..m).map(|pair| x[t * m + pair] * v[pair]).sum();
+                    data_c[t * 3 * k + c * k + kk] = a as f32;
+                }
+            }
+        }
+        Ok(Self { k, coeffs, mean, basis, views: src.views().clone(), lights: src.lights().clone() })
+    }
+
+    fn eval_one(&self, q: &Query, coef: &mut [f32]) -> Vec3 {
+        let taps = self.coeffs.taps(q.pos.frac, Addressing::Wrap);
+        self.coeffs.fetch(&taps, coef);
+        let (vw, nvw) = direction_weights(&self.views, q.view);
+        let (lw, nlw) = direction_weights(&self.lights, q.light);
+        let nl = self.lights.len();
+        let k = self.k;
+        let mut out = Vec3::ZERO;
+        for &(vi, wv) in &vw[..nvw] {
+            for &(li, wl) in &lw[..nlw] {
+                let pair = vi * nl + li;
+                let wgt = wv * wl;
+                for c in 0..3 {
+                    let b = &self.basis[(pair * 3 + c) * k..(pair * 3 + c + 1) * k];
+                    let dot: f32 = b.iter().zip(&coef[c * k..(c + 1) * k]).map(|(x, y)| x * y).sum();
+                    out[c] += wgt * (self.mean[pair][c] + dot);
+                }
+            }
+        }
+        out
+    }
+}
+
+impl BtfModel for PcaModel {
+    fn eval_batch(&self, queries: &[Query], out: &mut [Vec3]) {
+        assert_eq!(queries.len(), out.len(), "eval_batch: one output per query");
+        queries.par_chunks(1024).zip(out.par_chunks_mut(1024)).for_each(|(qs, os)| {
+            let mut coef = vec![0.0f32; 3 * self.k];
+            for (q, o) in qs.iter().zip(os) {
+                *o = self.eval_one(q, &mut coef);
+            }
+        });
+    }
+    fn stored_bytes(&self) -> u64 {
+        4 * (self.coeffs.data().len() + self.basis.len() + 3 * self.mean.len()) as u64
+    }
+    fn repr(&self) -> Repr {
+        Repr::Pca
+    }
+    fn macs_per_query(&self) -> usize {
+        3 * self.k
+    }
+}
+
+/// Uv of texel (x, y)'s centre.
+pub fn texel_centre(x: u32, y: u32, w: u32, h: u32) -> Vec2 {
+    Vec2::new((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::position::PlanePoint;
+    use crate::samples::{BtfMeta, BtfSamples, Precision};
+
+    /// A BTF that is exactly rank 2 per channel around its mean: PCA-2 must reproduce it up to
+    /// f32/f64 rounding (1e-4 absolute on values of order 1).
+    const EXACT_RANK_TOLERANCE: f32 = 1e-4;
+
+    #[test]
+    fn recovers_a_low_rank_btf_exactly() {
+        let d = DirectionSet::ubo2003();
+        let (w, h) = (6u32, 5u32);
+        let mut b = BtfSamples::zeros(d.clone(), d.clone(), w, h, Precision::F32, BtfMeta::new("rank2")).unwrap();
+        for v in 0..d.len() {
+            for l in 0..d.len() {
+                let (f1, f2) = (((v * 7 + l) % 13) as f32 / 13.0, ((v + 3 * l) % 5) as f32 / 5.0);
+                for y in 0..h {
+                    for x in 0..w {
+                        let (a1, a2) = (x as f32 / w as f32, (y as f32 * 0.3).sin());
+                        let base = 0.2 + 0.1 * f1;
+                        b.set(v, l, x, y, Vec3::new(base + a1 * f1 + a2 * f2, base + a2 * f1, 0.5 * base - a1 * f2));
+                    }
+                }
+            }
+        }
+        let pca = PcaModel::fit(&b, 2, 1).unwrap();
+        let mut worst = 0.0f32;
+        for (v, l) in [(0usize, 0usize), (10, 40), (80, 5)] {
+            let qs: Vec<Query> = (0..w * h)
+                .map(|t| {
+                    let uv = texel_centre(t % w, t / w, w, h);
+                    Query::new(PlanePoint::from_uv(uv), d.directions()[v], d.directions()[l])
+                })
+                .collect();
+            let mut out = vec![Vec3::ZERO; qs.len()];
+            pca.eval_batch(&qs, &mut out);
+            for (t, o) in out.iter().enumerate() {
+                let want = b.sample(v, l, t as u32 % w, t as u32 / w);
+                worst = worst.max((*o - want).abs().max_element());
+            }
+        }
+        assert!(worst < EXACT_RANK_TOLERANCE, "worst error {worst}");
+        assert_eq!(pca.stored_bytes(), 4 * (6 * 5 * 6 + 81 * 81 * 3 * 2 + 81 * 81 * 3) as u64);
+    }
+
+    #[test]
+    fn rejects_bad_k_and_huge_inputs() {
+        let d = DirectionSet::from_angles("t", vec![[0.0, 0.0], [0.5, 0.0]]).unwrap();
+        let b = BtfSamples::zeros(d.clone(), d, 2, 2, Precision::F32, BtfMeta::new("t")).unwrap();
+        assert!(PcaModel::fit(&b, 0, 1).is_err());
+        assert!(PcaModel::fit(&b, 5, 1).is_err());
+    }
+}
