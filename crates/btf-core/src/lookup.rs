@@ -30,8 +30,21 @@ pub const EXACT_ANGLE: f32 = 1e-4;
 /// Interpolation weights of one direction over a measured set: up to [`NEIGHBOURS`] (index,
 /// weight) pairs summing to 1.
 pub fn direction_weights(set: &DirectionSet, d: Direction) -> ([(usize, f32); NEIGHBOURS], usize) {
+    direction_weights_excluding(set, d, None)
+}
+
+/// [`direction_weights`] over every measured direction but `exclude` (used to interpolate a
+/// held-out direction from its measured neighbours).
+pub fn direction_weights_excluding(
+    set: &DirectionSet,
+    d: Direction,
+    exclude: Option<usize>,
+) -> ([(usize, f32); NEIGHBOURS], usize) {
     let mut best = [(usize::MAX, f32::MAX); NEIGHBOURS];
     for (i, m) in set.directions().iter().enumerate() {
+        if Some(i) == exclude {
+            continue;
+        }
         let a = m.angle_to(d);
         if a < best[NEIGHBOURS - 1].1 {
             let mut k = NEIGHBOURS - 1;

@@ -21,9 +21,13 @@ pub(crate) struct TrainArgs {
     /// Output model file (.safetensors). The checkpoint is written beside it as MODEL.ckpt.
     #[arg(short, long)]
     output: PathBuf,
-    /// Representation: triple-plane (the seed's) or neumip (positional plane + raw directions).
-    #[arg(long, default_value = "triple-plane", value_parser = ["triple-plane", "neumip"])]
+    /// Representation: triple-plane (the seed's), neumip (positional plane + raw directions) or
+    /// pca (per-texel ABRDF PCA, --components per channel).
+    #[arg(long, default_value = "triple-plane", value_parser = ["triple-plane", "neumip", "pca"])]
     repr: String,
+    /// PCA components per colour channel (pca only; 5 = the seed's PCA-15).
+    #[arg(long, default_value_t = 5)]
+    components: usize,
     /// Optimiser steps.
     #[arg(long, default_value_t = 2000)]
     steps: u64,
@@ -95,6 +99,9 @@ fn mean_rgb(src: &dyn SampleSource) -> Vec3 {
 
 pub(crate) fn run(a: TrainArgs) -> Result<()> {
     let src = crate::source::open(&a.input)?;
+    if a.repr == "pca" {
+        return train_pca(&a, src.as_ref());
+    }
     let hidden: Vec<usize> = a
         .hidden
         .split(',')
@@ -195,8 +202,36 @@ pub(crate) fn train_quiet(spec: &str, output: &Path, steps: u64) -> Result<()> {
         dir_channels: 8,
         dir_resolution: 32,
         hidden: "32,32,32".into(),
+        components: 5,
         seed: 1,
         checkpoint_every: 0,
         resume: false,
     })
+}
+
+fn train_pca(a: &TrainArgs, src: &dyn SampleSource) -> Result<()> {
+    let t0 = std::time::Instant::now();
+    let config = TrainConfig { seed: a.seed, ..TrainConfig::default() };
+    let n_pairs = src.views().len() * src.lights().len();
+    let (_, heldout) = btf_core::model::train::heldout_split(n_pairs, config.holdout_fraction, config.seed);
+    eprintln!(
+        "[cpu] fitting PCA-{} ({} per channel) on {} ({} held-out pairs)",
+        3 * a.components,
+        a.components,
+        a.input,
+        heldout.len()
+    );
+    let pca = btf_core::model::pca::PcaModel::fit_excluding(src, a.components, a.seed, &heldout)?;
+    let info = ModelInfo {
+        source: crate::source::describe(&a.input, src),
+        training: serde_json::json!({
+            "repr": "pca", "k": a.components, "seed": a.seed, "heldout_pairs": heldout,
+            "status": { "elapsed_s": t0.elapsed().as_secs_f64() },
+        }),
+    };
+    btf_core::model::file::save_pca(&pca, &info, &a.output)
+        .with_context(|| format!("writing {}", a.output.display()))?;
+    eprintln!("fitted in {:.1} s", t0.elapsed().as_secs_f64());
+    println!("{}", a.output.display());
+    Ok(())
 }

@@ -8,8 +8,10 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod cmd_convert;
+mod cmd_eval;
 mod cmd_generate;
 mod cmd_info;
+mod cmd_query;
 mod cmd_slice;
 mod cmd_train;
 mod progress;
@@ -31,10 +33,14 @@ enum Command {
     Demo(cmd_generate::DemoArgs),
     /// Generate a procedural measured-like BTF (virtual gonioreflectometer) into a samples file.
     Generate(cmd_generate::GenerateArgs),
+    /// Accuracy of a model on held-out (view, light) pairs of measured data: L1, PSNR, DSSIM, FLIP, speed.
+    Eval(cmd_eval::EvalArgs),
     /// Describe a BTF file: format, sizes, directions, metadata, value range.
     Info(cmd_info::InfoArgs),
     /// Train a Triple Plane (or NeuMIP-like) model on measured data, with checkpoints and --resume.
     Train(cmd_train::TrainArgs),
+    /// Evaluate a model on a batch of queries from a .npy file (u, v, view xyz, light xyz) into RGB.
+    Query(cmd_query::QueryArgs),
     /// Write one (view, light) slice of a BTF file as an EXR or PNG image.
     Slice(cmd_slice::SliceArgs),
 }
@@ -45,7 +51,9 @@ fn main() -> ExitCode {
         Command::Convert(a) => cmd_convert::run(a),
         Command::Demo(a) => cmd_generate::demo(a),
         Command::Generate(a) => cmd_generate::run(a),
+        Command::Eval(a) => cmd_eval::run(a),
         Command::Info(a) => cmd_info::run(a),
+        Command::Query(a) => cmd_query::run(a),
         Command::Slice(a) => cmd_slice::run(a),
         Command::Train(a) => cmd_train::run(a),
     };

@@ -123,3 +123,53 @@ fn convert_between_formats_and_train_on_dfmf() {
     ok(&["train", s(&bt), "-o", s(&d.join("m.safetensors")), "--steps", "3", "--batch", "1024", "--hidden", "8"]);
     fails(&["convert", s(&st), s(&d.join("x.txt"))], "");
 }
+
+#[test]
+fn eval_query_and_pca() {
+    use btf_core::formats::npy::{Array2, read_npy, write_npy};
+    let d = dir("eval");
+    let m = d.join("tp.safetensors");
+    let pca = d.join("pca.safetensors");
+    let data = "procedural:stone:12";
+    ok(&["train", data, "-o", s(&m), "--steps", "8", "--batch", "2048", "--hidden", "16"]);
+    ok(&["train", data, "-o", s(&pca), "--repr", "pca", "--components", "3"]);
+    for (model, repr) in [(&m, "triple-plane"), (&pca, "pca")] {
+        let r: serde_json::Value =
+            serde_json::from_str(&ok(&["eval", s(model), data, "--json", "--slices", "2"])).unwrap();
+        assert_eq!(r["repr"], repr);
+        assert!(r["heldout_pairs"].as_u64().unwrap() > 0);
+        let psnr = r["psnr_db"].as_f64().unwrap();
+        assert!(psnr.is_finite() && psnr > 10.0, "{repr}: PSNR {psnr}");
+        assert!(r["dssim"].as_f64().unwrap() >= 0.0 && r["flip"].as_f64().unwrap() >= 0.0);
+        assert!(r["cpu_ns_per_query"].as_f64().unwrap() > 0.0);
+    }
+    // Queries at far coordinates and arbitrary directions, against the library.
+    let q = d.join("q.npy");
+    let rows: Vec<[f32; 8]> = vec![
+        [0.25, 0.5, 0.0, 0.0, 1.0, 0.5, 0.0, 0.8],
+        [1e5 + 0.25, -3.5, 0.3, 0.2, 0.9, -0.4, 0.1, 0.7],
+        [0.9, 0.1, 0.96, 0.0, 0.26, 0.0, -0.96, 0.26],
+    ];
+    write_npy(&q, &Array2 { rows: 3, cols: 8, data: rows.iter().flatten().copied().collect() }).unwrap();
+    let out = d.join("rgb.npy");
+    ok(&["query", s(&m), "--in", s(&q), "--out", s(&out)]);
+    let rgb = read_npy(&out).unwrap();
+    assert_eq!((rgb.rows, rgb.cols), (3, 3));
+    let (model, _) = btf_core::model::file::load_model(&m).unwrap();
+    for (i, r) in rows.iter().enumerate() {
+        let v = btf_core::Direction::try_new(glam::Vec3::new(r[2], r[3], r[4])).unwrap();
+        let l = btf_core::Direction::try_new(glam::Vec3::new(r[5], r[6], r[7])).unwrap();
+        let p = btf_core::position::PlanePoint::from_f64(glam::DVec2::new(r[0] as f64, r[1] as f64));
+        let want = model.eval_one(&btf_core::model::Query::new(p, v, l));
+        for c in 0..3 {
+            // Batched FMA kernels vs the scalar reference: float rounding only.
+            assert!((rgb.data[3 * i + c] - want[c]).abs() < 1e-4, "row {i}: {} vs {}", rgb.data[3 * i + c], want[c]);
+        }
+    }
+    // A below-horizon direction is an error naming the row.
+    write_npy(&q, &Array2 { rows: 1, cols: 8, data: vec![0.0, 0.0, 0.0, 0.6, -0.8, 0.0, 0.0, 1.0] }).unwrap();
+    fails(&["query", s(&m), "--in", s(&q), "--out", s(&out)], "row 0");
+    write_npy(&q, &Array2 { rows: 1, cols: 7, data: vec![0.0; 7] }).unwrap();
+    fails(&["query", s(&m), "--in", s(&q), "--out", s(&out)], "expected 8");
+    fails(&["eval", s(&m), "procedural:stone:20"], "evaluate it on its own data");
+}

@@ -7,6 +7,7 @@
 
 pub mod convert;
 pub mod dfmf;
+pub mod npy;
 pub mod samples_file;
 pub mod tensors;
 pub mod ubo2003;

@@ -170,3 +170,108 @@ pub fn load_checkpoint(path: &Path) -> Result<(NeuralModel, ModelInfo, Optimizer
     }
     Ok((model, info, OptimizerState { step, adam }, config))
 }
+
+/// Any stored representation.
+#[derive(Clone, Debug, PartialEq)]
+pub enum AnyModel {
+    /// Triple Plane or NeuMIP-like.
+    Neural(NeuralModel),
+    /// PCA-K.
+    Pca(super::pca::PcaModel),
+}
+
+impl AnyModel {
+    /// The model behind the common interface.
+    pub fn as_model(&self) -> &dyn super::BtfModel {
+        match self {
+            AnyModel::Neural(m) => m,
+            AnyModel::Pca(m) => m,
+        }
+    }
+}
+
+/// Writes a PCA model atomically: tensors `pca.coeffs` [H, W, 3K] (channel-major c * K + k),
+/// `pca.mean` [pairs, 3], `pca.basis` [pairs, 3, K], `pca.fitted` [pairs] (1 fitted, 0 held out),
+/// `view_angles` / `light_angles` [n, 2]; `config` = {"repr": "pca", "k": K}.
+pub fn save_pca(model: &super::pca::PcaModel, info: &ModelInfo, path: &Path) -> Result<()> {
+    let pairs = model.mean.len();
+    let flat = |s: &crate::DirectionSet| s.angles().iter().flatten().copied().collect::<Vec<f32>>();
+    let mean: Vec<f32> = model.mean.iter().flatten().copied().collect();
+    let fitted: Vec<f32> = model.fitted.iter().map(|&f| if f { 1.0 } else { 0.0 }).collect();
+    let mut w = TensorWriter::new();
+    w.meta("format", MODEL_FORMAT)
+        .meta("format_version", MODEL_FORMAT_VERSION)
+        .meta("config", serde_json::json!({ "repr": "pca", "k": model.k }).to_string())
+        .meta("conventions", conventions().to_string())
+        .meta("source", info.source.to_string())
+        .meta("training", info.training.to_string())
+        .meta("view_set", model.views.name())
+        .meta("light_set", model.lights.name())
+        .f32("pca.coeffs", &plane_shape(&model.coeffs), model.coeffs.data())
+        .f32("pca.mean", &[pairs, 3], &mean)
+        .f32("pca.basis", &[pairs, 3, model.k], &model.basis)
+        .f32("pca.fitted", &[pairs], &fitted)
+        .f32("view_angles", &[model.views.len(), 2], &flat(&model.views))
+        .f32("light_angles", &[model.lights.len(), 2], &flat(&model.lights));
+    w.write(path)
+}
+
+fn read_pca(f: &TensorFile) -> Result<super::pca::PcaModel> {
+    let path = f.path();
+    let config: serde_json::Value = serde_json::from_str(f.require_meta("config")?)
+        .map_err(|e| Error::format(path, format!("metadata 'config' is not valid: {e}")))?;
+    let k = config["k"]
+        .as_u64()
+        .filter(|k| (1..=64).contains(k))
+        .ok_or_else(|| Error::format(path, "config.k must be 1..=64"))? as usize;
+    let dirs = |name: &str, key: &str| -> Result<crate::DirectionSet> {
+        let (shape, a) = f.f32(name, None)?;
+        if shape.len() != 2 || shape[1] != 2 {
+            return Err(Error::format(path, format!("tensor '{name}' has shape {shape:?}, expected [n, 2]")));
+        }
+        let set = f.metadata().get(key).cloned().unwrap_or_else(|| "custom".into());
+        crate::DirectionSet::from_angles(&set, a.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
+            .map_err(|e| Error::format(path, format!("tensor '{name}': {e}")))
+    };
+    let views = dirs("view_angles", "view_set")?;
+    let lights = dirs("light_angles", "light_set")?;
+    let pairs = views.len() * lights.len();
+    let coeffs = read_plane(f, "pca.coeffs")?;
+    if coeffs.channels() != 3 * k {
+        return Err(Error::format(
+            path,
+            format!("tensor 'pca.coeffs' has {} channels, expected {}", coeffs.channels(), 3 * k),
+        ));
+    }
+    let (_, mean) = f.f32("pca.mean", Some(&[pairs, 3]))?;
+    let (_, basis) = f.f32("pca.basis", Some(&[pairs, 3, k]))?;
+    let (_, fitted) = f.f32("pca.fitted", Some(&[pairs]))?;
+    Ok(super::pca::PcaModel {
+        k,
+        coeffs,
+        mean: mean.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        basis,
+        fitted: fitted.iter().map(|&v| v > 0.5).collect(),
+        views,
+        lights,
+    })
+}
+
+/// Reads any model file (Triple Plane, NeuMIP-like or PCA).
+pub fn load_any(path: &Path) -> Result<(AnyModel, ModelInfo)> {
+    let f = TensorFile::open(path)?;
+    let config: serde_json::Value = serde_json::from_str(f.require_meta("config")?)
+        .map_err(|e| Error::format(path, format!("metadata 'config' is not valid: {e}")))?;
+    if config["repr"] == "pca" {
+        let format = f.require_meta("format")?;
+        if format != MODEL_FORMAT {
+            return Err(Error::format(path, format!("format is '{format}', expected '{MODEL_FORMAT}'")));
+        }
+        let json =
+            |k: &str| f.metadata().get(k).and_then(|s| serde_json::from_str(s).ok()).unwrap_or(serde_json::Value::Null);
+        let info = ModelInfo { source: json("source"), training: json("training") };
+        return Ok((AnyModel::Pca(read_pca(&f)?), info));
+    }
+    let (m, info) = read_model(&f)?;
+    Ok((AnyModel::Neural(m), info))
+}

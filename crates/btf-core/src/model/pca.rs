@@ -21,7 +21,7 @@ use super::{BtfModel, Query, Repr};
 use crate::direction::DirectionSet;
 use crate::error::{Error, Result};
 use crate::formats::dfmf::svd::{Gaussian, orthonormalize_columns, symmetric_eigen};
-use crate::lookup::direction_weights;
+use crate::lookup::{direction_weights, direction_weights_excluding};
 use crate::samples::SampleSource;
 
 /// The most texel x pair values one channel's matrix may hold (2^28, 2 GiB in f64).
@@ -43,6 +43,9 @@ pub struct PcaModel {
     pub mean: Vec<[f32; 3]>,
     /// Basis ABRDFs, [pairs][3][K] flattened.
     pub basis: Vec<f32>,
+    /// Pairs the basis was fitted on (false: held out; such a pair's basis row is unused and a
+    /// query there is interpolated from measured neighbours).
+    pub fitted: Vec<bool>,
     /// View directions of the pairs.
     pub views: DirectionSet,
     /// Light directions of the pairs.
@@ -86,6 +89,12 @@ fn matmul_x_y(x: &[f64], y: &[f64], n: usize, m: usize, p: usize) -> Vec<f64> {
 impl PcaModel {
     /// Fits K components per channel to every texel and measured pair of `src`.
     pub fn fit(src: &dyn SampleSource, k: usize, seed: u64) -> Result<Self> {
+        Self::fit_excluding(src, k, seed, &[])
+    }
+
+    /// Fits on every pair but `heldout` (pair = view * lights + light); queries at held-out pairs
+    /// are interpolated from the nearest fitted directions, as a measured-data baseline would be.
+    pub fn fit_excluding(src: &dyn SampleSource, k: usize, seed: u64, heldout: &[u32]) -> Result<Self> {
         let (w, h) = (src.width(), src.height());
         let (nv, nl) = (src.views().len(), src.lights().len());
         let n = w as usize * h as usize;
@@ -120,13 +129,20 @@ impl PcaModel {
                 }
             }
         }
+        let mut fitted = vec![true; m];
+        for &p in heldout {
+            if let Some(f) = fitted.get_mut(p as usize) {
+                *f = false;
+            }
+        }
         for (c, x) in data.iter_mut().enumerate() {
-            // Centre the columns (mean ABRDF over texels).
+            // Centre the columns (mean ABRDF over texels); held-out columns are zeroed so they
+            // take no part in the fit.
             for pair in 0..m {
                 let mu = (0..n).map(|t| x[t * m + pair]).sum::<f64>() / n as f64;
-                mean[pair][c] = mu as f32;
+                mean[pair][c] = if fitted[pair] { mu as f32 } else { 0.0 };
                 for t in 0..n {
-                    x[t * m + pair] -= mu;
+                    x[t * m + pair] = if fitted[pair] { x[t * m + pair] - mu } else { 0.0 };
                 }
             }
             // Range finder: Y = X Omega, then power iterations Y = X (X^T Y).
@@ -170,7 +186,35 @@ impl PcaModel {
                 }
             }
         }
-        Ok(Self { k, coeffs, mean, basis, views: src.views().clone(), lights: src.lights().clone() })
+        Ok(Self { k, coeffs, mean, basis, fitted, views: src.views().clone(), lights: src.lights().clone() })
+    }
+
+    /// The ABRDF value of fitted pair `pair` for coefficients `coef`.
+    fn pair_value(&self, pair: usize, coef: &[f32]) -> Vec3 {
+        let k = self.k;
+        let mut out = Vec3::ZERO;
+        for c in 0..3 {
+            let b = &self.basis[(pair * 3 + c) * k..(pair * 3 + c + 1) * k];
+            let dot: f32 = b.iter().zip(&coef[c * k..(c + 1) * k]).map(|(x, y)| x * y).sum();
+            out[c] = self.mean[pair][c] + dot;
+        }
+        out
+    }
+
+    /// Blends fitted pairs over view weights x light weights, renormalising over fitted pairs.
+    fn blend(&self, vw: &[(usize, f32)], lw: &[(usize, f32)], coef: &[f32]) -> Option<Vec3> {
+        let nl = self.lights.len();
+        let (mut acc, mut total) = (Vec3::ZERO, 0.0);
+        for &(vi, wv) in vw {
+            for &(li, wl) in lw {
+                let pair = vi * nl + li;
+                if self.fitted[pair] {
+                    acc += wv * wl * self.pair_value(pair, coef);
+                    total += wv * wl;
+                }
+            }
+        }
+        (total > 0.0).then(|| acc / total)
     }
 
     fn eval_one(&self, q: &Query, coef: &mut [f32]) -> Vec3 {
@@ -178,21 +222,20 @@ impl PcaModel {
         self.coeffs.fetch(&taps, coef);
         let (vw, nvw) = direction_weights(&self.views, q.view);
         let (lw, nlw) = direction_weights(&self.lights, q.light);
-        let nl = self.lights.len();
-        let k = self.k;
-        let mut out = Vec3::ZERO;
-        for &(vi, wv) in &vw[..nvw] {
-            for &(li, wl) in &lw[..nlw] {
-                let pair = vi * nl + li;
-                let wgt = wv * wl;
-                for c in 0..3 {
-                    let b = &self.basis[(pair * 3 + c) * k..(pair * 3 + c + 1) * k];
-                    let dot: f32 = b.iter().zip(&coef[c * k..(c + 1) * k]).map(|(x, y)| x * y).sum();
-                    out[c] += wgt * (self.mean[pair][c] + dot);
-                }
-            }
+        if let Some(v) = self.blend(&vw[..nvw], &lw[..nlw], coef) {
+            return v;
         }
-        out
+        // A held-out measured pair: average the interpolation along the view (other views, the
+        // same light) and along the light (the same view, other lights).
+        let (vx, nvx) = direction_weights_excluding(&self.views, q.view, Some(vw[0].0));
+        let (lx, nlx) = direction_weights_excluding(&self.lights, q.light, Some(lw[0].0));
+        let a = self.blend(&vx[..nvx], &lw[..nlw], coef);
+        let b = self.blend(&vw[..nvw], &lx[..nlx], coef);
+        match (a, b) {
+            (Some(a), Some(b)) => 0.5 * (a + b),
+            (Some(v), None) | (None, Some(v)) => v,
+            (None, None) => self.blend(&vx[..nvx], &lx[..nlx], coef).unwrap_or(Vec3::ZERO),
+        }
     }
 }
 

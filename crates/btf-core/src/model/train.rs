@@ -143,6 +143,24 @@ impl Adam {
     }
 }
 
+/// The held-out split of `n_pairs` measured (view, light) pairs: a seeded shuffle, the first
+/// `fraction` of it (at least one pair, at most all but one) held out. Returns (training,
+/// held-out) pair indices. Every representation uses this split, so they are judged on the same
+/// pairs.
+pub fn heldout_split(n_pairs: usize, fraction: f32, seed: u64) -> (Vec<u32>, Vec<u32>) {
+    let mut order: Vec<u32> = (0..n_pairs as u32).collect();
+    let mut rng = Rng::new(seed ^ 0x5A17);
+    for i in (1..order.len()).rev() {
+        order.swap(i, rng.below(i as u32 + 1) as usize);
+    }
+    let n_held = if fraction > 0.0 && n_pairs > 1 {
+        ((n_pairs as f32 * fraction).round() as usize).clamp(1, n_pairs - 1)
+    } else {
+        0
+    };
+    (order[n_held..].to_vec(), order[..n_held].to_vec())
+}
+
 /// What a progress callback sees.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrainStatus {
@@ -218,19 +236,7 @@ impl<'a> Trainer<'a> {
         let codes: Vec<DirectionCode> = (0..n_pairs)
             .map(|p| model.direction_code(source.views().directions()[p / nl], source.lights().directions()[p % nl]))
             .collect();
-        // Held-out split: a seeded shuffle of the pairs.
-        let mut order: Vec<u32> = (0..n_pairs as u32).collect();
-        let mut rng = Rng::new(config.seed ^ 0x5A17);
-        for i in (1..order.len()).rev() {
-            order.swap(i, rng.below(i as u32 + 1) as usize);
-        }
-        let n_held = if config.holdout_fraction > 0.0 && n_pairs > 1 {
-            ((n_pairs as f32 * config.holdout_fraction).round() as usize).clamp(1, n_pairs - 1)
-        } else {
-            0
-        };
-        let heldout_pairs = order[..n_held].to_vec();
-        let train_pairs = order[n_held..].to_vec();
+        let (train_pairs, heldout_pairs) = heldout_split(n_pairs, config.holdout_fraction, config.seed);
         let state = match resume {
             Some(s) => {
                 let groups = model.param_groups();
