@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod cmd_bench;
 mod cmd_convert;
 mod cmd_eval;
 mod cmd_generate;
@@ -27,6 +28,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Measure CPU inference and training throughput (GFLOP/s of the MLP), with the machine named.
+    Bench(cmd_bench::BenchArgs),
     /// Convert between DFMF .btf, UBO2003 .zip and samples .safetensors (--components, --crop).
     Convert(cmd_convert::ConvertArgs),
     /// Run the main job on the built-in procedural material and write images and a report.
@@ -48,6 +51,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Bench(a) => cmd_bench::run(a),
         Command::Convert(a) => cmd_convert::run(a),
         Command::Demo(a) => cmd_generate::demo(a),
         Command::Generate(a) => cmd_generate::run(a),
