@@ -84,14 +84,30 @@ impl Kernel {
     pub fn detect() -> Kernel {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma") {
-                return Kernel::Avx512;
-            }
-            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                return Kernel::Avx2Fma;
+            if let Some(k) = [Kernel::Avx512, Kernel::Avx2Fma].into_iter().find(|k| k.is_supported()) {
+                return k;
             }
         }
         Kernel::Baseline
+    }
+
+    /// Whether this CPU has the variant's instructions (`std` caches the CPUID query, so this
+    /// is a load and a test).
+    #[cfg(target_arch = "x86_64")]
+    fn is_supported(self) -> bool {
+        let fma = std::is_x86_feature_detected!("fma");
+        match self {
+            Kernel::Avx512 => fma && std::is_x86_feature_detected!("avx512f"),
+            Kernel::Avx2Fma => fma && std::is_x86_feature_detected!("avx2"),
+            Kernel::Baseline => true,
+        }
+    }
+
+    /// Off x86-64 every variant runs the Baseline code, so all are supported ([`Kernel::detect`]
+    /// still names `Baseline`).
+    #[cfg(not(target_arch = "x86_64"))]
+    fn is_supported(self) -> bool {
+        true
     }
 }
 
@@ -813,14 +829,18 @@ mod avx2 {
 
 impl Mlp {
     /// Forward pass over one block: reads `a.acts[0]`, fills every later row.
+    ///
+    /// # Panics
+    /// If `kernel` is a variant this CPU lacks (take it from [`Kernel::detect`]).
     #[inline]
     pub fn forward(&self, kernel: Kernel, a: &mut Activations) {
+        assert!(kernel.is_supported(), "MLP kernel {kernel:?} needs instructions this CPU lacks");
         match kernel {
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: `Kernel::detect` returned this variant only after checking the features.
+            // SAFETY: the assertion above checked that this CPU has AVX-512F and FMA.
             Kernel::Avx512 => unsafe { forward_avx512(self, a) },
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: as above.
+            // SAFETY: the assertion above checked that this CPU has AVX2 and FMA.
             Kernel::Avx2Fma => unsafe { forward_avx2(self, a) },
             _ => forward_generic::<false>(self, a),
         }
@@ -829,14 +849,18 @@ impl Mlp {
     /// Backward pass over one block after [`Mlp::forward`]: reads d loss / d output from
     /// `g.output_grad_mut()` (as written by the caller), accumulates parameter gradients and
     /// leaves d loss / d input in `g.input_grad()`.
+    ///
+    /// # Panics
+    /// If `kernel` is a variant this CPU lacks (take it from [`Kernel::detect`]).
     #[inline]
     pub fn backward(&self, kernel: Kernel, a: &Activations, g: &mut MlpGrads) {
+        assert!(kernel.is_supported(), "MLP kernel {kernel:?} needs instructions this CPU lacks");
         match kernel {
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: `Kernel::detect` returned this variant only after checking the features.
+            // SAFETY: the assertion above checked that this CPU has AVX-512F and FMA.
             Kernel::Avx512 => unsafe { backward_avx512(self, a, g) },
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: as above.
+            // SAFETY: the assertion above checked that this CPU has AVX2 and FMA.
             Kernel::Avx2Fma => unsafe { backward_avx2(self, a, g) },
             _ => backward_generic::<false>(self, a, g),
         }
@@ -899,17 +923,8 @@ mod tests {
 
     /// Every kernel variant this CPU runs, Baseline first.
     fn kernels() -> Vec<Kernel> {
-        let mut kernels = vec![Kernel::Baseline];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if Kernel::detect() == Kernel::Avx512 {
-                kernels.push(Kernel::Avx512);
-            }
-            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                kernels.push(Kernel::Avx2Fma);
-            }
-        }
-        kernels
+        let all = [Kernel::Baseline, Kernel::Avx512, Kernel::Avx2Fma];
+        all.into_iter().filter(|k| k.is_supported()).collect()
     }
 
     /// Seeded inputs, one Vec per lane.

@@ -1,0 +1,152 @@
+//! Where each vertex's patch reads the example: a random placement, optionally rotated.
+//!
+//! GPU twin: `shaders/patch.wgsl` (issue 6).
+//!
+//! Every blending method covers the plane with patches, one per vertex of the
+//! [triangle grid](super::triangle_grid): the query at offset `rel` from the vertex's tile centre
+//! reads the example at `origin + R rel`, where `origin` and the rotation R are drawn from the
+//! vertex's [hash](super::hash). Two placements:
+//!
+//! - [`Placement::Inside`] (the default): `origin` is drawn so that the whole patch (the hexagon
+//!   of radius [`TILE_RADIUS`] around it, or its circumscribed circle when rotated) lies inside
+//!   the example, and fetches clamp to the edge. No patch ever crosses the example's border, so
+//!   a non-tileable example (a measured patch) shows no seam anywhere. Cost: offsets range over
+//!   0.42 x 0.5 example widths instead of the whole example (0.42 x 0.42 with rotation), so
+//!   texels near the border are read less often than central ones (a texel within 0.29 widths
+//!   of the border is covered by fewer placements; the very edge rows only at the patches' rims,
+//!   where weights are small). The histogram tests measure that this does not shift the output
+//!   histogram measurably.
+//! - [`Placement::Wrap`]: Heitz and Neyret's and Mikkelsen's original, `uv + hash(vertex)` with
+//!   wrapping fetches: every offset of the example is used, but a patch that straddles the
+//!   example's border shows the border as a seam unless the example is tileable (the seed paper
+//!   pre-processed its examples to be tileable). Kept for tileable examples and for the seam
+//!   tests, which measure exactly this.
+//!
+//! Rejected: blending the example with its wrapped copy near the border (a "tileable-ised"
+//! example) changes the example's content and histogram; searching offsets that avoid the border
+//! per query (not dynamic); mirror addressing (mirrored structure is visible on oriented
+//! materials and flips the features' meaning relative to the light direction).
+//!
+//! Rotation (hex-tiling's option) rotates the *positional* features only: a BTF's features also
+//! encode how the texel responds to the light direction, and that is not rotated with them
+//! (doing so would need one MLP evaluation per patch). It is therefore off by default; on
+//! isotropic materials it hides repetition further.
+
+use glam::{IVec2, Vec2};
+
+use super::hash::vertex_random;
+pub use super::triangle_grid::TILE_RADIUS;
+
+/// How patches are placed in the example.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Placement {
+    /// Each patch lies wholly inside the example (no seams on non-tileable examples).
+    #[default]
+    Inside,
+    /// Offsets over the whole example with wrapping (the original methods; needs a tileable
+    /// example to be seamless).
+    Wrap,
+}
+
+impl Placement {
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Placement::Inside => "inside",
+            Placement::Wrap => "wrap",
+        }
+    }
+
+    /// Addressing of the fetches that go with the placement.
+    pub fn addressing(self) -> crate::model::plane::Addressing {
+        match self {
+            Placement::Inside => crate::model::plane::Addressing::Clamp,
+            Placement::Wrap => crate::model::plane::Addressing::Wrap,
+        }
+    }
+}
+
+/// sqrt(3) / 2: the hexagon's half-height over its circumradius.
+const HALF_SQRT3: f32 = 0.866_025_4;
+
+/// Half-extent of a patch around its origin, example widths: the hexagon's (radius, radius
+/// sqrt(3)/2), or its circumscribed circle's when rotated.
+#[inline]
+pub fn patch_half_extent(rotation: f32) -> Vec2 {
+    if rotation > 0.0 { Vec2::splat(TILE_RADIUS) } else { Vec2::new(TILE_RADIUS, TILE_RADIUS * HALF_SQRT3) }
+}
+
+/// The example uv that the patch of `vertex` shows at offset `rel` from the vertex's tile
+/// centre; `frac` is the query's fractional position (used by [`Placement::Wrap`]). `rotation`
+/// in [0, 1] scales a random angle in [-pi, pi).
+#[inline]
+pub fn patch_uv(vertex: IVec2, rel: Vec2, frac: Vec2, seed: u32, rotation: f32, placement: Placement) -> Vec2 {
+    let r = vertex_random(vertex, seed);
+    let rel_rot = if rotation > 0.0 {
+        let angle = (2.0 * r.z - 1.0) * std::f32::consts::PI * rotation;
+        let (si, cs) = angle.sin_cos();
+        Vec2::new(cs * rel.x - si * rel.y, si * rel.x + cs * rel.y)
+    } else {
+        rel
+    };
+    match placement {
+        Placement::Inside => {
+            let half = patch_half_extent(rotation);
+            let origin = half + (Vec2::ONE - 2.0 * half) * Vec2::new(r.x, r.y);
+            origin + rel_rot
+        }
+        // (uv - cen) R + cen + hash = uv + (R rel - rel) + hash, taken modulo 1 by the fetch.
+        Placement::Wrap => frac + (rel_rot - rel) + Vec2::new(r.x, r.y),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::position::PlanePoint;
+    use crate::synth::triangle_grid::triangle_grid;
+
+    #[test]
+    fn inside_patches_never_leave_the_example() {
+        let mut rng = crate::rng::Rng::new(7);
+        for rotation in [0.0, 0.5, 1.0] {
+            for _ in 0..20_000 {
+                let pos = PlanePoint::new(
+                    glam::IVec2::new(rng.next_u64() as i32, rng.next_u64() as i32),
+                    Vec2::new(rng.f32(), rng.f32()),
+                );
+                let g = triangle_grid(pos);
+                for i in 0..3 {
+                    if g.w[i] <= 0.0 {
+                        continue;
+                    }
+                    let uv = patch_uv(g.vertex[i], g.rel[i], pos.frac, 3, rotation, Placement::Inside);
+                    assert!(
+                        uv.min_element() >= -1e-5 && uv.max_element() <= 1.0 + 1e-5,
+                        "rotation {rotation}: patch of {:?} (w {}) reads {uv}",
+                        g.vertex[i],
+                        g.w[i]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn patches_are_rigid_copies() {
+        // Two queries under the same vertex are as far apart in the example as on the plane.
+        let a = PlanePoint::from_uv(Vec2::new(0.40, 0.30));
+        let b = PlanePoint::from_uv(Vec2::new(0.43, 0.31));
+        let (ga, gb) = (triangle_grid(a), triangle_grid(b));
+        let v = ga.vertex[0];
+        let j = gb.vertex.iter().position(|&x| x == v).expect("same triangle");
+        for placement in [Placement::Inside, Placement::Wrap] {
+            for rotation in [0.0, 1.0] {
+                let ua = patch_uv(v, ga.rel[0], a.frac, 1, rotation, placement);
+                let ub = patch_uv(v, gb.rel[j], b.frac, 1, rotation, placement);
+                let d = (ub - ua).length() - (b.frac - a.frac).length();
+                assert!(d.abs() < 1e-5, "{placement:?} rotation {rotation}: distance changed by {d}");
+            }
+        }
+    }
+}
