@@ -206,6 +206,17 @@ pub struct Trainer<'a> {
     best_loss: f64,
     /// Where checkpoints go, and how often (steps).
     pub checkpoint: Option<(PathBuf, u64)>,
+    buffers: Vec<ChunkBuffers>,
+}
+
+/// Scratch of one chunk of a training step, kept across steps.
+struct ChunkBuffers {
+    acts: Activations,
+    taps: BlockTaps,
+    mg: MlpGrads,
+    pg: [Vec<f32>; 3],
+    flat: Vec<f32>,
+    loss: f64,
 }
 
 impl<'a> Trainer<'a> {
@@ -262,6 +273,7 @@ impl<'a> Trainer<'a> {
             last_val: None,
             best_loss: f64::INFINITY,
             checkpoint: None,
+            buffers: Vec::new(),
         };
         t.validation =
             t.draw(&t.heldout_pairs.clone(), t.config.validation_samples, &mut Rng::new(t.config.seed ^ 0xFA11));
@@ -330,6 +342,8 @@ impl<'a> Trainer<'a> {
 
     /// One optimiser step; returns the minibatch's mean L1.
     pub fn train_step(&mut self) -> Result<f64> {
+        // Per-chunk buffers live across steps (no page faults on fresh gradient memory).
+        let mut buffers = std::mem::take(&mut self.buffers);
         let chunks = self.config.chunks;
         let per_chunk = self.config.batch.div_ceil(chunks);
         let step = self.state.step;
@@ -360,35 +374,43 @@ impl<'a> Trainer<'a> {
         let n_mlp = fwd.mlp.param_count();
         let kernel = self.kernel;
         let this = &*self;
-        let results: Vec<(f64, [Vec<f32>; 3], Vec<f32>)> = (0..chunks)
-            .into_par_iter()
-            .map(|c| {
-                let n = per_chunk.min(this.config.batch.saturating_sub(c * per_chunk));
-                let mut rng = Rng::stream(this.config.seed, step * chunks as u64 + c as u64);
-                let samples = this.draw(&this.train_pairs, n, &mut rng);
-                let mut acts = Activations::new(&fwd.mlp);
-                let mut taps = BlockTaps::default();
-                let mut mg = MlpGrads::new(&fwd.mlp);
-                let mut pg = [vec![0.0f32; sizes[0]], vec![0.0f32; sizes[1]], vec![0.0f32; sizes[2]]];
-                let mut loss = 0.0;
-                for block in samples.chunks(LANES) {
-                    loss += fwd.train_block(kernel, block, scale, &mut acts, &mut taps, &mut mg, &mut pg);
-                }
-                let mut flat = vec![0.0f32; n_mlp];
-                mg.reduce_into(&mut flat);
-                (loss, pg, flat)
-            })
-            .collect();
-        // Reduce in chunk order (deterministic).
-        let mut iter = results.into_iter();
-        let (mut loss, mut pg, mut mg) = iter.next().expect("invariant: at least one chunk");
-        for (l, p, m) in iter {
-            loss += l;
-            for g in 0..3 {
-                pg[g].iter_mut().zip(&p[g]).for_each(|(a, b)| *a += b);
-            }
-            mg.iter_mut().zip(&m).for_each(|(a, b)| *a += b);
+        if buffers.len() != chunks || buffers[0].pg[0].len() != sizes[0] {
+            buffers = (0..chunks)
+                .map(|_| ChunkBuffers {
+                    acts: Activations::new(&fwd.mlp),
+                    taps: BlockTaps::default(),
+                    mg: MlpGrads::new(&fwd.mlp),
+                    pg: [vec![0.0; sizes[0]], vec![0.0; sizes[1]], vec![0.0; sizes[2]]],
+                    flat: vec![0.0; n_mlp],
+                    loss: 0.0,
+                })
+                .collect();
         }
+        buffers.par_iter_mut().enumerate().for_each(|(c, b)| {
+            let n = per_chunk.min(this.config.batch.saturating_sub(c * per_chunk));
+            let mut rng = Rng::stream(this.config.seed, step * chunks as u64 + c as u64);
+            let samples = this.draw(&this.train_pairs, n, &mut rng);
+            b.mg.clear();
+            b.pg.iter_mut().for_each(|p| p.fill(0.0));
+            b.flat.fill(0.0);
+            b.loss = 0.0;
+            for block in samples.chunks(LANES) {
+                b.loss += fwd.train_block(kernel, block, scale, &mut b.acts, &mut b.taps, &mut b.mg, &mut b.pg);
+            }
+            b.mg.reduce_into(&mut b.flat);
+        });
+        // Reduce in chunk order (deterministic) into the first chunk's buffers.
+        let (first, rest) = buffers.split_first_mut().expect("invariant: at least one chunk");
+        for b in rest.iter() {
+            first.loss += b.loss;
+            for g in 0..3 {
+                first.pg[g].iter_mut().zip(&b.pg[g]).for_each(|(a, x)| *a += x);
+            }
+            first.flat.iter_mut().zip(&b.flat).for_each(|(a, x)| *a += x);
+        }
+        let loss = first.loss;
+        let mut pg = std::mem::take(&mut first.pg);
+        let mg = std::mem::take(&mut first.flat);
         let mean_loss = loss / (3 * self.config.batch) as f64;
         let finite = mean_loss.is_finite()
             && mg.iter().all(|g| g.is_finite())
@@ -430,6 +452,11 @@ impl<'a> Trainer<'a> {
         self.state.adam[g].update(&mut params, &mg, lr_m, t);
         self.model.mlp.set_params(&params);
         self.state.step = t;
+        if pg[0].len() == sizes[0] && pg[1].len() == sizes[1] && pg[2].len() == sizes[2] {
+            buffers[0].pg = pg;
+            buffers[0].flat = mg;
+            self.buffers = buffers;
+        }
         Ok(mean_loss)
     }
 
@@ -513,5 +540,98 @@ impl<'a> Trainer<'a> {
         status.elapsed_s = start.elapsed().as_secs_f64();
         on_checkpoint(self)?;
         Ok(status)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::neural::NeuralConfig;
+    use crate::samples::{BtfMeta, BtfSamples, Precision};
+
+    fn data() -> BtfSamples {
+        let d = crate::DirectionSet::ubo2003();
+        let mut b = BtfSamples::zeros(d.clone(), d.clone(), 8, 8, Precision::F32, BtfMeta::new("t")).unwrap();
+        for v in 0..d.len() {
+            for l in 0..d.len() {
+                let k = d.directions()[l].vec().z * (1.0 + d.directions()[v].vec().x);
+                for y in 0..8 {
+                    for x in 0..8 {
+                        b.set(v, l, x, y, Vec3::new(0.1 + 0.05 * x as f32, 0.2 + 0.02 * y as f32, 0.3) * k);
+                    }
+                }
+            }
+        }
+        b
+    }
+
+    fn train(seed: u64, chunks: usize, steps: u64) -> (NeuralModel, f64) {
+        train_blur(seed, chunks, steps, TrainConfig::default().blur_start)
+    }
+
+    fn train_blur(seed: u64, chunks: usize, steps: u64, blur_start: f32) -> (NeuralModel, f64) {
+        let src = data();
+        let cfg = NeuralConfig { hidden: vec![16, 16], ..NeuralConfig::triple_plane() };
+        let model = NeuralModel::new(cfg, 8, 8, Vec3::splat(0.2), seed).unwrap();
+        let tc =
+            TrainConfig { steps, batch: 4096, chunks, seed, validate_every: 0, blur_start, ..TrainConfig::default() };
+        let mut t = Trainer::new(&src, model, tc, None).unwrap();
+        let status = t.run(&mut |_| {}, &mut |_| Ok(())).unwrap();
+        (t.model, status.val_psnr.unwrap())
+    }
+
+    #[test]
+    fn deterministic_for_seed_and_chunks() {
+        let (a, _) = train(3, 2, 12);
+        let (b, _) = train(3, 2, 12);
+        assert_eq!(a, b, "same seed and chunk count must give the same model");
+        let (c, _) = train(4, 2, 12);
+        assert_ne!(a, c);
+    }
+
+    /// A smooth BTF is learned: held-out PSNR (peak 1) after 600 steps of 4,096 samples.
+    /// Measured here: 15.3 dB after 1 step, 32.2 dB after 600 (27.0 dB without the blur
+    /// schedule); the bound leaves 2 dB for platform rounding differences.
+    const LEARNS_PSNR_DB: f64 = 30.0;
+    /// Gain over the 1-step model, dB.
+    const LEARNS_GAIN_DB: f64 = 10.0;
+
+    #[test]
+    fn learns_and_resumes() {
+        let (_, untrained) = train(5, 2, 1);
+        let (_, psnr) = train(5, 2, 600);
+        let (_, no_blur) = train_blur(5, 2, 600, 0.0);
+        println!(
+            "held-out PSNR: {untrained:.2} dB after 1 step, {psnr:.2} dB after 600 (without the blur schedule: {no_blur:.2} dB)"
+        );
+        assert!(psnr > LEARNS_PSNR_DB, "held-out PSNR {psnr} dB");
+        assert!(psnr > untrained + LEARNS_GAIN_DB, "training gained only {} dB", psnr - untrained);
+        assert!(psnr > no_blur, "the coarse-to-fine blur should help here: {psnr} vs {no_blur} dB");
+        // Resuming from the optimiser state continues exactly where a single run would be.
+        let src = data();
+        let cfg = NeuralConfig { hidden: vec![16, 16], ..NeuralConfig::triple_plane() };
+        let fresh = || NeuralModel::new(cfg.clone(), 8, 8, Vec3::splat(0.2), 5).unwrap();
+        let tc =
+            |steps| TrainConfig { steps, batch: 4096, chunks: 2, seed: 5, validate_every: 0, ..TrainConfig::default() };
+        let mut whole = Trainer::new(&src, fresh(), tc(20), None).unwrap();
+        whole.run(&mut |_| {}, &mut |_| Ok(())).unwrap();
+        let mut first = Trainer::new(&src, fresh(), tc(20), None).unwrap();
+        for _ in 0..10 {
+            first.train_step().unwrap();
+        }
+        let state = first.optimizer_state().clone();
+        let mut second = Trainer::new(&src, first.model.clone(), tc(20), Some(state)).unwrap();
+        second.run(&mut |_| {}, &mut |_| Ok(())).unwrap();
+        assert_eq!(second.model, whole.model, "resume must reproduce the uninterrupted run");
+    }
+
+    #[test]
+    fn divergence_is_reported() {
+        let src = data();
+        let model = NeuralModel::new(NeuralConfig::triple_plane(), 8, 8, Vec3::splat(0.2), 1).unwrap();
+        let mut t = Trainer::new(&src, model, TrainConfig { batch: 1024, ..TrainConfig::default() }, None).unwrap();
+        t.model.mlp.layers[0].weight[0] = f32::NAN;
+        let e = t.train_step().unwrap_err();
+        assert!(matches!(e, Error::Diverged { step: 1, .. }), "{e}");
     }
 }
