@@ -52,6 +52,15 @@ pub(crate) struct TrainArgs {
     /// Seed of initialisation, sampling and the held-out split.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Adam learning rate of the planes at the start (default: the library's).
+    #[arg(long)]
+    lr_planes: Option<f32>,
+    /// Adam learning rate of the MLP at the start.
+    #[arg(long)]
+    lr_mlp: Option<f32>,
+    /// Initial blur of the planes, texels (0 = no coarse-to-fine).
+    #[arg(long)]
+    blur: Option<f32>,
     /// Write a checkpoint every this many steps (0 = only at the end).
     #[arg(long, default_value_t = 250)]
     checkpoint_every: u64,
@@ -128,12 +137,16 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
             output_relu: true,
         };
         let model = NeuralModel::new(cfg, src.width(), src.height(), mean_rgb(src.as_ref()), a.seed)?;
+        let d = TrainConfig::default();
         let config = TrainConfig {
             steps: a.steps,
             time_budget_s: a.time,
             batch: a.batch,
             seed: a.seed,
-            ..TrainConfig::default()
+            lr_planes: a.lr_planes.unwrap_or(d.lr_planes),
+            lr_mlp: a.lr_mlp.unwrap_or(d.lr_mlp),
+            blur_start: a.blur.unwrap_or(d.blur_start),
+            ..d
         };
         (model, config, None)
     };
@@ -204,6 +217,9 @@ pub(crate) fn train_quiet(spec: &str, output: &Path, steps: u64) -> Result<()> {
         hidden: "32,32,32".into(),
         components: 5,
         seed: 1,
+        lr_planes: None,
+        lr_mlp: None,
+        blur: None,
         checkpoint_every: 0,
         resume: false,
     })
