@@ -99,7 +99,8 @@ def main():
     uv, view, light = torch.rand(n, 2), random_dirs(n), random_dirs(n)
     target = torch.rand(n, 3)
     with torch.no_grad():
-        m(uv, view, light)
+        for _ in range(3):  # warm-up: allocator, thread pool, kernel selection
+            m(uv, view, light)
         inf = best_of(lambda: m(uv, view, light), a.repeat)
     opt = torch.optim.Adam(m.parameters(), lr=1e-3)
 
@@ -109,7 +110,8 @@ def main():
         loss.backward()
         opt.step()
 
-    step()
+    for _ in range(3):
+        step()
     tr = best_of(step, a.repeat)
     ours = json.loads(subprocess.run(["target/release/btf", "bench", "--json", "--queries", str(n), "--batch", str(n),
                                       "--repeat", str(a.repeat)], check=True, capture_output=True, text=True).stdout)
