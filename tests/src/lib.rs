@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+pub mod parity;
+
 /// A fresh scratch folder under the workspace's `target/test-output/NAME`, printed so a person
 /// can look at what a test wrote.
 pub fn output_dir(name: &str) -> PathBuf {
@@ -10,6 +12,11 @@ pub fn output_dir(name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).expect("creating the test output folder");
     println!("test output: {}", d.display());
     d
+}
+
+/// The path of `target/test-output/NAME` (without creating or clearing it).
+pub fn output_path(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/test-output").join(name)
 }
 
 /// True when the caller asked to skip a class of tests with `VAR=1`.

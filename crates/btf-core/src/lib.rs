@@ -32,6 +32,7 @@ pub mod error;
 pub mod formats;
 pub mod fs;
 pub mod generate;
+pub mod gpu_layout;
 pub mod image;
 pub mod lookup;
 pub mod metrics;
@@ -40,6 +41,7 @@ pub mod position;
 pub mod rng;
 pub mod rusinkiewicz;
 pub mod samples;
+pub mod synth;
 
 pub use direction::{Direction, DirectionSet};
 pub use error::{Error, Result};

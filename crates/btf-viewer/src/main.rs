@@ -14,6 +14,8 @@ mod cmd_generate;
 mod cmd_info;
 mod cmd_query;
 mod cmd_slice;
+mod cmd_synth;
+mod cmd_texture;
 mod cmd_train;
 mod progress;
 mod source;
@@ -40,6 +42,10 @@ enum Command {
     Eval(cmd_eval::EvalArgs),
     /// Describe a BTF file: format, sizes, directions, metadata, value range.
     Info(cmd_info::InfoArgs),
+    /// Synthesize a model's BTF on the infinite plane (tiling, histogram, hex, quilt): a flat image.
+    Synth(cmd_synth::SynthArgs),
+    /// Synthesize a plain RGB texture with the same methods.
+    Texture(cmd_texture::TextureArgs),
     /// Train a Triple Plane (or NeuMIP-like) model on measured data, with checkpoints and --resume.
     Train(cmd_train::TrainArgs),
     /// Evaluate a model on a batch of queries from a .npy file (u, v, view xyz, light xyz) into RGB.
@@ -59,6 +65,8 @@ fn main() -> ExitCode {
         Command::Info(a) => cmd_info::run(a),
         Command::Query(a) => cmd_query::run(a),
         Command::Slice(a) => cmd_slice::run(a),
+        Command::Synth(a) => cmd_synth::run(a),
+        Command::Texture(a) => cmd_texture::run(a),
         Command::Train(a) => cmd_train::run(a),
     };
     match result {

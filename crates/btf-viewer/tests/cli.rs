@@ -41,7 +41,7 @@ fn s(p: &Path) -> &str {
 #[test]
 fn help_lists_every_subcommand() {
     let h = ok(&["--help"]);
-    for cmd in ["demo", "generate", "info", "slice", "train"] {
+    for cmd in ["bench", "convert", "demo", "eval", "generate", "info", "query", "slice", "synth", "texture", "train"] {
         assert!(h.contains(cmd), "--help lacks {cmd}:\n{h}");
     }
     let g = ok(&["generate", "--help"]);

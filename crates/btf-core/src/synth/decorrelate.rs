@@ -119,7 +119,7 @@ impl Decorrelation {
         &self.axis_max
     }
 
-    /// y_k = sum_c basis[k][c] (x_c - mean_c), for `x` and `y` of at least C values.
+    /// `y_k = sum_c basis[k][c] (x_c - mean_c)`, for `x` and `y` of at least C values.
     #[inline]
     pub fn project(&self, x: &[f32], y: &mut [f32]) {
         let c = self.channels;
@@ -129,7 +129,7 @@ impl Decorrelation {
         }
     }
 
-    /// x_c = mean_c + sum_k basis[k][c] y_k (the inverse of [`Decorrelation::project`]).
+    /// `x_c = mean_c + sum_k basis[k][c] y_k` (the inverse of [`Decorrelation::project`]).
     #[inline]
     pub fn unproject(&self, y: &[f32], x: &mut [f32]) {
         let c = self.channels;

@@ -10,12 +10,14 @@
 //! - [`Placement::Inside`] (the default): `origin` is drawn so that the whole patch (the hexagon
 //!   of radius [`TILE_RADIUS`] around it, or its circumscribed circle when rotated) lies inside
 //!   the example, and fetches clamp to the edge. No patch ever crosses the example's border, so
-//!   a non-tileable example (a measured patch) shows no seam anywhere. Cost: offsets range over
-//!   0.42 x 0.5 example widths instead of the whole example (0.42 x 0.42 with rotation), so
-//!   texels near the border are read less often than central ones (a texel within 0.29 widths
-//!   of the border is covered by fewer placements; the very edge rows only at the patches' rims,
-//!   where weights are small). The histogram tests measure that this does not shift the output
-//!   histogram measurably.
+//!   a non-tileable example (a measured patch) shows no seam anywhere. Cost: origins range over
+//!   0.42 x 0.5 example widths instead of the whole example (0.42 x 0.42 with rotation), so the
+//!   placement reads central texels more often than border ones ([`coverage`]: the origin range
+//!   convolved with the patch, weighted by w^2). Histogram blending compensates exactly: it
+//!   Gaussianizes with coverage-weighted ranks, so the values the blend sees are Gaussian and
+//!   T^-1 maps them back to the example's *unweighted* histogram (measured: the same W1 as wrap
+//!   placement). Linear blending and hex-tiling have no such transform and show a slightly
+//!   centre-weighted histogram (hex: W1 0.06 std against 0.04 with wrap on the test stone).
 //! - [`Placement::Wrap`]: Heitz and Neyret's and Mikkelsen's original, `uv + hash(vertex)` with
 //!   wrapping fetches: every offset of the example is used, but a patch that straddles the
 //!   example's border shows the border as a seam unless the example is tileable (the seed paper
@@ -100,6 +102,64 @@ pub fn patch_uv(vertex: IVec2, rel: Vec2, frac: Vec2, seed: u32, rotation: f32, 
     }
 }
 
+/// Exponent of the hat weight in [`coverage`]: a variance-preserving blend sees each patch with
+/// weight w_i^2 / sum_j w_j^2.
+pub const COVERAGE_EXPONENT: i32 = 2;
+
+/// How much each texel of a `width` x `height` example is seen by blended patches under
+/// `placement` (relative, mean 1 over the example): the density of origin + rel for an origin
+/// uniform over its range and rel over the patch, weighted by the hat weight^[`COVERAGE_EXPONENT`].
+/// `None` for [`Placement::Wrap`] (every texel equally). Computed with a summed-area table of
+/// the weight on a 256 x 256 grid over the patch, O(1) per texel.
+pub fn coverage(width: u32, height: u32, placement: Placement) -> Option<Vec<f32>> {
+    if placement == Placement::Wrap {
+        return None;
+    }
+    let half = patch_half_extent(0.0);
+    // Weight samples at offsets r = (i + 0.5) * step - half over the patch's bounding box.
+    const M: usize = 256;
+    let step = 2.0 * half / M as f32;
+    let mut sat = vec![0.0f64; (M + 1) * (M + 1)];
+    for j in 0..M {
+        for i in 0..M {
+            let r = Vec2::new((i as f32 + 0.5) * step.x - half.x, (j as f32 + 0.5) * step.y - half.y);
+            let p = r * super::triangle_grid::GRID_SCALE;
+            let ds = Vec2::new(p.x + super::triangle_grid::SKEW[0][1] * p.y, super::triangle_grid::SKEW[1][1] * p.y);
+            let hat = (1.0 - ds.x.abs().max(ds.y.abs()).max((ds.x + ds.y).abs())).max(0.0) as f64;
+            let k = hat.powi(COVERAGE_EXPONENT);
+            sat[(j + 1) * (M + 1) + i + 1] =
+                k + sat[j * (M + 1) + i + 1] + sat[(j + 1) * (M + 1) + i] - sat[j * (M + 1) + i];
+        }
+    }
+    // Sum of samples with index range [i0, i1) x [j0, j1).
+    let rect = |i0: usize, i1: usize, j0: usize, j1: usize| {
+        if i1 <= i0 || j1 <= j0 {
+            0.0
+        } else {
+            sat[j1 * (M + 1) + i1] - sat[j0 * (M + 1) + i1] - sat[j1 * (M + 1) + i0] + sat[j0 * (M + 1) + i0]
+        }
+    };
+    // Texel p is read at rel = r when the origin p - r lies in [half, 1 - half].
+    // Samples i with a <= (i + 0.5) step - half <= b: the index range [first, end).
+    let range = |a: f32, b: f32, axis_half: f32, axis_step: f32| {
+        let first = ((a + axis_half) / axis_step - 0.5).ceil().clamp(0.0, M as f32) as usize;
+        let end = (((b + axis_half) / axis_step - 0.5).floor() + 1.0).clamp(0.0, M as f32) as usize;
+        (first, end)
+    };
+    let mut c = Vec::with_capacity(width as usize * height as usize);
+    for y in 0..height {
+        let py = (y as f32 + 0.5) / height as f32;
+        let (j0, j1) = range(py - (1.0 - half.y), py - half.y, half.y, step.y);
+        for x in 0..width {
+            let px = (x as f32 + 0.5) / width as f32;
+            let (i0, i1) = range(px - (1.0 - half.x), px - half.x, half.x, step.x);
+            c.push(rect(i0, i1, j0, j1));
+        }
+    }
+    let mean = c.iter().sum::<f64>() / c.len() as f64;
+    Some(c.iter().map(|&v| if mean > 0.0 { (v / mean) as f32 } else { 1.0 }).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -138,11 +198,14 @@ mod tests {
         let a = PlanePoint::from_uv(Vec2::new(0.40, 0.30));
         let b = PlanePoint::from_uv(Vec2::new(0.43, 0.31));
         let (ga, gb) = (triangle_grid(a), triangle_grid(b));
-        let v = ga.vertex[0];
-        let j = gb.vertex.iter().position(|&x| x == v).expect("same triangle");
+        let (i, j) = (0..9)
+            .map(|k| (k / 3, k % 3))
+            .find(|&(i, j)| ga.vertex[i] == gb.vertex[j])
+            .expect("neighbouring queries share a vertex");
+        let v = ga.vertex[i];
         for placement in [Placement::Inside, Placement::Wrap] {
             for rotation in [0.0, 1.0] {
-                let ua = patch_uv(v, ga.rel[0], a.frac, 1, rotation, placement);
+                let ua = patch_uv(v, ga.rel[i], a.frac, 1, rotation, placement);
                 let ub = patch_uv(v, gb.rel[j], b.frac, 1, rotation, placement);
                 let d = (ub - ua).length() - (b.frac - a.frac).length();
                 assert!(d.abs() < 1e-5, "{placement:?} rotation {rotation}: distance changed by {d}");

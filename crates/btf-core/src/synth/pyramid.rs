@@ -12,6 +12,11 @@
 //! grouping defines the window variances of the histogram method's prefiltered LUT rows, so the
 //! two agree at every level.
 //!
+//! Two filters, like a GPU sampler bound with the texture ([`Filter`]): trilinear (the default:
+//! four taps per level, two levels) and nearest (one texel of the nearest level: exact example
+//! texels at any sub-texel position, for measurements of the methods without the variance that
+//! bilinear resampling of noisy data removes, and for pixel-art textures).
+//!
 //! Rejected: building each level from the one above with 2x2 boxes (with odd sides the windows
 //! are not uniform means of the example any more, and the LUT variances would not match), and
 //! full-resolution sliding windows (memory x levels).
@@ -38,36 +43,85 @@ pub fn level_count(width: u32, height: u32) -> u32 {
     32 - width.max(height).max(1).leading_zeros()
 }
 
-/// The prefiltered levels of a plane, level 0 first.
+/// How a [`Pyramid`] is sampled.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Filter {
+    /// Bilinear within a level, linear between levels (trilinear).
+    #[default]
+    Linear,
+    /// The texel containing uv, at the nearest level.
+    Nearest,
+}
+
+impl Filter {
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Filter::Linear => "linear",
+            Filter::Nearest => "nearest",
+        }
+    }
+}
+
+/// The prefiltered levels of a plane, level 0 first, and how they are sampled.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Pyramid {
     levels: Vec<FeaturePlane>,
+    filter: Filter,
 }
 
 impl Pyramid {
     /// The pyramid of `base` (see the module docs).
     pub fn new(base: FeaturePlane) -> Result<Self> {
+        Self::weighted(base, None)
+    }
+
+    /// The pyramid of `base` with texel weights (one per texel, >= 0): level-r texels are the
+    /// weighted means of their windows (the plain mean where a window's weights sum to 0).
+    /// Histogram blending weights by how often its placement reads each texel.
+    pub fn weighted(base: FeaturePlane, weights: Option<&[f32]>) -> Result<Self> {
         let (w, h, c) = (base.width(), base.height(), base.channels());
         let mut levels = vec![];
         for r in 1..level_count(w, h) {
             let (wr, hr) = (level_side(w, r), level_side(h, r));
             let mut sum = vec![0.0f64; wr as usize * hr as usize * c];
+            let mut wsum = vec![0.0f64; wr as usize * hr as usize * c];
+            let mut total = vec![0.0f64; wr as usize * hr as usize];
             let mut count = vec![0u32; wr as usize * hr as usize];
             for y in 0..h {
                 let yr = parent(y, r, h);
                 for x in 0..w {
                     let i = (yr * wr + parent(x, r, w)) as usize;
+                    let wt = weights.map_or(1.0, |ws| ws[(y * w + x) as usize] as f64);
                     count[i] += 1;
-                    for (s, v) in sum[i * c..(i + 1) * c].iter_mut().zip(base.texel(x, y)) {
-                        *s += *v as f64;
+                    total[i] += wt;
+                    for (k, v) in base.texel(x, y).iter().enumerate() {
+                        sum[i * c + k] += *v as f64;
+                        wsum[i * c + k] += wt * *v as f64;
                     }
                 }
             }
-            let data = sum.iter().enumerate().map(|(k, s)| (s / count[k / c] as f64) as f32).collect();
+            let data = (0..sum.len())
+                .map(|k| {
+                    let i = k / c;
+                    if total[i] > 0.0 { (wsum[k] / total[i]) as f32 } else { (sum[k] / count[i] as f64) as f32 }
+                })
+                .collect();
             levels.push(FeaturePlane::from_data(wr, hr, c, data)?);
         }
         levels.insert(0, base);
-        Ok(Self { levels })
+        Ok(Self { levels, filter: Filter::Linear })
+    }
+
+    /// The same pyramid sampled with `filter`.
+    pub fn with_filter(mut self, filter: Filter) -> Self {
+        self.filter = filter;
+        self
+    }
+
+    /// The filter.
+    pub fn filter(&self) -> Filter {
+        self.filter
     }
 
     /// The levels, level 0 (the plane itself) first.
@@ -86,18 +140,35 @@ impl Pyramid {
     }
 
     /// The level of detail for a footprint of `texels` level-0 texels: log2, clamped to the
-    /// levels (0 for a point sample or a non-finite footprint).
+    /// levels (0 for a point sample or a non-finite footprint); rounded to a whole level for
+    /// [`Filter::Nearest`].
     #[inline]
     pub fn lod(&self, texels: f32) -> f32 {
         let l = texels.log2();
         let top = (self.levels.len() - 1) as f32;
-        if l > 0.0 { l.min(top) } else { 0.0 }
+        let l = if l > 0.0 { l.min(top) } else { 0.0 };
+        match self.filter {
+            Filter::Linear => l,
+            Filter::Nearest => l.round(),
+        }
     }
 
     /// Trilinear fetch at plane coordinates `uv` (1 = the plane's side at every level) and
     /// level of detail `lod`, into `out[..channels]`.
     #[inline]
     pub fn fetch(&self, uv: Vec2, lod: f32, addressing: Addressing, out: &mut [f32]) {
+        if self.filter == Filter::Nearest {
+            let p = &self.levels[(lod.round() as usize).min(self.levels.len() - 1)];
+            let (w, h) = (p.width() as i32, p.height() as i32);
+            let (ix, iy) = ((uv.x * w as f32).floor() as i32, (uv.y * h as f32).floor() as i32);
+            let (x, y) = match addressing {
+                Addressing::Wrap => (ix.rem_euclid(w), iy.rem_euclid(h)),
+                Addressing::Clamp => (ix.clamp(0, w - 1), iy.clamp(0, h - 1)),
+            };
+            let c = self.channels();
+            out[..c].copy_from_slice(p.texel(x as u32, y as u32));
+            return;
+        }
         let l0 = lod as usize;
         let t = lod - l0 as f32;
         let p0 = &self.levels[l0];
@@ -167,5 +238,11 @@ mod tests {
         p.fetch(uv, 1.25, Addressing::Clamp, &mut m);
         assert!((m[0] - (0.75 * a[0] + 0.25 * b[0])).abs() < 1e-5);
         assert!((b[0] - 7.5).abs() < 1e-5);
+        let n = p.clone().with_filter(Filter::Nearest);
+        assert_eq!(n.lod(2.9), 2.0);
+        n.fetch(Vec2::new(0.49, 0.26), 0.2, Addressing::Clamp, &mut a);
+        assert_eq!(a[0], 5.0, "texel (1, 1)");
+        n.fetch(Vec2::new(-0.01, 0.0), 0.0, Addressing::Wrap, &mut a);
+        assert_eq!(a[0], 3.0, "wraps to texel (3, 0)");
     }
 }

@@ -1,0 +1,193 @@
+//! Seams: gradient energy across patch boundaries versus elsewhere, on a non-tileable example
+//! (and a tileable control).
+//!
+//! Each neighbouring pixel pair of a synthesized window is classified from
+//! `Synthesizer::patches`, the same computation as a fetch:
+//! - *crossing*: a patch contributing to both pixels (weight > [`W_MIN`]) reads example texels
+//!   more than [`JUMP_TEXELS`] apart, i.e. the patch wraps across the example's border (tiling,
+//!   wrap placement) or, for quilting, the pair straddles a cut between two blocks;
+//! - *switch*: the dominant patch differs between the two pixels (where one patch hands over to
+//!   the next: the blending methods' patch boundaries);
+//! - *interior*: neither.
+//!
+//! Per channel, the mean squared difference over crossing (or switch) pairs is divided by the
+//! mean over interior pairs; the ratio reported is the mean over channels. It is 1 when the
+//! boundary is invisible in the statistics and grows with a seam (per channel, so that smooth
+//! channels, where a seam shows most, are not drowned by high-frequency ones), separately for
+//! horizontal and vertical pairs (anisotropic data such as wood's stripes show a seam in one
+//! direction only), and the larger of the two is reported.
+
+mod synth_common;
+
+use btf_core::generate::Material;
+use btf_core::model::plane::FeaturePlane;
+use btf_core::position::PlanePoint;
+use btf_core::synth::{Placement, SynthMethod, SynthOptions, Synthesizer, Window};
+use glam::DVec2;
+use synth_common::*;
+
+/// A patch counts for a pixel when its blend weight exceeds this.
+const W_MIN: f32 = 0.05;
+/// Example-texel distance between neighbouring pixels' reads of one patch beyond which the pair
+/// crosses a discontinuity (continuous reads move by 1 texel at the texel rate).
+const JUMP_TEXELS: f32 = 2.5;
+/// Tiling a non-tileable example: the border's energy ratio exceeds this (measured 4.1 on stone
+/// and on wood).
+const TILING_SEAM_MIN: f64 = 2.0;
+/// Tiling a tileable example (the control): the border's ratio stays below this (measured 1.21,
+/// the larger direction; the tileable generator's field matches across the border).
+const TILEABLE_CONTROL_MAX: f64 = 1.5;
+/// Histogram and linear blending with inside placement: energy where the dominant patch
+/// switches, over the interior, stays below this (measured 0.76-1.0: transitions blend over the
+/// whole triangle, they do not cut).
+const SWITCH_MAX: f64 = 1.5;
+/// Hex-tiling's transitions are narrow (w^7 weights): where two patches whose content does not
+/// match meet, the switch is visible as a soft seam. Measured 1.36 on stone and 2.05 on wood's
+/// stripes (a known trait of the method, documented rather than hidden); this bounds it from
+/// getting worse.
+const HEX_SWITCH_MAX: f64 = 3.0;
+/// Wrap placement on a non-tileable example: the crossing pairs' ratio exceeds this (the border
+/// shows through each patch that straddles it, weighted by its blend weight; measured: histogram
+/// 1.96 on stone and 2.64 on wood, hex 3.2 and 5.6).
+const WRAP_SEAM_MIN: f64 = 1.3;
+/// Quilting: energy across its cuts over the interior stays below this (the minimum-error cut
+/// puts cuts where blocks agree best, but on stripes they still show: measured 1.39 on stone,
+/// 2.08 on wood, against tiling's border at 4.1).
+const QUILT_CUT_MAX: f64 = 3.0;
+
+/// Per-channel sums of squared differences and the pair count.
+#[derive(Debug, Default)]
+struct SeamStats {
+    crossing: (Vec<f64>, u64),
+    switch: (Vec<f64>, u64),
+    interior: (Vec<f64>, u64),
+}
+
+impl SeamStats {
+    fn ratio(e: &(Vec<f64>, u64), interior: &(Vec<f64>, u64)) -> f64 {
+        if e.1 == 0 {
+            return f64::NAN;
+        }
+        let c = e.0.len();
+        (0..c).map(|ch| (e.0[ch] / e.1 as f64) / (interior.0[ch] / interior.1 as f64).max(1e-30)).sum::<f64>()
+            / c as f64
+    }
+    fn crossing_ratio(&self) -> f64 {
+        Self::ratio(&self.crossing, &self.interior)
+    }
+    fn switch_ratio(&self) -> f64 {
+        Self::ratio(&self.switch, &self.interior)
+    }
+}
+
+/// The statistics of horizontal (`vertical_pairs` false) or vertical neighbour pairs.
+fn measure(
+    s: &Synthesizer,
+    example: &FeaturePlane,
+    win: &Window,
+    out: &FeaturePlane,
+    vertical_pairs: bool,
+) -> SeamStats {
+    let w = example.width() as f32;
+    let c = example.channels();
+    let patches: Vec<_> = (0..win.height)
+        .flat_map(|y| (0..win.width).map(move |x| (x, y)))
+        .map(|(x, y)| s.patches(win.position(x, y), win.pixel_size()))
+        .collect();
+    let mut st = SeamStats { crossing: (vec![0.0; c], 0), switch: (vec![0.0; c], 0), interior: (vec![0.0; c], 0) };
+    for y in 0..win.height {
+        for x in 0..win.width {
+            {
+                let (qx, qy) = if vertical_pairs { (x, y + 1) } else { (x + 1, y) };
+                if qx >= win.width || qy >= win.height {
+                    continue;
+                }
+                let (a, b) = (&patches[(y * win.width + x) as usize], &patches[(qy * win.width + qx) as usize]);
+                let mut crossing = false;
+                for i in 0..a.count {
+                    if a.weight[i] <= W_MIN {
+                        continue;
+                    }
+                    let j = if a.count == 1 { Some(0) } else { (0..b.count).find(|&j| b.vertex[j] == a.vertex[i]) };
+                    if let Some(j) = j
+                        && ((b.uv[j] - a.uv[i]) * w).abs().max_element() > JUMP_TEXELS
+                    {
+                        crossing = true;
+                    }
+                }
+                let dominant = |p: &btf_core::synth::Patches| {
+                    let i = (0..p.count).max_by(|&i, &j| p.weight[i].total_cmp(&p.weight[j])).unwrap();
+                    p.vertex[i]
+                };
+                let slot = if crossing {
+                    &mut st.crossing
+                } else if a.count > 1 && dominant(a) != dominant(b) {
+                    &mut st.switch
+                } else {
+                    &mut st.interior
+                };
+                for (acc, (u, v)) in slot.0.iter_mut().zip(out.texel(x, y).iter().zip(out.texel(qx, qy))) {
+                    *acc += ((u - v) as f64).powi(2);
+                }
+                slot.1 += 1;
+            }
+        }
+    }
+    st
+}
+
+#[test]
+fn no_seams_with_inside_placement_on_a_non_tileable_example() {
+    let dir = out_dir("seams");
+    println!("energy ratios over interior pairs (3x3 examples of 7-channel features, one pixel per texel):");
+    println!(
+        "  example                 method      placement  crossing pairs  crossing ratio  switch pairs  switch ratio"
+    );
+    for (material, tileable) in [(Material::Stone, false), (Material::Wood, false), (Material::Stone, true)] {
+        let src = procedural(material, 96, tileable, 4);
+        let example = feature_stack(&src);
+        let kind = format!("{}-{}", material.name(), if tileable { "tileable" } else { "non-tileable" });
+        let win = Window::new(PlanePoint::from_f64(DVec2::new(5.37, -2.81)), 3.0, 288, 288).unwrap();
+        for (m, placement) in [
+            (SynthMethod::Tiling, Placement::Inside),
+            (SynthMethod::Linear, Placement::Inside),
+            (SynthMethod::Histogram, Placement::Inside),
+            (SynthMethod::Hex, Placement::Inside),
+            (SynthMethod::Histogram, Placement::Wrap),
+            (SynthMethod::Hex, Placement::Wrap),
+            (SynthMethod::Quilt, Placement::Inside),
+        ] {
+            let mut o = SynthOptions::new(m);
+            o.seed = 9;
+            o.placement = placement;
+            let s = Synthesizer::new(example.clone(), o).unwrap();
+            let out = s.render(&win).unwrap();
+            let pname = if matches!(m, SynthMethod::Tiling | SynthMethod::Quilt) { "-" } else { placement.name() };
+            save_preview(&out, &dir.join(format!("{kind}-{m}-{pname}.png")));
+            // Anisotropic data (wood's stripes) show a seam in one direction only: the larger of
+            // the two directions' figures is reported.
+            let both = [false, true].map(|v| measure(&s, &example, &win, &out, v));
+            let max =
+                |f: &dyn Fn(&SeamStats) -> f64| both.iter().map(f).filter(|v| !v.is_nan()).fold(f64::NAN, f64::max);
+            let (cr, sw) = (max(&|st| st.crossing_ratio()), max(&|st| st.switch_ratio()));
+            let (ncross, nswitch) = (both[0].crossing.1 + both[1].crossing.1, both[0].switch.1 + both[1].switch.1);
+            println!("  {kind:<22} {:<10}  {pname:<9}  {ncross:>14}  {cr:14.3}  {nswitch:>12}  {sw:12.3}", m.name());
+            match (m, placement, tileable) {
+                (SynthMethod::Tiling, _, false) => {
+                    assert!(cr > TILING_SEAM_MIN, "tiling's border must show on a non-tileable example: {cr}")
+                }
+                (SynthMethod::Tiling, _, true) => assert!(cr < TILEABLE_CONTROL_MAX, "tileable control: {cr}"),
+                (SynthMethod::Quilt, _, _) => assert!(cr < QUILT_CUT_MAX, "quilt cuts: {cr}"),
+                (_, Placement::Inside, _) => {
+                    assert_eq!(ncross, 0, "{m}: inside placement must never cross the border");
+                    let bound = if m == SynthMethod::Hex { HEX_SWITCH_MAX } else { SWITCH_MAX };
+                    assert!(sw < bound, "{m}: patch switches {sw} >= {bound}");
+                }
+                (SynthMethod::Histogram | SynthMethod::Hex, Placement::Wrap, false) => {
+                    assert!(ncross > 0 && cr > WRAP_SEAM_MIN, "{m} wrap on a non-tileable example: {cr}")
+                }
+                _ => {}
+            }
+        }
+    }
+}

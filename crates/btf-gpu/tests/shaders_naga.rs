@@ -1,0 +1,192 @@
+//! CPU-only checks of every composed shader: naga parses and validates it (all validation flags,
+//! all capabilities), and each host struct of `btf_core::gpu_layout` has the size and member
+//! offsets of its WGSL twin; constants and bindings shared with the host agree.
+
+use std::mem::{offset_of, size_of};
+
+use btf_core::gpu_layout::{
+    GpuEvalParams, GpuLayer, GpuMlpLayers, GpuNeural, GpuPlane, GpuPlanePoint, GpuQuery, MLP_MAX_LAYERS, REPR_NEUMIP,
+    REPR_TRIPLE_PLANE,
+};
+use btf_gpu::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, ShaderOptions, binding};
+use naga::valid::{Capabilities, ValidationFlags, Validator};
+
+/// Widths that cover the granule rounding, the default model and the cap.
+const WIDTHS: [u32; 3] = [3, 32, 256];
+
+/// Parses and validates, or panics with naga's report and the `shaders/` file and line.
+fn validate(c: &Composed) -> naga::Module {
+    let located = |loc: Option<naga::SourceLocation>| {
+        loc.and_then(|l| c.locate(l.line_number as usize))
+            .map(|(file, line)| format!("at {file}:{line}"))
+            .unwrap_or_else(|| "(no location)".into())
+    };
+    let module = match naga::front::wgsl::parse_str(&c.source) {
+        Ok(m) => m,
+        Err(e) => {
+            panic!("{}: WGSL parse error {}\n{}", c.label, located(e.location(&c.source)), e.emit_to_string(&c.source))
+        }
+    };
+    if let Err(e) = Validator::new(ValidationFlags::all(), Capabilities::all()).validate(&module) {
+        panic!(
+            "{}: naga validation error {}\n{}",
+            c.label,
+            located(e.location(&c.source)),
+            e.emit_to_string(&c.source)
+        );
+    }
+    module
+}
+
+fn composed() -> Vec<Composed> {
+    WIDTHS
+        .iter()
+        .flat_map(|&w| {
+            let o = ShaderOptions::for_width(w).unwrap();
+            [shaders::eval_shader(o), shaders::stage_debug_shader(o)]
+        })
+        .collect()
+}
+
+#[test]
+fn every_composed_shader_validates() {
+    for c in composed() {
+        let m = validate(&c);
+        let entries: Vec<&str> = m.entry_points.iter().map(|e| e.name.as_str()).collect();
+        assert!(entries.contains(&"eval_main"), "{}: entries {entries:?}", c.label);
+        for e in &m.entry_points {
+            assert_eq!(e.workgroup_size, [EVAL_WORKGROUP_SIZE, 1, 1], "{}: {}", c.label, e.name);
+        }
+    }
+}
+
+/// A WGSL struct name, the host twin's size, and its member names and byte offsets in
+/// declaration order.
+type HostLayout = (&'static str, usize, Vec<(&'static str, usize)>);
+
+fn host_layouts() -> Vec<HostLayout> {
+    vec![
+        (
+            "PlanePoint",
+            size_of::<GpuPlanePoint>(),
+            vec![("cell", offset_of!(GpuPlanePoint, cell)), ("frac", offset_of!(GpuPlanePoint, frac))],
+        ),
+        (
+            "GpuQuery",
+            size_of::<GpuQuery>(),
+            vec![
+                ("pos", offset_of!(GpuQuery, pos)),
+                ("view", offset_of!(GpuQuery, view)),
+                ("light", offset_of!(GpuQuery, light)),
+            ],
+        ),
+        (
+            "GpuPlane",
+            size_of::<GpuPlane>(),
+            vec![
+                ("width", offset_of!(GpuPlane, width)),
+                ("height", offset_of!(GpuPlane, height)),
+                ("channels", offset_of!(GpuPlane, channels)),
+                ("offset", offset_of!(GpuPlane, offset)),
+            ],
+        ),
+        (
+            "GpuLayer",
+            size_of::<GpuLayer>(),
+            vec![
+                ("n_in", offset_of!(GpuLayer, n_in)),
+                ("n_out", offset_of!(GpuLayer, n_out)),
+                ("weight_offset", offset_of!(GpuLayer, weight_offset)),
+                ("bias_offset", offset_of!(GpuLayer, bias_offset)),
+            ],
+        ),
+        ("GpuMlpLayers", size_of::<GpuMlpLayers>(), vec![("layers", offset_of!(GpuMlpLayers, layers))]),
+        (
+            "GpuNeural",
+            size_of::<GpuNeural>(),
+            vec![
+                ("repr", offset_of!(GpuNeural, repr)),
+                ("n_layers", offset_of!(GpuNeural, n_layers)),
+                ("output_relu", offset_of!(GpuNeural, output_relu)),
+                ("pad0", offset_of!(GpuNeural, pad0)),
+                ("plane_u", offset_of!(GpuNeural, plane_u)),
+                ("plane_h", offset_of!(GpuNeural, plane_h)),
+                ("plane_d", offset_of!(GpuNeural, plane_d)),
+            ],
+        ),
+        (
+            "GpuEvalParams",
+            size_of::<GpuEvalParams>(),
+            vec![
+                ("n_queries", offset_of!(GpuEvalParams, n_queries)),
+                ("pad0", offset_of!(GpuEvalParams, pad0)),
+                ("pad1", offset_of!(GpuEvalParams, pad1)),
+                ("pad2", offset_of!(GpuEvalParams, pad2)),
+                ("model", offset_of!(GpuEvalParams, model)),
+            ],
+        ),
+    ]
+}
+
+#[test]
+fn host_structs_match_naga_layout() {
+    let c = shaders::eval_shader(ShaderOptions::for_width(32).unwrap());
+    let m = validate(&c);
+    for (name, size, members) in host_layouts() {
+        let ty = m
+            .types
+            .iter()
+            .find(|(_, t)| t.name.as_deref() == Some(name))
+            .unwrap_or_else(|| panic!("no struct {name} in the composed shader"))
+            .1;
+        let naga::TypeInner::Struct { members: wgsl, span } = &ty.inner else {
+            panic!("{name} is not a struct");
+        };
+        assert_eq!(*span as usize, size, "{name}: naga span {span} bytes, host struct {size} bytes");
+        let wgsl: Vec<(&str, usize)> =
+            wgsl.iter().map(|m| (m.name.as_deref().unwrap_or("?"), m.offset as usize)).collect();
+        assert_eq!(wgsl, members, "{name}: WGSL members (left) vs host members (right), name and byte offset");
+    }
+}
+
+fn u32_constant(m: &naga::Module, name: &str) -> u32 {
+    let (_, c) = m
+        .constants
+        .iter()
+        .find(|(_, c)| c.name.as_deref() == Some(name))
+        .unwrap_or_else(|| panic!("no constant {name}"));
+    match m.global_expressions[c.init] {
+        naga::Expression::Literal(naga::Literal::U32(v)) => v,
+        ref e => panic!("{name} is {e:?}, not a u32 literal"),
+    }
+}
+
+#[test]
+fn constants_and_bindings_match_the_host() {
+    let c = shaders::stage_debug_shader(ShaderOptions::for_width(32).unwrap());
+    let m = validate(&c);
+    assert_eq!(u32_constant(&m, "REPR_TRIPLE_PLANE"), REPR_TRIPLE_PLANE);
+    assert_eq!(u32_constant(&m, "REPR_NEUMIP"), REPR_NEUMIP);
+    assert_eq!(u32_constant(&m, "EVAL_WORKGROUP_SIZE"), EVAL_WORKGROUP_SIZE);
+    assert_eq!(u32_constant(&m, "MLP_MAX_WIDTH"), 32);
+    assert_eq!(u32_constant(&m, "MLP_MAX_LAYERS") as usize, MLP_MAX_LAYERS);
+    let expected = [
+        ("params", binding::PARAMS),
+        ("queries", binding::QUERIES),
+        ("planes", binding::PLANES),
+        ("mlp_layers", binding::MLP_LAYERS),
+        ("mlp_params", binding::MLP_PARAMS),
+        ("out_rgb", binding::OUT_RGB),
+        ("debug_in", binding::DEBUG_IN),
+        ("debug_out", binding::DEBUG_OUT),
+    ];
+    let mut found: Vec<(String, u32)> = m
+        .global_variables
+        .iter()
+        .filter_map(|(_, g)| g.binding.as_ref().map(|b| (g.name.clone().unwrap_or_default(), b.binding)))
+        .collect();
+    found.sort_by_key(|(_, b)| *b);
+    let expected: Vec<(String, u32)> = expected.iter().map(|(n, b)| (n.to_string(), *b)).collect();
+    assert_eq!(found, expected, "WGSL bindings (left) vs btf_gpu::shaders::binding (right)");
+    assert!(m.global_variables.iter().all(|(_, g)| g.binding.as_ref().is_none_or(|b| b.group == 0)));
+}

@@ -1,0 +1,40 @@
+// The compute entry of the evaluator: a batch of queries -> RGB, one query per invocation.
+// CPU twin: `BtfModel::eval_batch` of crates/btf-core/src/model/neural.rs (through its scalar
+// path `NeuralModel::eval_one`); host side crates/btf-gpu/src/evaluator.rs.
+
+// Must match `GpuQuery` in crates/btf-core/src/gpu_layout.rs (48 bytes).
+struct GpuQuery {
+    pos: PlanePoint,
+    // view (x, y, z) and the footprint in example widths in w.
+    view: vec4<f32>,
+    // light (x, y, z), 0 in w.
+    light: vec4<f32>,
+}
+
+// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout.rs (80 bytes).
+struct GpuEvalParams {
+    n_queries: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+    model: GpuNeural,
+}
+
+@group(0) @binding(0) var<uniform> params: GpuEvalParams;
+@group(0) @binding(1) var<storage, read> queries: array<GpuQuery>;
+// RGB and 0 per query.
+@group(0) @binding(5) var<storage, read_write> out_rgb: array<vec4<f32>>;
+
+// Invocations per workgroup: must match EVAL_WORKGROUP_SIZE in crates/btf-gpu/src/shaders.rs.
+const EVAL_WORKGROUP_SIZE: u32 = 64u;
+
+@compute @workgroup_size(EVAL_WORKGROUP_SIZE)
+fn eval_main(@builtin(global_invocation_id) id: vec3<u32>) {
+    let i = id.x;
+    if i >= params.n_queries {
+        return;
+    }
+    let q = queries[i];
+    let rgb = neural_eval_one(params.model, q.pos, q.view.w, q.view.xyz, q.light.xyz);
+    out_rgb[i] = vec4<f32>(rgb, 0.0);
+}

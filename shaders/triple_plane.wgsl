@@ -1,0 +1,65 @@
+// The neural representations: Triple Plane and NeuMIP-like, one query per invocation.
+// CPU twin: crates/btf-core/src/model/neural.rs (`NeuralModel::direction_code`,
+// `NeuralModel::eval_one`, `TiledPlane`).
+//
+// MLP inputs, in this order:
+// 1. f_U at the query position (u channels), through `positional_fetch` (the plane tiled,
+//    `tiled_plane_fetch`, or a synthesis method: the composer picks the definition);
+// 2. Triple Plane: f_H at the concentric-map coordinates of h, then f_D at those of d (clamp);
+//    NeuMIP-like: view.x, view.y, light.x, light.y.
+
+// `Repr` codes: must match REPR_TRIPLE_PLANE and REPR_NEUMIP in crates/btf-core/src/gpu_layout.rs.
+const REPR_TRIPLE_PLANE: u32 = 0u;
+const REPR_NEUMIP: u32 = 1u;
+
+// Must match `GpuNeural` in crates/btf-core/src/gpu_layout.rs (64 bytes).
+struct GpuNeural {
+    repr: u32,
+    n_layers: u32,
+    output_relu: u32,
+    pad0: u32,
+    plane_u: GpuPlane,
+    plane_h: GpuPlane,
+    plane_d: GpuPlane,
+}
+
+// `DirectionCode`: plane coordinates of h and d (Triple Plane), or view.xy and light.xy.
+struct DirectionCode {
+    a: vec2<f32>,
+    b: vec2<f32>,
+}
+
+// NeuralModel::direction_code.
+fn direction_code(model: GpuNeural, view: vec3<f32>, light: vec3<f32>) -> DirectionCode {
+    if model.repr == REPR_TRIPLE_PLANE {
+        let hd = half_diff(view, light);
+        return DirectionCode(hemisphere_to_plane(hd.half), hemisphere_to_plane(hd.diff));
+    }
+    return DirectionCode(view.xy, light.xy);
+}
+
+// TiledPlane::fetch: the example plane repeated; only the fraction of the position matters,
+// so the result is exact at any distance.
+fn tiled_plane_fetch(plane_u: GpuPlane, pos: PlanePoint, out: ptr<function, Activation>, out_offset: u32) {
+    fetch(plane_u, taps(plane_u, pos.frac, ADDRESSING_WRAP), out, out_offset);
+}
+
+// NeuralModel::eval_one: one query -> RGB.
+fn neural_eval_one(model: GpuNeural, pos: PlanePoint, footprint: f32, view: vec3<f32>, light: vec3<f32>) -> vec3<f32> {
+    var input: Activation;
+    positional_fetch(model.plane_u, pos, footprint, &input, 0u);
+    let code = direction_code(model, view, light);
+    let cu = model.plane_u.channels;
+    if model.repr == REPR_TRIPLE_PLANE {
+        let cd = model.plane_h.channels;
+        fetch(model.plane_h, taps(model.plane_h, code.a, ADDRESSING_CLAMP), &input, cu);
+        fetch(model.plane_d, taps(model.plane_d, code.b, ADDRESSING_CLAMP), &input, cu + cd);
+    } else {
+        input[cu] = code.a.x;
+        input[cu + 1u] = code.a.y;
+        input[cu + 2u] = code.b.x;
+        input[cu + 3u] = code.b.y;
+    }
+    mlp_eval_one(&input, model.n_layers, model.output_relu != 0u);
+    return vec3<f32>(input[0], input[1], input[2]);
+}

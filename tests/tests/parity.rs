@@ -1,0 +1,383 @@
+//! CPU-vs-GPU parity on the software adapter (lavapipe), stage by stage and end to end.
+//!
+//! Each test body is written once against [`Backend`] and run on the CPU reference and on the
+//! GPU ([`btf_tests::parity`]); each tolerance below names its unit and what bounds it. On
+//! failure the values (CSV) or images (cpu/gpu/diff) are written under
+//! `target/test-output/parity/STAGE/` and the path is printed.
+//!
+//! Sections: Rusinkiewicz, concentric map, plane points, plane fetch, MLP, full query (Triple
+//! Plane, NeuMIP-like).
+
+use std::f32::consts::{FRAC_PI_2, PI};
+
+use btf_core::Direction;
+use btf_core::model::PositionalFeatures;
+use btf_core::model::Query;
+use btf_core::model::neural::{DirectionCode, NeuralConfig, NeuralModel, TiledPlane};
+use btf_core::model::plane::Addressing;
+use btf_core::model::{BtfModel, Repr};
+use btf_core::position::PlanePoint;
+use btf_core::rng::Rng;
+use btf_tests::parity::{Backend, Cpu, FetchProbe, Gpu, Tolerance, compare, compare_rgb};
+use glam::{IVec2, Vec2, Vec3};
+
+// Measured on Mesa lavapipe (see ARCHITECTURE.md): every stage without a transcendental
+// function is bit-identical to the CPU (lavapipe fuses no multiply-adds); only the WGSL atan2 of
+// the concentric map differs. Hardware GPUs may fuse multiply-adds and use coarser atan2
+// (Vulkan allows 4096 ulp), so the tolerances below say what bounds each stage in general, not
+// only what lavapipe gives.
+
+/// Rusinkiewicz h and d, unit vectors (absolute, per component). Both sides add, normalise and
+/// rotate with the same IEEE operations; a driver may differ only where its `length` (sqrt of a
+/// dot product, possibly fused) or division round differently: a few ulps of 1 (~1.2e-7 each).
+/// Near view = -light the sum is short and its rounding is amplified by 1 / |view + light|; the
+/// fixtures go down to |view + light| ~ 1e-3, hence 1e-5 rather than 1e-6. Measured: 0.
+const HALF_DIFF_TOLERANCE: Tolerance = Tolerance { abs: 1e-5, rel: 0.0 };
+
+/// `disk_to_square`, square units ([-1, 1]). Bounded by the WGSL `atan2` against libm's: an
+/// angle error e moves a square coordinate by e r / (pi / 4) <= 1.27 e. Measured on lavapipe
+/// over 250,000 points: 4.3e-6 (e ~ 3.4e-6 rad); this allows twice that.
+const DISK_TO_SQUARE_TOLERANCE: Tolerance = Tolerance { abs: 8e-6, rel: 0.0 };
+
+/// `hemisphere_to_plane`, plane units ([0, 1]): half of [`DISK_TO_SQUARE_TOLERANCE`] (the map
+/// scales the square by 0.5). Measured: 2.2e-6. Also the coordinate error the full-query test
+/// propagates through the model.
+const PLANE_COORD_TOLERANCE: Tolerance = Tolerance { abs: 4e-6, rel: 0.0 };
+
+/// Plane-point fractions, example widths. `floor` and the subtraction are exact in IEEE f32 on
+/// both sides: the results must be identical (cells are compared exactly).
+const PLANE_POINT_TOLERANCE: Tolerance = Tolerance { abs: 0.0, rel: 0.0 };
+
+/// Fetched features, feature units (the fixtures' features are N(0, 1)). Tap positions and
+/// weights use the same f32 operations; a driver that fuses `uv * size - 0.5` and the weighted
+/// sum into FMAs moves a weight by ~1 ulp of the texel coordinate (2e-6 texels at 7 texels x
+/// uv 8, 6e-5 at uv 1000) times the difference of neighbouring features (~3). Measured: 0.
+const PLANE_FETCH_TOLERANCE: Tolerance = Tolerance { abs: 2e-4, rel: 1e-6 };
+
+/// MLP outputs (absolute + relative). Same weights, same summation order; a driver may fuse
+/// each multiply-add (one rounding instead of two): ~6e-8 relative to the running sum per
+/// step, over up to 256-term sums through 3 layers of inputs N(0, 1) and He weights (sums of
+/// order 1-10). Measured: 0.
+const MLP_TOLERANCE: Tolerance = Tolerance { abs: 2e-5, rel: 1e-5 };
+
+/// Full-query RGB (absolute + relative), on top of, for Triple Plane, each query's own
+/// sensitivity to [`PLANE_COORD_TOLERANCE`] on its four direction-plane coordinates
+/// ([`coordinate_allowance`]). What remains is the fetch and MLP rounding above. Measured:
+/// NeuMIP-like 0; Triple Plane see the test output.
+const QUERY_TOLERANCE: Tolerance = Tolerance { abs: 2e-5, rel: 1e-5 };
+
+/// A direction in the fixtures: uniform polar angle with a quarter of them grazing
+/// (85-90 degrees, exactly 90 included), uniform azimuth.
+fn random_direction(rng: &mut Rng) -> Direction {
+    let theta = match rng.below(8) {
+        0 => FRAC_PI_2,
+        1 => FRAC_PI_2 - rng.f32() * 0.09,
+        _ => rng.f32() * FRAC_PI_2,
+    };
+    Direction::from_spherical(theta, (rng.f32() * 2.0 - 1.0) * PI).expect("valid angles")
+}
+
+fn dir(v: Vec3) -> Direction {
+    Direction::try_new(v).expect("fixture direction")
+}
+
+/// (view, light) pairs: random, and the special cases of the convention.
+fn direction_pairs(n: usize) -> (Vec<(Direction, Direction)>, Vec<String>) {
+    let mut rng = Rng::new(61);
+    let mut pairs = Vec::new();
+    let mut labels = Vec::new();
+    let mut push = |v: Direction, l: Direction, what: &str| {
+        labels.push(format!("{what} view {:?} light {:?}", v.vec(), l.vec()));
+        pairs.push((v, l));
+    };
+    push(Direction::NORMAL, Direction::NORMAL, "normal incidence");
+    for k in 0..8 {
+        let p = k as f32 * PI / 4.0;
+        let v = dir(Vec3::new(p.cos(), p.sin(), 0.0));
+        // view = -light on the horizon: h = the normal by convention.
+        push(v, dir(-v.vec()), "opposite on the horizon");
+        // Nearly opposite: |view + light| ~ 1e-3.
+        let l = Direction::from_spherical(FRAC_PI_2, p + PI + 1e-3).unwrap();
+        push(v, l, "nearly opposite");
+    }
+    for _ in 0..n {
+        let v = random_direction(&mut rng);
+        let l = random_direction(&mut rng);
+        push(v, l, "random");
+        // Mirror pair: h at the pole, where phi_h is the convention's singularity.
+        push(v, dir(Vec3::new(-v.vec().x, -v.vec().y, v.vec().z)), "mirror");
+        push(v, v, "same");
+    }
+    (pairs, labels)
+}
+
+fn cpu_and_gpu(model: &NeuralModel) -> Option<(Cpu<'_>, Gpu)> {
+    let gpu = btf_tests::software_gpu()?;
+    Some((Cpu(model), Gpu::new(&gpu, model)))
+}
+
+/// A model with N(0, 1) planes: positional plane `u` = (width, height, channels), direction
+/// planes `dirs` = (side, channels) (ignored by NeuMIP-like), the given hidden widths.
+fn model(repr: Repr, u: (u32, u32, usize), dirs: (u32, usize), hidden: Vec<usize>, output_relu: bool) -> NeuralModel {
+    let cfg = NeuralConfig { repr, u_channels: u.2, dir_channels: dirs.1, dir_resolution: dirs.0, hidden, output_relu };
+    let mut m = NeuralModel::new(cfg, u.0, u.1, Vec3::new(0.3, 0.2, 0.1), 17).unwrap();
+    let mut rng = Rng::new(5);
+    for p in [Some(&mut m.plane_u), m.plane_h.as_mut(), m.plane_d.as_mut()].into_iter().flatten() {
+        p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
+    }
+    m
+}
+
+fn small_model() -> NeuralModel {
+    model(Repr::TriplePlane, (7, 5, 3), (6, 2), vec![8], false)
+}
+
+// ---- Rusinkiewicz ----
+
+#[test]
+fn rusinkiewicz_half_diff() {
+    let m = small_model();
+    let Some((cpu, gpu)) = cpu_and_gpu(&m) else { return };
+    let (pairs, labels) = direction_pairs(2000);
+    let body = |b: &dyn Backend| b.half_diff(&pairs);
+    compare("rusinkiewicz", 6, &body(&cpu), &body(&gpu)).assert_within(HALF_DIFF_TOLERANCE, &labels);
+}
+
+// ---- concentric map ----
+
+#[test]
+fn concentric_plane_coordinates() {
+    let m = small_model();
+    let Some((cpu, gpu)) = cpu_and_gpu(&m) else { return };
+    let mut rng = Rng::new(62);
+    let mut inputs = vec![(Vec3::Z, Vec2::ZERO)];
+    // Branch boundaries of the inverse map (azimuths at multiples of pi/4) and the rim.
+    for k in -8..=8 {
+        let p = k as f32 * PI / 4.0;
+        inputs.push((dir(Vec3::new(p.cos(), p.sin(), 0.0)).vec(), Vec2::new(p.cos(), p.sin()) * 0.5));
+    }
+    for _ in 0..4000 {
+        let q = Vec2::new(rng.f32() * 3.0 - 1.5, rng.f32() * 3.0 - 1.5); // outside the disk too
+        inputs.push((random_direction(&mut rng).vec(), q));
+    }
+    let labels: Vec<String> = inputs.iter().map(|(v, q)| format!("v {v:?} q {q:?}")).collect();
+    let body = |b: &dyn Backend| b.concentric(&inputs);
+    let (c, g) = (body(&cpu), body(&gpu));
+    // Values 0, 1: hemisphere_to_plane(v); values 2, 3: disk_to_square(q).
+    let pick = |v: &[f32], lo: usize| v.chunks(4).flat_map(|c| [c[lo], c[lo + 1]]).collect::<Vec<f32>>();
+    compare("hemisphere_to_plane", 2, &pick(&c, 0), &pick(&g, 0)).assert_within(PLANE_COORD_TOLERANCE, &labels);
+    compare("disk_to_square", 2, &pick(&c, 2), &pick(&g, 2)).assert_within(DISK_TO_SQUARE_TOLERANCE, &labels);
+}
+
+// ---- plane points ----
+
+#[test]
+fn plane_points_far_from_the_origin() {
+    let m = small_model();
+    let Some((cpu, gpu)) = cpu_and_gpu(&m) else { return };
+    let mut rng = Rng::new(63);
+    let far = 1 << 30;
+    let mut inputs = vec![
+        (PlanePoint::new(IVec2::new(far, -far), Vec2::ZERO), Vec2::new(-1e-9, 0.0)),
+        (PlanePoint::new(IVec2::new(-far, far), Vec2::new(0.5, 0.999_999_94)), Vec2::new(0.0, 5.96e-8)),
+    ];
+    for _ in 0..2000 {
+        let cell = IVec2::new(rng.below(1 << 31) as i32 - far, rng.below(1 << 31) as i32 - far);
+        let p = PlanePoint::new(cell, Vec2::new(rng.f32(), rng.f32()));
+        inputs.push((p, Vec2::new(rng.f32() * 6.0 - 3.0, rng.f32() * 6.0 - 3.0)));
+    }
+    let labels: Vec<String> = inputs.iter().map(|(p, d)| format!("{p:?} + {d:?}")).collect();
+    let body = |b: &dyn Backend| b.plane_point(&inputs);
+    let (c, g) = (body(&cpu), body(&gpu));
+    for (i, (c, g)) in c.iter().zip(&g).enumerate() {
+        assert_eq!(c.cell, g.cell, "cell of {}", labels[i]);
+    }
+    let frac = |v: &[PlanePoint]| v.iter().flat_map(|p| p.frac.to_array()).collect::<Vec<f32>>();
+    compare("plane_point", 2, &frac(&c), &frac(&g)).assert_within(PLANE_POINT_TOLERANCE, &labels);
+}
+
+// ---- plane fetch ----
+
+#[test]
+fn plane_fetch_wrap_clamp_and_far_cells() {
+    let m = model(Repr::TriplePlane, (7, 5, 8), (6, 8), vec![8], false);
+    let Some((cpu, gpu)) = cpu_and_gpu(&m) else { return };
+    let mut rng = Rng::new(64);
+    let far = 1 << 30;
+    let cells = [IVec2::ZERO, IVec2::new(far, far), IVec2::new(-far, far), IVec2::new(-far, -far - 1)];
+    let edges = [0.0, 1.0 / 7.0, 0.5 / 7.0, 0.5, 6.5 / 7.0, 0.999_999_94, 1.0 / 5.0];
+    let mut probes = Vec::new();
+    for (k, &cell) in cells.iter().enumerate() {
+        for &e in &edges {
+            probes.push(FetchProbe {
+                pos: PlanePoint::new(cell, Vec2::new(e, edges[(k + 3) % edges.len()])),
+                uv_h: Vec2::new(e, 1.0 - e),
+                uv_d: Vec2::new(-0.25 + e, 1.0 + e),
+                uv_wrap: Vec2::new(e - 3.0, e + 5.0),
+            });
+        }
+    }
+    for i in 0..4000 {
+        let cell = cells[i % cells.len()];
+        let u = |rng: &mut Rng, lo: f32, hi: f32| Vec2::new(lo + rng.f32() * (hi - lo), lo + rng.f32() * (hi - lo));
+        probes.push(FetchProbe {
+            pos: PlanePoint::new(cell, u(&mut rng, 0.0, 1.0)),
+            uv_h: u(&mut rng, -0.5, 1.5),
+            uv_d: u(&mut rng, -0.5, 1.5),
+            uv_wrap: u(&mut rng, -1000.0, 1000.0),
+        });
+    }
+    let labels: Vec<String> = probes.iter().map(|p| format!("{p:?}")).collect();
+    let body = |b: &dyn Backend| b.plane_fetch(&probes);
+    let (c, g) = (body(&cpu), body(&gpu));
+    compare("plane_fetch", 2 * 8 + 2 * 8, &c, &g).assert_within(PLANE_FETCH_TOLERANCE, &labels);
+    // The tiled fetch ignores the cell: the same fraction at 2^30 gives the origin's features.
+    let stride = 32;
+    for (i, p) in probes.iter().enumerate().filter(|(_, p)| p.pos.cell != IVec2::ZERO).take(64) {
+        let origin = FetchProbe { pos: PlanePoint { cell: IVec2::ZERO, frac: p.pos.frac }, ..*p };
+        let at_origin = gpu.plane_fetch(&[origin]);
+        assert_eq!(&g[i * stride..i * stride + 8], &at_origin[..8], "f_U at {:?} vs the origin", p.pos);
+    }
+}
+
+// ---- MLP ----
+
+#[test]
+fn mlp_every_width_shape() {
+    // Default (24 -> 32 -> 32 -> 32 -> 3, output ReLU); odd widths that leave no multiple of 4
+    // or 16; the widest layers the CPU accepts (256).
+    let cases = [
+        model(Repr::TriplePlane, (4, 4, 8), (6, 8), vec![32, 32, 32], true),
+        model(Repr::NeuMip, (4, 4, 9), (2, 1), vec![31, 17, 7], false),
+        model(Repr::NeuMip, (4, 4, 60), (2, 1), vec![256, 1, 256], false),
+    ];
+    let Some(device) = btf_tests::software_gpu() else { return };
+    for (k, m) in cases.iter().enumerate() {
+        let (cpu, gpu) = (Cpu(m), Gpu::new(&device, m));
+        let mut rng = Rng::new(65 + k as u64);
+        let n_in = m.mlp.n_in();
+        let inputs: Vec<f32> = (0..1000 * n_in).map(|_| rng.normal()).collect();
+        let labels: Vec<String> = (0..1000).map(|i| format!("widths {:?} input {i}", m.mlp.widths())).collect();
+        let body = |b: &dyn Backend| b.mlp(&inputs);
+        compare(&format!("mlp_{k}"), 3, &body(&cpu), &body(&gpu)).assert_within(MLP_TOLERANCE, &labels);
+    }
+}
+
+// ---- full query ----
+
+/// A `width` x `height` image of queries: positions sweep 2.5 example widths across the image
+/// from a cell that changes every 8 rows (0, +-2^30, ...), directions are random per pixel
+/// (a quarter grazing).
+fn query_image(width: u32, height: u32, seed: u64) -> Vec<Query> {
+    let mut rng = Rng::new(seed);
+    let far = 1 << 30;
+    let cells = [IVec2::ZERO, IVec2::new(far, -far), IVec2::new(-far, far), IVec2::new(12345, -678)];
+    let mut q = Vec::new();
+    for y in 0..height {
+        for x in 0..width {
+            let cell = cells[(y / 8) as usize % cells.len()];
+            let uv = Vec2::new(x as f32 + 0.5, y as f32 + 0.5) / width as f32 * 2.5;
+            let mut query =
+                Query::new(PlanePoint::new(cell, uv), random_direction(&mut rng), random_direction(&mut rng));
+            query.footprint = 1.0 / width as f32;
+            q.push(query);
+        }
+    }
+    q
+}
+
+/// `NeuralModel::eval_one` of a Triple Plane model at a given direction code, from btf-core's
+/// public pieces (checked to equal `eval_one` at the query's own code).
+fn eval_with_code(m: &NeuralModel, pos: PlanePoint, code: DirectionCode) -> Vec3 {
+    let (cu, cd) = (m.config.u_channels, m.config.dir_channels);
+    let (ph, pd) = (m.plane_h.as_ref().unwrap(), m.plane_d.as_ref().unwrap());
+    let mut input = vec![0.0; m.config.mlp_inputs()];
+    TiledPlane(&m.plane_u).fetch(pos, 0.0, &mut input[..cu]);
+    ph.fetch(&ph.taps(code.a, Addressing::Clamp), &mut input[cu..cu + cd]);
+    pd.fetch(&pd.taps(code.b, Addressing::Clamp), &mut input[cu + cd..]);
+    let o = m.mlp.eval_one(&input);
+    Vec3::new(o[0], o[1], o[2])
+}
+
+/// Per RGB value of each query: how far the output can move when each of the four plane
+/// coordinates of h and d is off by [`PLANE_COORD_TOLERANCE`] (the concentric map's bound):
+/// sum over the coordinates of the larger one-sided change, so a ReLU kink within the step
+/// counts too.
+fn coordinate_allowance(m: &NeuralModel, queries: &[Query]) -> Vec<f32> {
+    let step = PLANE_COORD_TOLERANCE.abs;
+    let mut out = Vec::with_capacity(3 * queries.len());
+    for q in queries {
+        let code = m.direction_code(q.view, q.light);
+        let base = eval_with_code(m, q.pos, code);
+        assert_eq!(base, m.eval_one(q), "eval_with_code reproduces eval_one");
+        let mut allowance = Vec3::ZERO;
+        for k in 0..4 {
+            let mut worst = Vec3::ZERO;
+            for sign in [-1.0, 1.0] {
+                let mut c = code;
+                let d = sign * step;
+                match k {
+                    0 => c.a.x += d,
+                    1 => c.a.y += d,
+                    2 => c.b.x += d,
+                    _ => c.b.y += d,
+                }
+                worst = worst.max((eval_with_code(m, q.pos, c) - base).abs());
+            }
+            allowance += worst;
+        }
+        out.extend(allowance.to_array());
+    }
+    out
+}
+
+fn check_query_parity(stage: &str, m: &NeuralModel) {
+    let Some((cpu, gpu)) = cpu_and_gpu(m) else { return };
+    let (w, h) = (64, 48);
+    let queries = query_image(w, h, 66);
+    let body = |b: &dyn Backend| b.eval(&queries);
+    let (c, g) = (body(&cpu), body(&gpu));
+    assert!(c.iter().any(|v| v.max_element() > 0.0), "{stage}: a fixture whose outputs are all zero tests nothing");
+    let allowance = match m.config.repr {
+        Repr::TriplePlane => coordinate_allowance(m, &queries),
+        _ => vec![0.0; 3 * queries.len()],
+    };
+    compare_rgb(stage, &c, &g).with_allowance(allowance.clone()).assert_within_image(QUERY_TOLERANCE, w, h);
+    // The CPU's batched (SIMD) path agrees with its scalar twin within the same tolerance
+    // (blocked FMA kernels: rounding only).
+    let mut batch = vec![Vec3::ZERO; queries.len()];
+    m.eval_batch(&queries, &mut batch);
+    compare_rgb(&format!("{stage}_cpu_batch"), &c, &batch).assert_within_image(QUERY_TOLERANCE, w, h);
+}
+
+#[test]
+fn query_triple_plane() {
+    // The default shape: 8 + 8 + 8 -> 32 -> 32 -> 32 -> 3, 32 x 32 direction planes.
+    let m = model(Repr::TriplePlane, (48, 40, 8), (32, 8), vec![32, 32, 32], true);
+    check_query_parity("query_triple_plane", &m);
+}
+
+#[test]
+fn query_neumip() {
+    let m = model(Repr::NeuMip, (48, 40, 8), (2, 1), vec![32, 32, 32], true);
+    check_query_parity("query_neumip", &m);
+}
+
+// ---- the harness itself ----
+
+/// A mismatch beyond the tolerance fails, names the worst input and leaves the CSV behind.
+#[test]
+fn a_mismatch_fails_and_writes_its_values() {
+    let cpu = [0.0, 1.0, 2.0, 3.0];
+    let gpu = [0.0, 1.0, 2.5, 3.0];
+    let tol = Tolerance { abs: 0.1, rel: 0.0 };
+    compare("harness_ok", 2, &cpu, &cpu).assert_within(tol, &[]);
+    let r = std::panic::catch_unwind(|| {
+        compare("harness_selftest", 2, &cpu, &gpu).assert_within(tol, &["a".into(), "b".into()])
+    });
+    let msg = *r.expect_err("a 0.5 error against a 0.1 tolerance must fail").downcast::<String>().unwrap();
+    assert!(msg.contains("input 1") && msg.contains("values.csv"), "{msg}");
+    let csv = btf_tests::output_path("parity/harness_selftest").join("values.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(text.lines().any(|l| l.starts_with("1,0,2e0,2.5e0") && l.contains("false")), "{text}");
+}
