@@ -9,7 +9,7 @@ const PI: f32 = 3.14159265358979323846264338327950288;
 
 // Unit disk -> square [-1, 1]^2. Points outside the disk are first pulled onto its rim.
 fn disk_to_square(q: vec2<f32>) -> vec2<f32> {
-    let r = min(length(q), 1u);
+    let r = min(length(q), 1.0);
     if r == 0.0 {
         return vec2<f32>(0.0, 0.0);
     }

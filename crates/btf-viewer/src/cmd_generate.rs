@@ -85,7 +85,7 @@ pub(crate) struct DemoArgs {
     #[arg(long, default_value_t = 64)]
     size: u32,
     /// Training steps of the Triple Plane model.
-    #[arg(long, default_value_t = 400)]
+    #[arg(long, default_value_t = 2000)]
     steps: u64,
     /// Linear exposure of the PNG images.
     #[arg(long, default_value_t = 4.0)]
@@ -223,12 +223,51 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         println!("{}", p.display());
     }
     println!("{}", model_path.display());
+
+    // Dynamic synthesis of the trained positional plane: rows tiling / hex / histogram, columns
+    // UV scale 1, 15 and 45 (example widths across the image), as in the seed's figures.
+    let methods = [
+        btf_core::synth::SynthMethod::Tiling,
+        btf_core::synth::SynthMethod::Hex,
+        btf_core::synth::SynthMethod::Histogram,
+    ];
+    let scales = [1.0f32, 15.0, 45.0];
+    let side = 192u32;
+    let view = btf_core::Direction::from_spherical_deg(0.0, 0.0)?;
+    let light = btf_core::Direction::from_spherical_deg(50.0, 30.0)?;
+    let mut sheet = btf_core::image::Image::new(side * scales.len() as u32, side * methods.len() as u32)?;
+    let t_synth = Instant::now();
+    let pb = progress::bar((methods.len() * scales.len()) as u64, "synthesis");
+    for (r, &method) in methods.iter().enumerate() {
+        let synth =
+            btf_core::synth::Synthesizer::new(model.plane_u.clone(), btf_core::synth::SynthOptions::new(method))?;
+        for (c, &scale) in scales.iter().enumerate() {
+            let window = btf_core::synth::Window::new(btf_core::position::PlanePoint::ORIGIN, scale, side, side)?;
+            let img = crate::cmd_synth::render(&model, &synth, &window, view, light)?;
+            for y in 0..side {
+                for x in 0..side {
+                    sheet.set(c as u32 * side + x, r as u32 * side + y, img.get(x, y));
+                }
+            }
+            pb.inc(1);
+        }
+    }
+    pb.finish_and_clear();
+    let p = a.output.join("synthesis.png");
+    sheet.save(&p, tm)?;
+    sheet.save(&a.output.join("synthesis.exr"), tm)?;
+    println!("{}", p.display());
+    eprintln!(
+        "[cpu] synthesis.png: rows tiling / hex / histogram, columns UV scale 1 / 15 / 45 ({} queries in {:.1} s)",
+        9 * side * side,
+        t_synth.elapsed().as_secs_f64()
+    );
     eprintln!("[cpu] Triple Plane vs reference on held-out (view, light) pairs (left: reference, right: model):");
     for r in rows_txt {
         eprintln!("{r}");
     }
     eprintln!(
-        "done in {:.1} s. Not yet in the demo: synthesis, rendering and report.html (issues 5 to 8).",
+        "done in {:.1} s. Not yet in the demo: GPU rendering of meshes and report.html (issues 6 to 8).",
         t0.elapsed().as_secs_f64()
     );
     Ok(())

@@ -9,6 +9,7 @@ use btf_core::Direction;
 use btf_core::image::{Image, Tonemap};
 use btf_core::model::Query;
 use btf_core::model::file::{AnyModel, load_any};
+use btf_core::model::neural::NeuralModel;
 use btf_core::model::plane::FeaturePlane;
 use btf_core::position::PlanePoint;
 use btf_core::synth::{Filter, Placement, SynthMethod, SynthOptions, Synthesizer, Window};
@@ -154,15 +155,14 @@ pub(crate) struct SynthArgs {
     output: PathBuf,
 }
 
-pub(crate) fn run(a: SynthArgs) -> Result<()> {
-    let (model, _) = load_any(&a.model).with_context(|| format!("reading {}", a.model.display()))?;
-    let model = match model {
-        AnyModel::Neural(m) => m,
-        _ => bail!("{}: synthesis needs a neural model with a positional plane (PCA-K has none)", a.model.display()),
-    };
-    let window = a.synthesis.window()?;
-    let synth = a.synthesis.synthesizer(model.plane_u.clone())?;
-    let t0 = Instant::now();
+/// Renders `window` of the synthesized BTF under one view and light (orthographic).
+pub(crate) fn render(
+    model: &NeuralModel,
+    synth: &Synthesizer,
+    window: &Window,
+    view: Direction,
+    light: Direction,
+) -> Result<Image> {
     let (w, h) = (window.width as usize, window.height as usize);
     let mut pixels = vec![Vec3::ZERO; w * h];
     // Rows in chunks of about a million queries, so memory does not grow with the image.
@@ -173,14 +173,27 @@ pub(crate) fn run(a: SynthArgs) -> Result<()> {
         let queries: Vec<Query> = (0..out.len())
             .map(|i| {
                 let (x, y) = ((i % w) as u32, y0 + (i / w) as u32);
-                Query { pos: window.position(x, y), view: a.view, light: a.light, footprint: fp }
+                Query { pos: window.position(x, y), view, light, footprint: fp }
             })
             .collect();
-        model.eval_batch_with(&synth, &queries, out);
+        model.eval_batch_with(synth, &queries, out);
     }
+    Ok(Image::from_pixels(window.width, window.height, pixels)?)
+}
+
+pub(crate) fn run(a: SynthArgs) -> Result<()> {
+    let (model, _) = load_any(&a.model).with_context(|| format!("reading {}", a.model.display()))?;
+    let model = match model {
+        AnyModel::Neural(m) => m,
+        _ => bail!("{}: synthesis needs a neural model with a positional plane (PCA-K has none)", a.model.display()),
+    };
+    let window = a.synthesis.window()?;
+    let synth = a.synthesis.synthesizer(model.plane_u.clone())?;
+    let t0 = Instant::now();
+    let img = render(&model, &synth, &window, a.view, a.light)?;
     let dt = t0.elapsed().as_secs_f64();
-    eprintln!("[cpu] {} queries in {dt:.2} s ({:.2} M queries/s)", w * h, (w * h) as f64 / dt.max(1e-9) / 1e6);
-    let img = Image::from_pixels(window.width, window.height, pixels)?;
+    let n = window.width as f64 * window.height as f64;
+    eprintln!("[cpu] {n} queries in {dt:.2} s ({:.2} M queries/s)", n / dt.max(1e-9) / 1e6);
     img.save(&a.output, Tonemap { exposure: a.exposure }).with_context(|| format!("writing {}", a.output.display()))?;
     println!("{}", a.output.display());
     Ok(())

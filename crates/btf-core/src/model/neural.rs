@@ -388,6 +388,22 @@ impl NeuralModel {
                 }
             }
         }
+        if self.mlp.output_relu {
+            // Recoverable output ReLU: where an output is clamped to 0 but the target lies above
+            // it, let the gradient through (as if the unit were linear there). The forward pass
+            // keeps the seed's ReLU; without this, a channel whose pre-activation turns negative
+            // everywhere early in training (dark materials: mean values ~0.01) never recovers.
+            // The output rows are read by the backward pass only for this mask.
+            let g: Vec<[f32; LANES]> = mlp_grads.output_grad_mut().to_vec();
+            let out = acts.acts.last_mut().expect("invariant: an output layer");
+            for c in 0..3 {
+                for l in 0..LANES {
+                    if out[c][l] <= 0.0 && g[c][l] < 0.0 {
+                        out[c][l] = f32::MIN_POSITIVE;
+                    }
+                }
+            }
+        }
         self.mlp.backward(kernel, acts, mlp_grads);
         let gin = mlp_grads.input_grad();
         let mut gf = [0.0f32; super::plane::MAX_CHANNELS];
