@@ -634,4 +634,56 @@ mod tests {
         let e = t.train_step().unwrap_err();
         assert!(matches!(e, Error::Diverged { step: 1, .. }), "{e}");
     }
+
+    /// A dark material (channel means 0.004 to 0.02, like the procedural leather) keeps every
+    /// output channel alive under the seed's output ReLU: the mean prediction of each channel is
+    /// within 30 % of the mean target (a dead channel predicts exactly 0).
+    #[test]
+    fn dark_channels_stay_alive() {
+        const CHANNEL_MEAN_TOLERANCE: f32 = 0.3;
+        let d = crate::DirectionSet::ubo2003();
+        let mut b = BtfSamples::zeros(d.clone(), d.clone(), 8, 8, Precision::F32, BtfMeta::new("dark")).unwrap();
+        for v in 0..d.len() {
+            for l in 0..d.len() {
+                let k = d.directions()[l].vec().z;
+                for y in 0..8 {
+                    for x in 0..8 {
+                        let t = 1.0 + 0.3 * ((x + 2 * y) % 5) as f32 / 5.0;
+                        b.set(v, l, x, y, Vec3::new(0.02, 0.004, 0.015) * k * t);
+                    }
+                }
+            }
+        }
+        for seed in 1..=4 {
+            let model =
+                NeuralModel::new(NeuralConfig::triple_plane(), 8, 8, Vec3::new(0.012, 0.0024, 0.009), seed).unwrap();
+            let tc = TrainConfig {
+                steps: 200,
+                batch: 4096,
+                chunks: 2,
+                seed,
+                validate_every: 0,
+                validation_samples: 2048,
+                ..TrainConfig::default()
+            };
+            let mut t = Trainer::new(&b, model, tc, None).unwrap();
+            t.run(&mut |_| {}, &mut |_| Ok(())).unwrap();
+            let (mut got, mut want) = (Vec3::ZERO, Vec3::ZERO);
+            for s in &t.validation {
+                let mut a = Activations::new(&t.model.mlp);
+                let mut taps = BlockTaps::default();
+                got += t.model.eval_samples(Kernel::detect(), std::slice::from_ref(s), &mut a, &mut taps)[0];
+                want += s.target;
+            }
+            for c in 0..3 {
+                let rel = (got[c] - want[c]).abs() / want[c];
+                assert!(
+                    rel < CHANNEL_MEAN_TOLERANCE,
+                    "seed {seed} channel {c}: mean prediction {} vs target {}",
+                    got[c],
+                    want[c]
+                );
+            }
+        }
+    }
 }
