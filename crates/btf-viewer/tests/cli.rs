@@ -1,41 +1,11 @@
 //! The `btf` command line end to end: every subcommand on tiny data, and its errors.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn btf(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_btf")).args(args).output().expect("running btf")
-}
+use common::{dir as dir_in, fails, ok, s};
 
-fn ok(args: &[&str]) -> String {
-    let o = btf(args);
-    assert!(
-        o.status.success(),
-        "btf {args:?} failed:\n{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn fails(args: &[&str], needle: &str) {
-    let o = btf(args);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success(), "btf {args:?} should fail");
-    assert!(err.contains(needle), "btf {args:?}: expected '{needle}' in:\n{err}");
-    assert!(!err.contains("panicked"), "btf {args:?} panicked:\n{err}");
-}
-
-fn dir(name: &str) -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/test-output/cli").join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    println!("test output: {}", d.display());
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
+fn dir(name: &str) -> std::path::PathBuf {
+    dir_in("cli", name)
 }
 
 #[test]
@@ -172,4 +142,27 @@ fn eval_query_and_pca() {
     write_npy(&q, &Array2 { rows: 1, cols: 7, data: vec![0.0; 7] }).unwrap();
     fails(&["query", s(&m), "--in", s(&q), "--out", s(&out)], "expected 8");
     fails(&["eval", s(&m), "procedural:stone:20"], "evaluate it on its own data");
+}
+
+/// The README's main job, small: every file it promises is written and the images are not blank.
+#[test]
+fn demo_writes_every_file() {
+    let d = dir("demo");
+    let out = ok(&["demo", "-o", s(&d), "--size", "16", "--steps", "20"]);
+    for f in [
+        "height.png",
+        "albedo.png",
+        "slices.png",
+        "slices.exr",
+        "model.safetensors",
+        "model-vs-reference.png",
+        "synthesis.png",
+        "synthesis.exr",
+    ] {
+        assert!(d.join(f).exists(), "demo did not write {f}:\n{out}");
+    }
+    for f in ["slices.exr", "synthesis.exr"] {
+        let img = btf_core::image::Image::load(&d.join(f)).unwrap();
+        assert!(img.mean().max_element() > 0.0, "{f} is black");
+    }
 }

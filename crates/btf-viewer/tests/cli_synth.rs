@@ -1,51 +1,21 @@
 //! `btf synth` and `btf texture` end to end: every method on tiny data, far coordinates,
 //! determinism, and their errors.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn btf(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_btf")).args(args).output().expect("running btf")
-}
+use common::{dir as dir_in, fails, ok_all, s};
 
-fn ok(args: &[&str]) -> String {
-    let o = btf(args);
-    assert!(
-        o.status.success(),
-        "btf {args:?} failed:\n{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr)
-}
-
-fn fails(args: &[&str], needle: &str) {
-    let o = btf(args);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success(), "btf {args:?} should fail");
-    assert!(err.contains(needle), "btf {args:?}: expected '{needle}' in:\n{err}");
-    assert!(!err.contains("panicked"), "btf {args:?} panicked:\n{err}");
-}
-
-fn dir(name: &str) -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/test-output/cli-synth").join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    println!("test output: {}", d.display());
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
+fn dir(name: &str) -> std::path::PathBuf {
+    dir_in("cli-synth", name)
 }
 
 const METHODS: [&str; 5] = ["tiling", "linear", "histogram", "hex", "quilt"];
 
 #[test]
 fn help_lists_synth_and_texture() {
-    let h = ok(&["--help"]);
+    let h = ok_all(&["--help"]);
     assert!(h.contains("synth") && h.contains("texture"), "{h}");
-    let t = ok(&["synth", "--help"]);
+    let t = ok_all(&["synth", "--help"]);
     for m in METHODS {
         assert!(t.contains(m), "synth --help lacks {m}:\n{t}");
     }
@@ -67,7 +37,7 @@ fn texture_every_method() {
     for m in METHODS {
         for at in ["0,0", "1e7,-2.5"] {
             let out = d.join(format!("{m}-{}.png", at.replace(',', "_")));
-            let log = ok(&[
+            let log = ok_all(&[
                 "texture",
                 s(&ex),
                 "--method",
@@ -91,11 +61,34 @@ fn texture_every_method() {
     let a = d.join("a.exr");
     let b = d.join("b.exr");
     for p in [&a, &b] {
-        ok(&["texture", s(&ex), "--method", "hex", "--rotation", "0.5", "--at", "-3,7", "--size", "16x16", "-o", s(p)]);
+        ok_all(&[
+            "texture",
+            s(&ex),
+            "--method",
+            "hex",
+            "--rotation",
+            "0.5",
+            "--at",
+            "-3,7",
+            "--size",
+            "16x16",
+            "-o",
+            s(p),
+        ]);
     }
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
-    let q =
-        ok(&["texture", s(&ex), "--method", "quilt", "--quilt-size", "2", "--size", "8x8", "-o", s(&d.join("q.png"))]);
+    let q = ok_all(&[
+        "texture",
+        s(&ex),
+        "--method",
+        "quilt",
+        "--quilt-size",
+        "2",
+        "--size",
+        "8x8",
+        "-o",
+        s(&d.join("q.png")),
+    ]);
     assert!(q.contains("quilt memory"), "quilting reports its memory:\n{q}");
 }
 
@@ -103,11 +96,11 @@ fn texture_every_method() {
 fn synth_a_trained_model() {
     let d = dir("synth");
     let m = d.join("model.safetensors");
-    ok(&["train", "procedural:leather:16", "-o", s(&m), "--steps", "6", "--batch", "2048", "--hidden", "16,16"]);
+    ok_all(&["train", "procedural:leather:16", "-o", s(&m), "--steps", "6", "--batch", "2048", "--hidden", "16,16"]);
     for method in METHODS {
         for ext in ["png", "exr"] {
             let out = d.join(format!("{method}.{ext}"));
-            ok(&[
+            ok_all(&[
                 "synth",
                 s(&m),
                 "--method",
@@ -132,7 +125,7 @@ fn synth_a_trained_model() {
     }
     // Tiling at the texel rate on the example's own grid is the model's plain evaluation.
     let out = d.join("grid.exr");
-    ok(&[
+    ok_all(&[
         "synth",
         s(&m),
         "--method",
@@ -175,6 +168,6 @@ fn bad_synthesis_arguments_are_clear_errors() {
     fails(&["texture", s(&png), "--method", "hex", "--contrast", "1", "-o", s(&o)], "contrast");
     fails(&["texture", s(&d.join("missing.png")), "-o", s(&o)], "missing.png");
     let pca = d.join("pca.safetensors");
-    ok(&["train", "procedural:stone:8", "-o", s(&pca), "--repr", "pca", "--components", "2"]);
+    ok_all(&["train", "procedural:stone:8", "-o", s(&pca), "--repr", "pca", "--components", "2"]);
     fails(&["synth", s(&pca), "-o", s(&o)], "PCA-K has none");
 }
