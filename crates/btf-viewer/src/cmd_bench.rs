@@ -26,6 +26,14 @@ pub(crate) struct BenchArgs {
     /// Repetitions of each measurement (the best is reported).
     #[arg(long, default_value_t = 3)]
     repeat: usize,
+    /// Also time the GPU evaluator (1920x1080 queries) on the high-performance adapter, with
+    /// device timestamps and its maximum difference from the CPU reference.
+    #[arg(long)]
+    gpu: bool,
+    /// With --gpu: use the software adapter (lavapipe) instead; its timings are labelled as such
+    /// and are never GPU performance.
+    #[arg(long)]
+    software: bool,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -86,7 +94,9 @@ pub(crate) fn run(a: BenchArgs) -> Result<()> {
         best_train = best_train.min(t.elapsed().as_secs_f64());
     }
     let sps = a.batch as f64 / best_train;
+    let gpu = if a.gpu { Some(gpu_bench(&model, &queries, &out, a.repeat, a.software)?) } else { None };
     let r = json!({
+        "gpu": gpu,
         "machine": { "cpu": cpu_name(), "threads": threads, "kernel": format!("{kernel:?}") },
         "inference": {
             "what": "Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3, full query (Rusinkiewicz, 3 plane fetches, MLP)",
@@ -106,6 +116,17 @@ pub(crate) fn run(a: BenchArgs) -> Result<()> {
     if a.json {
         crate::print_stdout(&format!("{}\n", serde_json::to_string_pretty(&r)?))
     } else {
+        if let Some(g) = &r["gpu"].as_object() {
+            eprintln!(
+                "[{}] {}: {} queries in {:.3} ms (device timestamps: {}), max |GPU - CPU| {:.2e}",
+                if g["software"].as_bool() == Some(true) { "software adapter, not GPU performance" } else { "gpu" },
+                g["adapter"].as_str().unwrap_or("?"),
+                g["queries"],
+                g["wall_ms"].as_f64().unwrap_or(f64::NAN),
+                g["device_ms"].as_f64().map_or("none".to_string(), |v| format!("{v:.3} ms")),
+                g["max_abs_diff_vs_cpu"].as_f64().unwrap_or(f64::NAN)
+            );
+        }
         crate::print_stdout(&format!(
             "[cpu] {} ({} threads, kernel {:?})\n  inference: {:.2} M queries/s ({} queries in {:.3} s; MLP {:.1} GFLOP/s)\n  training:  {:.2} M samples/s (batch {} in {:.3} s; MLP fwd+bwd {:.1} GFLOP/s)\n",
             cpu_name(),
@@ -121,4 +142,40 @@ pub(crate) fn run(a: BenchArgs) -> Result<()> {
             sps * macs * 6.0 / 1e9
         ))
     }
+}
+
+/// Times the GPU evaluator on `queries` (best of `repeat`), and compares with the CPU results.
+fn gpu_bench(
+    model: &NeuralModel,
+    queries: &[Query],
+    cpu: &[Vec3],
+    repeat: usize,
+    software: bool,
+) -> Result<serde_json::Value> {
+    let choice = if software { btf_gpu::AdapterChoice::Software } else { btf_gpu::AdapterChoice::HighPerformance };
+    let gpu = btf_gpu::Gpu::new(choice)?;
+    let eval = btf_gpu::Evaluator::new(&gpu, model)?;
+    let _ = eval.eval_timed(queries)?; // warm-up: pipeline creation, first upload
+    let (mut wall, mut device) = (f64::MAX, None::<f64>);
+    let mut rgb = Vec::new();
+    for _ in 0..repeat.max(1) {
+        let t = Instant::now();
+        let r = eval.eval_timed(queries)?;
+        wall = wall.min(t.elapsed().as_secs_f64());
+        if let Some(s) = r.gpu_seconds {
+            device = Some(device.map_or(s, |d: f64| d.min(s)));
+        }
+        rgb = r.rgb;
+    }
+    let diff = rgb.iter().zip(cpu).map(|(g, c)| (*g - *c).abs().max_element()).fold(0.0f32, f32::max);
+    Ok(json!({
+        "adapter": gpu.describe(),
+        "software": gpu.is_software(),
+        "what": "Triple Plane full query, tiled positional plane, exact f32 fetches (compute)",
+        "queries": queries.len(),
+        "wall_ms": wall * 1e3,
+        "device_ms": device.map(|d| d * 1e3),
+        "queries_per_s_device": device.map(|d| queries.len() as f64 / d),
+        "max_abs_diff_vs_cpu": diff,
+    }))
 }

@@ -166,3 +166,31 @@ fn demo_writes_every_file() {
         assert!(img.mean().max_element() > 0.0, "{f} is black");
     }
 }
+
+/// `btf bench` reports CPU throughput, and with `--gpu --software` the evaluator on lavapipe,
+/// labelled as a software adapter, with its difference from the CPU reference.
+#[test]
+fn bench_reports_cpu_and_software_gpu() {
+    /// GPU vs CPU on the default Triple Plane (small-noise planes): float rounding plus WGSL
+    /// atan2 through the concentric map; parity tests bound it far tighter per stage.
+    const GPU_CPU_MAX_DIFF: f64 = 1e-3;
+    let r: serde_json::Value = serde_json::from_str(&ok(&[
+        "bench",
+        "--json",
+        "--queries",
+        "4096",
+        "--batch",
+        "1024",
+        "--repeat",
+        "1",
+        "--gpu",
+        "--software",
+    ]))
+    .unwrap();
+    assert!(r["inference"]["queries_per_s"].as_f64().unwrap() > 0.0);
+    assert!(r["training"]["samples_per_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(r["gpu"]["software"], true);
+    assert_eq!(r["gpu"]["queries"], 4096);
+    let diff = r["gpu"]["max_abs_diff_vs_cpu"].as_f64().unwrap();
+    assert!(diff < GPU_CPU_MAX_DIFF, "GPU differs from CPU by {diff}");
+}
