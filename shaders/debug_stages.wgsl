@@ -59,6 +59,34 @@ fn debug_plane_point(@builtin(global_invocation_id) id: vec3<u32>) {
     debug_out[o + 3u] = p.frac.y;
 }
 
+// triangle_grid(pos) and the hashes of its vertices under seed = bits of light.w: vertex ids
+// (bitcast, 6), weights (3), rel (6), hash_vertex of each vertex (bitcast, 3), vertex_random of
+// vertex 1 (4): 22 values per query.
+@compute @workgroup_size(EVAL_WORKGROUP_SIZE)
+fn debug_triangle_grid(@builtin(global_invocation_id) id: vec3<u32>) {
+    let i = id.x;
+    if i >= params.n_queries {
+        return;
+    }
+    let q = queries[i];
+    let seed = bitcast<u32>(q.light.w);
+    let g = triangle_grid(q.pos);
+    let o = i * 22u;
+    for (var k = 0u; k < 3u; k++) {
+        debug_out[o + 2u * k] = bitcast<f32>(g.vertex[k].x);
+        debug_out[o + 2u * k + 1u] = bitcast<f32>(g.vertex[k].y);
+        debug_out[o + 6u + k] = g.w[k];
+        debug_out[o + 9u + 2u * k] = g.rel[k].x;
+        debug_out[o + 9u + 2u * k + 1u] = g.rel[k].y;
+        debug_out[o + 15u + k] = bitcast<f32>(hash_vertex(g.vertex[k], seed));
+    }
+    let r = vertex_random(g.vertex[0], seed);
+    debug_out[o + 18u] = r.x;
+    debug_out[o + 19u] = r.y;
+    debug_out[o + 20u] = r.z;
+    debug_out[o + 21u] = r.w;
+}
+
 // The plane fetches of the model, per query, one after the other:
 // f_U at pos (tiled), f_H at view.xy (clamp), f_D at view.zw (clamp), f_U at light.xy (wrap);
 // 2 * u channels + 2 * direction channels values per query (direction planes of a NeuMIP-like

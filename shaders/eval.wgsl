@@ -11,13 +11,29 @@ struct GpuQuery {
     light: vec4<f32>,
 }
 
-// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout.rs (80 bytes).
+// Must match `GpuSynth` in crates/btf-core/src/gpu_layout.rs (288 bytes): a synthesis method's
+// parameters and where its derived data lies in `planes`.
+struct GpuSynth {
+    seed: u32,
+    placement: u32,
+    channels: u32,
+    lut_width: u32,
+    lut_rows: u32,
+    lut_offset: u32,
+    mean_offset: u32,
+    basis_offset: u32,
+    pyramid: GpuPyramid,
+}
+
+// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout.rs (368 bytes).
 struct GpuEvalParams {
     n_queries: u32,
     pad0: u32,
     pad1: u32,
     pad2: u32,
     model: GpuNeural,
+    // The synthesis method's data (zero for the plain tiled plane).
+    synth: GpuSynth,
 }
 
 @group(0) @binding(0) var<uniform> params: GpuEvalParams;

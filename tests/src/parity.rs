@@ -17,6 +17,9 @@ use btf_core::model::plane::Addressing;
 use btf_core::model::{PositionalFeatures, Query};
 use btf_core::position::PlanePoint;
 use btf_core::rusinkiewicz::half_diff;
+use btf_core::synth::hash::{hash_vertex, vertex_random};
+use btf_core::synth::triangle_grid::triangle_grid;
+pub use btf_gpu::stages::TRIANGLE_GRID_VALUES;
 use btf_gpu::stages::{Stage, StageRunner};
 use glam::{IVec2, Vec2, Vec3};
 
@@ -43,6 +46,9 @@ pub trait Backend {
     fn concentric(&self, inputs: &[(Vec3, Vec2)]) -> Vec<f32>;
     /// `PlanePoint::offset(delta)` per (point, delta).
     fn plane_point(&self, inputs: &[(PlanePoint, Vec2)]) -> Vec<PlanePoint>;
+    /// `triangle_grid(pos)` and hashes under `seed` per (pos, seed): the 22 values of
+    /// [`Stage::TriangleGrid`] (integers as their bits).
+    fn triangle_grid(&self, inputs: &[(PlanePoint, u32)]) -> Vec<f32>;
     /// The model's fetches per probe: f_U tiled, f_H, f_D, f_U wrapped (channels of each).
     fn plane_fetch(&self, probes: &[FetchProbe]) -> Vec<f32>;
     /// `Mlp::eval_one` on `inputs` (n_in values per query): n_out values per query.
@@ -78,6 +84,19 @@ impl Backend for Cpu<'_> {
     }
     fn plane_point(&self, inputs: &[(PlanePoint, Vec2)]) -> Vec<PlanePoint> {
         inputs.iter().map(|&(p, d)| p.offset(d)).collect()
+    }
+    fn triangle_grid(&self, inputs: &[(PlanePoint, u32)]) -> Vec<f32> {
+        let mut out = Vec::with_capacity(inputs.len() * TRIANGLE_GRID_VALUES);
+        for &(pos, seed) in inputs {
+            let g = triangle_grid(pos);
+            let bits = |i: i32| f32::from_bits(i as u32);
+            out.extend(g.vertex.iter().flat_map(|v| [bits(v.x), bits(v.y)]));
+            out.extend(g.w);
+            out.extend(g.rel.iter().flat_map(|r| r.to_array()));
+            out.extend(g.vertex.iter().map(|&v| f32::from_bits(hash_vertex(v, seed))));
+            out.extend(vertex_random(g.vertex[0], seed).to_array());
+        }
+        out
     }
     fn plane_fetch(&self, probes: &[FetchProbe]) -> Vec<f32> {
         let m = self.0;
@@ -160,6 +179,17 @@ impl Backend for Gpu {
                 frac: Vec2::new(c[2], c[3]),
             })
             .collect()
+    }
+    fn triangle_grid(&self, inputs: &[(PlanePoint, u32)]) -> Vec<f32> {
+        let q: Vec<GpuQuery> = inputs
+            .iter()
+            .map(|&(p, seed)| GpuQuery {
+                pos: p.into(),
+                light: [0.0, 0.0, 0.0, f32::from_bits(seed)],
+                ..Default::default()
+            })
+            .collect();
+        self.run(Stage::TriangleGrid, &q, &[])
     }
     fn plane_fetch(&self, probes: &[FetchProbe]) -> Vec<f32> {
         let q: Vec<GpuQuery> = probes

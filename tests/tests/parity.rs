@@ -5,8 +5,9 @@
 //! failure the values (CSV) or images (cpu/gpu/diff) are written under
 //! `target/test-output/parity/STAGE/` and the path is printed.
 //!
-//! Sections: Rusinkiewicz, concentric map, plane points, plane fetch, MLP, full query (Triple
-//! Plane, NeuMIP-like).
+//! Sections: Rusinkiewicz, concentric map, plane points, triangle grid and hashes, plane fetch,
+//! MLP, full query (Triple Plane, NeuMIP-like). The synthesis methods end to end are in
+//! `parity_synth.rs`.
 
 use std::f32::consts::{FRAC_PI_2, PI};
 
@@ -53,6 +54,16 @@ const PLANE_POINT_TOLERANCE: Tolerance = Tolerance { abs: 0.0, rel: 0.0 };
 /// sum into FMAs moves a weight by ~1 ulp of the texel coordinate (2e-6 texels at 7 texels x
 /// uv 8, 6e-5 at uv 1000) times the difference of neighbouring features (~3). Measured: 0.
 const PLANE_FETCH_TOLERANCE: Tolerance = Tolerance { abs: 2e-4, rel: 1e-6 };
+
+/// Triangle-grid weights (barycentric, unitless) and `rel` (example widths). The integer parts
+/// (vertex ids, hashes) are compared exactly; the fractions go through the same f32 operations
+/// on O(1) values (the far part is u32 fixed point), so a driver can differ only by fusing
+/// `lo_frac + GRID_SCALE * frac.x - 2 frac.y` into an FMA: ~1 ulp of a skewed coordinate below
+/// 8 (4.8e-7), passed to the weights with factor 1 and to `rel` with factor below 0.5.
+/// Measured on lavapipe at cells up to 2^30 and at i32::MIN/MAX: weights bit-identical; `rel`
+/// up to 1.5e-8 (1 ulp), only in its y components, which multiply by two constants in a row
+/// (`HALF_SQRT3 * ds.y * INV_GRID_SCALE`): the driver appears to fold the two constants into one.
+const TRIANGLE_GRID_TOLERANCE: Tolerance = Tolerance { abs: 1e-6, rel: 0.0 };
 
 /// MLP outputs (absolute + relative). Same weights, same summation order; a driver may fuse
 /// each multiply-add (one rounding instead of two): ~6e-8 relative to the running sum per
@@ -194,6 +205,55 @@ fn plane_points_far_from_the_origin() {
     }
     let frac = |v: &[PlanePoint]| v.iter().flat_map(|p| p.frac.to_array()).collect::<Vec<f32>>();
     compare("plane_point", 2, &frac(&c), &frac(&g)).assert_within(PLANE_POINT_TOLERANCE, &labels);
+}
+
+// ---- triangle grid and hashes ----
+
+#[test]
+fn triangle_grid_and_hashes_far_from_the_origin() {
+    use btf_tests::parity::TRIANGLE_GRID_VALUES as N;
+    let m = small_model();
+    let Some((cpu, gpu)) = cpu_and_gpu(&m) else { return };
+    let mut rng = Rng::new(65);
+    let far = 1 << 30;
+    let extreme = [0, 1, -1, far, -far, far - 1, -far - 1, i32::MAX, i32::MIN];
+    // Fractions on triangle edges and cell boundaries (z = 0, f = 0, f just below 1).
+    let fracs = [0.0, 0.5, 0.25, 1.0 / 3.0, 0.288_675_13, 0.999_999_94, 0.577_350_26];
+    let mut inputs = Vec::new();
+    for (k, &x) in extreme.iter().enumerate() {
+        for &y in &extreme {
+            for (j, &fx) in fracs.iter().enumerate() {
+                let fy = fracs[(j + k) % fracs.len()];
+                inputs.push((PlanePoint::new(IVec2::new(x, y), Vec2::new(fx, fy)), (k * 31 + j) as u32));
+            }
+        }
+    }
+    for _ in 0..4000 {
+        let cell = IVec2::new(rng.below(1 << 31) as i32 - far, rng.below(1 << 31) as i32 - far);
+        let seed = rng.next_u64() as u32;
+        inputs.push((PlanePoint::new(cell, Vec2::new(rng.f32(), rng.f32())), seed));
+    }
+    inputs.push((PlanePoint::new(IVec2::new(far, far), Vec2::new(0.3, 0.7)), u32::MAX));
+    let labels: Vec<String> = inputs.iter().map(|(p, s)| format!("{p:?} seed {s}")).collect();
+    let body = |b: &dyn Backend| b.triangle_grid(&inputs);
+    let (c, g) = (body(&cpu), body(&gpu));
+    assert_eq!(c.len(), inputs.len() * N);
+    assert_eq!(g.len(), c.len(), "gpu values");
+    // Vertex ids (0..6), hashes (15..18) and vertex_random (18..22, exact 24-bit fractions) are
+    // bit-identical.
+    let exact: Vec<usize> = (0..6).chain(15..22).collect();
+    for (i, (c, g)) in c.chunks(N).zip(g.chunks(N)).enumerate() {
+        for &k in &exact {
+            assert_eq!(
+                c[k].to_bits(),
+                g[k].to_bits(),
+                "value {k} (ids 0..6, hashes 15..18, random 18..22) of {}",
+                labels[i]
+            );
+        }
+    }
+    let fractions = |v: &[f32]| v.chunks(N).flat_map(|q| q[6..15].to_vec()).collect::<Vec<f32>>();
+    compare("triangle_grid", 9, &fractions(&c), &fractions(&g)).assert_within(TRIANGLE_GRID_TOLERANCE, &labels);
 }
 
 // ---- plane fetch ----

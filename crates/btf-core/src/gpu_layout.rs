@@ -21,11 +21,14 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
+use crate::model::PositionalFeatures;
 use crate::model::Query;
 use crate::model::neural::NeuralModel;
 use crate::model::plane::FeaturePlane;
 use crate::model::{Repr, mlp::Layer};
 use crate::position::PlanePoint;
+use crate::synth::pyramid::{Filter, Pyramid};
+use crate::synth::{Placement, SynthMethod, Synthesizer};
 
 /// [`GpuNeural::repr`] of a Triple Plane model. Must match `REPR_TRIPLE_PLANE` in
 /// `shaders/triple_plane.wgsl`.
@@ -132,10 +135,154 @@ pub struct GpuNeural {
     pub plane_d: GpuPlane,
 }
 
-/// The uniform of one dispatch of the evaluator (80 bytes). Must match `GpuEvalParams` in
+/// Levels a [`GpuPyramid`] holds at most: a plane side is at most 2^14 texels, so 15 levels.
+/// Must match `PYRAMID_MAX_LEVELS` in `shaders/pyramid.wgsl`.
+pub const PYRAMID_MAX_LEVELS: usize = 15;
+
+/// [`GpuPyramid::filter_mode`] of [`Filter::Linear`] (trilinear). Must match `FILTER_LINEAR` in
+/// `shaders/pyramid.wgsl`.
+pub const FILTER_LINEAR: u32 = 0;
+/// [`GpuPyramid::filter_mode`] of [`Filter::Nearest`]. Must match `FILTER_NEAREST` in
+/// `shaders/pyramid.wgsl`.
+pub const FILTER_NEAREST: u32 = 1;
+
+/// The prefiltered levels of a plane ([`Pyramid`]) located in the `planes` buffer (256 bytes).
+/// Must match `GpuPyramid` in `shaders/pyramid.wgsl`. All zero when the evaluator fetches the
+/// plain tiled plane.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuPyramid {
+    /// Levels in use (1..=[`PYRAMID_MAX_LEVELS`]; 0 when unused).
+    pub n_levels: u32,
+    /// [`FILTER_LINEAR`] or [`FILTER_NEAREST`] (`filter` is a reserved word in WGSL).
+    pub filter_mode: u32,
+    /// max(width, height) of level 0 in texels (the `side` of `synth::tiling::fetch`).
+    pub side: f32,
+    /// Padding (0).
+    pub pad0: u32,
+    /// Each level's place in `planes`, level 0 first; entries past `n_levels` are zero.
+    pub levels: [GpuPlane; PYRAMID_MAX_LEVELS],
+}
+
+impl GpuPyramid {
+    /// Appends every level of `pyramid` to `planes` and says where they are. Errors when a
+    /// level would not be addressable with u32 indices or memory runs out.
+    pub fn pack(pyramid: &Pyramid, planes: &mut Vec<f32>) -> Result<Self> {
+        let levels = pyramid.levels();
+        if levels.len() > PYRAMID_MAX_LEVELS {
+            return Err(Error::InvalidArgument(format!(
+                "{} pyramid levels; the GPU takes at most {PYRAMID_MAX_LEVELS}",
+                levels.len()
+            )));
+        }
+        let mut out = Self {
+            n_levels: levels.len() as u32,
+            filter_mode: match pyramid.filter() {
+                Filter::Linear => FILTER_LINEAR,
+                Filter::Nearest => FILTER_NEAREST,
+            },
+            side: levels[0].width().max(levels[0].height()) as f32,
+            ..Self::default()
+        };
+        for (slot, level) in out.levels.iter_mut().zip(levels) {
+            *slot = push_plane(planes, level)?;
+        }
+        Ok(out)
+    }
+}
+
+/// [`GpuSynth::placement`] of [`Placement::Inside`]. Must match `PLACEMENT_INSIDE` in
+/// `shaders/patch.wgsl`.
+pub const PLACEMENT_INSIDE: u32 = 0;
+/// [`GpuSynth::placement`] of [`Placement::Wrap`]. Must match `PLACEMENT_WRAP` in
+/// `shaders/patch.wgsl`.
+pub const PLACEMENT_WRAP: u32 = 1;
+
+/// A synthesis method's per-model data (288 bytes): its parameters and where its derived data
+/// lies in the `planes` buffer. Must match `GpuSynth` in `shaders/eval.wgsl`. All zero when the
+/// evaluator fetches the plain tiled plane. Which method runs is fixed when the shader is
+/// composed (`btf_gpu::shaders::PositionalSource`), not read from here.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuSynth {
+    /// Seed of the patch placements (`SynthOptions::seed`).
+    pub seed: u32,
+    /// [`PLACEMENT_INSIDE`] or [`PLACEMENT_WRAP`].
+    pub placement: u32,
+    /// Channels of the example.
+    pub channels: u32,
+    /// Histogram blending: LUT entries per channel and row.
+    pub lut_width: u32,
+    /// Histogram blending: LUT rows (one per pyramid level).
+    pub lut_rows: u32,
+    /// Histogram blending: index in `planes` of the LUT (rows x channels x width, row-major).
+    pub lut_offset: u32,
+    /// Histogram blending: index in `planes` of the PCA mean (C values).
+    pub mean_offset: u32,
+    /// Histogram blending: index in `planes` of the PCA basis (C x C, row k = eigenvector k).
+    pub basis_offset: u32,
+    /// The pyramid fetched (the example's; the Gaussianized example's for histogram blending).
+    pub pyramid: GpuPyramid,
+}
+
+impl GpuSynth {
+    /// Packs `synth`'s data after the model's planes in `planes`. Errors for methods without
+    /// a GPU path (hex-tiling, quilting) and when `planes` would not be u32-addressable.
+    pub fn pack(synth: &Synthesizer, planes: &mut Vec<f32>) -> Result<Self> {
+        let o = synth.options();
+        let mut out = Self {
+            seed: o.seed,
+            placement: match o.placement {
+                Placement::Inside => PLACEMENT_INSIDE,
+                Placement::Wrap => PLACEMENT_WRAP,
+            },
+            channels: synth.channels() as u32,
+            ..Self::default()
+        };
+        match synth.method() {
+            SynthMethod::Tiling | SynthMethod::Linear => {
+                // The synthesizer's own pyramid is private to it; rebuilding it from the
+                // example gives the same levels (a deterministic function of the example).
+                let pyramid = Pyramid::new(synth.example().clone())?.with_filter(o.filter);
+                out.pyramid = GpuPyramid::pack(&pyramid, planes)?;
+            }
+            SynthMethod::Histogram => {
+                let h = synth.histogram().expect("invariant: a histogram synthesizer has its data");
+                out.pyramid = GpuPyramid::pack(h.gaussian(), planes)?;
+                out.lut_width = h.lut_width();
+                out.lut_rows = h.lut_rows();
+                out.lut_offset = push_values(planes, h.lut())?;
+                out.mean_offset = push_values(planes, h.decorrelation().mean())?;
+                out.basis_offset = push_values(planes, h.decorrelation().basis())?;
+            }
+            other => return Err(Error::InvalidArgument(format!("synthesis method {other} has no GPU path yet"))),
+        }
+        Ok(out)
+    }
+}
+
+/// Appends `values` to `planes`: where they start.
+fn push_values(planes: &mut Vec<f32>, values: &[f32]) -> Result<u32> {
+    let offset = u32_index(planes.len(), "feature planes")?;
+    planes.try_reserve(values.len()).map_err(|_| Error::InvalidSize("feature planes: out of memory".into()))?;
+    planes.extend_from_slice(values);
+    u32_index(planes.len(), "feature planes")?;
+    Ok(offset)
+}
+
+/// Appends `p`'s data to `planes`: where it starts.
+fn push_plane(planes: &mut Vec<f32>, p: &FeaturePlane) -> Result<GpuPlane> {
+    let offset = u32_index(planes.len(), "feature planes")?;
+    planes.try_reserve(p.data().len()).map_err(|_| Error::InvalidSize("feature planes: out of memory".into()))?;
+    planes.extend_from_slice(p.data());
+    u32_index(planes.len(), "feature planes")?;
+    Ok(GpuPlane { width: p.width(), height: p.height(), channels: p.channels() as u32, offset })
+}
+
+/// The uniform of one dispatch of the evaluator (368 bytes). Must match `GpuEvalParams` in
 /// `shaders/eval.wgsl`.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuEvalParams {
     /// Queries in this dispatch; invocations past it return at once.
     pub n_queries: u32,
@@ -147,6 +294,8 @@ pub struct GpuEvalParams {
     pub pad2: u32,
     /// The model.
     pub model: GpuNeural,
+    /// The synthesis method's data (zero for the plain tiled plane).
+    pub synth: GpuSynth,
 }
 
 /// A neural model packed into the evaluator's buffers.
@@ -175,15 +324,7 @@ impl GpuNeuralData {
             other => return Err(Error::InvalidArgument(format!("{} has no GPU evaluator", other.name()))),
         };
         let mut planes = Vec::new();
-        let mut push_plane = |p: &FeaturePlane| -> Result<GpuPlane> {
-            let offset = u32_index(planes.len(), "feature planes")?;
-            planes
-                .try_reserve(p.data().len())
-                .map_err(|_| Error::InvalidSize("feature planes: out of memory".into()))?;
-            planes.extend_from_slice(p.data());
-            u32_index(planes.len(), "feature planes")?;
-            Ok(GpuPlane { width: p.width(), height: p.height(), channels: p.channels() as u32, offset })
-        };
+        let mut push_plane = |p: &FeaturePlane| push_plane(&mut planes, p);
         let plane_u = push_plane(&model.plane_u)?;
         let (plane_h, plane_d) = match (&model.plane_h, &model.plane_d) {
             (Some(h), Some(d)) => (push_plane(h)?, push_plane(d)?),
@@ -237,7 +378,9 @@ mod tests {
         assert_eq!(size_of::<GpuLayer>(), 16);
         assert_eq!(size_of::<GpuMlpLayers>(), 16 * MLP_MAX_LAYERS);
         assert_eq!(size_of::<GpuNeural>(), 64);
-        assert_eq!(size_of::<GpuEvalParams>(), 80);
+        assert_eq!(size_of::<GpuPyramid>(), 256);
+        assert_eq!(size_of::<GpuSynth>(), 288);
+        assert_eq!(size_of::<GpuEvalParams>(), 368);
     }
 
     #[test]

@@ -3,6 +3,8 @@
 //! [`Evaluator::new`] packs the model (`btf_core::gpu_layout::GpuNeuralData`), uploads its
 //! planes and MLP as storage buffers of f32 and builds the pipeline of the composed shader
 //! ([`crate::shaders::eval_shader`], entry `eval_main`, one query per invocation).
+//! [`Evaluator::with_synthesis`] does the same with f_U synthesized by a
+//! `btf_core::synth::Synthesizer` (its derived data appended to the planes buffer).
 //! [`Evaluator::eval`] cuts the batch into chunks of at most [`Evaluator::chunk_len`] queries,
 //! and per chunk uploads the queries, dispatches, copies the output to a mappable buffer and
 //! reads it back.
@@ -21,12 +23,13 @@
 
 use std::sync::{Arc, Mutex};
 
-use btf_core::gpu_layout::{GpuEvalParams, GpuNeural, GpuNeuralData, GpuQuery};
-use btf_core::model::Query;
+use btf_core::gpu_layout::{GpuEvalParams, GpuNeural, GpuNeuralData, GpuQuery, GpuSynth};
 use btf_core::model::neural::NeuralModel;
+use btf_core::model::{PositionalFeatures, Query};
+use btf_core::synth::{SynthMethod, Synthesizer};
 use glam::Vec3;
 
-use crate::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, ShaderOptions, binding};
+use crate::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, PositionalSource, ShaderOptions, binding};
 use crate::{Gpu, GpuError, scoped};
 
 /// Queries per dispatch at most (12 MiB of queries, 4 MiB of output).
@@ -58,6 +61,8 @@ pub struct Evaluator {
     pub(crate) queue: wgpu::Queue,
     pub(crate) lost: Arc<Mutex<Option<String>>>,
     pub(crate) model: GpuNeural,
+    /// The synthesis method's data (zero for [`PositionalSource::Tiled`]).
+    synth: GpuSynth,
     pub(crate) options: ShaderOptions,
     pub(crate) params: wgpu::Buffer,
     pub(crate) queries: wgpu::Buffer,
@@ -84,6 +89,16 @@ pub struct Evaluator {
     chunk: usize,
     /// One batch at a time: the buffers are shared by every call.
     pub(crate) busy: Mutex<()>,
+}
+
+/// The shader's f_U source for a synthesis method; `None` for methods without a GPU path yet.
+fn positional_source(method: SynthMethod) -> Option<PositionalSource> {
+    match method {
+        SynthMethod::Tiling => Some(PositionalSource::Tiling),
+        SynthMethod::Linear => Some(PositionalSource::Linear),
+        SynthMethod::Histogram => Some(PositionalSource::Histogram),
+        SynthMethod::Hex | SynthMethod::Quilt => None,
+    }
 }
 
 /// A bind group layout entry of a compute-only buffer.
@@ -170,8 +185,48 @@ impl Evaluator {
     /// Errors: a model that fails its checks or is not neural, planes or weights larger than
     /// the device's buffer limits, and any wgpu error while creating the objects.
     pub fn new(gpu: &Gpu, model: &NeuralModel) -> Result<Self, GpuError> {
-        let data = GpuNeuralData::from_model(model)?;
-        let options = ShaderOptions::for_width(data.max_width)?;
+        Self::build(gpu, model, None)
+    }
+
+    /// Uploads `model` with f_U synthesized by `synth` instead of the plain tiled plane: the
+    /// GPU twin of `model.eval_batch_with(synth, ..)`. The synthesizer's example replaces the
+    /// model's f_U (as on the CPU).
+    ///
+    /// Supported methods: [`SynthMethod::Tiling`] (the example's pyramid, level of detail from
+    /// each query's footprint, either filter), [`SynthMethod::Linear`] and
+    /// [`SynthMethod::Histogram`] (triangle grid, patches, LUT and PCA basis in the planes
+    /// buffer). Errors: hex-tiling and quilting ([`GpuError::Unsupported`], for now), an
+    /// example whose channel count differs from the model's f_U, and the errors of
+    /// [`Evaluator::new`].
+    pub fn with_synthesis(gpu: &Gpu, model: &NeuralModel, synth: &Synthesizer) -> Result<Self, GpuError> {
+        if synth.channels() != model.config.u_channels {
+            return Err(GpuError::Unsupported(format!(
+                "a {}-channel synthesis example for a model with {} positional channels",
+                synth.channels(),
+                model.config.u_channels
+            )));
+        }
+        match positional_source(synth.method()) {
+            Some(source) => Self::build(gpu, model, Some((synth, source))),
+            None => Err(GpuError::Unsupported(format!(
+                "synthesis method {} (GPU: tiling, linear and histogram so far)",
+                synth.method()
+            ))),
+        }
+    }
+
+    fn build(
+        gpu: &Gpu,
+        model: &NeuralModel,
+        synth: Option<(&Synthesizer, PositionalSource)>,
+    ) -> Result<Self, GpuError> {
+        let mut data = GpuNeuralData::from_model(model)?;
+        let mut options = ShaderOptions::for_width(data.max_width)?;
+        let mut synth_data = GpuSynth::default();
+        if let Some((synth, source)) = synth {
+            synth_data = GpuSynth::pack(synth, &mut data.planes)?;
+            options.positional = source;
+        }
         let device = gpu.device.clone();
         let lost = gpu.lost.clone();
         let f32_bytes = |v: &[f32]| std::mem::size_of_val(v) as u64;
@@ -254,6 +309,7 @@ impl Evaluator {
             queue: gpu.queue.clone(),
             lost,
             model: data.model,
+            synth: synth_data,
             options,
             params,
             queries,
@@ -345,7 +401,12 @@ impl Evaluator {
         let (ttx, trx) = std::sync::mpsc::channel();
         scoped(device, &self.lost, what, || {
             queue.write_buffer(&self.queries, 0, bytemuck::cast_slice(queries));
-            let params = GpuEvalParams { n_queries: queries.len() as u32, model: self.model, ..Default::default() };
+            let params = GpuEvalParams {
+                n_queries: queries.len() as u32,
+                model: self.model,
+                synth: self.synth,
+                ..Default::default()
+            };
             queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
             let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(what) });
             {

@@ -14,6 +14,9 @@ use crate::evaluator::{create_module, entry, layout_entries};
 use crate::shaders::{self, binding};
 use crate::{Evaluator, Gpu, GpuError, scoped};
 
+/// Values per query of [`Stage::TriangleGrid`].
+pub const TRIANGLE_GRID_VALUES: usize = 22;
+
 /// One debug entry of `shaders/debug_stages.wgsl`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stage {
@@ -23,6 +26,10 @@ pub enum Stage {
     Concentric,
     /// `plane_point_offset(pos, view.xy)`: cell (bits of the i32s, as f32), frac: 4 values.
     PlanePoint,
+    /// `triangle_grid(pos)` and the hashes of its vertices under the seed in the bits of
+    /// `light.w`: vertex ids (bits of the i32s, 6), weights (3), rel (6), `hash_vertex` of each
+    /// vertex (bits, 3), `vertex_random` of the first vertex (4): 22 values per query.
+    TriangleGrid,
     /// The model's plane fetches: f_U at pos (tiled), f_H at view.xy and f_D at view.zw
     /// (clamp), f_U at light.xy (wrap): 2 u channels + 2 direction channels per query.
     PlaneFetch,
@@ -32,7 +39,8 @@ pub enum Stage {
 
 impl Stage {
     /// Every stage.
-    pub const ALL: [Stage; 5] = [Stage::HalfDiff, Stage::Concentric, Stage::PlanePoint, Stage::PlaneFetch, Stage::Mlp];
+    pub const ALL: [Stage; 6] =
+        [Stage::HalfDiff, Stage::Concentric, Stage::PlanePoint, Stage::TriangleGrid, Stage::PlaneFetch, Stage::Mlp];
 
     /// The WGSL entry point.
     pub fn entry(self) -> &'static str {
@@ -40,6 +48,7 @@ impl Stage {
             Stage::HalfDiff => "debug_half_diff",
             Stage::Concentric => "debug_concentric",
             Stage::PlanePoint => "debug_plane_point",
+            Stage::TriangleGrid => "debug_triangle_grid",
             Stage::PlaneFetch => "debug_plane_fetch",
             Stage::Mlp => "debug_mlp",
         }
@@ -116,6 +125,7 @@ impl StageRunner {
         match stage {
             Stage::HalfDiff => 8,
             Stage::Concentric | Stage::PlanePoint => 4,
+            Stage::TriangleGrid => TRIANGLE_GRID_VALUES,
             Stage::PlaneFetch => 2 * self.u_channels + 2 * self.dir_channels,
             Stage::Mlp => self.n_out,
         }

@@ -5,10 +5,11 @@
 use std::mem::{offset_of, size_of};
 
 use btf_core::gpu_layout::{
-    GpuEvalParams, GpuLayer, GpuMlpLayers, GpuNeural, GpuPlane, GpuPlanePoint, GpuQuery, MLP_MAX_LAYERS, REPR_NEUMIP,
+    FILTER_LINEAR, FILTER_NEAREST, GpuEvalParams, GpuLayer, GpuMlpLayers, GpuNeural, GpuPlane, GpuPlanePoint,
+    GpuPyramid, GpuQuery, GpuSynth, MLP_MAX_LAYERS, PLACEMENT_INSIDE, PLACEMENT_WRAP, PYRAMID_MAX_LEVELS, REPR_NEUMIP,
     REPR_TRIPLE_PLANE,
 };
-use btf_gpu::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, ShaderOptions, binding};
+use btf_gpu::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, PositionalSource, ShaderOptions, binding};
 use naga::valid::{Capabilities, ValidationFlags, Validator};
 
 /// Widths that cover the granule rounding, the default model and the cap.
@@ -41,8 +42,9 @@ fn validate(c: &Composed) -> naga::Module {
 fn composed() -> Vec<Composed> {
     WIDTHS
         .iter()
-        .flat_map(|&w| {
-            let o = ShaderOptions::for_width(w).unwrap();
+        .flat_map(|&w| PositionalSource::ALL.map(|p| (w, p)))
+        .flat_map(|(w, positional)| {
+            let o = ShaderOptions { positional, ..ShaderOptions::for_width(w).unwrap() };
             [shaders::eval_shader(o), shaders::stage_debug_shader(o)]
         })
         .collect()
@@ -123,6 +125,33 @@ fn host_layouts() -> Vec<HostLayout> {
                 ("pad1", offset_of!(GpuEvalParams, pad1)),
                 ("pad2", offset_of!(GpuEvalParams, pad2)),
                 ("model", offset_of!(GpuEvalParams, model)),
+                ("synth", offset_of!(GpuEvalParams, synth)),
+            ],
+        ),
+        (
+            "GpuSynth",
+            size_of::<GpuSynth>(),
+            vec![
+                ("seed", offset_of!(GpuSynth, seed)),
+                ("placement", offset_of!(GpuSynth, placement)),
+                ("channels", offset_of!(GpuSynth, channels)),
+                ("lut_width", offset_of!(GpuSynth, lut_width)),
+                ("lut_rows", offset_of!(GpuSynth, lut_rows)),
+                ("lut_offset", offset_of!(GpuSynth, lut_offset)),
+                ("mean_offset", offset_of!(GpuSynth, mean_offset)),
+                ("basis_offset", offset_of!(GpuSynth, basis_offset)),
+                ("pyramid", offset_of!(GpuSynth, pyramid)),
+            ],
+        ),
+        (
+            "GpuPyramid",
+            size_of::<GpuPyramid>(),
+            vec![
+                ("n_levels", offset_of!(GpuPyramid, n_levels)),
+                ("filter_mode", offset_of!(GpuPyramid, filter_mode)),
+                ("side", offset_of!(GpuPyramid, side)),
+                ("pad0", offset_of!(GpuPyramid, pad0)),
+                ("levels", offset_of!(GpuPyramid, levels)),
             ],
         ),
     ]
@@ -161,6 +190,40 @@ fn u32_constant(m: &naga::Module, name: &str) -> u32 {
     }
 }
 
+fn f32_constant(m: &naga::Module, name: &str) -> f32 {
+    let (_, c) = m
+        .constants
+        .iter()
+        .find(|(_, c)| c.name.as_deref() == Some(name))
+        .unwrap_or_else(|| panic!("no constant {name}"));
+    match m.global_expressions[c.init] {
+        naga::Expression::Literal(naga::Literal::F32(v)) => v,
+        ref e => panic!("{name} is {e:?}, not an f32 literal"),
+    }
+}
+
+/// The triangle grid's and the hash's constants are the CPU's, to the bit
+/// (`shaders/triangle_grid.wgsl`, `shaders/hash.wgsl`).
+#[test]
+fn synthesis_constants_match_the_cpu_bits() {
+    use btf_core::synth::{hash, triangle_grid as tg};
+    let m = validate(&shaders::eval_shader(ShaderOptions::for_width(32).unwrap()));
+    assert_eq!(u32_constant(&m, "GOLDEN"), hash::GOLDEN);
+    assert_eq!(u32_constant(&m, "SCALE_FRAC_FIXED"), tg::SCALE_FRAC_FIXED);
+    let bits = [
+        ("GRID_SCALE", tg::GRID_SCALE),
+        ("INV_GRID_SCALE", 1.0 / tg::GRID_SCALE),
+        ("TILE_RADIUS", tg::TILE_RADIUS),
+        // Private on the CPU: sqrt(3) / 2 as f32.
+        ("HALF_SQRT3", 0.866_025_4),
+        ("GAUSS_MEAN", btf_core::synth::histogram::GAUSS_MEAN),
+    ];
+    for (name, cpu) in bits {
+        let gpu = f32_constant(&m, name);
+        assert_eq!(gpu.to_bits(), cpu.to_bits(), "{name}: WGSL {gpu:e} vs CPU {cpu:e}");
+    }
+}
+
 #[test]
 fn constants_and_bindings_match_the_host() {
     let c = shaders::stage_debug_shader(ShaderOptions::for_width(32).unwrap());
@@ -170,6 +233,11 @@ fn constants_and_bindings_match_the_host() {
     assert_eq!(u32_constant(&m, "EVAL_WORKGROUP_SIZE"), EVAL_WORKGROUP_SIZE);
     assert_eq!(u32_constant(&m, "MLP_MAX_WIDTH"), 32);
     assert_eq!(u32_constant(&m, "MLP_MAX_LAYERS") as usize, MLP_MAX_LAYERS);
+    assert_eq!(u32_constant(&m, "PYRAMID_MAX_LEVELS") as usize, PYRAMID_MAX_LEVELS);
+    assert_eq!(u32_constant(&m, "FILTER_LINEAR"), FILTER_LINEAR);
+    assert_eq!(u32_constant(&m, "FILTER_NEAREST"), FILTER_NEAREST);
+    assert_eq!(u32_constant(&m, "PLACEMENT_INSIDE"), PLACEMENT_INSIDE);
+    assert_eq!(u32_constant(&m, "PLACEMENT_WRAP"), PLACEMENT_WRAP);
     let expected = [
         ("params", binding::PARAMS),
         ("queries", binding::QUERIES),

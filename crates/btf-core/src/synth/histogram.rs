@@ -164,6 +164,10 @@ impl HistogramData {
     pub fn lut_rows(&self) -> u32 {
         self.rows
     }
+    /// The LUT entries (rows x channels x width, row-major), for the GPU twin.
+    pub fn lut(&self) -> &[f32] {
+        &self.lut
+    }
     /// Within-window variance of row r, channel c, at `r * channels + c`.
     pub fn row_variance(&self) -> &[f32] {
         &self.row_variance

@@ -1,0 +1,159 @@
+//! CPU-vs-GPU parity of the synthesis methods on the software adapter (lavapipe), end to end:
+//! `Evaluator::with_synthesis(.., &synth)` against `NeuralModel::eval_batch_with(&synth, ..)`,
+//! for tiling (both filters), linear blending and histogram blending (both placements).
+//!
+//! The queries form an image (failures write cpu/gpu/diff images under
+//! `target/test-output/parity/STAGE/`): columns sweep 2.5 example widths, bands of rows change
+//! the cell (0, +-2^30, ...) and the footprint (point samples, magnification, one texel, deep
+//! minification, beyond the last level), so every level of the pyramid and both filters are
+//! exercised at far coordinates. The stage-level parity of the triangle grid and the hashes is
+//! in `parity.rs`.
+
+use btf_core::Direction;
+use btf_core::model::Query;
+use btf_core::model::neural::{NeuralConfig, NeuralModel};
+use btf_core::model::plane::FeaturePlane;
+use btf_core::model::{BtfModel, Repr};
+use btf_core::position::PlanePoint;
+use btf_core::rng::Rng;
+use btf_core::synth::{Filter, Placement, SynthMethod, SynthOptions, Synthesizer};
+use btf_gpu::Evaluator;
+use btf_tests::parity::{Tolerance, compare_rgb};
+use glam::{IVec2, Vec2, Vec3};
+
+/// Tiling through the pyramid, RGB (absolute + relative). NeuMIP-like models take view.xy and
+/// light.xy as they are, so what differs is (a) the WGSL `log2` of the level of detail against
+/// libm's (Vulkan allows 3 ulp; an error e in the level's fraction moves a trilinear blend by
+/// e times the difference of two levels, ~3 for N(0, 1) features), and (b) the MLP's
+/// summation: the CPU batch kernels against the shader's scalar loop (a driver may fuse
+/// multiply-adds; see MLP_TOLERANCE in `parity.rs`). Measured on lavapipe: 7.2e-7 (trilinear),
+/// 7.7e-7 (nearest, where no log2 fraction is used: the MLP summation order alone).
+const TILING_QUERY_TOLERANCE: Tolerance = Tolerance { abs: 5e-5, rel: 1e-5 };
+
+/// Linear blending, RGB: [`TILING_QUERY_TOLERANCE`]'s causes, three fetches instead of one.
+/// The grid, the hashes and the patch origins are exact (bit-identical vertex ids and hashes,
+/// see `parity.rs`), so no query reads a different patch. Measured on lavapipe: 2.6e-6 with
+/// inside placement, 6.0e-7 with wrap (inside adds the patch origin's O(1) arithmetic, where
+/// the driver may fold constants differently from the CPU).
+const BLEND_QUERY_TOLERANCE: Tolerance = Tolerance { abs: 5e-5, rel: 1e-5 };
+
+/// Histogram blending, RGB: [`BLEND_QUERY_TOLERANCE`]'s causes, plus WGSL `sqrt` of the
+/// variance normalisation (Vulkan allows 3 ulp: ~4e-7 relative on Gaussianized values of
+/// order 0.5) amplified by the slope of T^-1 (the LUT maps [0, 1] onto the example's range,
+/// ~6 sigma of N(0, 1) features: a slope of ~6-60 in the tails), then by the PCA basis and the
+/// MLP. Measured on lavapipe: 7.3e-6 (inside, trilinear), 6.6e-7 (wrap), 9.5e-7 (inside,
+/// nearest).
+const HISTOGRAM_QUERY_TOLERANCE: Tolerance = Tolerance { abs: 2e-4, rel: 1e-5 };
+
+/// Image of queries: width x height.
+const WIDTH: u32 = 48;
+const HEIGHT: u32 = 42;
+
+/// Footprints (example widths) per band of 6 rows: point samples, magnification, about one
+/// texel of the 23-texel example, minification to the middle levels, near and past the top.
+const FOOTPRINTS: [f32; 7] = [0.0, 1e-3, 1.0 / 23.0, 0.13, 0.4, 0.9, 1e6];
+
+fn neumip(u: (u32, u32, usize)) -> NeuralModel {
+    let cfg = NeuralConfig {
+        repr: Repr::NeuMip,
+        u_channels: u.2,
+        dir_channels: 1,
+        dir_resolution: 2,
+        hidden: vec![32, 16],
+        output_relu: false,
+    };
+    NeuralModel::new(cfg, u.0, u.1, Vec3::new(0.3, 0.2, 0.1), 19).unwrap()
+}
+
+/// An N(0, 1) example plane (not the model's f_U, to show the synthesizer's plane is the one
+/// fetched): a non-power-of-two, non-square side so the pyramid's remainder windows are used.
+fn example(w: u32, h: u32, c: usize, seed: u64) -> FeaturePlane {
+    let mut rng = Rng::new(seed);
+    FeaturePlane::from_data(w, h, c, (0..w as usize * h as usize * c).map(|_| rng.normal()).collect()).unwrap()
+}
+
+fn random_direction(rng: &mut Rng) -> Direction {
+    Direction::from_spherical(rng.f32() * std::f32::consts::FRAC_PI_2, rng.f32() * std::f32::consts::TAU).unwrap()
+}
+
+fn queries(seed: u64) -> Vec<Query> {
+    let mut rng = Rng::new(seed);
+    let far = 1 << 30;
+    let cells = [IVec2::ZERO, IVec2::new(far, -far), IVec2::new(-far, far), IVec2::new(12345, -678)];
+    let mut q = Vec::new();
+    for y in 0..HEIGHT {
+        for x in 0..WIDTH {
+            let cell = cells[(y / 3) as usize % cells.len()];
+            let uv = Vec2::new(x as f32 + 0.5, y as f32 + 0.5) / WIDTH as f32 * 2.5;
+            let mut query =
+                Query::new(PlanePoint::new(cell, uv), random_direction(&mut rng), random_direction(&mut rng));
+            query.footprint = FOOTPRINTS[(y / 6) as usize % FOOTPRINTS.len()];
+            q.push(query);
+        }
+    }
+    q
+}
+
+/// Runs `options` on the CPU (`eval_batch_with`) and the GPU (`Evaluator::with_synthesis`)
+/// over [`queries`] and compares the images under `tolerance`.
+fn check(gpu: &btf_gpu::Gpu, stage: &str, options: SynthOptions, tolerance: Tolerance) {
+    let c = 8;
+    let m = neumip((5, 4, c));
+    let q = queries(71);
+    let synth = Synthesizer::new(example(23, 17, c, 72), options).unwrap();
+    let mut cpu = vec![Vec3::ZERO; q.len()];
+    m.eval_batch_with(&synth, &q, &mut cpu);
+    let eval = Evaluator::with_synthesis(gpu, &m, &synth).unwrap_or_else(|e| panic!("{stage}: uploading: {e}"));
+    let g = eval.eval(&q).unwrap_or_else(|e| panic!("{stage}: eval: {e}"));
+    // The tiled plane of the model itself would give other values: the example is used.
+    let mut plain = vec![Vec3::ZERO; q.len()];
+    m.eval_batch(&q, &mut plain);
+    assert!(plain.iter().zip(&cpu).any(|(a, b)| (*a - *b).abs().max_element() > 1e-3), "{stage}");
+    compare_rgb(stage, &cpu, &g).assert_within_image(tolerance, WIDTH, HEIGHT);
+}
+
+#[test]
+fn tiling_through_the_pyramid_far_from_the_origin() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    for filter in [Filter::Linear, Filter::Nearest] {
+        let options = SynthOptions { filter, ..SynthOptions::new(SynthMethod::Tiling) };
+        check(&gpu, &format!("synth_tiling_{}", filter.name()), options, TILING_QUERY_TOLERANCE);
+    }
+}
+
+#[test]
+fn linear_blending_far_from_the_origin() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    for placement in [Placement::Inside, Placement::Wrap] {
+        let options = SynthOptions { placement, seed: 9, ..SynthOptions::new(SynthMethod::Linear) };
+        check(&gpu, &format!("synth_linear_{}", placement.name()), options, BLEND_QUERY_TOLERANCE);
+    }
+}
+
+#[test]
+fn histogram_blending_far_from_the_origin() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    for (placement, filter) in
+        [(Placement::Inside, Filter::Linear), (Placement::Wrap, Filter::Linear), (Placement::Inside, Filter::Nearest)]
+    {
+        let options = SynthOptions { placement, filter, seed: 11, ..SynthOptions::new(SynthMethod::Histogram) };
+        check(
+            &gpu,
+            &format!("synth_histogram_{}_{}", placement.name(), filter.name()),
+            options,
+            HISTOGRAM_QUERY_TOLERANCE,
+        );
+    }
+}
+
+#[test]
+fn unsupported_methods_and_mismatched_examples_are_errors() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    let m = neumip((5, 4, 8));
+    let hex = Synthesizer::new(example(23, 17, 8, 3), SynthOptions::new(SynthMethod::Hex)).unwrap();
+    let e = Evaluator::with_synthesis(&gpu, &m, &hex).err().expect("hex-tiling is not on the GPU yet");
+    assert!(e.to_string().contains("hex"), "{e}");
+    let three = Synthesizer::new(example(23, 17, 3, 3), SynthOptions::new(SynthMethod::Tiling)).unwrap();
+    let e = Evaluator::with_synthesis(&gpu, &m, &three).err().expect("3 channels for an 8-channel model");
+    assert!(e.to_string().contains("3-channel"), "{e}");
+}
