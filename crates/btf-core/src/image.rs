@@ -143,6 +143,20 @@ impl Image {
         Ok(out)
     }
 
+    /// Places `other` below `self` (widths must match).
+    pub fn vconcat(&self, other: &Image) -> Result<Image> {
+        if self.width != other.width {
+            return Err(Error::ShapeMismatch(format!(
+                "cannot place a {}-column image below a {}-column one",
+                other.width, self.width
+            )));
+        }
+        let mut data = Vec::with_capacity(self.data.len() + other.data.len());
+        data.extend_from_slice(&self.data);
+        data.extend_from_slice(&other.data);
+        Image::from_pixels(self.width, self.height + other.height, data)
+    }
+
     /// 8-bit sRGB bytes (RGB, row-major) through `tonemap`.
     pub fn to_srgb8(&self, tonemap: Tonemap) -> Vec<u8> {
         let mut out = Vec::with_capacity(self.data.len() * 3);
@@ -258,6 +272,19 @@ mod tests {
         }
         assert!((linear_to_srgb(2.0) - 1.0).abs() < 1e-6);
         assert_eq!(linear_to_srgb(-1.0), 0.0);
+    }
+
+    #[test]
+    fn concatenation() {
+        let a = Image::from_pixels(2, 1, vec![Vec3::X, Vec3::Y]).unwrap();
+        let b = Image::from_pixels(2, 1, vec![Vec3::Z, Vec3::ONE]).unwrap();
+        let v = a.vconcat(&b).unwrap();
+        assert_eq!((v.width(), v.height()), (2, 2));
+        assert_eq!(v.get(0, 1), Vec3::Z);
+        let h = a.hconcat(&b).unwrap();
+        assert_eq!((h.width(), h.height()), (4, 1));
+        assert_eq!(h.get(3, 0), Vec3::ONE);
+        assert!(v.hconcat(&a).is_err() && h.vconcat(&a).is_err());
     }
 
     #[test]

@@ -142,14 +142,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         rows.push(row.expect("invariant: at least one light"));
     }
     pb.finish_and_clear();
-    let mut sheet = btf_core::image::Image::new(rows[0].width(), rows[0].height() * rows.len() as u32)?;
-    for (r, row) in rows.iter().enumerate() {
-        for y in 0..row.height() {
-            for x in 0..row.width() {
-                sheet.set(x, r as u32 * row.height() + y, row.get(x, y));
-            }
-        }
-    }
+    let sheet = rows.iter().skip(1).try_fold(rows[0].clone(), |sheet, row| sheet.vconcat(row))?;
     written.push(save(&sheet, "slices.png")?);
     written.push(save(&sheet, "slices.exr")?);
     for p in &written {
@@ -201,20 +194,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         let pair = reference.hconcat(&predicted)?;
         cmp = Some(match cmp {
             None => pair,
-            Some(c) => {
-                let mut all = btf_core::image::Image::new(c.width(), c.height() + pair.height())?;
-                for y in 0..c.height() {
-                    for x in 0..c.width() {
-                        all.set(x, y, c.get(x, y));
-                    }
-                }
-                for y in 0..pair.height() {
-                    for x in 0..pair.width() {
-                        all.set(x, c.height() + y, pair.get(x, y));
-                    }
-                }
-                all
-            }
+            Some(c) => c.vconcat(&pair)?,
         });
     }
     if let Some(c) = cmp {
@@ -259,7 +239,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     println!("{}", p.display());
     eprintln!(
         "[cpu] synthesis.png: rows tiling / hex / histogram, columns UV scale 1 / 15 / 45 ({} queries in {:.1} s)",
-        9 * side * side,
+        (methods.len() * scales.len()) as u32 * side * side,
         t_synth.elapsed().as_secs_f64()
     );
     eprintln!("[cpu] Triple Plane vs reference on held-out (view, light) pairs (left: reference, right: model):");

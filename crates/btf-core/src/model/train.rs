@@ -335,6 +335,12 @@ impl<'a> Trainer<'a> {
         }
     }
 
+    /// The blur of the direction planes for positional blur `sigma`: the direction planes are
+    /// small, so they are blurred in proportion to their size.
+    fn direction_blur(&self, sigma: f32) -> f32 {
+        sigma * self.model.config.dir_resolution as f32 / self.model.plane_u.width().max(1) as f32
+    }
+
     /// The learning-rate factor at the current step.
     pub fn lr_factor(&self) -> f32 {
         self.config.final_lr_ratio.powf(self.progress_fraction())
@@ -352,8 +358,7 @@ impl<'a> Trainer<'a> {
         let fwd: &NeuralModel = if sigma > 0.0 {
             let mut m = self.model.clone();
             m.plane_u = blur(&self.model.plane_u, sigma, Addressing::Wrap);
-            // Direction planes are small; blur them proportionally to their size.
-            let sd = sigma * self.model.config.dir_resolution as f32 / self.model.plane_u.width().max(1) as f32;
+            let sd = self.direction_blur(sigma);
             if let Some(p) = &self.model.plane_h {
                 m.plane_h = Some(blur(p, sd, Addressing::Clamp));
             }
@@ -425,7 +430,7 @@ impl<'a> Trainer<'a> {
         self.best_loss = self.best_loss.min(mean_loss);
         if sigma > 0.0 {
             pg[0] = blur_adjoint(&pg[0], &self.model.plane_u, sigma, Addressing::Wrap);
-            let sd = sigma * self.model.config.dir_resolution as f32 / self.model.plane_u.width().max(1) as f32;
+            let sd = self.direction_blur(sigma);
             if let Some(p) = &self.model.plane_h {
                 pg[1] = blur_adjoint(&pg[1], p, sd, Addressing::Clamp);
             }
