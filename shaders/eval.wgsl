@@ -11,8 +11,8 @@ struct GpuQuery {
     light: vec4<f32>,
 }
 
-// Must match `GpuSynth` in crates/btf-core/src/gpu_layout.rs (288 bytes): a synthesis method's
-// parameters and where its derived data lies in `planes`.
+// Must match `GpuSynth` in crates/btf-core/src/gpu_layout.rs (320 bytes): a synthesis method's
+// parameters and where its derived data lies in `planes` (fields of other methods are zero).
 struct GpuSynth {
     seed: u32,
     placement: u32,
@@ -22,10 +22,18 @@ struct GpuSynth {
     lut_offset: u32,
     mean_offset: u32,
     basis_offset: u32,
+    hex_contrast: f32,
+    hex_rotation: f32,
+    hex_falloff: f32,
+    hex_exponent: f32,
+    importance_min: f32,
+    importance_max: f32,
+    quilt_example_width: u32,
+    quilt_example_height: u32,
     pyramid: GpuPyramid,
 }
 
-// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout.rs (368 bytes).
+// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout.rs (400 bytes).
 struct GpuEvalParams {
     n_queries: u32,
     pad0: u32,

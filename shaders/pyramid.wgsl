@@ -61,7 +61,7 @@ fn pyramid_fetch(pyramid: GpuPyramid, uv: vec2<f32>, lod: f32, addressing: u32, 
         let c = p.channels;
         let o = p.offset + (u32(y) * p.width + u32(x)) * c;
         for (var ch = 0u; ch < c; ch++) {
-            (*out)[out_offset + ch] = planes[o + ch];
+            (*out)[out_offset + ch] = plane_value(o + ch);
         }
         return;
     }

@@ -1,6 +1,8 @@
 //! CPU-vs-GPU parity of the synthesis methods on the software adapter (lavapipe), end to end:
 //! `Evaluator::with_synthesis(.., &synth)` against `NeuralModel::eval_batch_with(&synth, ..)`,
-//! for tiling (both filters), linear blending and histogram blending (both placements).
+//! for every method: tiling (both filters), linear blending and histogram blending (both
+//! placements), hex-tiling (both placements, both filters, with and without rotation) and
+//! quilting (both filters).
 //!
 //! The queries form an image (failures write cpu/gpu/diff images under
 //! `target/test-output/parity/STAGE/`): columns sweep 2.5 example widths, bands of rows change
@@ -16,7 +18,7 @@ use btf_core::model::plane::FeaturePlane;
 use btf_core::model::{BtfModel, Repr};
 use btf_core::position::PlanePoint;
 use btf_core::rng::Rng;
-use btf_core::synth::{Filter, Placement, SynthMethod, SynthOptions, Synthesizer};
+use btf_core::synth::{Filter, HexOptions, Placement, QuiltOptions, SynthMethod, SynthOptions, Synthesizer};
 use btf_gpu::Evaluator;
 use btf_tests::parity::{Tolerance, compare_rgb};
 use glam::{IVec2, Vec2, Vec3};
@@ -44,6 +46,24 @@ const BLEND_QUERY_TOLERANCE: Tolerance = Tolerance { abs: 5e-5, rel: 1e-5 };
 /// MLP. Measured on lavapipe: 7.3e-6 (inside, trilinear), 6.6e-7 (wrap), 9.5e-7 (inside,
 /// nearest).
 const HISTOGRAM_QUERY_TOLERANCE: Tolerance = Tolerance { abs: 2e-4, rel: 1e-5 };
+
+/// Hex-tiling, RGB: [`BLEND_QUERY_TOLERANCE`]'s causes, plus the weights' transcendentals:
+/// WGSL `pow` (exp2 of y log2 x; Vulkan bounds it by exp2's and log2's 3 ulp, i.e. about
+/// 3 + 7 x 3 ulp relative for w^7) and `log` in the gain's exponent, and the three
+/// normalisations; each moves a blend weight by ~1e-6 relative, times the spread of the three
+/// fetched samples (~6 for N(0, 1) features), then the MLP. With rotation, WGSL `sin`/`cos`
+/// against libm's move the patch uv by |rel| (<= 0.29) times their difference, times the
+/// example's gradient (~2 x 23 per example width for N(0, 1) texels). Measured on lavapipe:
+/// 3.9e-6 (inside, trilinear), 8.3e-7 (wrap, trilinear), 1.2e-6 / 2.0e-6 (inside / wrap,
+/// nearest), 8.9e-6 (inside, full rotation), 7.0e-6 (wrap, half rotation), 1.5e-6 to 4.1e-6
+/// (the gain's edge cases).
+const HEX_QUERY_TOLERANCE: Tolerance = Tolerance { abs: 5e-5, rel: 1e-5 };
+
+/// Quilting, RGB: the quilt's texel coordinates are exact integer arithmetic plus two f32
+/// products and a division (Vulkan's 2.5 ulp), then [`TILING_QUERY_TOLERANCE`]'s causes (the
+/// pyramid's `log2`, the MLP's summation). Measured on lavapipe: 6.0e-7 (trilinear), 8.3e-7
+/// (nearest).
+const QUILT_QUERY_TOLERANCE: Tolerance = Tolerance { abs: 5e-5, rel: 1e-5 };
 
 /// Image of queries: width x height.
 const WIDTH: u32 = 48;
@@ -147,12 +167,46 @@ fn histogram_blending_far_from_the_origin() {
 }
 
 #[test]
-fn unsupported_methods_and_mismatched_examples_are_errors() {
+fn hex_tiling_far_from_the_origin() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    for (placement, filter, rotation) in [
+        (Placement::Inside, Filter::Linear, 0.0),
+        (Placement::Wrap, Filter::Linear, 0.0),
+        (Placement::Inside, Filter::Nearest, 0.0),
+        (Placement::Wrap, Filter::Nearest, 0.0),
+        (Placement::Inside, Filter::Linear, 1.0),
+        (Placement::Wrap, Filter::Linear, 0.5),
+    ] {
+        let hex = HexOptions { rotation, ..HexOptions::default() };
+        let options = SynthOptions { placement, filter, seed: 13, hex, ..SynthOptions::new(SynthMethod::Hex) };
+        let stage = format!("synth_hex_{}_{}_rotation{rotation}", placement.name(), filter.name());
+        check(&gpu, &stage, options, HEX_QUERY_TOLERANCE);
+    }
+    // The gain's two branches at their edge cases: contrast 0.5 skips it, contrast 0 makes its
+    // exponent 0 (libm's powf(0, 0) = 1), exponent 1 leaves the weights linear.
+    for (contrast, exponent) in [(0.5, 7.0), (0.0, 7.0), (0.9, 1.0)] {
+        let hex = HexOptions { contrast, exponent, ..HexOptions::default() };
+        let options = SynthOptions { seed: 14, hex, ..SynthOptions::new(SynthMethod::Hex) };
+        check(&gpu, &format!("synth_hex_contrast{contrast}_exponent{exponent}"), options, HEX_QUERY_TOLERANCE);
+    }
+}
+
+#[test]
+fn quilting_far_from_the_origin() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    for filter in [Filter::Linear, Filter::Nearest] {
+        // A 2.5-example quilt: its side (not a multiple of the example's) makes the cell ->
+        // quilt texel map non-trivial.
+        let quilt = QuiltOptions { size: 2.5, ..QuiltOptions::default() };
+        let options = SynthOptions { filter, seed: 15, quilt, ..SynthOptions::new(SynthMethod::Quilt) };
+        check(&gpu, &format!("synth_quilt_{}", filter.name()), options, QUILT_QUERY_TOLERANCE);
+    }
+}
+
+#[test]
+fn mismatched_examples_are_errors() {
     let Some(gpu) = btf_tests::software_gpu() else { return };
     let m = neumip((5, 4, 8));
-    let hex = Synthesizer::new(example(23, 17, 8, 3), SynthOptions::new(SynthMethod::Hex)).unwrap();
-    let e = Evaluator::with_synthesis(&gpu, &m, &hex).err().expect("hex-tiling is not on the GPU yet");
-    assert!(e.to_string().contains("hex"), "{e}");
     let three = Synthesizer::new(example(23, 17, 3, 3), SynthOptions::new(SynthMethod::Tiling)).unwrap();
     let e = Evaluator::with_synthesis(&gpu, &m, &three).err().expect("3 channels for an 8-channel model");
     assert!(e.to_string().contains("3-channel"), "{e}");

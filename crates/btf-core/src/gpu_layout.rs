@@ -12,11 +12,20 @@
 //!   Triple Plane), each in [`FeaturePlane`]'s order (row-major, channels innermost);
 //!   a [`GpuPlane`] says where each one starts. Plain storage, not textures: fetches weight the
 //!   4 texels in f32 in the shader (exact parity), and storage needs no format or size rules.
+//! - `planes_f16` (the f16 fast path only, [`pack_f16_pairs`]): the same values as `planes`
+//!   rounded to binary16, two per u32, at the same indices; the feature fetches read it, a
+//!   method's tables (LUT rows, PCA mean and basis) still come from `planes`.
 //! - `mlp_layers` ([`GpuMlpLayers`], a small uniform: every invocation reads the same entries,
 //!   which hardware GPUs broadcast from their constant caches; on lavapipe it measured the same
 //!   as a storage table) and `mlp_params` (storage): per layer the weights (`[n_out][n_in]`
 //!   row-major, as [`Layer::weight`]) then the biases.
 //! - `queries` ([`GpuQuery`] per query) in, one `vec4<f32>` (RGB, 0) per query out.
+//! - A synthesis method's derived data ([`GpuSynth::pack`]: pyramids, LUT rows, PCA mean and
+//!   basis, the quilt) is appended to `planes` and located by [`GpuSynth`] in the dispatch
+//!   uniform ([`GpuEvalParams`]).
+//! - The PCA-K baseline ([`GpuPcaData::from_model`]) uses the same bindings with its own
+//!   uniform ([`GpuPcaParams`]): its coefficient plane, mean and basis ABRDFs, fitted flags and
+//!   measured directions are all in `planes`; it has no MLP.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -24,9 +33,11 @@ use crate::error::{Error, Result};
 use crate::model::PositionalFeatures;
 use crate::model::Query;
 use crate::model::neural::NeuralModel;
+use crate::model::pca::PcaModel;
 use crate::model::plane::FeaturePlane;
 use crate::model::{Repr, mlp::Layer};
 use crate::position::PlanePoint;
+use crate::synth::decorrelate::Decorrelation;
 use crate::synth::pyramid::{Filter, Pyramid};
 use crate::synth::{Placement, SynthMethod, Synthesizer};
 
@@ -198,10 +209,11 @@ pub const PLACEMENT_INSIDE: u32 = 0;
 /// `shaders/patch.wgsl`.
 pub const PLACEMENT_WRAP: u32 = 1;
 
-/// A synthesis method's per-model data (288 bytes): its parameters and where its derived data
+/// A synthesis method's per-model data (320 bytes): its parameters and where its derived data
 /// lies in the `planes` buffer. Must match `GpuSynth` in `shaders/eval.wgsl`. All zero when the
 /// evaluator fetches the plain tiled plane. Which method runs is fixed when the shader is
-/// composed (`btf_gpu::shaders::PositionalSource`), not read from here.
+/// composed (`btf_gpu::shaders::PositionalSource`), not read from here; fields of other methods
+/// are zero.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuSynth {
@@ -217,17 +229,40 @@ pub struct GpuSynth {
     pub lut_rows: u32,
     /// Histogram blending: index in `planes` of the LUT (rows x channels x width, row-major).
     pub lut_offset: u32,
-    /// Histogram blending: index in `planes` of the PCA mean (C values).
+    /// Histogram blending and hex-tiling: index in `planes` of the PCA mean (C values).
     pub mean_offset: u32,
-    /// Histogram blending: index in `planes` of the PCA basis (C x C, row k = eigenvector k).
+    /// Histogram blending and hex-tiling: index in `planes` of the PCA basis (C x C, row k =
+    /// eigenvector k; hex-tiling reads row 0, PC1, for its importance).
     pub basis_offset: u32,
-    /// The pyramid fetched (the example's; the Gaussianized example's for histogram blending).
+    /// Hex-tiling: [`HexOptions::contrast`](crate::synth::HexOptions::contrast).
+    pub hex_contrast: f32,
+    /// Hex-tiling: [`HexOptions::rotation`](crate::synth::HexOptions::rotation).
+    pub hex_rotation: f32,
+    /// Hex-tiling: [`HexOptions::falloff`](crate::synth::HexOptions::falloff).
+    pub hex_falloff: f32,
+    /// Hex-tiling: [`HexOptions::exponent`](crate::synth::HexOptions::exponent).
+    pub hex_exponent: f32,
+    /// Hex-tiling: the example's smallest value on PC1 (`Decorrelation::axis_min()[0]`).
+    pub importance_min: f32,
+    /// Hex-tiling: the example's largest value on PC1 (`Decorrelation::axis_max()[0]`).
+    pub importance_max: f32,
+    /// Quilting: width of the example in texels (a cell of the plane is one example width).
+    pub quilt_example_width: u32,
+    /// Quilting: height of the example in texels.
+    pub quilt_example_height: u32,
+    /// The pyramid fetched (the example's; the Gaussianized example's for histogram blending;
+    /// the quilt's for quilting).
     pub pyramid: GpuPyramid,
 }
 
 impl GpuSynth {
-    /// Packs `synth`'s data after the model's planes in `planes`. Errors for methods without
-    /// a GPU path (hex-tiling, quilting) and when `planes` would not be u32-addressable.
+    /// Packs `synth`'s data after the model's planes in `planes`. Errors when `planes` would
+    /// not be u32-addressable or memory runs out.
+    ///
+    /// What the synthesizer keeps private (its pyramids, hex-tiling's PCA basis) is rebuilt here
+    /// from what it exposes ([`Synthesizer::example`], [`Quilt::plane`](crate::synth::quilt::Quilt::plane)):
+    /// each is a deterministic function of that plane, so the GPU reads the same levels and
+    /// basis the CPU fetches from.
     pub fn pack(synth: &Synthesizer, planes: &mut Vec<f32>) -> Result<Self> {
         let o = synth.options();
         let mut out = Self {
@@ -255,7 +290,26 @@ impl GpuSynth {
                 out.mean_offset = push_values(planes, h.decorrelation().mean())?;
                 out.basis_offset = push_values(planes, h.decorrelation().basis())?;
             }
-            other => return Err(Error::InvalidArgument(format!("synthesis method {other} has no GPU path yet"))),
+            SynthMethod::Hex => {
+                let pyramid = Pyramid::new(synth.example().clone())?.with_filter(o.filter);
+                let d = Decorrelation::new(synth.example());
+                out.pyramid = GpuPyramid::pack(&pyramid, planes)?;
+                out.mean_offset = push_values(planes, d.mean())?;
+                out.basis_offset = push_values(planes, d.basis())?;
+                out.hex_contrast = o.hex.contrast;
+                out.hex_rotation = o.hex.rotation;
+                out.hex_falloff = o.hex.falloff;
+                out.hex_exponent = o.hex.exponent;
+                out.importance_min = d.axis_min()[0];
+                out.importance_max = d.axis_max()[0];
+            }
+            SynthMethod::Quilt => {
+                let q = synth.quilt().expect("invariant: a quilt synthesizer has its quilt");
+                let pyramid = Pyramid::new(q.plane().clone())?.with_filter(o.filter);
+                out.pyramid = GpuPyramid::pack(&pyramid, planes)?;
+                out.quilt_example_width = synth.example().width();
+                out.quilt_example_height = synth.example().height();
+            }
         }
         Ok(out)
     }
@@ -279,7 +333,7 @@ fn push_plane(planes: &mut Vec<f32>, p: &FeaturePlane) -> Result<GpuPlane> {
     Ok(GpuPlane { width: p.width(), height: p.height(), channels: p.channels() as u32, offset })
 }
 
-/// The uniform of one dispatch of the evaluator (368 bytes). Must match `GpuEvalParams` in
+/// The uniform of one dispatch of the evaluator (400 bytes). Must match `GpuEvalParams` in
 /// `shaders/eval.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -296,6 +350,115 @@ pub struct GpuEvalParams {
     pub model: GpuNeural,
     /// The synthesis method's data (zero for the plain tiled plane).
     pub synth: GpuSynth,
+}
+
+/// A [`PcaModel`]'s shape and where its data lies in the `planes` buffer (64 bytes). Must match
+/// `GpuPca` in `shaders/pca.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct GpuPca {
+    /// Components per colour channel (K).
+    pub k: u32,
+    /// Measured view directions.
+    pub n_views: u32,
+    /// Measured light directions.
+    pub n_lights: u32,
+    /// Padding (0).
+    pub pad0: u32,
+    /// The coefficient plane (3 K channels, channel-major `c * K + k`), fetched wrapping.
+    pub coeffs: GpuPlane,
+    /// Index in `planes` of the mean ABRDF (`[pairs][3]`).
+    pub mean_offset: u32,
+    /// Index in `planes` of the basis ABRDFs (`[pairs][3][K]`).
+    pub basis_offset: u32,
+    /// Index in `planes` of the fitted flags (one per pair: 1.0 fitted, 0.0 held out).
+    pub fitted_offset: u32,
+    /// Index in `planes` of the view directions (x, y, z per direction).
+    pub views_offset: u32,
+    /// Index in `planes` of the light directions (x, y, z per direction).
+    pub lights_offset: u32,
+    /// Padding (0).
+    pub pad1: u32,
+    /// Padding (0).
+    pub pad2: u32,
+    /// Padding (0).
+    pub pad3: u32,
+}
+
+/// The uniform of one dispatch of the PCA evaluator (80 bytes). Must match `GpuPcaParams` in
+/// `shaders/pca.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct GpuPcaParams {
+    /// Queries in this dispatch; invocations past it return at once.
+    pub n_queries: u32,
+    /// Padding (0).
+    pub pad0: u32,
+    /// Padding (0).
+    pub pad1: u32,
+    /// Padding (0).
+    pub pad2: u32,
+    /// The model.
+    pub pca: GpuPca,
+}
+
+/// A [`PcaModel`] packed into one f32 buffer (the PCA evaluator's `planes`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GpuPcaData {
+    /// Shape and offsets.
+    pub pca: GpuPca,
+    /// The coefficient plane, then mean, basis, fitted flags, view and light directions.
+    pub planes: Vec<f32>,
+}
+
+impl GpuPcaData {
+    /// Packs `model`. Errors when its parts disagree in size (its fields are public, so a
+    /// hand-built model is checked here) or the buffer would not be u32-addressable.
+    pub fn from_model(model: &PcaModel) -> Result<Self> {
+        let k = model.k;
+        let (nv, nl) = (model.views.len(), model.lights.len());
+        let pairs = nv * nl;
+        let mismatch = |what: &str, got: usize, want: usize| {
+            Err(Error::ShapeMismatch(format!("PCA model: {what} has {got} values, {want} expected")))
+        };
+        if k == 0 || model.coeffs.channels() != 3 * k {
+            return mismatch("the coefficient plane's channels", model.coeffs.channels(), 3 * k.max(1));
+        }
+        if model.mean.len() != pairs {
+            return mismatch("the mean ABRDF", model.mean.len(), pairs);
+        }
+        if model.basis.len() != pairs * 3 * k {
+            return mismatch("the basis", model.basis.len(), pairs * 3 * k);
+        }
+        if model.fitted.len() != pairs {
+            return mismatch("the fitted flags", model.fitted.len(), pairs);
+        }
+        let mut planes = Vec::new();
+        let coeffs = push_plane(&mut planes, &model.coeffs)?;
+        let flat_mean: Vec<f32> = model.mean.iter().flatten().copied().collect();
+        let mean_offset = push_values(&mut planes, &flat_mean)?;
+        let basis_offset = push_values(&mut planes, &model.basis)?;
+        let fitted: Vec<f32> = model.fitted.iter().map(|&f| if f { 1.0 } else { 0.0 }).collect();
+        let fitted_offset = push_values(&mut planes, &fitted)?;
+        let xyz = |set: &crate::direction::DirectionSet| -> Vec<f32> {
+            set.directions().iter().flat_map(|d| d.vec().to_array()).collect()
+        };
+        let views_offset = push_values(&mut planes, &xyz(&model.views))?;
+        let lights_offset = push_values(&mut planes, &xyz(&model.lights))?;
+        let pca = GpuPca {
+            k: k as u32,
+            n_views: nv as u32,
+            n_lights: nl as u32,
+            coeffs,
+            mean_offset,
+            basis_offset,
+            fitted_offset,
+            views_offset,
+            lights_offset,
+            ..GpuPca::default()
+        };
+        Ok(Self { pca, planes })
+    }
 }
 
 /// A neural model packed into the evaluator's buffers.
@@ -359,6 +522,29 @@ impl GpuNeuralData {
     }
 }
 
+/// The largest finite IEEE binary16 value: what [`pack_f16_pairs`] accepts in magnitude.
+pub const F16_MAX: f32 = 65504.0;
+
+/// The f16 copy of the `planes` buffer for the evaluator's f16 fast path
+/// (`btf_gpu::PlanePrecision::F16`): value `i` as IEEE binary16 (rounded to nearest, ties to
+/// even) in the low half of word `i / 2` when `i` is even, the high half when odd, which is
+/// the order of WGSL's `unpack2x16float` (`.x` from bits 0..16). The shader reads value `i` at
+/// the same index as in the f32 buffer (`plane_value` in the composed prelude), so no layout
+/// changes. Rounding to binary16 moves a normal value by at most 2^-11 of itself, a subnormal one
+/// (below 2^-14) by at most 2^-25.
+///
+/// Errors on a non-finite value or one beyond [`F16_MAX`] in magnitude (saying which index),
+/// rather than storing infinity.
+pub fn pack_f16_pairs(values: &[f32]) -> Result<Vec<u32>> {
+    if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !(v.is_finite() && v.abs() <= F16_MAX)) {
+        return Err(Error::InvalidArgument(format!(
+            "value {v} at index {i} of the feature planes is outside f16's range (|x| <= {F16_MAX}); use the exact              f32 path"
+        )));
+    }
+    let half = |v: f32| half::f16::from_f32(v).to_bits() as u32;
+    Ok(values.chunks(2).map(|p| half(p[0]) | (p.get(1).map_or(0, |&v| half(v)) << 16)).collect())
+}
+
 fn u32_index(n: usize, what: &str) -> Result<u32> {
     u32::try_from(n).map_err(|_| Error::InvalidSize(format!("{what}: {n} values exceed u32 indexing")))
 }
@@ -379,8 +565,10 @@ mod tests {
         assert_eq!(size_of::<GpuMlpLayers>(), 16 * MLP_MAX_LAYERS);
         assert_eq!(size_of::<GpuNeural>(), 64);
         assert_eq!(size_of::<GpuPyramid>(), 256);
-        assert_eq!(size_of::<GpuSynth>(), 288);
-        assert_eq!(size_of::<GpuEvalParams>(), 368);
+        assert_eq!(size_of::<GpuSynth>(), 320);
+        assert_eq!(size_of::<GpuEvalParams>(), 400);
+        assert_eq!(size_of::<GpuPca>(), 64);
+        assert_eq!(size_of::<GpuPcaParams>(), 80);
     }
 
     #[test]
@@ -408,6 +596,95 @@ mod tests {
         let n = NeuralModel::new(NeuralConfig::neumip(), 4, 4, Vec3::splat(0.2), 1).unwrap();
         let g = GpuNeuralData::from_model(&n).unwrap();
         assert_eq!((g.model.repr, g.model.plane_h), (REPR_NEUMIP, GpuPlane::default()));
+    }
+
+    #[test]
+    fn packs_hex_and_quilt_synthesizers() {
+        use crate::synth::{HexOptions, QuiltOptions, SynthOptions};
+        let mut r = crate::rng::Rng::new(2);
+        let ex = FeaturePlane::from_data(9, 7, 3, (0..9 * 7 * 3).map(|_| r.f32()).collect()).unwrap();
+        let hex = HexOptions { contrast: 0.6, rotation: 0.25, falloff: 0.4, exponent: 5.0 };
+        let s = Synthesizer::new(ex.clone(), SynthOptions { hex, ..SynthOptions::new(SynthMethod::Hex) }).unwrap();
+        let mut planes = vec![0.0; 10];
+        let g = GpuSynth::pack(&s, &mut planes).unwrap();
+        let d = Decorrelation::new(&ex);
+        assert_eq!(g.pyramid.levels[0], GpuPlane { width: 9, height: 7, channels: 3, offset: 10 });
+        assert_eq!(&planes[10..10 + 9 * 7 * 3], ex.data(), "level 0 is the example");
+        assert_eq!(&planes[g.mean_offset as usize..][..3], d.mean());
+        assert_eq!(&planes[g.basis_offset as usize..][..9], d.basis());
+        assert_eq!(planes.len(), g.basis_offset as usize + 9, "the basis comes last");
+        assert_eq!((g.hex_contrast, g.hex_rotation, g.hex_falloff, g.hex_exponent), (0.6, 0.25, 0.4, 5.0));
+        assert_eq!((g.importance_min, g.importance_max), (d.axis_min()[0], d.axis_max()[0]));
+        assert_eq!((g.quilt_example_width, g.lut_width), (0, 0), "other methods' fields stay zero");
+        let quilt = QuiltOptions { size: 2.0, ..QuiltOptions::default() };
+        let s = Synthesizer::new(ex.clone(), SynthOptions { quilt, ..SynthOptions::new(SynthMethod::Quilt) }).unwrap();
+        let mut planes = Vec::new();
+        let g = GpuSynth::pack(&s, &mut planes).unwrap();
+        let q = s.quilt().unwrap().plane();
+        assert_eq!(g.pyramid.levels[0], GpuPlane { width: q.width(), height: q.height(), channels: 3, offset: 0 });
+        assert_eq!(&planes[..q.data().len()], q.data(), "level 0 is the quilt");
+        assert_eq!((g.quilt_example_width, g.quilt_example_height), (9, 7));
+        assert_eq!(g.pyramid.side, q.width().max(q.height()) as f32);
+    }
+
+    #[test]
+    fn packs_a_pca_model_and_rejects_inconsistent_ones() {
+        use crate::direction::DirectionSet;
+        use crate::samples::{BtfMeta, BtfSamples, Precision};
+        let views = DirectionSet::from_angles("v", vec![[0.0, 0.0], [0.5, 0.0], [0.5, 2.0]]).unwrap();
+        let lights = DirectionSet::from_angles("l", vec![[0.2, 1.0], [0.7, 3.0]]).unwrap();
+        let mut b = BtfSamples::zeros(views, lights, 3, 2, Precision::F32, BtfMeta::new("t")).unwrap();
+        let mut r = crate::rng::Rng::new(4);
+        for (v, l, x, y) in (0..3).flat_map(|v| (0..2).flat_map(move |l| (0..6).map(move |t| (v, l, t % 3, t / 3)))) {
+            b.set(v, l, x, y, Vec3::new(r.f32(), r.f32(), r.f32()));
+        }
+        let m = PcaModel::fit_excluding(&b, 2, 1, &[4]).unwrap();
+        let g = GpuPcaData::from_model(&m).unwrap();
+        let p = g.pca;
+        assert_eq!((p.k, p.n_views, p.n_lights), (2, 3, 2));
+        assert_eq!(p.coeffs, GpuPlane { width: 3, height: 2, channels: 6, offset: 0 });
+        assert_eq!(&g.planes[..36], m.coeffs.data());
+        assert_eq!(p.mean_offset, 36);
+        assert_eq!(&g.planes[36..39], &m.mean[0]);
+        assert_eq!(p.basis_offset, 36 + 18);
+        assert_eq!(&g.planes[54..54 + 36], &m.basis[..]);
+        assert_eq!(p.fitted_offset, 90);
+        assert_eq!(&g.planes[90..96], &[1.0, 1.0, 1.0, 1.0, 0.0, 1.0], "pair 4 held out");
+        assert_eq!((p.views_offset, p.lights_offset), (96, 105));
+        assert_eq!(&g.planes[99..102], &m.views.directions()[1].vec().to_array());
+        assert_eq!(g.planes.len(), 105 + 6);
+        for corrupt in [
+            |m: &mut PcaModel| {
+                m.fitted.pop();
+            },
+            |m: &mut PcaModel| {
+                m.mean.push([0.0; 3]);
+            },
+            |m: &mut PcaModel| m.k = 3,
+        ] {
+            let mut bad = m.clone();
+            corrupt(&mut bad);
+            assert!(GpuPcaData::from_model(&bad).is_err());
+        }
+    }
+
+    #[test]
+    fn f16_pairs_round_to_nearest_and_reject_what_f16_cannot_hold() {
+        let v = [1.0f32, -2.5, 1.0 + 2f32.powi(-11), 1.0 + 3.0 * 2f32.powi(-11), 6e-8, 0.1];
+        let p = pack_f16_pairs(&v).unwrap();
+        assert_eq!(p.len(), 3, "an odd count pads the last word");
+        assert_eq!(p[0], 0x3c00 | (0xc100 << 16), "1.0 low, -2.5 high");
+        // Ties go to even: 1 + 2^-11 is halfway between 1 and 1 + 2^-10 (odd mantissa 1).
+        assert_eq!(p[1] & 0xffff, 0x3c00);
+        assert_eq!(p[1] >> 16, 0x3c02, "1 + 3 x 2^-11 ties to the even 1 + 2^-9");
+        assert_eq!(p[2] & 0xffff, 0x0001, "6e-8 is the smallest subnormal, 2^-24");
+        let back = half::f16::from_bits((p[2] >> 16) as u16).to_f32();
+        assert!((back - 0.1).abs() <= 0.1 * 2f32.powi(-11), "0.1 -> {back}");
+        assert!(pack_f16_pairs(&[0.0, 65504.0, -65504.0]).is_ok());
+        for bad in [65520.0, f32::NAN, f32::INFINITY] {
+            let e = pack_f16_pairs(&[0.0, bad]).unwrap_err().to_string();
+            assert!(e.contains("index 1") && e.contains("f16"), "{e}");
+        }
     }
 
     #[test]

@@ -29,6 +29,7 @@
 pub mod concentric;
 pub mod direction;
 pub mod error;
+pub mod evaluate;
 pub mod formats;
 pub mod fs;
 pub mod generate;
@@ -38,10 +39,12 @@ pub mod lookup;
 pub mod metrics;
 pub mod model;
 pub mod position;
+pub mod render;
 pub mod rng;
 pub mod rusinkiewicz;
 pub mod samples;
 pub mod synth;
+pub mod visualize;
 
 pub use direction::{Direction, DirectionSet};
 pub use error::{Error, Result};

@@ -1,10 +1,17 @@
-//! The compute evaluator: batches of queries -> RGB with a neural model, on any wgpu adapter.
+//! The compute evaluator: batches of queries -> RGB with a model, on any wgpu adapter.
 //!
-//! [`Evaluator::new`] packs the model (`btf_core::gpu_layout::GpuNeuralData`), uploads its
+//! [`Evaluator::new`] packs a neural model (`btf_core::gpu_layout::GpuNeuralData`), uploads its
 //! planes and MLP as storage buffers of f32 and builds the pipeline of the composed shader
 //! ([`crate::shaders::eval_shader`], entry `eval_main`, one query per invocation).
 //! [`Evaluator::with_synthesis`] does the same with f_U synthesized by a
-//! `btf_core::synth::Synthesizer` (its derived data appended to the planes buffer).
+//! `btf_core::synth::Synthesizer`, any of its five methods (its derived data, or the quilt,
+//! appended to the planes buffer). [`Evaluator::with_pca`] uploads a PCA-K model
+//! (`GpuPcaData`: coefficient plane, mean and basis ABRDFs, fitted flags and the measured
+//! directions, all in the planes buffer) with its own shader ([`crate::shaders::pca_shader`],
+//! entry `pca_main`) and the same bindings, so chunking, readback, error scopes and timestamps
+//! are one code path for every representation. Rejected: a separate `PcaEvaluator` type, which
+//! would duplicate that path for a different uniform (the one difference, written per
+//! dispatch).
 //! [`Evaluator::eval`] cuts the batch into chunks of at most [`Evaluator::chunk_len`] queries,
 //! and per chunk uploads the queries, dispatches, copies the output to a mappable buffer and
 //! reads it back.
@@ -12,7 +19,17 @@
 //! Why storage buffers and not textures: the exact path weights the 4 texels of every fetch in
 //! f32 in the shader (hardware bilinear weights are often 8-bit), so nothing is gained from a
 //! sampler, and storage has no format, size or channel-count restrictions (a plane of 8 or 64
-//! channels is one array). A hardware-filtered texture path is an optional fast path for later.
+//! channels is one array). A hardware-filtered texture path is not implemented (it would need
+//! the planes as 4-channel texture arrays and would lose exact parity by the sampler's weights).
+//!
+//! **The f16 fast path** ([`EvalOptions`] with [`PlanePrecision::F16`], through
+//! [`Evaluator::with_options`]): the feature planes are also uploaded as binary16 pairs
+//! (`btf_core::gpu_layout::pack_f16_pairs`, binding `PLANES_F16`) and every feature fetch reads
+//! those, unpacked to f32 (`unpack2x16float`, core WGSL: no `SHADER_F16` needed); arithmetic,
+//! the MLP weights and a method's tables stay f32. The f32 buffer stays bound for those tables,
+//! so this path costs memory (1.5x the planes) to halve the bytes each fetch reads. Every other
+//! constructor is the exact f32 path. The accuracy cost is measured in `tests/tests/gpu_f16.rs`
+//! and reported in docs/BENCHMARKS.md.
 //!
 //! Every wgpu call runs inside error scopes ([`crate::scoped`]): validation errors, out of
 //! memory and a lost device are [`GpuError`]s, never panics. Chunks are processed one after
@@ -23,17 +40,38 @@
 
 use std::sync::{Arc, Mutex};
 
-use btf_core::gpu_layout::{GpuEvalParams, GpuNeural, GpuNeuralData, GpuQuery, GpuSynth};
+use btf_core::gpu_layout::{
+    GpuEvalParams, GpuMlpLayers, GpuNeural, GpuNeuralData, GpuPca, GpuPcaData, GpuPcaParams, GpuQuery, GpuSynth,
+    pack_f16_pairs,
+};
 use btf_core::model::neural::NeuralModel;
+use btf_core::model::pca::PcaModel;
 use btf_core::model::{PositionalFeatures, Query};
 use btf_core::synth::{SynthMethod, Synthesizer};
 use glam::Vec3;
 
-use crate::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, PositionalSource, ShaderOptions, binding};
+use crate::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, PlanePrecision, PositionalSource, ShaderOptions, binding};
 use crate::{Gpu, GpuError, scoped};
 
 /// Queries per dispatch at most (12 MiB of queries, 4 MiB of output).
 const MAX_CHUNK: usize = 1 << 18;
+
+/// How [`Evaluator::with_options`] builds an evaluator beyond its model and f_U source. The
+/// default is the exact path (what [`Evaluator::new`] and [`Evaluator::with_synthesis`] build).
+#[non_exhaustive]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EvalOptions {
+    /// How the feature planes are stored and read: [`PlanePrecision::F32`] (exact, default) or
+    /// [`PlanePrecision::F16`] (the fast path, see the module docs).
+    pub precision: PlanePrecision,
+}
+
+impl EvalOptions {
+    /// The default options with `precision`.
+    pub fn with_precision(precision: PlanePrecision) -> Self {
+        Self { precision }
+    }
+}
 
 /// The result of [`Evaluator::eval_timed`].
 #[derive(Clone, Debug, PartialEq)]
@@ -55,14 +93,20 @@ pub(crate) struct Timestamps {
     period_ns: f32,
 }
 
-/// A neural model on the GPU, ready to answer batches of queries.
+/// A model on the GPU (neural, optionally with synthesized f_U, or PCA-K), ready to answer
+/// batches of queries.
 pub struct Evaluator {
+    /// The label of its GPU objects and operations (`"btf.eval"`, `"btf.pca"`).
+    label: &'static str,
     pub(crate) device: wgpu::Device,
     pub(crate) queue: wgpu::Queue,
     pub(crate) lost: Arc<Mutex<Option<String>>>,
     pub(crate) model: GpuNeural,
     /// The synthesis method's data (zero for [`PositionalSource::Tiled`]).
-    synth: GpuSynth,
+    pub(crate) synth: GpuSynth,
+    /// The PCA model's shape for [`Evaluator::with_pca`] (then `model` and `synth` are unused
+    /// and each dispatch writes a `GpuPcaParams`).
+    pca: Option<GpuPca>,
     pub(crate) options: ShaderOptions,
     pub(crate) params: wgpu::Buffer,
     pub(crate) queries: wgpu::Buffer,
@@ -81,6 +125,8 @@ pub struct Evaluator {
         allow(dead_code, reason = "bound once here, rebound by the stage runner")
     )]
     pub(crate) mlp_params: wgpu::Buffer,
+    /// The binary16 copy of `planes` ([`PlanePrecision::F16`]), or a 4-byte placeholder.
+    pub(crate) planes_f16: wgpu::Buffer,
     pub(crate) out_rgb: wgpu::Buffer,
     readback: wgpu::Buffer,
     pipeline: wgpu::ComputePipeline,
@@ -91,14 +137,32 @@ pub struct Evaluator {
     pub(crate) busy: Mutex<()>,
 }
 
-/// The shader's f_U source for a synthesis method; `None` for methods without a GPU path yet.
+/// The shader's f_U source for a synthesis method; `None` for methods without a GPU path (every
+/// method has one now; the `Option` stays for methods added later).
 fn positional_source(method: SynthMethod) -> Option<PositionalSource> {
     match method {
         SynthMethod::Tiling => Some(PositionalSource::Tiling),
         SynthMethod::Linear => Some(PositionalSource::Linear),
         SynthMethod::Histogram => Some(PositionalSource::Histogram),
-        SynthMethod::Hex | SynthMethod::Quilt => None,
+        SynthMethod::Hex => Some(PositionalSource::Hex),
+        SynthMethod::Quilt => Some(PositionalSource::Quilt),
     }
+}
+
+/// What a constructor uploads: the packed buffers, the shader and the per-dispatch uniform's
+/// contents.
+struct Upload<'a> {
+    composed: Composed,
+    entry_point: &'static str,
+    options: ShaderOptions,
+    planes: &'a [f32],
+    /// The binary16 pairs of `planes` for [`PlanePrecision::F16`].
+    planes_f16: Option<Vec<u32>>,
+    layers: GpuMlpLayers,
+    mlp_params: &'a [f32],
+    model: GpuNeural,
+    synth: GpuSynth,
+    pca: Option<GpuPca>,
 }
 
 /// A bind group layout entry of a compute-only buffer.
@@ -185,101 +249,193 @@ impl Evaluator {
     /// Errors: a model that fails its checks or is not neural, planes or weights larger than
     /// the device's buffer limits, and any wgpu error while creating the objects.
     pub fn new(gpu: &Gpu, model: &NeuralModel) -> Result<Self, GpuError> {
-        Self::build(gpu, model, None)
+        Self::with_options(gpu, model, None, EvalOptions::default())
     }
 
     /// Uploads `model` with f_U synthesized by `synth` instead of the plain tiled plane: the
     /// GPU twin of `model.eval_batch_with(synth, ..)`. The synthesizer's example replaces the
     /// model's f_U (as on the CPU).
     ///
-    /// Supported methods: [`SynthMethod::Tiling`] (the example's pyramid, level of detail from
-    /// each query's footprint, either filter), [`SynthMethod::Linear`] and
-    /// [`SynthMethod::Histogram`] (triangle grid, patches, LUT and PCA basis in the planes
-    /// buffer). Errors: hex-tiling and quilting ([`GpuError::Unsupported`], for now), an
-    /// example whose channel count differs from the model's f_U, and the errors of
-    /// [`Evaluator::new`].
+    /// Every method: [`SynthMethod::Tiling`] (the example's pyramid, level of detail from each
+    /// query's footprint, either filter), [`SynthMethod::Linear`], [`SynthMethod::Histogram`]
+    /// and [`SynthMethod::Hex`] (triangle grid, patches; the LUT and PCA basis, or PC1 and its
+    /// range, in the planes buffer), [`SynthMethod::Quilt`] (the quilt the synthesizer built on
+    /// the CPU, uploaded with its pyramid; its memory is the synthesizer's
+    /// `precomputed_bytes`). Errors: an example whose channel count differs from the model's
+    /// f_U, and the errors of [`Evaluator::new`].
     pub fn with_synthesis(gpu: &Gpu, model: &NeuralModel, synth: &Synthesizer) -> Result<Self, GpuError> {
-        if synth.channels() != model.config.u_channels {
-            return Err(GpuError::Unsupported(format!(
-                "a {}-channel synthesis example for a model with {} positional channels",
-                synth.channels(),
-                model.config.u_channels
-            )));
-        }
-        match positional_source(synth.method()) {
-            Some(source) => Self::build(gpu, model, Some((synth, source))),
-            None => Err(GpuError::Unsupported(format!(
-                "synthesis method {} (GPU: tiling, linear and histogram so far)",
-                synth.method()
-            ))),
-        }
+        Self::with_options(gpu, model, Some(synth), EvalOptions::default())
+    }
+
+    /// The general constructor: [`Evaluator::new`] when `synth` is `None`,
+    /// [`Evaluator::with_synthesis`] otherwise, with `options` (the f16 fast path:
+    /// `EvalOptions::with_precision(PlanePrecision::F16)`). Errors: theirs, and with f16 a
+    /// feature value outside f16's range (|x| > 65504 or not finite).
+    pub fn with_options(
+        gpu: &Gpu,
+        model: &NeuralModel,
+        synth: Option<&Synthesizer>,
+        options: EvalOptions,
+    ) -> Result<Self, GpuError> {
+        let synth = match synth {
+            None => None,
+            Some(synth) => {
+                if synth.channels() != model.config.u_channels {
+                    return Err(GpuError::Unsupported(format!(
+                        "a {}-channel synthesis example for a model with {} positional channels",
+                        synth.channels(),
+                        model.config.u_channels
+                    )));
+                }
+                match positional_source(synth.method()) {
+                    Some(source) => Some((synth, source)),
+                    None => {
+                        return Err(GpuError::Unsupported(format!(
+                            "synthesis method {} has no GPU path",
+                            synth.method()
+                        )));
+                    }
+                }
+            }
+        };
+        Self::build(gpu, model, synth, options)
+    }
+
+    /// Uploads a PCA-K model ([`PcaModel`], `btf_core::model::pca`) and builds its pipeline
+    /// (`shaders/pca.wgsl`, entry `pca_main`): the GPU twin of `model.eval_batch(..)`, held-out
+    /// pairs' fallback included. The coefficient plane is fetched wrapping like f_U (the
+    /// footprint is unused, as on the CPU); each query searches the measured view and light
+    /// directions for its 3 nearest (one loop over each set per query, and again without the
+    /// nearest for a held-out pair).
+    ///
+    /// Errors: a model whose parts disagree in size, more than
+    /// `btf_core::model::plane::MAX_CHANNELS` coefficients, buffers over the device's limits and
+    /// any wgpu error while creating the objects.
+    pub fn with_pca(gpu: &Gpu, model: &PcaModel) -> Result<Self, GpuError> {
+        let data = GpuPcaData::from_model(model)?;
+        let coefficients = data.pca.coeffs.channels;
+        let composed = shaders::pca_shader(coefficients)?;
+        // PCA has no MLP; its shader does not read these bindings, which the shared layout
+        // still needs filled (a storage binding cannot be empty).
+        let no_mlp = [0.0f32; 4];
+        Self::create(
+            gpu,
+            Upload {
+                composed,
+                entry_point: "pca_main",
+                options: ShaderOptions::for_width(coefficients)?,
+                planes: &data.planes,
+                planes_f16: None,
+                layers: GpuMlpLayers::default(),
+                mlp_params: &no_mlp,
+                model: GpuNeural::default(),
+                synth: GpuSynth::default(),
+                pca: Some(data.pca),
+            },
+        )
     }
 
     fn build(
         gpu: &Gpu,
         model: &NeuralModel,
         synth: Option<(&Synthesizer, PositionalSource)>,
+        eval_options: EvalOptions,
     ) -> Result<Self, GpuError> {
         let mut data = GpuNeuralData::from_model(model)?;
         let mut options = ShaderOptions::for_width(data.max_width)?;
+        options.precision = eval_options.precision;
         let mut synth_data = GpuSynth::default();
         if let Some((synth, source)) = synth {
             synth_data = GpuSynth::pack(synth, &mut data.planes)?;
             options.positional = source;
         }
+        let planes_f16 = match eval_options.precision {
+            PlanePrecision::F32 => None,
+            PlanePrecision::F16 => Some(pack_f16_pairs(&data.planes)?),
+        };
+        Self::create(
+            gpu,
+            Upload {
+                composed: shaders::eval_shader(options),
+                entry_point: "eval_main",
+                options,
+                planes: &data.planes,
+                planes_f16,
+                layers: data.layers,
+                mlp_params: &data.mlp_params,
+                model: data.model,
+                synth: synth_data,
+                pca: None,
+            },
+        )
+    }
+
+    /// Uploads the buffers of `up` and builds its pipeline (every object labelled after the
+    /// composed shader).
+    fn create(gpu: &Gpu, up: Upload<'_>) -> Result<Self, GpuError> {
         let device = gpu.device.clone();
         let lost = gpu.lost.clone();
+        let name = up.composed.label;
         let f32_bytes = |v: &[f32]| std::mem::size_of_val(v) as u64;
-        check_size(&device, "the feature planes", f32_bytes(&data.planes), true)?;
-        check_size(&device, "the MLP parameters", f32_bytes(&data.mlp_params), true)?;
+        check_size(&device, "the feature planes", f32_bytes(up.planes), true)?;
+        check_size(&device, "the MLP parameters", f32_bytes(up.mlp_params), true)?;
+        // The exact path binds a placeholder (a storage binding cannot be empty).
+        let planes_f16: &[u32] = up.planes_f16.as_deref().unwrap_or(&[0]);
+        check_size(&device, "the f16 feature planes", std::mem::size_of_val(planes_f16) as u64, true)?;
         let chunk = MAX_CHUNK
             .min(device.limits().max_storage_buffer_binding_size as usize / size_of::<GpuQuery>())
             .min(device.limits().max_compute_workgroups_per_dimension as usize * EVAL_WORKGROUP_SIZE as usize)
             .max(EVAL_WORKGROUP_SIZE as usize);
-        let composed = shaders::eval_shader(options);
-        let module = create_module(&device, &lost, &composed)?;
-        let what = "btf.eval: creating buffers and pipeline";
-        let built = scoped(&device, &lost, what, || {
+        let module = create_module(&device, &lost, &up.composed)?;
+        let what = format!("{name}: creating buffers and pipeline");
+        let params_bytes = if up.pca.is_some() { size_of::<GpuPcaParams>() } else { size_of::<GpuEvalParams>() } as u64;
+        let built = scoped(&device, &lost, &what, || {
             use wgpu::util::DeviceExt;
             use wgpu::{BufferUsages as U, util::BufferInitDescriptor};
-            let init = |label, contents: &[u8], usage| {
-                device.create_buffer_init(&BufferInitDescriptor { label: Some(label), contents, usage })
+            let init = |part: &str, contents: &[u8], usage| {
+                let label = format!("{name}.{part}");
+                device.create_buffer_init(&BufferInitDescriptor { label: Some(&label), contents, usage })
             };
-            let empty = |label, size: u64, usage| {
+            let empty = |part: &str, size: u64, usage| {
                 device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(label),
+                    label: Some(&format!("{name}.{part}")),
                     size,
                     usage,
                     mapped_at_creation: false,
                 })
             };
-            let params = empty("btf.eval.params", size_of::<GpuEvalParams>() as u64, U::UNIFORM | U::COPY_DST);
-            let queries = empty("btf.eval.queries", (chunk * size_of::<GpuQuery>()) as u64, U::STORAGE | U::COPY_DST);
-            let planes = init("btf.eval.planes", bytemuck::cast_slice(&data.planes), U::STORAGE);
-            let mlp_layers = init("btf.eval.mlp_layers", bytemuck::bytes_of(&data.layers), U::UNIFORM);
-            let mlp_params = init("btf.eval.mlp_params", bytemuck::cast_slice(&data.mlp_params), U::STORAGE);
+            let params = empty("params", params_bytes, U::UNIFORM | U::COPY_DST);
+            let queries = empty("queries", (chunk * size_of::<GpuQuery>()) as u64, U::STORAGE | U::COPY_DST);
+            let planes = init("planes", bytemuck::cast_slice(up.planes), U::STORAGE);
+            let mlp_layers = init("mlp_layers", bytemuck::bytes_of(&up.layers), U::UNIFORM);
+            let mlp_params = init("mlp_params", bytemuck::cast_slice(up.mlp_params), U::STORAGE);
+            let planes_f16 = init("planes_f16", bytemuck::cast_slice(planes_f16), U::STORAGE);
             let out_bytes = (chunk * 16) as u64;
-            let out_rgb = empty("btf.eval.out_rgb", out_bytes, U::STORAGE | U::COPY_SRC);
-            let readback = empty("btf.eval.readback", out_bytes, U::MAP_READ | U::COPY_DST);
+            let out_rgb = empty("out_rgb", out_bytes, U::STORAGE | U::COPY_SRC);
+            let readback = empty("readback", out_bytes, U::MAP_READ | U::COPY_DST);
             let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("btf.eval"),
-                entries: &layout_entries(false),
+                label: Some(name),
+                entries: &[
+                    layout_entries(false),
+                    vec![buffer_entry(binding::PLANES_F16, wgpu::BufferBindingType::Storage { read_only: true })],
+                ]
+                .concat(),
             });
             let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("btf.eval"),
+                label: Some(name),
                 bind_group_layouts: &[Some(&layout)],
                 immediate_size: 0,
             });
             let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some("btf.eval"),
+                label: Some(name),
                 layout: Some(&pipeline_layout),
                 module: &module,
-                entry_point: Some("eval_main"),
+                entry_point: Some(up.entry_point),
                 compilation_options: Default::default(),
                 cache: None,
             });
             let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("btf.eval"),
+                label: Some(name),
                 layout: &layout,
                 entries: &[
                     entry(binding::PARAMS, &params),
@@ -288,34 +444,43 @@ impl Evaluator {
                     entry(binding::MLP_LAYERS, &mlp_layers),
                     entry(binding::MLP_PARAMS, &mlp_params),
                     entry(binding::OUT_RGB, &out_rgb),
+                    entry(binding::PLANES_F16, &planes_f16),
                 ],
             });
             let timestamps = gpu.has_timestamps().then(|| Timestamps {
                 set: device.create_query_set(&wgpu::QuerySetDescriptor {
-                    label: Some("btf.eval.timestamps"),
+                    label: Some(&format!("{name}.timestamps")),
                     ty: wgpu::QueryType::Timestamp,
                     count: 2,
                 }),
-                resolve: empty("btf.eval.timestamps.resolve", 16, U::QUERY_RESOLVE | U::COPY_SRC),
-                readback: empty("btf.eval.timestamps.readback", 16, U::MAP_READ | U::COPY_DST),
+                resolve: empty("timestamps.resolve", 16, U::QUERY_RESOLVE | U::COPY_SRC),
+                readback: empty("timestamps.readback", 16, U::MAP_READ | U::COPY_DST),
                 period_ns: gpu.queue.get_timestamp_period(),
             });
-            (params, queries, planes, mlp_layers, mlp_params, out_rgb, readback, pipeline, bind_group, timestamps)
+            let buffers = (params, queries, planes, mlp_layers, mlp_params, planes_f16, out_rgb, readback);
+            (buffers, pipeline, bind_group, timestamps)
         })?;
-        let (params, queries, planes, mlp_layers, mlp_params, out_rgb, readback, pipeline, bind_group, timestamps) =
-            built;
+        let (
+            (params, queries, planes, mlp_layers, mlp_params, planes_f16, out_rgb, readback),
+            pipeline,
+            bind_group,
+            timestamps,
+        ) = built;
         Ok(Self {
+            label: name,
             device,
             queue: gpu.queue.clone(),
             lost,
-            model: data.model,
-            synth: synth_data,
-            options,
+            model: up.model,
+            synth: up.synth,
+            pca: up.pca,
+            options: up.options,
             params,
             queries,
             planes,
             mlp_layers,
             mlp_params,
+            planes_f16,
             out_rgb,
             readback,
             pipeline,
@@ -331,7 +496,9 @@ impl Evaluator {
         self.chunk
     }
 
-    /// The options the shader was composed with.
+    /// The options the shader was composed with (for [`Evaluator::with_pca`]: the length of
+    /// `Activation`, rounded from the 3 K coefficients, [`PositionalSource::Tiled`] and
+    /// [`PlanePrecision::F32`]).
     pub fn shader_options(&self) -> ShaderOptions {
         self.options
     }
@@ -349,7 +516,7 @@ impl Evaluator {
 
     fn run(&self, queries: &[Query], timed: bool) -> Result<Timed, GpuError> {
         let _busy = self.busy.lock().map_err(|_| GpuError::Operation {
-            what: "btf.eval".into(),
+            what: self.label.into(),
             why: "an earlier call panicked while holding the evaluator".into(),
         })?;
         let mut rgb = Vec::with_capacity(queries.len());
@@ -359,7 +526,7 @@ impl Evaluator {
         for chunk in queries.chunks(self.chunk) {
             let gq: Vec<GpuQuery> = chunk.iter().map(GpuQuery::from).collect();
             let (bytes, t) = self.dispatch(
-                "btf.eval",
+                self.label,
                 &self.pipeline,
                 &self.bind_group,
                 &gq,
@@ -401,13 +568,18 @@ impl Evaluator {
         let (ttx, trx) = std::sync::mpsc::channel();
         scoped(device, &self.lost, what, || {
             queue.write_buffer(&self.queries, 0, bytemuck::cast_slice(queries));
-            let params = GpuEvalParams {
-                n_queries: queries.len() as u32,
-                model: self.model,
-                synth: self.synth,
-                ..Default::default()
-            };
-            queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+            let n_queries = queries.len() as u32;
+            match self.pca {
+                Some(pca) => {
+                    let params = GpuPcaParams { n_queries, pca, ..Default::default() };
+                    queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+                }
+                None => {
+                    let params =
+                        GpuEvalParams { n_queries, model: self.model, synth: self.synth, ..Default::default() };
+                    queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+                }
+            }
             let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(what) });
             {
                 let timestamp_writes = timestamps.map(|t| wgpu::ComputePassTimestampWrites {

@@ -1,46 +1,112 @@
 //! # btf-gpu
 //!
-//! The wgpu side of dynamic by-example BTF synthesis: WGSL compute (and later render)
-//! pipelines that mirror btf-core's CPU reference, file for file (`shaders/*.wgsl` <->
-//! `btf_core::*`, composed in [`shaders`]).
+//! The wgpu side of dynamic by-example BTF synthesis: WGSL compute and render pipelines that
+//! mirror btf-core's CPU reference, file for file (`shaders/*.wgsl` <-> `btf_core::*`, composed
+//! in [`shaders`], whose table lists every file and its twin). btf-core owns the math and every
+//! layout the GPU reads (`btf_core::gpu_layout`); this crate uploads and dispatches.
 //!
-//! - [`Gpu::new`] picks an adapter ([`AdapterChoice`]) and turns every failure (no adapter, no
-//!   device) into a [`GpuError`] that says what to install or change.
-//! - [`Evaluator`] answers batches of [`btf_core::model::Query`] with a neural model (Triple
-//!   Plane or NeuMIP-like, the positional plane tiled), like the CPU's
-//!   `BtfModel::eval_batch`, within the tolerances the parity tests of the `tests/` package
-//!   name (the four taps of every plane fetch are weighted in f32, never by hardware filtering).
-//!   Validation errors, out-of-memory and a lost device come back as [`GpuError`]s, never as
-//!   panics.
+//! - [`Gpu::new`] picks an adapter ([`AdapterChoice`]: the software one, Mesa lavapipe, for
+//!   tests and CI, or the high-performance one) and turns every failure (no adapter, no device)
+//!   into a [`GpuError`] that says what to install or change; [`Gpu::from_wgpu`] wraps a device
+//!   made elsewhere (the egui viewer's).
+//! - [`Evaluator`] answers batches of [`btf_core::model::Query`] with any representation and
+//!   positional source the CPU has, within the tolerances the parity tests of the `tests/`
+//!   package name:
+//!   - [`Evaluator::new`]: a neural model (Triple Plane or NeuMIP-like), f_U tiled, the twin of
+//!     `BtfModel::eval_batch`;
+//!   - [`Evaluator::with_synthesis`]: f_U synthesized by a `btf_core::synth::Synthesizer`
+//!     (tiling, linear, histogram-preserving, hex-tiling, quilting), the twin of
+//!     `NeuralModel::eval_batch_with`;
+//!   - [`Evaluator::with_pca`]: the PCA-K baseline (`btf_core::model::pca::PcaModel`);
+//!   - [`Evaluator::with_options`]: either neural case with [`EvalOptions`], e.g. the f16 fast
+//!     path ([`PlanePrecision::F16`]: feature planes stored as binary16, arithmetic in f32; its
+//!     accuracy cost is measured in docs/BENCHMARKS.md). Every other constructor is the exact
+//!     path: the four taps of every plane fetch weighted in f32, never by hardware filtering.
 //!
-//! ```no_run
+//!   [`Evaluator::eval_timed`] adds the device's timestamps (`btf bench --gpu`). Validation
+//!   errors, out-of-memory and a lost device come back as [`GpuError`]s, never as panics.
+//! - [`Renderer`] renders a mesh (`btf_core::render::Mesh`: built-in plane, sphere, cloth or a
+//!   glTF file) with a neural model, f_U tiled or synthesized by any method the evaluator
+//!   supports: a G-buffer raster pass, a compute shading pass composed from the evaluator's
+//!   shader, a tonemap pass ([`renderer`] explains the design). [`Renderer::encode`] records
+//!   into an application's encoder (the egui viewer, through [`Gpu::from_wgpu`],
+//!   [`required_features`] and [`required_limits`]); [`Renderer::render`] reads a [`Frame`]
+//!   back.
+//!
+//! Evaluating a batch of queries on the software adapter and checking it against the CPU
+//! (this runs as a doc test; without a Vulkan driver it fails saying what to install, unless
+//! `BTF_SKIP_GPU=1` asks to skip GPU work, as in the rest of the workspace):
+//!
+//! ```
 //! use btf_core::model::{neural::{NeuralConfig, NeuralModel}, BtfModel, Query};
 //! use btf_core::{position::PlanePoint, Direction};
+//! use btf_gpu::{AdapterChoice, Evaluator, Gpu};
 //!
-//! let gpu = btf_gpu::Gpu::new(btf_gpu::AdapterChoice::Software)?;
+//! let gpu = match Gpu::new(AdapterChoice::Software) {
+//!     Ok(gpu) => gpu,
+//!     Err(e) if std::env::var("BTF_SKIP_GPU").is_ok_and(|v| v == "1") => {
+//!         eprintln!("BTF_SKIP_GPU=1, skipping: {e}");
+//!         return Ok(());
+//!     }
+//!     Err(e) => return Err(e.into()),
+//! };
+//! // The default Triple Plane shape, freshly initialised: 16 x 16 texels of f_U.
 //! let model = NeuralModel::new(NeuralConfig::triple_plane(), 16, 16, glam::Vec3::splat(0.3), 1)?;
-//! let evaluator = btf_gpu::Evaluator::new(&gpu, &model)?;
+//! let evaluator = Evaluator::new(&gpu, &model)?;
 //! let view = Direction::from_spherical_deg(30.0, 0.0)?;
 //! let light = Direction::from_spherical_deg(45.0, 120.0)?;
-//! let queries = vec![Query::new(PlanePoint::from_uv(glam::Vec2::new(0.3, 0.7)), view, light); 4];
+//! let queries: Vec<Query> = (0..256)
+//!     .map(|i| Query::new(PlanePoint::from_uv(glam::Vec2::new(i as f32 / 256.0, 0.7)), view, light))
+//!     .collect();
 //! let rgb = evaluator.eval(&queries)?;
 //! let mut cpu = vec![glam::Vec3::ZERO; queries.len()];
 //! model.eval_batch(&queries, &mut cpu);
-//! assert!((rgb[0] - cpu[0]).abs().max_element() < 1e-4);
+//! // Rounding and WGSL's atan2 only (the parity tests bound each stage far tighter).
+//! let worst = rgb.iter().zip(&cpu).map(|(g, c)| (*g - *c).abs().max_element()).fold(0.0, f32::max);
+//! assert!(worst < 1e-4, "GPU and CPU differ by {worst}");
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
-//! The same code runs as `examples/eval_batch.rs` (`cargo run -p btf-gpu --example eval_batch`),
-//! which a test of the `tests/` package runs on the software adapter.
+//! Examples, each also run by a test of the `tests/` package on the software adapter:
+//! `examples/eval_batch.rs` (the same with 2^18 queries anywhere on the infinite plane and the
+//! timestamps; `cargo run -p btf-gpu --example eval_batch`) and `examples/render_mesh.rs`
+//! (renders the cloth with histogram-preserving blending to a PNG:
+//! `cargo run -p btf-gpu --example render_mesh -- out.png 320x240`).
 
 use std::sync::{Arc, Mutex};
 
 mod evaluator;
+pub mod renderer;
 pub mod shaders;
 #[cfg(feature = "stage-debug")]
 pub mod stages;
 
-pub use evaluator::{Evaluator, Timed};
+pub use evaluator::{EvalOptions, Evaluator, Timed};
+pub use renderer::{Frame, Renderer};
+pub use shaders::PlanePrecision;
+
+/// The features this crate uses when the adapter has them: GPU timestamps
+/// (`wgpu::Features::TIMESTAMP_QUERY`, for [`Evaluator::eval_timed`] and
+/// [`Renderer::last_gpu_seconds`]); nothing else beyond WebGPU's baseline. [`Gpu::new`] requests
+/// these; an embedding application (eframe) should request them on its own device.
+pub fn required_features(adapter: &wgpu::Adapter) -> wgpu::Features {
+    adapter.features() & wgpu::Features::TIMESTAMP_QUERY
+}
+
+/// The limits this crate needs: WebGPU's defaults at the adapter's alignment, and
+/// `max_color_attachment_bytes_per_sample` raised to the G-buffer's
+/// [`renderer::GBUFFER_BYTES_PER_SAMPLE`] (48) when the adapter allows it (every Vulkan, Metal
+/// and D3D12 adapter does; WebGPU's default is 32). A device without it gets a clear
+/// [`GpuError::Unsupported`] from [`Renderer::new`]; the evaluator does not need it.
+pub fn required_limits(adapter: &wgpu::Adapter) -> wgpu::Limits {
+    let available = adapter.limits();
+    let mut limits = wgpu::Limits::default().using_resolution(available.clone());
+    if available.max_color_attachment_bytes_per_sample >= renderer::GBUFFER_BYTES_PER_SAMPLE {
+        limits.max_color_attachment_bytes_per_sample =
+            limits.max_color_attachment_bytes_per_sample.max(renderer::GBUFFER_BYTES_PER_SAMPLE);
+    }
+    limits
+}
 
 /// Everything that can go wrong on the GPU side.
 #[non_exhaustive]
@@ -127,12 +193,14 @@ pub enum AdapterChoice {
     HighPerformance,
 }
 
-/// An adapter, its device and queue.
+/// An adapter, its device and queue. Cloning shares the same device (wgpu handles are
+/// reference-counted).
+#[derive(Clone)]
 pub struct Gpu {
     /// The adapter's description (name, backend, type, driver).
     pub info: wgpu::AdapterInfo,
-    /// The adapter.
-    pub adapter: wgpu::Adapter,
+    /// The adapter (`None` for a device made elsewhere, [`Gpu::from_wgpu`]).
+    pub adapter: Option<wgpu::Adapter>,
     /// The logical device.
     pub device: wgpu::Device,
     /// Its queue.
@@ -160,13 +228,10 @@ impl Gpu {
         if software && info.device_type != wgpu::DeviceType::Cpu {
             return Err(GpuError::NotSoftware { name: info.name, device_type: info.device_type });
         }
-        // GPU timestamps when the adapter has them (for `Evaluator::eval_timed`); nothing else
-        // beyond WebGPU's baseline.
-        let optional = wgpu::Features::TIMESTAMP_QUERY;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("btf.device"),
-            required_features: adapter.features() & optional,
-            required_limits: wgpu::Limits::default().using_resolution(adapter.limits()),
+            required_features: required_features(&adapter),
+            required_limits: required_limits(&adapter),
             ..Default::default()
         }))
         .map_err(|e| GpuError::NoDevice { adapter: info.name.clone(), why: e.to_string() })?;
@@ -180,7 +245,23 @@ impl Gpu {
         // Every operation of this crate runs inside error scopes ([`scoped`]); anything that
         // escapes them is reported here instead of wgpu's default panic.
         device.on_uncaptured_error(Arc::new(|e| eprintln!("btf-gpu: uncaptured wgpu error: {e}")));
-        Ok(Self { info, adapter, device, queue, lost })
+        Ok(Self { info, adapter: Some(adapter), device, queue, lost })
+    }
+
+    /// Wraps a device made elsewhere (eframe's `RenderState`: `adapter.get_info()`, `device`,
+    /// `queue`). Request [`required_features`] and [`required_limits`] of its adapter when
+    /// creating it, or [`Renderer::new`] may report the G-buffer as unsupported. Sets the
+    /// device-lost callback (so errors say the device was lost) but leaves the application's
+    /// uncaptured-error handler alone: this crate runs every operation inside error scopes.
+    pub fn from_wgpu(adapter_info: wgpu::AdapterInfo, device: wgpu::Device, queue: wgpu::Queue) -> Gpu {
+        let lost = Arc::new(Mutex::new(None));
+        let record = lost.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            if let Ok(mut l) = record.lock() {
+                *l = Some(format!("{reason:?}: {message}"));
+            }
+        });
+        Gpu { info: adapter_info, adapter: None, device, queue, lost }
     }
 
     /// Why the device was lost, if it was.

@@ -17,26 +17,55 @@
 //! | `shaders/patch.wgsl` | `btf_core::synth::patch::{patch_half_extent, patch_uv}` |
 //! | `shaders/linear_blend.wgsl` | `btf_core::synth::linear_blend::fetch` |
 //! | `shaders/histogram.wgsl` | `btf_core::synth::histogram::HistogramData::fetch`, `Decorrelation::unproject` |
+//! | `shaders/hex_tile.wgsl` | `btf_core::synth::hex_tile::{gain, hex_weights, fetch}`, `Decorrelation::importance` |
+//! | `shaders/quilt.wgsl` | `btf_core::synth::quilt::Quilt::{texel_coord, fetch}` (the quilt itself is built on the CPU) |
 //! | `shaders/rusinkiewicz.wgsl` | `btf_core::rusinkiewicz::half_diff` |
 //! | `shaders/concentric.wgsl` | `btf_core::concentric::{disk_to_square, hemisphere_to_plane}` |
 //! | `shaders/mlp.wgsl` | `btf_core::model::mlp::Mlp::eval_one` |
 //! | `shaders/plane_fetch.wgsl` | `btf_core::model::plane::FeaturePlane::{taps, fetch}` |
 //! | `shaders/triple_plane.wgsl` | `btf_core::model::neural::NeuralModel::eval_one` |
 //! | `shaders/eval.wgsl` | the compute entry (`BtfModel::eval_batch`) |
+//! | `shaders/lookup.wgsl` | `btf_core::lookup::direction_weights_excluding`, `Direction::angle_to` |
+//! | `shaders/pca.wgsl` | `btf_core::model::pca::PcaModel::{pair_value, blend, eval_one}` and its entry ([`pca_shader`]) |
 //! | `shaders/debug_stages.wgsl` | one debug entry per stage, for parity tests only ([`stage_debug_shader`]) |
+//! | `shaders/gbuffer.wgsl` | `btf_core::render::gbuffer_texel` (the renderer's raster pass, [`gbuffer_shader`]; `GpuGBufferParams`, `GpuVertex`) |
+//! | `shaders/shade.wgsl` | `btf_core::render::{shade, shade_batch}` (the renderer's shading pass, appended to the evaluator's files by [`shade_shader`]) |
+//! | `shaders/tonemap.wgsl` | `btf_core::render::tonemap_srgb8`, `btf_core::image::Tonemap` (the renderer's last pass, [`tonemap_shader`]) |
 //!
-//! Two things are generated here rather than written in a file:
+//! The synthesis files (`pyramid`, `tiling`, `patch`, `linear_blend`, `histogram`, `hex_tile`,
+//! `quilt`) and `hash` / `triangle_grid` are composed into every evaluator and shading shader;
+//! `lookup` and `pca` only into the PCA shader. A test (`every_shader_file_is_in_the_table`)
+//! checks that each file under `shaders/` is named here and composed somewhere.
+//!
+//! Three things are generated here rather than written in a file:
 //! - `MLP_MAX_WIDTH`, the length of the shader's per-invocation activation arrays: the model's
 //!   widest layer rounded up to a multiple of [`MLP_WIDTH_GRANULE`], at most
 //!   `btf_core::model::mlp::MAX_WIDTH` (256, the CPU's cap, so every model the CPU evaluates the
 //!   GPU evaluates too). Rejected: a fixed 256, which makes every invocation carry 2 KiB of
 //!   private arrays (registers or local memory on real GPUs) for a 32-wide model.
 //! - `positional_fetch`, the source of f_U features ([`PositionalSource`]): the plain tiled
-//!   plane, or a synthesis method's fetch (tiling through the pyramid, linear or histogram
-//!   blending) reading its data through `params.synth` (`GpuSynth`). Every method's file is
-//!   composed into every shader (unused functions cost nothing); only the call differs.
-//!   Rejected: one shader with a runtime method switch, which would make every invocation carry
-//!   the registers of the largest method.
+//!   plane, or a synthesis method's fetch (tiling through the pyramid, linear, histogram or
+//!   hex-tiling blends, the quilt) reading its data through `params.synth` (`GpuSynth`). Every
+//!   method's file is composed into every shader (unused functions cost nothing); only the call
+//!   differs. Rejected: one shader with a runtime method switch, which would make every
+//!   invocation carry the registers of the largest method.
+//! - `plane_value(i)`, how a feature fetch reads value `i` of the planes ([`PlanePrecision`]):
+//!   `planes[i]` (f32, exact: the default, what the parity tests check) or, for the f16 fast
+//!   path, `unpack2x16float(planes_f16[i / 2])[i % 2]` from a u32 array of binary16 pairs
+//!   (binding [`binding::PLANES_F16`], `btf_core::gpu_layout::pack_f16_pairs`). WGSL's
+//!   `unpack2x16float` is core WGSL, so the fast path needs no `SHADER_F16` feature and runs on
+//!   every adapter; arithmetic stays f32, only storage is halved. Only the feature planes are
+//!   read through it (the bilinear `fetch` and the nearest pyramid fetch: f_U, f_H, f_D, every
+//!   pyramid level, the quilt); a method's tables (LUT rows, PCA mean and basis) and the MLP
+//!   weights stay f32. Rejected for now: `enable f16;` with `array<f16>` (needs
+//!   `wgpu::Features::SHADER_F16`, which not every adapter has, for the same storage saving)
+//!   and f16 MLP weights (the weights are a few KiB, read through the cache, not the
+//!   bandwidth a frame's plane fetches are).
+//!
+//! The PCA-K baseline is not a neural model and has no MLP: [`pca_shader`] composes its own
+//! module (entry `pca_main`) from `position`, `plane_fetch`, `lookup` and `pca`, after a prelude
+//! that only sizes `Activation` to the 3 K coefficients. It keeps the evaluator's bindings
+//! (params, queries, planes, out_rgb), so one host path ([`crate::Evaluator`]) runs both.
 //!
 //! Bindings (group 0) are the constants of [`binding`]; host structs are in
 //! `btf_core::gpu_layout`, each checked against naga's layout by `tests/shaders_naga.rs`.
@@ -68,6 +97,10 @@ pub mod binding {
     pub const DEBUG_IN: u32 = 6;
     /// `debug_out: array<f32>` (read-write), `shaders/debug_stages.wgsl` (stage tests only).
     pub const DEBUG_OUT: u32 = 7;
+    /// `planes_f16: array<u32>`, binary16 pairs of `planes` (the f16 fast path; declared by the
+    /// generated prelude only then, but always in the evaluator's and renderer's layouts, bound
+    /// to a 4-byte placeholder on the exact path).
+    pub const PLANES_F16: u32 = 8;
 }
 
 /// One WGSL file.
@@ -101,6 +134,14 @@ pub const PATCH: Source = source!("patch.wgsl");
 pub const LINEAR_BLEND: Source = source!("linear_blend.wgsl");
 /// `shaders/histogram.wgsl`.
 pub const HISTOGRAM: Source = source!("histogram.wgsl");
+/// `shaders/hex_tile.wgsl`.
+pub const HEX_TILE: Source = source!("hex_tile.wgsl");
+/// `shaders/quilt.wgsl`.
+pub const QUILT: Source = source!("quilt.wgsl");
+/// `shaders/lookup.wgsl`.
+pub const LOOKUP: Source = source!("lookup.wgsl");
+/// `shaders/pca.wgsl`.
+pub const PCA: Source = source!("pca.wgsl");
 /// `shaders/rusinkiewicz.wgsl`.
 pub const RUSINKIEWICZ: Source = source!("rusinkiewicz.wgsl");
 /// `shaders/concentric.wgsl`.
@@ -117,7 +158,7 @@ pub const EVAL: Source = source!("eval.wgsl");
 pub const DEBUG_STAGES: Source = source!("debug_stages.wgsl");
 
 /// The evaluator's files in dependency order (after the generated prelude).
-pub const EVAL_SOURCES: [Source; 14] = [
+pub const EVAL_SOURCES: [Source; 16] = [
     POSITION,
     HASH,
     TRIANGLE_GRID,
@@ -130,9 +171,14 @@ pub const EVAL_SOURCES: [Source; 14] = [
     PATCH,
     LINEAR_BLEND,
     HISTOGRAM,
+    HEX_TILE,
+    QUILT,
     TRIPLE_PLANE,
     EVAL,
 ];
+
+/// The PCA evaluator's files in dependency order (after its prelude, [`pca_shader`]).
+pub const PCA_SOURCES: [Source; 4] = [POSITION, PLANE_FETCH, LOOKUP, PCA];
 
 /// Where the positional features f_U come from.
 #[non_exhaustive]
@@ -147,12 +193,49 @@ pub enum PositionalSource {
     Linear,
     /// Histogram-preserving blending (`histogram_fetch`, twin of `HistogramData::fetch`).
     Histogram,
+    /// Hex-tiling (`hex_tile_fetch`, twin of `synth::hex_tile::fetch`).
+    Hex,
+    /// Image quilting: the quilt built on the CPU, fetched through its pyramid (`quilt_fetch`,
+    /// twin of `Quilt::fetch`).
+    Quilt,
 }
 
 impl PositionalSource {
     /// Every source.
-    pub const ALL: [PositionalSource; 4] =
-        [PositionalSource::Tiled, PositionalSource::Tiling, PositionalSource::Linear, PositionalSource::Histogram];
+    pub const ALL: [PositionalSource; 6] = [
+        PositionalSource::Tiled,
+        PositionalSource::Tiling,
+        PositionalSource::Linear,
+        PositionalSource::Histogram,
+        PositionalSource::Hex,
+        PositionalSource::Quilt,
+    ];
+}
+
+/// How the feature planes are stored and read (the generated `plane_value`, see the module
+/// docs).
+#[non_exhaustive]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum PlanePrecision {
+    /// f32 storage, the 4 taps of every fetch weighted in f32: the exact path, equal to the
+    /// CPU within rounding (the default).
+    #[default]
+    F32,
+    /// Feature planes stored as binary16 (two per u32, unpacked to f32 by `unpack2x16float`),
+    /// arithmetic in f32: half the plane memory traffic, each stored value moved by at most
+    /// 2^-11 of itself. Its measured accuracy cost is in docs/BENCHMARKS.md
+    /// (`tests/tests/gpu_f16.rs`).
+    F16,
+}
+
+impl PlanePrecision {
+    /// `"f32"` or `"f16"` (as `btf bench --gpu` prints it).
+    pub fn name(self) -> &'static str {
+        match self {
+            PlanePrecision::F32 => "f32",
+            PlanePrecision::F16 => "f16",
+        }
+    }
 }
 
 /// What a composed shader depends on.
@@ -163,6 +246,8 @@ pub struct ShaderOptions {
     pub mlp_max_width: u32,
     /// The source of f_U.
     pub positional: PositionalSource,
+    /// How feature planes are read.
+    pub precision: PlanePrecision,
 }
 
 impl ShaderOptions {
@@ -174,7 +259,11 @@ impl ShaderOptions {
             return Err(GpuError::Unsupported(format!("MLP width {widest} outside 1..={cap}")));
         }
         let mlp_max_width = widest.div_ceil(MLP_WIDTH_GRANULE) * MLP_WIDTH_GRANULE;
-        Ok(Self { mlp_max_width: mlp_max_width.min(cap), positional: PositionalSource::Tiled })
+        Ok(Self {
+            mlp_max_width: mlp_max_width.min(cap),
+            positional: PositionalSource::Tiled,
+            precision: PlanePrecision::F32,
+        })
     }
 }
 
@@ -231,6 +320,8 @@ fn prelude(opts: ShaderOptions) -> String {
         PositionalSource::Tiling => "tiling_fetch(params.synth, pos, footprint, out, out_offset);",
         PositionalSource::Linear => "linear_blend_fetch(params.synth, pos, footprint, out, out_offset);",
         PositionalSource::Histogram => "histogram_fetch(params.synth, pos, footprint, out, out_offset);",
+        PositionalSource::Hex => "hex_tile_fetch(params.synth, pos, footprint, out, out_offset);",
+        PositionalSource::Quilt => "quilt_fetch(params.synth, pos, footprint, out, out_offset);",
     };
     format!(
         "// Generated by crates/btf-gpu/src/shaders.rs.\n\
@@ -238,9 +329,26 @@ fn prelude(opts: ShaderOptions) -> String {
          // The source of f_U ({:?}).\n\
          fn positional_fetch(plane_u: GpuPlane, pos: PlanePoint, footprint: f32, out: ptr<function, Activation>, out_offset: u32) {{\n    \
          {positional}\n\
-         }}\n",
-        opts.mlp_max_width, opts.positional
+         }}\n{}",
+        opts.mlp_max_width,
+        opts.positional,
+        plane_value(opts.precision)
     )
+}
+
+/// The generated `plane_value` (and, for f16, the `planes_f16` binding it reads).
+fn plane_value(precision: PlanePrecision) -> String {
+    match precision {
+        PlanePrecision::F32 => "// Feature values: f32, exact.\n\
+                                fn plane_value(i: u32) -> f32 {\n    return planes[i];\n}\n"
+            .to_string(),
+        PlanePrecision::F16 => format!(
+            "// Feature values: binary16 pairs (btf_core::gpu_layout::pack_f16_pairs), value i in half i % 2 of word i / 2.\n\
+             @group(0) @binding({}) var<storage, read> planes_f16: array<u32>;\n\
+             fn plane_value(i: u32) -> f32 {{\n    return unpack2x16float(planes_f16[i >> 1u])[i & 1u];\n}}\n",
+            binding::PLANES_F16
+        ),
+    }
 }
 
 fn compose(label: &'static str, opts: ShaderOptions, extra: &[Source]) -> Composed {
@@ -264,6 +372,84 @@ pub fn stage_debug_shader(opts: ShaderOptions) -> Composed {
     compose("btf.stage_debug", opts, &[DEBUG_STAGES])
 }
 
+/// The PCA evaluator's shader (entry `pca_main`), labelled `"btf.pca"`, for a model whose
+/// coefficient plane has `coefficients` (3 K) channels: `Activation` holds them, rounded up to
+/// a multiple of [`MLP_WIDTH_GRANULE`]. Errors outside 1..=`btf_core::model::plane::MAX_CHANNELS`.
+pub fn pca_shader(coefficients: u32) -> Result<Composed, GpuError> {
+    let cap = btf_core::model::plane::MAX_CHANNELS as u32;
+    if coefficients == 0 || coefficients > cap {
+        return Err(GpuError::Unsupported(format!("{coefficients} PCA coefficients outside 1..={cap}")));
+    }
+    let width = (coefficients.div_ceil(MLP_WIDTH_GRANULE) * MLP_WIDTH_GRANULE).min(cap);
+    let mut c = Composed::new("btf.pca");
+    c.push(
+        "(generated)",
+        &format!(
+            "// Generated by crates/btf-gpu/src/shaders.rs: room for the 3 K PCA coefficients.\n\
+             alias Activation = array<f32, {width}u>;\n{}",
+            plane_value(PlanePrecision::F32)
+        ),
+    );
+    for s in &PCA_SOURCES {
+        c.push(s.path, s.text);
+    }
+    Ok(c)
+}
+
+// ---- The renderer (issue 6): G-buffer, shading and tonemap passes. ----
+
+/// `shaders/gbuffer.wgsl` (the renderer's raster pass).
+pub const GBUFFER: Source = source!("gbuffer.wgsl");
+/// `shaders/shade.wgsl` (the renderer's shading pass, appended to the evaluator's files).
+pub const SHADE: Source = source!("shade.wgsl");
+/// `shaders/tonemap.wgsl` (the renderer's tonemap pass).
+pub const TONEMAP: Source = source!("tonemap.wgsl");
+
+/// Side of the renderer's 2D compute workgroups (shading, tonemap). Must match
+/// `RENDER_WORKGROUP_SIDE` in `shaders/shade.wgsl` and `TONEMAP_WORKGROUP_SIDE` in
+/// `shaders/tonemap.wgsl`.
+pub const RENDER_WORKGROUP_SIDE: u32 = 8;
+
+/// Binding numbers of the renderer's shading pass (group 0, beside the evaluator's
+/// [`binding`] numbers it shares: `PARAMS`, `PLANES`, `MLP_LAYERS`, `MLP_PARAMS`). Kept apart
+/// from the evaluator's range so either can grow.
+pub mod render_binding {
+    /// `shade_params: GpuShadeParams` (uniform), `shaders/shade.wgsl`.
+    pub const SHADE_PARAMS: u32 = 16;
+    /// `gbuffer_pos: texture_2d<u32>`, `shaders/shade.wgsl`.
+    pub const GBUFFER_POS: u32 = 17;
+    /// `gbuffer_view: texture_2d<f32>`, `shaders/shade.wgsl`.
+    pub const GBUFFER_VIEW: u32 = 18;
+    /// `gbuffer_light: texture_2d<f32>`, `shaders/shade.wgsl`.
+    pub const GBUFFER_LIGHT: u32 = 19;
+    /// `hdr_out: texture_storage_2d<rgba32float, write>`, `shaders/shade.wgsl`.
+    pub const HDR_OUT: u32 = 20;
+}
+
+/// The G-buffer pass (entries `gbuffer_vs`, `gbuffer_fs`), labelled `"btf.gbuffer"`:
+/// `shaders/position.wgsl` then `shaders/gbuffer.wgsl`. Independent of the model.
+pub fn gbuffer_shader() -> Composed {
+    let mut c = Composed::new("btf.gbuffer");
+    for s in [POSITION, GBUFFER] {
+        c.push(s.path, s.text);
+    }
+    c
+}
+
+/// The shading pass (entry `shade_main`), labelled `"btf.shade"`: the evaluator's shader for
+/// `opts` (so every [`PositionalSource`] and representation it composes) plus
+/// `shaders/shade.wgsl`.
+pub fn shade_shader(opts: ShaderOptions) -> Composed {
+    compose("btf.shade", opts, &[SHADE])
+}
+
+/// The tonemap pass (entry `tonemap_main`), labelled `"btf.tonemap"`.
+pub fn tonemap_shader() -> Composed {
+    let mut c = Composed::new("btf.tonemap");
+    c.push(TONEMAP.path, TONEMAP.text);
+    c
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -277,6 +463,55 @@ mod tests {
             for (i, l) in text.lines().enumerate() {
                 assert_eq!(lines[p.first_line - 1 + i], l);
                 assert_eq!(c.locate(p.first_line + i), Some((p.path.as_str(), i + 1)));
+            }
+        }
+    }
+
+    /// Every file under `shaders/` is named in the module docs' table and composed into some
+    /// shader, so a new file cannot be forgotten in either place.
+    #[test]
+    fn every_shader_file_is_in_the_table() {
+        let docs = include_str!("shaders.rs");
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shaders");
+        let composed: Vec<Composed> = vec![
+            stage_debug_shader(ShaderOptions::for_width(32).unwrap()),
+            shade_shader(ShaderOptions::for_width(32).unwrap()),
+            pca_shader(15).unwrap(),
+            gbuffer_shader(),
+            tonemap_shader(),
+        ];
+        let mut n = 0;
+        for f in std::fs::read_dir(dir).unwrap() {
+            let name = f.unwrap().file_name().into_string().unwrap();
+            if !name.ends_with(".wgsl") {
+                continue;
+            }
+            n += 1;
+            let path = format!("shaders/{name}");
+            assert!(docs.contains(&format!("//! | `{path}` |")), "{path} is missing from the table in shaders.rs");
+            assert!(composed.iter().any(|c| c.parts.iter().any(|p| p.path == path)), "{path} is never composed");
+        }
+        assert!(n >= 22, "only {n} shader files found in {dir}");
+    }
+
+    /// The f16 fast path changes only the generated `plane_value`: naga validates it for every
+    /// positional source, the shading pass included, and the exact path never declares
+    /// `planes_f16`.
+    #[test]
+    fn f16_compositions_validate() {
+        use naga::valid::{Capabilities, ValidationFlags, Validator};
+        for positional in PositionalSource::ALL {
+            for precision in [PlanePrecision::F32, PlanePrecision::F16] {
+                let o = ShaderOptions { positional, precision, ..ShaderOptions::for_width(32).unwrap() };
+                for c in [eval_shader(o), shade_shader(o)] {
+                    let module = naga::front::wgsl::parse_str(&c.source)
+                        .unwrap_or_else(|e| panic!("{} {o:?}: {}", c.label, e.emit_to_string(&c.source)));
+                    Validator::new(ValidationFlags::all(), Capabilities::all())
+                        .validate(&module)
+                        .unwrap_or_else(|e| panic!("{} {o:?}: {}", c.label, e.emit_to_string(&c.source)));
+                    let declares = c.source.contains("var<storage, read> planes_f16");
+                    assert_eq!(declares, precision == PlanePrecision::F16, "{} {o:?}", c.label);
+                }
             }
         }
     }

@@ -5,9 +5,9 @@
 use std::mem::{offset_of, size_of};
 
 use btf_core::gpu_layout::{
-    FILTER_LINEAR, FILTER_NEAREST, GpuEvalParams, GpuLayer, GpuMlpLayers, GpuNeural, GpuPlane, GpuPlanePoint,
-    GpuPyramid, GpuQuery, GpuSynth, MLP_MAX_LAYERS, PLACEMENT_INSIDE, PLACEMENT_WRAP, PYRAMID_MAX_LEVELS, REPR_NEUMIP,
-    REPR_TRIPLE_PLANE,
+    FILTER_LINEAR, FILTER_NEAREST, GpuEvalParams, GpuLayer, GpuMlpLayers, GpuNeural, GpuPca, GpuPcaParams, GpuPlane,
+    GpuPlanePoint, GpuPyramid, GpuQuery, GpuSynth, MLP_MAX_LAYERS, PLACEMENT_INSIDE, PLACEMENT_WRAP,
+    PYRAMID_MAX_LEVELS, REPR_NEUMIP, REPR_TRIPLE_PLANE,
 };
 use btf_gpu::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, PositionalSource, ShaderOptions, binding};
 use naga::valid::{Capabilities, ValidationFlags, Validator};
@@ -140,6 +140,14 @@ fn host_layouts() -> Vec<HostLayout> {
                 ("lut_offset", offset_of!(GpuSynth, lut_offset)),
                 ("mean_offset", offset_of!(GpuSynth, mean_offset)),
                 ("basis_offset", offset_of!(GpuSynth, basis_offset)),
+                ("hex_contrast", offset_of!(GpuSynth, hex_contrast)),
+                ("hex_rotation", offset_of!(GpuSynth, hex_rotation)),
+                ("hex_falloff", offset_of!(GpuSynth, hex_falloff)),
+                ("hex_exponent", offset_of!(GpuSynth, hex_exponent)),
+                ("importance_min", offset_of!(GpuSynth, importance_min)),
+                ("importance_max", offset_of!(GpuSynth, importance_max)),
+                ("quilt_example_width", offset_of!(GpuSynth, quilt_example_width)),
+                ("quilt_example_height", offset_of!(GpuSynth, quilt_example_height)),
                 ("pyramid", offset_of!(GpuSynth, pyramid)),
             ],
         ),
@@ -157,11 +165,97 @@ fn host_layouts() -> Vec<HostLayout> {
     ]
 }
 
+/// The host structs of the PCA shader (`shaders/pca.wgsl`), which also declares its own
+/// `GpuQuery` (it is composed without eval.wgsl).
+fn pca_host_layouts() -> Vec<HostLayout> {
+    let query = host_layouts().into_iter().filter(|l| matches!(l.0, "GpuQuery" | "GpuPlane" | "PlanePoint"));
+    query
+        .chain([
+            (
+                "GpuPca",
+                size_of::<GpuPca>(),
+                vec![
+                    ("k", offset_of!(GpuPca, k)),
+                    ("n_views", offset_of!(GpuPca, n_views)),
+                    ("n_lights", offset_of!(GpuPca, n_lights)),
+                    ("pad0", offset_of!(GpuPca, pad0)),
+                    ("coeffs", offset_of!(GpuPca, coeffs)),
+                    ("mean_offset", offset_of!(GpuPca, mean_offset)),
+                    ("basis_offset", offset_of!(GpuPca, basis_offset)),
+                    ("fitted_offset", offset_of!(GpuPca, fitted_offset)),
+                    ("views_offset", offset_of!(GpuPca, views_offset)),
+                    ("lights_offset", offset_of!(GpuPca, lights_offset)),
+                    ("pad1", offset_of!(GpuPca, pad1)),
+                    ("pad2", offset_of!(GpuPca, pad2)),
+                    ("pad3", offset_of!(GpuPca, pad3)),
+                ],
+            ),
+            (
+                "GpuPcaParams",
+                size_of::<GpuPcaParams>(),
+                vec![
+                    ("n_queries", offset_of!(GpuPcaParams, n_queries)),
+                    ("pad0", offset_of!(GpuPcaParams, pad0)),
+                    ("pad1", offset_of!(GpuPcaParams, pad1)),
+                    ("pad2", offset_of!(GpuPcaParams, pad2)),
+                    ("pca", offset_of!(GpuPcaParams, pca)),
+                ],
+            ),
+        ])
+        .collect()
+}
+
+/// Coefficient counts of the PCA shader: 3 K for K = 1, 5 (PCA-15, the seed's), 21 (the cap).
+const PCA_COEFFICIENTS: [u32; 3] = [3, 15, 63];
+
+#[test]
+fn pca_shaders_validate_and_match_the_host() {
+    for n in PCA_COEFFICIENTS {
+        let c = shaders::pca_shader(n).unwrap();
+        let m = validate(&c);
+        let entries: Vec<(&str, [u32; 3])> =
+            m.entry_points.iter().map(|e| (e.name.as_str(), e.workgroup_size)).collect();
+        assert_eq!(entries, vec![("pca_main", [EVAL_WORKGROUP_SIZE, 1, 1])], "{n} coefficients");
+        check_layouts(&m, pca_host_layouts());
+        let mut found: Vec<(String, u32)> = m
+            .global_variables
+            .iter()
+            .filter_map(|(_, g)| g.binding.as_ref().map(|b| (g.name.clone().unwrap_or_default(), b.binding)))
+            .collect();
+        found.sort_by_key(|(_, b)| *b);
+        let expected: Vec<(String, u32)> = [
+            ("params", binding::PARAMS),
+            ("queries", binding::QUERIES),
+            ("planes", binding::PLANES),
+            ("out_rgb", binding::OUT_RGB),
+        ]
+        .iter()
+        .map(|(n, b)| (n.to_string(), *b))
+        .collect();
+        assert_eq!(found, expected, "PCA bindings (left) vs btf_gpu::shaders::binding (right)");
+    }
+    assert!(shaders::pca_shader(0).is_err());
+    assert!(shaders::pca_shader(65).is_err());
+    // The lookup's constants are the CPU's, to the bit.
+    let m = validate(&shaders::pca_shader(15).unwrap());
+    assert_eq!(u32_constant(&m, "NEIGHBOURS") as usize, btf_core::lookup::NEIGHBOURS);
+    assert_eq!(u32_constant(&m, "EVAL_WORKGROUP_SIZE"), EVAL_WORKGROUP_SIZE);
+    for (name, cpu) in [("EXACT_ANGLE", btf_core::lookup::EXACT_ANGLE), ("F32_MAX", f32::MAX)] {
+        let gpu = f32_constant(&m, name);
+        assert_eq!(gpu.to_bits(), cpu.to_bits(), "{name}: WGSL {gpu:e} vs CPU {cpu:e}");
+    }
+}
+
 #[test]
 fn host_structs_match_naga_layout() {
     let c = shaders::eval_shader(ShaderOptions::for_width(32).unwrap());
     let m = validate(&c);
-    for (name, size, members) in host_layouts() {
+    check_layouts(&m, host_layouts());
+}
+
+/// Each host layout's size and members against the struct of that name in `m`.
+fn check_layouts(m: &naga::Module, layouts: Vec<HostLayout>) {
+    for (name, size, members) in layouts {
         let ty = m
             .types
             .iter()

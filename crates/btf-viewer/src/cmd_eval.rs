@@ -1,19 +1,17 @@
 //! `btf eval`: accuracy of a model against measured data on held-out (view, light) pairs, with
 //! the speed it was measured at.
+//!
+//! The measurement itself is `btf_core::evaluate::evaluate` (shared with `btf chart` and the
+//! demo's report).
 
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::{Result, bail};
-use btf_core::image::{Image, Tonemap};
+use btf_core::evaluate::{EvalOptions, evaluate};
+use btf_core::image::Tonemap;
 use btf_core::model::file::load_any;
 use btf_core::model::train::heldout_split;
-use btf_core::model::{BtfModel, Query};
-use btf_core::position::PlanePoint;
-use btf_core::{SampleIndex, SampleSource, metrics};
 use clap::Args;
-use glam::{Vec2, Vec3};
-use serde_json::json;
 
 /// Arguments of `btf eval`.
 #[derive(Args)]
@@ -34,106 +32,6 @@ pub(crate) struct EvalArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
-}
-
-/// Accuracy figures of one model on one dataset.
-pub(crate) fn evaluate(
-    model: &dyn BtfModel,
-    src: &dyn SampleSource,
-    heldout: &[u32],
-    slices: usize,
-    max_samples: usize,
-    tm: Tonemap,
-) -> Result<serde_json::Value> {
-    let (w, h) = (src.width(), src.height());
-    let nl = src.lights().len() as u32;
-    if heldout.is_empty() {
-        bail!("no held-out pairs to evaluate on");
-    }
-    // L1 / PSNR over held-out pairs x texels (subsampled when larger than max_samples).
-    let total = heldout.len() as u64 * w as u64 * h as u64;
-    let stride = total.div_ceil(max_samples.max(1) as u64).max(1);
-    let mut idx = Vec::new();
-    let mut i = 0u64;
-    while i < total {
-        let p = heldout[(i / (w as u64 * h as u64)) as usize];
-        let t = (i % (w as u64 * h as u64)) as u32;
-        idx.push(SampleIndex { view: p / nl, light: p % nl, x: t % w, y: t / w });
-        i += stride;
-    }
-    let mut reference = vec![Vec3::ZERO; idx.len()];
-    src.sample_batch(&idx, &mut reference);
-    let queries: Vec<Query> = idx
-        .iter()
-        .map(|s| {
-            let uv = Vec2::new((s.x as f32 + 0.5) / w as f32, (s.y as f32 + 0.5) / h as f32);
-            Query::new(
-                PlanePoint::from_uv(uv),
-                src.views().directions()[s.view as usize],
-                src.lights().directions()[s.light as usize],
-            )
-        })
-        .collect();
-    let mut out = vec![Vec3::ZERO; queries.len()];
-    let t0 = Instant::now();
-    model.eval_batch(&queries, &mut out);
-    let secs = t0.elapsed().as_secs_f64();
-    let (mut l1, mut se) = (0.0f64, 0.0f64);
-    for (o, r) in out.iter().zip(&reference) {
-        let e = *o - *r;
-        l1 += e.abs().element_sum() as f64;
-        se += e.dot(e) as f64;
-    }
-    let n = 3.0 * out.len() as f64;
-    // DSSIM and FLIP on whole slices of the first held-out pairs.
-    let mut slice_metrics = Vec::new();
-    if w as usize >= metrics::SSIM_WINDOW && h as usize >= metrics::SSIM_WINDOW {
-        for &p in heldout.iter().take(slices) {
-            let (v, l) = ((p / nl) as usize, (p % nl) as usize);
-            let mut qs = Vec::with_capacity((w * h) as usize);
-            let mut refimg = Image::new(w, h)?;
-            for y in 0..h {
-                for x in 0..w {
-                    refimg.set(x, y, src.sample(v, l, x, y));
-                    let uv = Vec2::new((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32);
-                    qs.push(Query::new(
-                        PlanePoint::from_uv(uv),
-                        src.views().directions()[v],
-                        src.lights().directions()[l],
-                    ));
-                }
-            }
-            let mut o = vec![Vec3::ZERO; qs.len()];
-            model.eval_batch(&qs, &mut o);
-            let img = Image::from_pixels(w, h, o)?;
-            slice_metrics.push(metrics::all(&refimg, &img, 1.0, tm)?);
-        }
-    }
-    let mean = |f: fn(&metrics::Metrics) -> f64| {
-        if slice_metrics.is_empty() {
-            None
-        } else {
-            Some(slice_metrics.iter().map(f).sum::<f64>() / slice_metrics.len() as f64)
-        }
-    };
-    Ok(json!({
-        "repr": model.repr().name(),
-        "heldout_pairs": heldout.len(),
-        "samples": out.len(),
-        "l1": l1 / n,
-        "psnr_db": metrics::psnr_from_mse(se / n, 1.0),
-        "slices": slice_metrics.len(),
-        "dssim": mean(|m| m.dssim),
-        "flip": mean(|m| m.flip),
-        "model_bytes": model.stored_bytes(),
-        "macs_per_query": model.macs_per_query(),
-        "cpu_ns_per_query": secs * 1e9 / out.len() as f64,
-        "cpu_threads": rayon_threads(),
-    }))
-}
-
-fn rayon_threads() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 pub(crate) fn run(a: EvalArgs) -> Result<()> {
@@ -171,8 +69,13 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
             a.data
         );
     }
-    let r =
-        evaluate(model.as_model(), src.as_ref(), &heldout, a.slices, a.max_samples, Tonemap { exposure: a.exposure })?;
+    let opts = EvalOptions {
+        slices: a.slices,
+        max_samples: a.max_samples,
+        tonemap: Tonemap { exposure: a.exposure },
+        timing_repeats: 1,
+    };
+    let r = serde_json::to_value(evaluate(model.as_model(), src.as_ref(), &heldout, &opts)?)?;
     if a.json {
         crate::print_stdout(&format!("{}\n", serde_json::to_string_pretty(&r)?))
     } else {

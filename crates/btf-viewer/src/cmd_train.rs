@@ -91,7 +91,8 @@ pub(crate) fn checkpoint_path(model: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
-fn mean_rgb(src: &dyn SampleSource) -> Vec3 {
+/// The mean RGB of 4,096 seeded samples: the initial output bias of a neural model.
+pub(crate) fn mean_rgb(src: &dyn SampleSource) -> Vec3 {
     let mut rng = btf_core::rng::Rng::new(3);
     let idx: Vec<SampleIndex> = (0..4096)
         .map(|_| SampleIndex {

@@ -8,17 +8,21 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod cmd_bench;
+mod cmd_chart;
 mod cmd_convert;
 mod cmd_eval;
 mod cmd_generate;
 mod cmd_info;
 mod cmd_query;
+mod cmd_render;
 mod cmd_slice;
 mod cmd_synth;
 mod cmd_texture;
 mod cmd_train;
 mod progress;
+mod report;
 mod source;
+mod view;
 
 /// Dynamic by-example BTF synthesis: generate, inspect and synthesise measured materials.
 #[derive(Parser)]
@@ -32,6 +36,8 @@ struct Cli {
 enum Command {
     /// Measure CPU inference and training throughput (GFLOP/s of the MLP), with the machine named.
     Bench(cmd_bench::BenchArgs),
+    /// Chart speed against accuracy: a sweep of representations and synthesis methods (chart.json, SVG, PNG).
+    Chart(cmd_chart::ChartArgs),
     /// Convert between DFMF .btf, UBO2003 .zip and samples .safetensors (--components, --crop).
     Convert(cmd_convert::ConvertArgs),
     /// Run the main job on the built-in procedural material and write images and a report.
@@ -50,24 +56,31 @@ enum Command {
     Train(cmd_train::TrainArgs),
     /// Evaluate a model on a batch of queries from a .npy file (u, v, view xyz, light xyz) into RGB.
     Query(cmd_query::QueryArgs),
+    /// Render a mesh (plane, sphere, cloth, glTF) with a model's synthesized BTF on the GPU (or --cpu).
+    Render(cmd_render::RenderArgs),
     /// Write one (view, light) slice of a BTF file as an EXR or PNG image.
     Slice(cmd_slice::SliceArgs),
+    /// Open the interactive viewer on a model (default: the built-in demo material).
+    View(view::ViewArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Bench(a) => cmd_bench::run(a),
+        Command::Chart(a) => cmd_chart::run(a),
         Command::Convert(a) => cmd_convert::run(a),
         Command::Demo(a) => cmd_generate::demo(a),
         Command::Generate(a) => cmd_generate::run(a),
         Command::Eval(a) => cmd_eval::run(a),
         Command::Info(a) => cmd_info::run(a),
         Command::Query(a) => cmd_query::run(a),
+        Command::Render(a) => cmd_render::run(a),
         Command::Slice(a) => cmd_slice::run(a),
         Command::Synth(a) => cmd_synth::run(a),
         Command::Texture(a) => cmd_texture::run(a),
         Command::Train(a) => cmd_train::run(a),
+        Command::View(a) => view::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

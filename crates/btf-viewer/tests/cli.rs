@@ -11,7 +11,9 @@ fn dir(name: &str) -> std::path::PathBuf {
 #[test]
 fn help_lists_every_subcommand() {
     let h = ok(&["--help"]);
-    for cmd in ["bench", "convert", "demo", "eval", "generate", "info", "query", "slice", "synth", "texture", "train"] {
+    for cmd in
+        ["bench", "chart", "convert", "demo", "eval", "generate", "info", "query", "slice", "synth", "texture", "train"]
+    {
         assert!(h.contains(cmd), "--help lacks {cmd}:\n{h}");
     }
     let g = ok(&["generate", "--help"]);
@@ -144,11 +146,12 @@ fn eval_query_and_pca() {
     fails(&["eval", s(&m), "procedural:stone:20"], "evaluate it on its own data");
 }
 
-/// The README's main job, small: every file it promises is written and the images are not blank.
+/// The README's main job, small: every file it promises is written, the images are not blank,
+/// and report.html links only files that exist and holds the metrics tables.
 #[test]
-fn demo_writes_every_file() {
+fn demo_writes_every_file_and_the_report() {
     let d = dir("demo");
-    let out = ok(&["demo", "-o", s(&d), "--size", "16", "--steps", "20"]);
+    let out = ok(&["demo", "-o", s(&d), "--size", "16", "--steps", "20", "--chart-steps", "5"]);
     for f in [
         "height.png",
         "albedo.png",
@@ -158,39 +161,70 @@ fn demo_writes_every_file() {
         "model-vs-reference.png",
         "synthesis.png",
         "synthesis.exr",
+        "report.html",
+        "chart/chart.json",
+        "chart/psnr-vs-ns.svg",
+        "chart/psnr-vs-ns.png",
     ] {
         assert!(d.join(f).exists(), "demo did not write {f}:\n{out}");
     }
+    assert!(out.contains("report.html"), "the demo prints where the report is:\n{out}");
     for f in ["slices.exr", "synthesis.exr"] {
         let img = btf_core::image::Image::load(&d.join(f)).unwrap();
         assert!(img.mean().max_element() > 0.0, "{f} is black");
     }
+    let html = std::fs::read_to_string(d.join("report.html")).unwrap();
+    assert!(html.starts_with("<!DOCTYPE html>") && html.trim_end().ends_with("</html>"));
+    // Self-contained: no network, no script.
+    for bad in ["http://", "https://", "<script"] {
+        assert!(!html.contains(bad), "report.html contains {bad}");
+    }
+    // Every relative link and image exists.
+    let mut links = 0;
+    for attr in ["src=\"", "href=\""] {
+        for part in html.split(attr).skip(1) {
+            let target = &part[..part.find('"').unwrap()];
+            assert!(d.join(target).is_file(), "report.html links {target}, which does not exist");
+            links += 1;
+        }
+    }
+    for f in
+        ["slices.png", "model-vs-reference.png", "synthesis.png", "chart/psnr-vs-ns.svg", "chart/psnr-vs-bytes.png"]
+    {
+        assert!(html.contains(&format!("\"{f}\"")), "report.html does not show {f}");
+    }
+    assert!(links >= 8, "only {links} links in report.html");
+    // The tables: accuracy of the demo's model, the sweep, the synthesis statistics, the devices.
+    for id in ["accuracy", "sweep", "synthesis", "steps"] {
+        assert!(html.contains(&format!("<table id=\"{id}\"")), "report.html lacks the {id} table");
+    }
+    for text in ["PSNR (dB)", "DSSIM", "FLIP", "CPU ns/query", "autocorr. at period", "histogram", "quilt", "threads"] {
+        assert!(html.contains(text), "report.html lacks '{text}'");
+    }
+    let accuracy = &html[html.find("<table id=\"accuracy\"").unwrap()..];
+    let accuracy = &accuracy[..accuracy.find("</table>").unwrap()];
+    assert_eq!(accuracy.matches("<tr>").count(), 1 + 1 + 3, "header, all held-out pairs, 3 slices:\n{accuracy}");
+    // Which step ran where: the CPU, and the software adapter (or why not).
+    assert!(html.contains("CPU ("), "report.html does not name the CPU steps' device");
+    assert!(html.contains("software adapter"), "report.html does not say what ran on the software adapter");
+    // GPU tests fail without an adapter unless skipped on purpose (scripts/test-all.sh).
+    if std::env::var_os("BTF_SKIP_GPU").is_none() {
+        let renders = btf_core::image::Image::load(&d.join("renders.png")).unwrap();
+        assert_eq!((renders.width(), renders.height()), (2 * 256, 2 * 192), "2 x 2 renders of 256 x 192");
+        assert!(renders.mean().max_element() > 0.0, "renders.png is black");
+        assert!(html.contains("\"renders.png\""), "report.html does not show the renders");
+        assert!(html.contains("GPU evaluator: the 768 held-out slice queries"), "the GPU check is not reported");
+    }
 }
 
-/// `btf bench` reports CPU throughput, and with `--gpu --software` the evaluator on lavapipe,
-/// labelled as a software adapter, with its difference from the CPU reference.
+/// `btf bench` reports CPU throughput (`gpu` is null without `--gpu`; the GPU rows, on the
+/// software adapter, are checked in `cli_bench.rs`).
 #[test]
-fn bench_reports_cpu_and_software_gpu() {
-    /// GPU vs CPU on the default Triple Plane (small-noise planes): float rounding plus WGSL
-    /// atan2 through the concentric map; parity tests bound it far tighter per stage.
-    const GPU_CPU_MAX_DIFF: f64 = 1e-3;
-    let r: serde_json::Value = serde_json::from_str(&ok(&[
-        "bench",
-        "--json",
-        "--queries",
-        "4096",
-        "--batch",
-        "1024",
-        "--repeat",
-        "1",
-        "--gpu",
-        "--software",
-    ]))
-    .unwrap();
+fn bench_reports_cpu_throughput() {
+    let r: serde_json::Value =
+        serde_json::from_str(&ok(&["bench", "--json", "--queries", "4096", "--batch", "1024", "--repeat", "1"]))
+            .unwrap();
     assert!(r["inference"]["queries_per_s"].as_f64().unwrap() > 0.0);
     assert!(r["training"]["samples_per_s"].as_f64().unwrap() > 0.0);
-    assert_eq!(r["gpu"]["software"], true);
-    assert_eq!(r["gpu"]["queries"], 4096);
-    let diff = r["gpu"]["max_abs_diff_vs_cpu"].as_f64().unwrap();
-    assert!(diff < GPU_CPU_MAX_DIFF, "GPU differs from CPU by {diff}");
+    assert!(r["gpu"].is_null(), "no --gpu, no GPU rows: {}", r["gpu"]);
 }

@@ -1,0 +1,290 @@
+//! Judging representations and synthesis methods: what `btf eval`, `btf chart` and the demo's
+//! report measure, in one place so every command reports the same numbers the same way.
+//!
+//! - [`evaluate`]: accuracy of a [`BtfModel`] on held-out (view, light) pairs of a
+//!   [`SampleSource`]: L1 and PSNR (peak 1, linear values) over held-out texels, DSSIM and
+//!   LDR-FLIP on whole held-out slices, and the CPU time per query of the batch API.
+//! - [`synthesis_statistics`]: what the synthesis stability tests (`tests/synth_*.rs`) measure
+//!   on a synthesized window: histogram distance to the example, autocorrelation at the
+//!   example's period (repetition), sharpness.
+//! - [`pareto_front`]: the non-dominated points of a (cost, quality) set.
+//!
+//! Synthesized positions have no reference (the synthesized plane is new content), so
+//! synthesis methods are judged by statistics against the example, never by PSNR.
+
+use std::time::Instant;
+
+use glam::{DVec2, IVec2, Vec2, Vec3};
+
+use crate::error::{Error, Result};
+use crate::image::{Image, Tonemap};
+use crate::metrics;
+use crate::model::plane::FeaturePlane;
+use crate::model::{BtfModel, Query};
+use crate::position::PlanePoint;
+use crate::samples::{SampleIndex, SampleSource};
+use crate::synth::{Synthesizer, Window, stats};
+
+/// What [`evaluate`] does.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EvalOptions {
+    /// Held-out pairs rendered as whole slices for DSSIM and FLIP (the first ones of the list).
+    pub slices: usize,
+    /// Most held-out samples used for L1 and PSNR (a deterministic, evenly strided subsample).
+    pub max_samples: usize,
+    /// The tonemap FLIP sees (LDR-FLIP compares sRGB images).
+    pub tonemap: Tonemap,
+    /// Timed batch evaluations of the held-out samples; the fastest gives the time per query.
+    pub timing_repeats: usize,
+}
+
+impl Default for EvalOptions {
+    fn default() -> Self {
+        Self { slices: 6, max_samples: 1 << 20, tonemap: Tonemap { exposure: 1.0 }, timing_repeats: 1 }
+    }
+}
+
+/// Accuracy and cost of one model on one dataset's held-out pairs (`btf eval --json` prints
+/// exactly these fields).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Accuracy {
+    /// The representation's name.
+    pub repr: &'static str,
+    /// Held-out pairs judged.
+    pub heldout_pairs: usize,
+    /// Held-out samples (pair x texel) in L1 and PSNR.
+    pub samples: usize,
+    /// Mean absolute error over samples and channels.
+    pub l1: f64,
+    /// PSNR over the same samples, dB, peak 1.
+    pub psnr_db: f64,
+    /// Whole slices in DSSIM and FLIP (0 when the example is smaller than the SSIM window).
+    pub slices: usize,
+    /// Mean DSSIM over the slices.
+    pub dssim: Option<f64>,
+    /// Mean LDR-FLIP over the slices.
+    pub flip: Option<f64>,
+    /// Bytes of parameters.
+    pub model_bytes: u64,
+    /// Multiply-adds per query in dense layers.
+    pub macs_per_query: usize,
+    /// CPU time per query of `eval_batch` on the held-out samples (fastest of the repeats), ns.
+    pub cpu_ns_per_query: f64,
+    /// Threads `eval_batch` ran on (rayon's pool).
+    pub cpu_threads: usize,
+}
+
+/// The query of texel (x, y) of a `w` x `h` example at (view, light): the texel's centre.
+fn texel_query(src: &dyn SampleSource, view: usize, light: usize, x: u32, y: u32) -> Query {
+    let uv = Vec2::new((x as f32 + 0.5) / src.width() as f32, (y as f32 + 0.5) / src.height() as f32);
+    Query::new(PlanePoint::from_uv(uv), src.views().directions()[view], src.lights().directions()[light])
+}
+
+/// The reference slice of `src` at (view, light) and the model's rendering of it.
+pub fn slice_pair(model: &dyn BtfModel, src: &dyn SampleSource, view: usize, light: usize) -> Result<(Image, Image)> {
+    let (w, h) = (src.width(), src.height());
+    let mut qs = Vec::with_capacity((w * h) as usize);
+    let mut reference = Image::new(w, h)?;
+    for y in 0..h {
+        for x in 0..w {
+            reference.set(x, y, src.sample(view, light, x, y));
+            qs.push(texel_query(src, view, light, x, y));
+        }
+    }
+    let mut o = vec![Vec3::ZERO; qs.len()];
+    model.eval_batch(&qs, &mut o);
+    Ok((reference, Image::from_pixels(w, h, o)?))
+}
+
+/// Accuracy of `model` against `src` on `heldout` pairs (pair = view * lights + light).
+///
+/// Errors: no held-out pairs, a pair outside `src`, `timing_repeats` of 0.
+pub fn evaluate(model: &dyn BtfModel, src: &dyn SampleSource, heldout: &[u32], opts: &EvalOptions) -> Result<Accuracy> {
+    let (w, h) = (src.width(), src.height());
+    let nl = src.lights().len() as u32;
+    let n_pairs = src.views().len() as u64 * nl as u64;
+    if heldout.is_empty() {
+        return Err(Error::InvalidArgument("no held-out pairs to evaluate on".into()));
+    }
+    if let Some(&bad) = heldout.iter().find(|&&p| p as u64 >= n_pairs) {
+        return Err(Error::InvalidArgument(format!("held-out pair {bad} outside the data's {n_pairs} pairs")));
+    }
+    if opts.timing_repeats == 0 {
+        return Err(Error::InvalidArgument("timing_repeats must be at least 1".into()));
+    }
+    // L1 / PSNR over held-out pairs x texels (subsampled when larger than max_samples).
+    let texels = w as u64 * h as u64;
+    let total = heldout.len() as u64 * texels;
+    let stride = total.div_ceil(opts.max_samples.max(1) as u64).max(1);
+    let idx: Vec<SampleIndex> = (0..total)
+        .step_by(stride as usize)
+        .map(|i| {
+            let p = heldout[(i / texels) as usize];
+            let t = (i % texels) as u32;
+            SampleIndex { view: p / nl, light: p % nl, x: t % w, y: t / w }
+        })
+        .collect();
+    let mut reference = vec![Vec3::ZERO; idx.len()];
+    src.sample_batch(&idx, &mut reference);
+    let queries: Vec<Query> =
+        idx.iter().map(|s| texel_query(src, s.view as usize, s.light as usize, s.x, s.y)).collect();
+    let mut out = vec![Vec3::ZERO; queries.len()];
+    let mut secs = f64::MAX;
+    for _ in 0..opts.timing_repeats {
+        let t0 = Instant::now();
+        model.eval_batch(&queries, &mut out);
+        secs = secs.min(t0.elapsed().as_secs_f64());
+    }
+    let (mut l1, mut se) = (0.0f64, 0.0f64);
+    for (o, r) in out.iter().zip(&reference) {
+        let e = *o - *r;
+        l1 += e.abs().element_sum() as f64;
+        se += e.dot(e) as f64;
+    }
+    let n = 3.0 * out.len() as f64;
+    // DSSIM and FLIP on whole slices of the first held-out pairs.
+    let mut slice_metrics = Vec::new();
+    if w as usize >= metrics::SSIM_WINDOW && h as usize >= metrics::SSIM_WINDOW {
+        for &p in heldout.iter().take(opts.slices) {
+            let (reference, predicted) = slice_pair(model, src, (p / nl) as usize, (p % nl) as usize)?;
+            slice_metrics.push(metrics::all(&reference, &predicted, 1.0, opts.tonemap)?);
+        }
+    }
+    let mean = |f: fn(&metrics::Metrics) -> f64| {
+        (!slice_metrics.is_empty()).then(|| slice_metrics.iter().map(f).sum::<f64>() / slice_metrics.len() as f64)
+    };
+    Ok(Accuracy {
+        repr: model.repr().name(),
+        heldout_pairs: heldout.len(),
+        samples: out.len(),
+        l1: l1 / n,
+        psnr_db: metrics::psnr_from_mse(se / n, 1.0),
+        slices: slice_metrics.len(),
+        dssim: mean(|m| m.dssim),
+        flip: mean(|m| m.flip),
+        model_bytes: model.stored_bytes(),
+        macs_per_query: model.macs_per_query(),
+        cpu_ns_per_query: secs * 1e9 / out.len().max(1) as f64,
+        cpu_threads: rayon::current_num_threads(),
+    })
+}
+
+/// Statistics of a synthesized window against its example (see [`stats`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct SynthStatistics {
+    /// Window side in example widths (rendered at one pixel per example texel).
+    pub examples: u32,
+    /// Mean over channels of the Wasserstein-1 distance to the example's values, in units of
+    /// each channel's standard deviation in the example (0 = the example's histogram).
+    pub w1_std: f64,
+    /// Sliced W1 over 16 seeded directions of standardised channel space (joint distribution).
+    pub sliced_w1: f64,
+    /// Autocorrelation at the example's period, the larger of (w, 0) and (0, h): 1 = exact
+    /// repetition, near 0 = none.
+    pub autocorrelation_at_period: f64,
+    /// Gradient energy of the window over the example's (1 = as sharp as the example).
+    pub gradient_energy_ratio: f64,
+    /// Mean over channels of the window's standard deviation over the example's (contrast).
+    pub std_ratio: f64,
+}
+
+/// Directions of [`SynthStatistics::sliced_w1`].
+const SLICED_DIRECTIONS: usize = 16;
+
+/// Renders `examples` x `examples` example widths of `synth` from `at` at the texel rate and
+/// measures them against the synthesizer's example.
+pub fn synthesis_statistics(synth: &Synthesizer, at: DVec2, examples: u32) -> Result<SynthStatistics> {
+    let ex = synth.example();
+    if examples == 0 {
+        return Err(Error::InvalidArgument("synthesis statistics need a window of at least one example".into()));
+    }
+    let side = ex.width().max(ex.height()) * examples;
+    let out = synth.render(&Window::new(PlanePoint::from_f64(at), examples as f32, side, side)?)?;
+    Ok(plane_statistics(&out, ex, examples))
+}
+
+/// [`SynthStatistics`] of an already rendered window `out` (`examples` example widths across).
+pub fn plane_statistics(out: &FeaturePlane, example: &FeaturePlane, examples: u32) -> SynthStatistics {
+    let ms = stats::channel_mean_std(example);
+    let w1 = stats::channel_wasserstein1(out, example);
+    let w1_std = w1.iter().zip(&ms).map(|(w, (_, s))| w / s.max(1e-12)).sum::<f64>() / w1.len().max(1) as f64;
+    let os = stats::channel_mean_std(out);
+    let std_ratio = os.iter().zip(&ms).map(|((_, a), (_, b))| a / b.max(1e-12)).sum::<f64>() / os.len().max(1) as f64;
+    let (pw, ph) = (out.width() / examples.max(1), out.height() / examples.max(1));
+    let autocorrelation_at_period = stats::autocorrelation(out, IVec2::new(pw as i32, 0))
+        .max(stats::autocorrelation(out, IVec2::new(0, ph as i32)));
+    let g_ex = stats::gradient_energy(example);
+    SynthStatistics {
+        examples,
+        w1_std,
+        sliced_w1: stats::sliced_wasserstein1(out, example, SLICED_DIRECTIONS, 1),
+        autocorrelation_at_period,
+        gradient_energy_ratio: if g_ex > 0.0 { stats::gradient_energy(out) / g_ex } else { 0.0 },
+        std_ratio,
+    }
+}
+
+/// Indices of the points of `points` (cost, quality) that no other point dominates: lower or
+/// equal cost and higher or equal quality, one of them strictly. Points with a non-finite
+/// coordinate are never on the front (and dominate nothing). Sorted by cost.
+pub fn pareto_front(points: &[(f64, f64)]) -> Vec<usize> {
+    let finite = |p: &(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    let dominates = |a: &(f64, f64), b: &(f64, f64)| a.0 <= b.0 && a.1 >= b.1 && (a.0 < b.0 || a.1 > b.1);
+    let mut front: Vec<usize> = (0..points.len())
+        .filter(|&i| finite(&points[i]) && !points.iter().any(|q| finite(q) && dominates(q, &points[i])))
+        .collect();
+    front.sort_by(|&a, &b| points[a].0.total_cmp(&points[b].0).then(a.cmp(&b)));
+    front
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::DirectionSet;
+    use crate::generate::{Material, ProceduralBtf};
+    use crate::model::neural::{NeuralConfig, NeuralModel};
+    use crate::model::train::heldout_split;
+    use crate::synth::{SynthMethod, SynthOptions};
+
+    #[test]
+    fn pareto_front_is_the_non_dominated_set() {
+        let pts = [(1.0, 10.0), (2.0, 12.0), (2.0, 11.0), (3.0, 12.0), (0.5, 5.0), (4.0, 20.0), (f64::NAN, 99.0)];
+        // (2, 11) is dominated by (2, 12); (3, 12) by (2, 12); NaN is excluded.
+        assert_eq!(pareto_front(&pts), vec![4, 0, 1, 5]);
+        assert_eq!(pareto_front(&[]), Vec::<usize>::new());
+        // Duplicates dominate neither each other: both stay.
+        assert_eq!(pareto_front(&[(1.0, 1.0), (1.0, 1.0)]), vec![0, 1]);
+    }
+
+    #[test]
+    fn evaluate_judges_a_model_and_rejects_bad_pairs() {
+        let d = DirectionSet::ubo2003();
+        let src = ProceduralBtf::new(Material::Stone, 12, d.clone(), d, 1).unwrap();
+        let model = NeuralModel::new(NeuralConfig::triple_plane(), 12, 12, Vec3::splat(0.2), 1).unwrap();
+        let (_, held) = heldout_split(81 * 81, 0.05, 1);
+        let opts = EvalOptions { slices: 2, max_samples: 4096, timing_repeats: 2, ..EvalOptions::default() };
+        let a = evaluate(&model, &src, &held, &opts).unwrap();
+        assert_eq!(a.repr, "triple-plane");
+        assert_eq!(a.slices, 2);
+        // A strided subsample: at most max_samples, at least half of it.
+        assert!(a.samples <= 4096 && a.samples > 2048, "{} samples", a.samples);
+        assert!(a.psnr_db.is_finite() && a.l1 > 0.0 && a.cpu_ns_per_query > 0.0);
+        assert!(a.dssim.is_some_and(|v| v >= 0.0) && a.flip.is_some_and(|v| v >= 0.0));
+        assert!(evaluate(&model, &src, &[], &opts).is_err());
+        assert!(evaluate(&model, &src, &[81 * 81], &opts).is_err());
+    }
+
+    #[test]
+    fn tiling_repeats_in_the_statistics() {
+        let mut r = crate::rng::Rng::new(4);
+        let ex = FeaturePlane::from_data(16, 16, 2, (0..16 * 16 * 2).map(|_| r.f32()).collect()).unwrap();
+        let mut o = SynthOptions::new(SynthMethod::Tiling);
+        o.filter = crate::synth::Filter::Nearest;
+        let s = Synthesizer::new(ex, o).unwrap();
+        let st = synthesis_statistics(&s, DVec2::ZERO, 3).unwrap();
+        // Nearest fetches at the texel rate reproduce the example exactly, 9 times.
+        assert!(st.autocorrelation_at_period > 0.999, "{st:?}");
+        assert!(st.w1_std < 1e-6 && (st.std_ratio - 1.0).abs() < 1e-6, "{st:?}");
+        assert!(synthesis_statistics(&s, DVec2::ZERO, 0).is_err());
+    }
+}

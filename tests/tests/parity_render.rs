@@ -1,0 +1,754 @@
+//! The renderer (`btf_gpu::Renderer`) against its CPU twin (`btf_core::render`), on the
+//! software adapter (lavapipe).
+//!
+//! - **Shading parity**: the GPU renders a frame; its G-buffer is read back and the CPU shades
+//!   the same per-pixel queries (`shade_batch`, through `eval_batch_with` and the same
+//!   positional source); the HDR images agree within a named tolerance. Run for the tiled
+//!   plane and every synthesis method, on the sphere.
+//! - **Raster vs ray**: the GPU plane render against the CPU reference renderer
+//!   (`render::reference`), G-buffer and shaded image, on covered interior pixels.
+//! - The sphere and the cloth render non-blank with the coverage the geometry predicts, black
+//!   exactly where view or light is below the horizon.
+//! - glTF: fixtures written here (.glb with tangents, .gltf with a base64 buffer and none,
+//!   .gltf with an external buffer), node transforms, MikkTSpace, clear errors for a mesh
+//!   without UVs or normals and for a buffer shorter than it says.
+//!
+//! Every render is written under `target/test-output/render/` for a person to look at.
+
+use std::path::Path;
+
+use btf_core::image::{Image, Tonemap};
+use btf_core::model::neural::{NeuralConfig, NeuralModel};
+use btf_core::render::{self, Camera, GBufferTexel, Light, Mesh, RenderSettings, load_gltf, reference};
+use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer};
+use btf_gpu::Renderer;
+use btf_tests::parity::{Tolerance, compare_rgb};
+use glam::Vec3;
+use serde_json::json;
+
+/// Shading of the G-buffer's queries, tiled plane and tiling (RGB radiance, light colour <= 1):
+/// the same causes as `parity_synth.rs`'s TILING_QUERY_TOLERANCE (WGSL log2 of the level of
+/// detail, the MLP's summation order: CPU batch kernels with FMA against the shader's scalar
+/// loop) plus the Triple Plane direction code: WGSL atan2 differs from libm by up to 3.4e-6 rad
+/// (`parity.rs`), which moves f_H / f_D coordinates by ~2e-6 and, on this model's N(0, 0.1^2)
+/// direction planes, outputs by ~2e-5; the CPU also renormalises the stored directions
+/// (1 ulp). Measured on lavapipe: 1.2e-5 (tiled and tiling, sphere, 64 x 48).
+const SHADE_TOLERANCE: Tolerance = Tolerance { abs: 5e-5, rel: 1e-5 };
+
+/// Shading with the blending methods (linear, histogram, hex) and the quilt:
+/// [`SHADE_TOLERANCE`]'s causes plus those of `parity_synth.rs`'s HISTOGRAM_QUERY_TOLERANCE
+/// (WGSL sqrt of the variance normalisation amplified by the LUT's slope). Measured on
+/// lavapipe: linear 8.2e-6, histogram 8.6e-6, hex 7.8e-6, quilt 8.1e-6.
+const SHADE_BLEND_TOLERANCE: Tolerance = Tolerance { abs: 1e-4, rel: 1e-5 };
+
+/// Raster vs ray, plane position in example widths: the rasteriser interpolates uv with
+/// perspective-correct barycentrics in f32 at the pixel centre, the CPU intersects the ray in
+/// f32; both are rounding of an O(1) computation in coordinates up to uv_scale (3), a few ulp
+/// of 3 (2.4e-7 each) through a 4x4 transform and its inverse. Measured on lavapipe: 1.2e-6.
+const RASTER_POSITION_TOLERANCE: f32 = 5e-6;
+/// Raster vs ray, local view and light directions (unit vectors): rounding of the
+/// interpolated world position (the same few ulp of the camera distance) through a
+/// normalisation. Measured on lavapipe: 4.8e-7.
+const RASTER_DIRECTION_TOLERANCE: f32 = 2e-6;
+/// Raster vs ray, footprint (relative): both take the difference within each 2 x 2 quad
+/// (`dpdxFine`; the reference pairs pixels the same way), so what differs is the rounding of
+/// two positions (each within [`RASTER_POSITION_TOLERANCE`]) over a difference of about one
+/// pixel's footprint (~0.05 example widths here): 1e-4 relative. Measured on lavapipe: 9.5e-6.
+const RASTER_FOOTPRINT_TOLERANCE: f32 = 1e-4;
+/// Raster vs ray, shaded RGB: [`SHADE_TOLERANCE`] plus the effect of
+/// [`RASTER_POSITION_TOLERANCE`] on f_U (16-texel N(0, 1) plane: a slope of up to ~16 * 3
+/// feature units per example width, through the MLP's ~0.3 gain: ~2e-5) and of the direction
+/// error. Measured on lavapipe: 3.6e-5 (directional light), 2.1e-5 (point light).
+const RASTER_SHADE_TOLERANCE: Tolerance = Tolerance { abs: 2e-4, rel: 1e-4 };
+
+/// Images the tests render (small: lavapipe is slow).
+const WIDTH: u32 = 64;
+const HEIGHT: u32 = 48;
+
+fn model() -> NeuralModel {
+    let mut m = NeuralModel::new(NeuralConfig::triple_plane(), 16, 16, Vec3::new(0.35, 0.3, 0.25), 5).unwrap();
+    // N(0, 1) positional features (the initialisation's N(0, 0.1^2) barely varies), so that a
+    // wrong position would show.
+    for v in m.plane_u.data_mut() {
+        *v *= 10.0;
+    }
+    m
+}
+
+fn settings(camera: Camera, light: Light, uv_scale: f32) -> RenderSettings {
+    RenderSettings { width: WIDTH, height: HEIGHT, camera, light, uv_scale, exposure: 1.0 }
+}
+
+fn sun() -> Light {
+    Light::from_angles_deg(30.0, 50.0, Vec3::new(1.0, 0.9, 0.8))
+}
+
+fn out_dir() -> std::path::PathBuf {
+    btf_tests::output_path("render")
+}
+
+fn save(name: &str, img: &Image) {
+    let d = out_dir();
+    std::fs::create_dir_all(&d).unwrap();
+    img.save(&d.join(format!("{name}.png")), Tonemap::default()).unwrap();
+    println!("wrote {}", d.join(format!("{name}.png")).display());
+}
+
+/// CPU shading of the GPU's G-buffer with `synth` (or the tiled plane).
+fn cpu_shade(m: &NeuralModel, synth: Option<&Synthesizer>, texels: &[GBufferTexel], light: &Light) -> Vec<Vec3> {
+    let mut out = vec![Vec3::ZERO; texels.len()];
+    match synth {
+        Some(s) => render::shade_batch(m, s, texels, light, &mut out),
+        None => render::shade_batch(m, &render::tiled(m), texels, light, &mut out),
+    }
+    out
+}
+
+#[test]
+fn shading_the_gbuffer_matches_the_cpu_for_every_method() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    let m = model();
+    let mut r = Renderer::new(&gpu, &m).unwrap();
+    r.set_mesh(&Mesh::sphere(1.0, 48, 24)).unwrap();
+    let s = settings(Camera::orbit(Vec3::ZERO, 3.0, 20.0, 25.0, 40.0), sun(), 3.0);
+    let mut methods: Vec<Option<SynthMethod>> = vec![None];
+    methods.extend(SynthMethod::ALL.map(Some));
+    let mut tiled_image: Option<Vec<Vec3>> = None;
+    for method in methods {
+        let synth = method.map(|mt| {
+            let mut o = SynthOptions::new(mt);
+            o.quilt.size = 2.0;
+            Synthesizer::new(m.plane_u.clone(), o).unwrap()
+        });
+        let name = method.map_or("tiled".to_string(), |mt| mt.name().to_string());
+        match r.set_synthesis(synth.as_ref()) {
+            Ok(()) => {}
+            Err(btf_gpu::GpuError::Unsupported(why)) => {
+                // A method whose GPU port is not in this build: reported, never silently passed.
+                println!("{name}: no GPU path in this build ({why})");
+                assert!(method.is_some(), "the tiled plane must always render");
+                continue;
+            }
+            Err(e) => panic!("{name}: {e}"),
+        }
+        let frame = r.render(&s).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let texels = r.read_gbuffer().unwrap();
+        let lit = texels.iter().filter(|t| t.lit()).count();
+        assert!(lit > texels.len() / 4, "{name}: only {lit} lit pixels");
+        let cpu = cpu_shade(&m, synth.as_ref(), &texels, &s.light);
+        save(&format!("sphere-{name}"), &frame.hdr);
+        // Each method shows its own f_U: an image unlike the plain tiled plane's (so a shading
+        // pass that ignored the method could not pass the comparison below).
+        match &tiled_image {
+            None => tiled_image = Some(frame.hdr.pixels().to_vec()),
+            Some(t) => {
+                let d =
+                    t.iter().zip(frame.hdr.pixels()).map(|(a, b)| (*a - *b).abs().max_element()).fold(0.0, f32::max);
+                assert!(d > 1e-2, "{name}: the image equals the tiled plane's (max difference {d})");
+            }
+        }
+        let tol = match method {
+            None | Some(SynthMethod::Tiling) => SHADE_TOLERANCE,
+            _ => SHADE_BLEND_TOLERANCE,
+        };
+        compare_rgb(&format!("render_shade_{name}"), &cpu, frame.hdr.pixels()).assert_within_image(tol, WIDTH, HEIGHT);
+        // The tonemap: the CPU's `Image::to_srgb8` of the GPU's own HDR, within one 8-bit step
+        // (WGSL pow against libm powf may round the other way at a step boundary).
+        let rgb8 = frame.hdr.to_srgb8(Tonemap { exposure: s.exposure });
+        let worst = frame
+            .srgb8
+            .chunks_exact(4)
+            .zip(rgb8.chunks_exact(3))
+            .map(|(g, c)| (0..3).map(|k| (g[k] as i32 - c[k] as i32).abs()).max().unwrap())
+            .max()
+            .unwrap();
+        assert!(worst <= 1, "{name}: tonemap differs by {worst} 8-bit steps");
+        assert!(frame.srgb8.chunks_exact(4).all(|p| p[3] == 255));
+        println!("{name}: {lit} lit pixels, tonemap within {worst} step(s), gpu time {:?}", frame.gpu_seconds);
+    }
+}
+
+/// The NeuMIP-like representation (f_U and the raw view and light) through the same passes:
+/// no concentric map, so only the MLP's summation order and the synthesis fetch differ.
+#[test]
+fn neumip_models_shade_like_the_cpu() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    let cfg = NeuralConfig { u_channels: 6, hidden: vec![24, 16], ..NeuralConfig::neumip() };
+    let mut m = NeuralModel::new(cfg, 12, 10, Vec3::new(0.3, 0.25, 0.2), 9).unwrap();
+    m.plane_u.data_mut().iter_mut().for_each(|v| *v *= 10.0);
+    let mut r = Renderer::new(&gpu, &m).unwrap();
+    r.set_mesh(&Mesh::cloth(2.0, 24)).unwrap();
+    let s = settings(Camera::orbit(Vec3::ZERO, 2.5, -30.0, 45.0, 45.0), sun(), 3.0);
+    let mut last = None;
+    for method in [None, Some(SynthMethod::Histogram)] {
+        let synth = method.map(|mt| Synthesizer::new(m.plane_u.clone(), SynthOptions::new(mt)).unwrap());
+        r.set_synthesis(synth.as_ref()).unwrap();
+        let frame = r.render(&s).unwrap();
+        let texels = r.read_gbuffer().unwrap();
+        let cpu = cpu_shade(&m, synth.as_ref(), &texels, &s.light);
+        let name = method.map_or("tiled", |mt| mt.name());
+        save(&format!("cloth-neumip-{name}"), &frame.hdr);
+        compare_rgb(&format!("render_shade_neumip_{name}"), &cpu, frame.hdr.pixels()).assert_within_image(
+            SHADE_BLEND_TOLERANCE,
+            WIDTH,
+            HEIGHT,
+        );
+        last = Some(frame.hdr);
+    }
+    // A synthesizer whose example has other channels than the model's f_U is an error, and
+    // the renderer keeps its method.
+    let rgb = btf_core::model::plane::FeaturePlane::zeros(8, 8, 3).unwrap();
+    let wrong = Synthesizer::new(rgb, SynthOptions::new(SynthMethod::Linear)).unwrap();
+    assert!(r.set_synthesis(Some(&wrong)).is_err());
+    assert_eq!(Some(r.render(&s).unwrap().hdr), last, "the failed switch changed the render");
+}
+
+/// Pixels whose 3 x 3 neighbourhood is covered in both G-buffers (edges of the plane differ
+/// between raster coverage rules and ray hits by design).
+fn interior(a: &[GBufferTexel], b: &[GBufferTexel]) -> Vec<bool> {
+    let (w, h) = (WIDTH as i32, HEIGHT as i32);
+    (0..w * h)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            (-1..=1).all(|dy| {
+                (-1..=1).all(|dx| {
+                    let (u, v) = (x + dx, y + dy);
+                    u >= 0
+                        && v >= 0
+                        && u < w
+                        && v < h
+                        && a[(v * w + u) as usize].covered
+                        && b[(v * w + u) as usize].covered
+                })
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn plane_raster_matches_the_cpu_ray_reference() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    let m = model();
+    let mut r = Renderer::new(&gpu, &m).unwrap();
+    for (label, light) in [
+        ("sun", sun()),
+        ("point", Light::Point { position: Vec3::new(0.3, 0.8, 0.4), intensity: Vec3::new(0.6, 0.5, 0.4) }),
+    ] {
+        // Wide enough that the plane's far corners are in view (both edges and interior).
+        let s = settings(Camera::orbit(Vec3::ZERO, 2.6, 35.0, 35.0, 50.0), light, 3.0);
+        let frame = r.render(&s).unwrap();
+        let gpu_g = r.read_gbuffer().unwrap();
+        let cpu_g = reference::plane_gbuffer(&s, 2.0).unwrap();
+        let cpu_img = reference::render_plane(&m, &render::tiled(&m), &s, 2.0).unwrap();
+        save(&format!("plane-{label}-gpu"), &frame.hdr);
+        save(&format!("plane-{label}-cpu"), &cpu_img);
+        let inside = interior(&gpu_g, &cpu_g);
+        let n_inside = inside.iter().filter(|&&b| b).count();
+        assert!(n_inside > (WIDTH * HEIGHT / 4) as usize, "{label}: {n_inside} interior pixels");
+        // Coverage agrees except along the plane's edges.
+        let disagree = gpu_g.iter().zip(&cpu_g).filter(|(a, b)| a.covered != b.covered).count();
+        assert!(disagree < (2 * (WIDTH + HEIGHT)) as usize, "{label}: coverage differs at {disagree} pixels");
+        let (mut dp, mut dd, mut df) = (0.0f32, 0.0f32, 0.0f32);
+        for i in (0..inside.len()).filter(|&i| inside[i]) {
+            let (g, c) = (&gpu_g[i], &cpu_g[i]);
+            let pg = (g.pos.to_f64() - c.pos.to_f64()).abs().max_element() as f32;
+            dp = dp.max(pg);
+            dd = dd.max((g.view - c.view).abs().max_element()).max((g.light - c.light).abs().max_element());
+            df = df.max((g.footprint - c.footprint).abs() / c.footprint);
+            assert!(
+                (g.light_scale - c.light_scale).abs() <= 1e-5 * c.light_scale.abs().max(1.0),
+                "{label}: light scale"
+            );
+        }
+        println!(
+            "{label}: {n_inside} interior pixels: position {dp:.2e}, directions {dd:.2e}, footprint {df:.2e} (relative)"
+        );
+        assert!(dp <= RASTER_POSITION_TOLERANCE, "{label}: position {dp} > {RASTER_POSITION_TOLERANCE}");
+        assert!(dd <= RASTER_DIRECTION_TOLERANCE, "{label}: directions {dd} > {RASTER_DIRECTION_TOLERANCE}");
+        assert!(df <= RASTER_FOOTPRINT_TOLERANCE, "{label}: footprint {df} > {RASTER_FOOTPRINT_TOLERANCE}");
+        let mask = |img: &Image| -> Vec<Vec3> {
+            img.pixels().iter().zip(&inside).map(|(p, &k)| if k { *p } else { Vec3::ZERO }).collect()
+        };
+        compare_rgb(&format!("render_plane_{label}"), &mask(&cpu_img), &mask(&frame.hdr)).assert_within_image(
+            RASTER_SHADE_TOLERANCE,
+            WIDTH,
+            HEIGHT,
+        );
+    }
+}
+
+#[test]
+fn sphere_and_cloth_render_with_plausible_coverage_and_shading() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    let m = model();
+    let mut r = Renderer::new(&gpu, &m).unwrap();
+    // A unit sphere 3 units away through a 40-degree view: its outline is a circle of angular
+    // radius asin(1/3), i.e. tan(asin(1/3)) / tan(20 deg) of the half-height.
+    r.set_mesh(&Mesh::sphere(1.0, 64, 32)).unwrap();
+    let s = settings(Camera::orbit(Vec3::ZERO, 3.0, 0.0, 10.0, 40.0), sun(), 4.0);
+    let frame = r.render(&s).unwrap();
+    let g = r.read_gbuffer().unwrap();
+    save("sphere", &frame.hdr);
+    let radius = (1.0f32 / 3.0).asin().tan() / 20f32.to_radians().tan();
+    let expected = std::f32::consts::PI * radius * radius / (4.0 * WIDTH as f32 / HEIGHT as f32);
+    let covered = g.iter().filter(|t| t.covered).count() as f32 / g.len() as f32;
+    println!("sphere coverage {covered:.4}, expected {expected:.4}");
+    // The polygonal outline (64 segments) and pixel sampling: 3% of the fraction.
+    assert!((covered - expected).abs() < 0.03 * expected, "sphere coverage {covered} vs {expected}");
+    check_shading("sphere", &frame.hdr, &g);
+    check_sphere_gbuffer(&s, &g);
+    r.set_mesh(&Mesh::cloth(2.0, 48)).unwrap();
+    let s = settings(Camera::orbit(Vec3::ZERO, 2.4, 20.0, 40.0, 45.0), sun(), 4.0);
+    let frame = r.render(&s).unwrap();
+    let g = r.read_gbuffer().unwrap();
+    save("cloth", &frame.hdr);
+    check_shading("cloth", &frame.hdr, &g);
+    // Folds tilt the normal: local light z varies over the cloth by more than 0.2.
+    let lz: Vec<f32> = g.iter().filter(|t| t.lit()).map(|t| t.light.z).collect();
+    let (lo, hi) = lz.iter().fold((1.0f32, 0.0f32), |(a, b), &z| (a.min(z), b.max(z)));
+    assert!(hi - lo > 0.2, "cloth: local light z only in [{lo}, {hi}]: no folds?");
+}
+
+/// Sphere tessellation (64 x 32 quads) against the analytic sphere, on pixels whose 3 x 3
+/// neighbourhood hits it, away from the seam and the poles: interpolated normals deviate from
+/// the true ones by about (pi / 32)^2 / 8 ~ 1.2e-3 rad and the facet lies up to 1 - cos(pi / 64)
+/// ~ 1.2e-3 radii inside the sphere, which moves the hit point (and so its normal and uv)
+/// along the view ray, by several times that towards the silhouette where the ray is grazing.
+/// Local directions: 0.01; positions: 0.01 example widths at uv scale 4. Measured on
+/// lavapipe: 6.0e-3 and 4.6e-3. A flipped bitangent or a swapped u/v would be off by O(1).
+const SPHERE_DIRECTION_TOLERANCE: f32 = 1e-2;
+const SPHERE_POSITION_TOLERANCE: f64 = 1e-2;
+
+/// The G-buffer of the unit sphere against a CPU ray cast of the analytic sphere with
+/// `Mesh::sphere`'s parametrisation and analytic tangent frame.
+fn check_sphere_gbuffer(s: &RenderSettings, g: &[GBufferTexel]) {
+    let (w, h) = (WIDTH as i32, HEIGHT as i32);
+    let eye = s.camera.eye;
+    let hit = |x: i32, y: i32| -> Option<Vec3> {
+        let d = s.camera.ray_direction(glam::Vec2::new(x as f32 + 0.5, y as f32 + 0.5), WIDTH, HEIGHT);
+        // |eye + t d| = 1: t^2 + 2 (eye.d) t + |eye|^2 - 1 = 0, nearest root.
+        let b = eye.dot(d);
+        let disc = b * b - (eye.length_squared() - 1.0);
+        (disc > 0.0).then(|| eye + (-b - disc.sqrt()) * d)
+    };
+    let (mut worst_dir, mut worst_pos, mut n) = (0.0f32, 0.0f64, 0);
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let all = (-1..=1).all(|dy| {
+                (-1..=1).all(|dx| hit(x + dx, y + dy).is_some() && g[((y + dy) * w + x + dx) as usize].covered)
+            });
+            let Some(p) = hit(x, y).filter(|_| all) else { continue };
+            let nrm = p.normalize();
+            let theta = nrm.y.clamp(-1.0, 1.0).acos();
+            let mut phi = nrm.z.atan2(nrm.x);
+            if phi < 0.0 {
+                phi += std::f32::consts::TAU;
+            }
+            let u = phi / std::f32::consts::TAU;
+            if !(0.02..0.98).contains(&u) || nrm.y.abs() > 0.95 {
+                continue;
+            }
+            let t = Vec3::new(-phi.sin(), 0.0, phi.cos());
+            let b = nrm.cross(t);
+            let local = |d: Vec3| Vec3::new(d.dot(t), d.dot(b), d.dot(nrm));
+            let view = local((eye - p).normalize());
+            let light = match s.light {
+                Light::Directional { towards, .. } => local(towards.normalize()),
+                Light::Point { .. } => unreachable!("a directional light in this test"),
+            };
+            let texel = &g[(y * w + x) as usize];
+            let expected = glam::DVec2::new(u as f64, (0.5 * theta / std::f32::consts::PI) as f64) * s.uv_scale as f64;
+            worst_pos = worst_pos.max((texel.pos.to_f64() - expected).abs().max_element());
+            worst_dir =
+                worst_dir.max((texel.view - view).abs().max_element()).max((texel.light - light).abs().max_element());
+            n += 1;
+        }
+    }
+    println!("sphere vs analytic on {n} pixels: directions {worst_dir:.2e}, positions {worst_pos:.2e} example widths");
+    assert!(n > 500, "{n} pixels compared");
+    assert!(worst_dir <= SPHERE_DIRECTION_TOLERANCE, "sphere: local directions off by {worst_dir}");
+    assert!(worst_pos <= SPHERE_POSITION_TOLERANCE, "sphere: positions off by {worst_pos}");
+}
+
+/// Non-blank, black exactly where the G-buffer says unlit, finite, and varying.
+fn check_shading(name: &str, hdr: &Image, g: &[GBufferTexel]) {
+    let mut lit = 0;
+    for (p, t) in hdr.pixels().iter().zip(g) {
+        assert!(p.is_finite(), "{name}: non-finite radiance");
+        if t.lit() {
+            lit += 1;
+            assert!(p.abs().max_element() > 0.0, "{name}: a lit pixel is black");
+        } else {
+            assert_eq!(*p, Vec3::ZERO, "{name}: an unlit or uncovered pixel is not black");
+        }
+    }
+    assert!(lit > g.len() / 5, "{name}: {lit} lit pixels");
+    let lum: Vec<f32> = hdr.pixels().iter().zip(g).filter(|(_, t)| t.lit()).map(|(p, _)| p.element_sum()).collect();
+    let mean = lum.iter().sum::<f32>() / lum.len() as f32;
+    let var = lum.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / lum.len() as f32;
+    println!("{name}: {lit} lit pixels, mean RGB sum {mean:.3}, std {:.3}", var.sqrt());
+    assert!(mean > 0.1 && var.sqrt() > 0.01, "{name}: mean {mean}, std {}", var.sqrt());
+}
+
+// ---- glTF fixtures, written with our own code ----
+
+/// Standard base64 (RFC 4648) for data URIs.
+fn base64(bytes: &[u8]) -> String {
+    const A: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut s = String::new();
+    for c in bytes.chunks(3) {
+        let n = (c[0] as u32) << 16 | (*c.get(1).unwrap_or(&0) as u32) << 8 | *c.get(2).unwrap_or(&0) as u32;
+        for k in 0..4 {
+            if k <= c.len() {
+                s.push(A[(n >> (18 - 6 * k) & 63) as usize] as char);
+            } else {
+                s.push('=');
+            }
+        }
+    }
+    s
+}
+
+/// What the quad fixture contains.
+#[derive(Clone, Copy)]
+struct Fixture {
+    tangents: bool,
+    uvs: bool,
+    normals: bool,
+}
+
+/// A unit quad in the xz plane like `Mesh::plane(1.0)`, under a parent node translated by
+/// (0, 0.5, 0) and a child node scaled by 2: buffer bytes and the glTF JSON (buffer 0's uri
+/// left for the caller).
+fn quad(f: Fixture) -> (Vec<u8>, serde_json::Value) {
+    let p = Mesh::plane(1.0);
+    let mut bin = Vec::new();
+    let mut views = Vec::new();
+    let mut accessors = Vec::new();
+    let mut attributes = serde_json::Map::new();
+    let mut push = |bytes: Vec<u8>, acc: serde_json::Value| -> usize {
+        views.push(json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len()}));
+        bin.extend_from_slice(&bytes);
+        while !bin.len().is_multiple_of(4) {
+            bin.push(0);
+        }
+        let mut acc = acc;
+        acc["bufferView"] = json!(views.len() - 1);
+        accessors.push(acc);
+        accessors.len() - 1
+    };
+    let f32s = |v: Vec<f32>| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    let pos = push(
+        f32s(p.positions.iter().flat_map(|v| v.to_array()).collect()),
+        json!({"componentType": 5126, "count": 4, "type": "VEC3", "min": [-0.5, 0.0, -0.5], "max": [0.5, 0.0, 0.5]}),
+    );
+    attributes.insert("POSITION".into(), json!(pos));
+    if f.normals {
+        let n = push(
+            f32s(p.normals.iter().flat_map(|v| v.to_array()).collect()),
+            json!({"componentType": 5126, "count": 4, "type": "VEC3"}),
+        );
+        attributes.insert("NORMAL".into(), json!(n));
+    }
+    if f.uvs {
+        let t = push(
+            f32s(p.uv0.iter().flat_map(|v| v.to_array()).collect()),
+            json!({"componentType": 5126, "count": 4, "type": "VEC2"}),
+        );
+        attributes.insert("TEXCOORD_0".into(), json!(t));
+    }
+    if f.tangents {
+        // glTF's handedness: its bitangent points towards decreasing v, ours along increasing
+        // v, so the file holds -w (see `btf_core::render::gltf`).
+        let t = push(
+            f32s(p.tangents.iter().flat_map(|v| [v.x, v.y, v.z, -v.w]).collect()),
+            json!({"componentType": 5126, "count": 4, "type": "VEC4"}),
+        );
+        attributes.insert("TANGENT".into(), json!(t));
+    }
+    let idx = push(
+        p.indices.iter().flat_map(|&i| (i as u16).to_le_bytes()).collect(),
+        json!({"componentType": 5123, "count": 6, "type": "SCALAR"}),
+    );
+    let doc = json!({
+        "asset": {"version": "2.0", "generator": "btf parity_render test"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [
+            {"translation": [0.0, 0.5, 0.0], "children": [1]},
+            {"scale": [2.0, 2.0, 2.0], "mesh": 0}
+        ],
+        "meshes": [{"name": "quad", "primitives": [{"attributes": attributes, "indices": idx}]}],
+        "buffers": [{"byteLength": bin.len()}],
+        "bufferViews": views,
+        "accessors": accessors,
+    });
+    (bin, doc)
+}
+
+fn write_glb(path: &Path, f: Fixture) {
+    let (bin, doc) = quad(f);
+    let mut json = serde_json::to_vec(&doc).unwrap();
+    while !json.len().is_multiple_of(4) {
+        json.push(b' ');
+    }
+    let total = 12 + 8 + json.len() + 8 + bin.len();
+    let mut out = Vec::new();
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&json);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"BIN\0");
+    out.extend_from_slice(&bin);
+    std::fs::write(path, out).unwrap();
+}
+
+fn write_gltf_data_uri(path: &Path, f: Fixture) {
+    let (bin, mut doc) = quad(f);
+    doc["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{}", base64(&bin)));
+    std::fs::write(path, serde_json::to_vec_pretty(&doc).unwrap()).unwrap();
+}
+
+/// A .gltf whose buffer is the file `uri` (percent escapes of spaces decoded) beside it, the
+/// last `truncate` bytes cut off.
+fn write_gltf_external(path: &Path, f: Fixture, uri: &str, truncate: usize) {
+    let (bin, mut doc) = quad(f);
+    doc["buffers"][0]["uri"] = json!(uri);
+    std::fs::write(path.with_file_name(uri.replace("%20", " ")), &bin[..bin.len() - truncate]).unwrap();
+    std::fs::write(path, serde_json::to_vec_pretty(&doc).unwrap()).unwrap();
+}
+
+#[test]
+fn base64_encoder_matches_rfc_4648() {
+    assert_eq!(base64(b""), "");
+    assert_eq!(base64(b"f"), "Zg==");
+    assert_eq!(base64(b"fo"), "Zm8=");
+    assert_eq!(base64(b"foobar"), "Zm9vYmFy");
+}
+
+#[test]
+fn gltf_fixtures_load_with_transforms_and_tangents_and_render_like_the_plane() {
+    let d = btf_tests::output_dir("render-gltf");
+    let full = Fixture { tangents: true, uvs: true, normals: true };
+    let bare = Fixture { tangents: false, ..full };
+    let glb = d.join("quad.glb");
+    let data_uri = d.join("quad-no-tangents.gltf");
+    let external = d.join("quad external.gltf");
+    write_glb(&glb, full);
+    write_gltf_data_uri(&data_uri, bare);
+    write_gltf_external(&external, full, "quad%20data.bin", 0);
+    let expected = {
+        let mut p = Mesh::plane(2.0);
+        p.transform(glam::Mat4::from_translation(Vec3::new(0.0, 0.5, 0.0)));
+        p
+    };
+    let mut meshes = Vec::new();
+    for path in [&glb, &data_uri, &external] {
+        let m = load_gltf(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let (lo, hi) = m.bounds();
+        // translation(0, 0.5, 0) * scale(2): the quad spans [-1, 1] at y = 0.5 (the other
+        // order would put it at y = 1).
+        assert!(
+            (lo - Vec3::new(-1.0, 0.5, -1.0)).length() < 1e-6 && (hi - Vec3::new(1.0, 0.5, 1.0)).length() < 1e-6,
+            "{}: bounds {lo} {hi}",
+            path.display()
+        );
+        assert_eq!(m.triangle_count(), 2);
+        assert_eq!(m.primitives.len(), 1);
+        assert!(m.primitives[0].0.contains("quad"), "{:?}", m.primitives);
+        for (t, n) in m.tangents.iter().zip(&m.normals) {
+            // File tangents or MikkTSpace: +x with w = +1, as the built-in plane.
+            assert!((t.truncate() - Vec3::X).length() < 1e-5 && t.w == 1.0, "{}: tangent {t}", path.display());
+            assert!((*n - Vec3::Y).length() < 1e-6);
+        }
+        meshes.push(m);
+    }
+    // Without tangents the mesh is unwelded for MikkTSpace: 6 vertices instead of 4.
+    assert_eq!((meshes[0].positions.len(), meshes[1].positions.len()), (4, 6));
+    // The same mesh under a second root node: both instances, merged, each a primitive.
+    let (bin, mut doc) = quad(full);
+    doc["nodes"].as_array_mut().unwrap().push(json!({"translation": [3.0, 0.0, 0.0], "mesh": 0}));
+    doc["scenes"][0]["nodes"] = json!([0, 2]);
+    doc["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{}", base64(&bin)));
+    let two = d.join("two-instances.gltf");
+    std::fs::write(&two, serde_json::to_vec(&doc).unwrap()).unwrap();
+    let m = load_gltf(&two).unwrap();
+    assert_eq!((m.primitives.len(), m.positions.len(), m.triangle_count()), (2, 8, 4));
+    assert_eq!(m.primitives[1].1, 6..12);
+    let (lo, hi) = m.bounds();
+    assert!(
+        (lo - Vec3::new(-1.0, 0.0, -1.0)).length() < 1e-6 && (hi - Vec3::new(3.5, 0.5, 1.0)).length() < 1e-6,
+        "{lo} {hi}"
+    );
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    let m = model();
+    let mut r = Renderer::new(&gpu, &m).unwrap();
+    let s = settings(Camera::orbit(Vec3::new(0.0, 0.5, 0.0), 2.8, -20.0, 40.0, 45.0), sun(), 2.0);
+    r.set_mesh(&expected).unwrap();
+    let reference = r.render(&s).unwrap();
+    for (mesh, name) in meshes.iter().zip(["glb", "gltf-mikktspace", "gltf-external"]) {
+        r.set_mesh(mesh).unwrap();
+        let f = r.render(&s).unwrap();
+        save(&format!("gltf-{name}"), &f.hdr);
+        // The same triangles in the same frame: identical pixels (the unwelded copy too, whose
+        // vertices carry the same values).
+        compare_rgb(&format!("render_gltf_{name}"), reference.hdr.pixels(), f.hdr.pixels()).assert_within_image(
+            Tolerance { abs: 0.0, rel: 0.0 },
+            WIDTH,
+            HEIGHT,
+        );
+    }
+}
+
+/// A fixture's file name, its writer, and what the error must say.
+type ErrorCase = (&'static str, Box<dyn Fn(&Path)>, &'static [&'static str]);
+
+#[test]
+fn gltf_without_uvs_or_normals_or_with_short_buffers_is_a_clear_error() {
+    let d = btf_tests::output_dir("render-gltf-errors");
+    let full = Fixture { tangents: false, uvs: true, normals: true };
+    let cases: [ErrorCase; 4] = [
+        (
+            "no-uv.glb",
+            Box::new(move |p| write_glb(p, Fixture { uvs: false, ..full })),
+            &["no-uv.glb", "mesh 0 'quad' primitive 0", "TEXCOORD_0"],
+        ),
+        (
+            "no-normal.gltf",
+            Box::new(move |p| write_gltf_data_uri(p, Fixture { normals: false, ..full })),
+            &["no-normal.gltf", "primitive 0", "NORMAL"],
+        ),
+        ("short.gltf", Box::new(move |p| write_gltf_external(p, full, "short.bin", 8)), &["short.gltf", "byteLength"]),
+        (
+            "garbage.glb",
+            Box::new(move |p| std::fs::write(p, b"glTF\x02\0\0\0\xff\xff\xff\xffnot json").unwrap()),
+            &["garbage.glb", "glTF"],
+        ),
+    ];
+    for (name, write, needles) in cases {
+        let path = d.join(name);
+        write(&path);
+        let e = load_gltf(&path).expect_err(name).to_string();
+        for n in needles {
+            assert!(e.contains(n), "{name}: expected '{n}' in: {e}");
+        }
+        println!("{name}: {e}");
+    }
+    // An index past the vertices: the accessor checks, not a panic in the reader.
+    let (bin, mut doc) = quad(full);
+    let path = d.join("bad-view.gltf");
+    doc["bufferViews"][0]["byteLength"] = json!(8);
+    doc["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{}", base64(&bin)));
+    std::fs::write(&path, serde_json::to_vec(&doc).unwrap()).unwrap();
+    let e = load_gltf(&path).expect_err("a view shorter than its accessor").to_string();
+    assert!(e.contains("POSITION") && e.contains("past the view"), "{e}");
+    // An index past the vertices.
+    let (mut bin, mut doc) = quad(full);
+    let idx_view = doc["accessors"][3]["bufferView"].as_u64().unwrap() as usize;
+    let at = doc["bufferViews"][idx_view]["byteOffset"].as_u64().unwrap() as usize;
+    bin[at..at + 2].copy_from_slice(&7u16.to_le_bytes());
+    doc["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{}", base64(&bin)));
+    let path = d.join("bad-index.gltf");
+    std::fs::write(&path, serde_json::to_vec(&doc).unwrap()).unwrap();
+    let e = load_gltf(&path).expect_err("an index past the vertices").to_string();
+    assert!(e.contains("index 7 out of range for 4 vertices"), "{e}");
+    // A node that is its own child: an error, not a stack overflow.
+    let (bin, mut doc) = quad(full);
+    doc["nodes"][1]["children"] = json!([1]);
+    doc["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{}", base64(&bin)));
+    let path = d.join("cycle.gltf");
+    std::fs::write(&path, serde_json::to_vec(&doc).unwrap()).unwrap();
+    let e = load_gltf(&path).expect_err("a node cycle").to_string();
+    assert!(e.contains("cycle.gltf"), "{e}");
+    println!("cycle.gltf: {e}");
+}
+
+#[path = "../../crates/btf-gpu/examples/render_mesh.rs"]
+#[allow(dead_code, reason = "the example's main is not called here; run() is")]
+mod render_mesh;
+
+#[test]
+fn crate_example_renders_a_png_on_the_software_adapter() {
+    if btf_tests::skip_requested("BTF_SKIP_GPU") {
+        return;
+    }
+    let d = btf_tests::output_dir("render-example");
+    let out = d.join("cloth.png");
+    let r = render_mesh::run(&out, 48, 36).expect("the example runs");
+    println!("example: {} on {}, {} lit pixels", out.display(), r.adapter, r.lit_pixels);
+    let img = Image::load(&out).unwrap();
+    assert_eq!((img.width(), img.height()), (48, 36));
+    assert!(r.lit_pixels > 48 * 36 / 4, "{} lit pixels", r.lit_pixels);
+}
+
+/// The viewer's path: a device made by the application (`Gpu::from_wgpu`), the renderer's
+/// passes recorded into the application's encoder (`Renderer::encode`). Without
+/// `required_limits` the G-buffer does not fit WebGPU's default attachment budget and the
+/// error says what to request.
+#[test]
+fn an_application_device_with_the_required_limits_renders_through_encode() {
+    if btf_tests::skip_requested("BTF_SKIP_GPU") {
+        return;
+    }
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+    let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+        power_preference: wgpu::PowerPreference::HighPerformance,
+        force_fallback_adapter: true,
+        compatible_surface: None,
+        apply_limit_buckets: false,
+    }))
+    .expect("the software adapter (install mesa-vulkan-drivers, or set BTF_SKIP_GPU=1)");
+    let device = |limits: wgpu::Limits| {
+        let (d, q) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("application"),
+            required_features: btf_gpu::required_features(&adapter),
+            required_limits: limits,
+            ..Default::default()
+        }))
+        .unwrap();
+        btf_gpu::Gpu::from_wgpu(adapter.get_info(), d, q)
+    };
+    let m = model();
+    let plain = device(wgpu::Limits::default().using_resolution(adapter.limits()));
+    match Renderer::new(&plain, &m) {
+        Err(btf_gpu::GpuError::Unsupported(why)) => assert!(why.contains("required_limits"), "{why}"),
+        Err(e) => panic!("expected Unsupported, got {e}"),
+        Ok(_) => panic!("a 32-byte attachment budget cannot hold the 48-byte G-buffer"),
+    }
+    let gpu = device(btf_gpu::required_limits(&adapter));
+    let mut r = Renderer::new(&gpu, &m).unwrap();
+    assert!(r.ldr_view().is_none() && r.hdr_view().is_none());
+    r.set_mesh(&Mesh::sphere(1.0, 32, 16)).unwrap();
+    let s = settings(Camera::orbit(Vec3::ZERO, 3.0, 0.0, 20.0, 40.0), sun(), 2.0);
+    let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("app frame") });
+    r.encode(&mut encoder, &s).unwrap();
+    gpu.queue.submit([encoder.finish()]);
+    assert!(r.ldr_view().is_some() && r.hdr_view().is_some());
+    assert_eq!(r.last_gpu_seconds(), None, "nothing read back yet");
+    let encoded = r.read_gbuffer().unwrap();
+    // A frame loop that only encodes and submits gets device times a frame or two late,
+    // without blocking (the map callbacks run when the device is polled, as eframe does).
+    for _ in 0..4 {
+        let mut encoder = gpu.device.create_command_encoder(&Default::default());
+        r.encode(&mut encoder, &s).unwrap();
+        gpu.queue.submit([encoder.finish()]);
+        gpu.device.poll(wgpu::PollType::Poll).unwrap();
+    }
+    if gpu.has_timestamps() {
+        let t = r.last_gpu_seconds().expect("device times after four encoded frames");
+        assert!(t > 0.0 && t < 60.0, "{t} s");
+    }
+    let rendered = r.render(&s).unwrap();
+    assert_eq!(encoded, r.read_gbuffer().unwrap(), "encode + the application's submit = render");
+    assert!(encoded.iter().filter(|t| t.lit()).count() > encoded.len() / 4);
+    // A bad setting is an error, not a panic, and changes nothing.
+    let mut bad = s;
+    bad.uv_scale = f32::NAN;
+    let mut encoder = gpu.device.create_command_encoder(&Default::default());
+    assert!(r.encode(&mut encoder, &bad).is_err());
+    let again = r.render(&s).unwrap();
+    assert!(again.hdr == rendered.hdr && again.srgb8 == rendered.srgb8, "the same settings render the same frame");
+}
