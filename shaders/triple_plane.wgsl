@@ -5,7 +5,8 @@
 // MLP inputs, in this order:
 // 1. f_U at the query position (u channels), through `positional_fetch` (the plane tiled,
 //    `tiled_plane_fetch`, or a synthesis method: the composer picks the definition);
-// 2. Triple Plane: f_H at the concentric-map coordinates of h, then f_D at those of d (clamp);
+// 2. Triple Plane: f_H at the concentric-map coordinates of h, then f_D at those of d (clamp,
+//    through the generated `direction_fetch_h` / `direction_fetch_d`);
 //    NeuMIP-like: view.x, view.y, light.x, light.y.
 
 // `Repr` codes: must match REPR_TRIPLE_PLANE and REPR_NEUMIP in crates/btf-core/src/gpu_layout.rs.
@@ -52,8 +53,10 @@ fn neural_eval_one(model: GpuNeural, pos: PlanePoint, footprint: f32, view: vec3
     let cu = model.plane_u.channels;
     if model.repr == REPR_TRIPLE_PLANE {
         let cd = model.plane_h.channels;
-        fetch(model.plane_h, taps(model.plane_h, code.a, ADDRESSING_CLAMP), &input, cu);
-        fetch(model.plane_d, taps(model.plane_d, code.b, ADDRESSING_CLAMP), &input, cu + cd);
+        // Generated (crates/btf-gpu/src/shaders.rs): the exact 4-tap `fetch` with clamped
+        // taps, or the hardware-filtered `plane_texture_fetch` (`FetchPath`).
+        direction_fetch_h(model.plane_h, code.a, &input, cu);
+        direction_fetch_d(model.plane_d, code.b, &input, cu + cd);
     } else {
         input[cu] = code.a.x;
         input[cu + 1u] = code.a.y;

@@ -9,9 +9,11 @@
 //!   (`render::reference`), G-buffer and shaded image, on covered interior pixels.
 //! - The sphere and the cloth render non-blank with the coverage the geometry predicts, black
 //!   exactly where view or light is below the horizon.
-//! - glTF: fixtures written here (.glb with tangents, .gltf with a base64 buffer and none,
-//!   .gltf with an external buffer), node transforms, MikkTSpace, clear errors for a mesh
-//!   without UVs or normals and for a buffer shorter than it says.
+//! - glTF: fixtures written by `btf_core::render::gltf::write_gltf` (.glb with tangents, .gltf
+//!   with a base64 buffer and none, .gltf with an external buffer whose name has a space),
+//!   node transforms, MikkTSpace, clear errors for a mesh without UVs or normals and for a
+//!   buffer shorter than it says; malformed files (a short view, an index past the vertices,
+//!   a node cycle) are written files edited in place.
 //!
 //! Every render is written under `target/test-output/render/` for a person to look at.
 
@@ -19,6 +21,7 @@ use std::path::Path;
 
 use btf_core::image::{Image, Tonemap};
 use btf_core::model::neural::{NeuralConfig, NeuralModel};
+use btf_core::render::gltf::{GltfWriteOptions, NodeTransform, write_gltf};
 use btf_core::render::{self, Camera, GBufferTexel, Light, Mesh, RenderSettings, load_gltf, reference};
 use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer};
 use btf_gpu::Renderer;
@@ -390,156 +393,45 @@ fn check_shading(name: &str, hdr: &Image, g: &[GBufferTexel]) {
     assert!(mean > 0.1 && var.sqrt() > 0.01, "{name}: mean {mean}, std {}", var.sqrt());
 }
 
-// ---- glTF fixtures, written with our own code ----
+// ---- glTF fixtures, written by btf-core's writer ----
 
-/// Standard base64 (RFC 4648) for data URIs.
-fn base64(bytes: &[u8]) -> String {
-    const A: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut s = String::new();
-    for c in bytes.chunks(3) {
-        let n = (c[0] as u32) << 16 | (*c.get(1).unwrap_or(&0) as u32) << 8 | *c.get(2).unwrap_or(&0) as u32;
-        for k in 0..4 {
-            if k <= c.len() {
-                s.push(A[(n >> (18 - 6 * k) & 63) as usize] as char);
-            } else {
-                s.push('=');
-            }
-        }
+/// The quad fixture: `Mesh::plane(1.0)` as the glTF mesh "quad", under a parent node
+/// translated by (0, 0.5, 0) and a child node scaled by 2, every attribute, the buffer
+/// embedded as base64.
+fn quad() -> GltfWriteOptions {
+    GltfWriteOptions {
+        name: Some("quad".into()),
+        instances: vec![vec![
+            NodeTransform::from_translation(Vec3::new(0.0, 0.5, 0.0)),
+            NodeTransform::from_scale(Vec3::splat(2.0)),
+        ]],
+        ..GltfWriteOptions::default()
     }
-    s
 }
 
-/// What the quad fixture contains.
-#[derive(Clone, Copy)]
-struct Fixture {
-    tangents: bool,
-    uvs: bool,
-    normals: bool,
+fn write_quad(path: &Path, opts: &GltfWriteOptions) {
+    write_gltf(&Mesh::plane(1.0), path, opts).unwrap_or_else(|e| panic!("writing {}: {e}", path.display()));
 }
 
-/// A unit quad in the xz plane like `Mesh::plane(1.0)`, under a parent node translated by
-/// (0, 0.5, 0) and a child node scaled by 2: buffer bytes and the glTF JSON (buffer 0's uri
-/// left for the caller).
-fn quad(f: Fixture) -> (Vec<u8>, serde_json::Value) {
-    let p = Mesh::plane(1.0);
-    let mut bin = Vec::new();
-    let mut views = Vec::new();
-    let mut accessors = Vec::new();
-    let mut attributes = serde_json::Map::new();
-    let mut push = |bytes: Vec<u8>, acc: serde_json::Value| -> usize {
-        views.push(json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len()}));
-        bin.extend_from_slice(&bytes);
-        while !bin.len().is_multiple_of(4) {
-            bin.push(0);
-        }
-        let mut acc = acc;
-        acc["bufferView"] = json!(views.len() - 1);
-        accessors.push(acc);
-        accessors.len() - 1
-    };
-    let f32s = |v: Vec<f32>| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-    let pos = push(
-        f32s(p.positions.iter().flat_map(|v| v.to_array()).collect()),
-        json!({"componentType": 5126, "count": 4, "type": "VEC3", "min": [-0.5, 0.0, -0.5], "max": [0.5, 0.0, 0.5]}),
-    );
-    attributes.insert("POSITION".into(), json!(pos));
-    if f.normals {
-        let n = push(
-            f32s(p.normals.iter().flat_map(|v| v.to_array()).collect()),
-            json!({"componentType": 5126, "count": 4, "type": "VEC3"}),
-        );
-        attributes.insert("NORMAL".into(), json!(n));
-    }
-    if f.uvs {
-        let t = push(
-            f32s(p.uv0.iter().flat_map(|v| v.to_array()).collect()),
-            json!({"componentType": 5126, "count": 4, "type": "VEC2"}),
-        );
-        attributes.insert("TEXCOORD_0".into(), json!(t));
-    }
-    if f.tangents {
-        // glTF's handedness: its bitangent points towards decreasing v, ours along increasing
-        // v, so the file holds -w (see `btf_core::render::gltf`).
-        let t = push(
-            f32s(p.tangents.iter().flat_map(|v| [v.x, v.y, v.z, -v.w]).collect()),
-            json!({"componentType": 5126, "count": 4, "type": "VEC4"}),
-        );
-        attributes.insert("TANGENT".into(), json!(t));
-    }
-    let idx = push(
-        p.indices.iter().flat_map(|&i| (i as u16).to_le_bytes()).collect(),
-        json!({"componentType": 5123, "count": 6, "type": "SCALAR"}),
-    );
-    let doc = json!({
-        "asset": {"version": "2.0", "generator": "btf parity_render test"},
-        "scene": 0,
-        "scenes": [{"nodes": [0]}],
-        "nodes": [
-            {"translation": [0.0, 0.5, 0.0], "children": [1]},
-            {"scale": [2.0, 2.0, 2.0], "mesh": 0}
-        ],
-        "meshes": [{"name": "quad", "primitives": [{"attributes": attributes, "indices": idx}]}],
-        "buffers": [{"byteLength": bin.len()}],
-        "bufferViews": views,
-        "accessors": accessors,
-    });
-    (bin, doc)
-}
-
-fn write_glb(path: &Path, f: Fixture) {
-    let (bin, doc) = quad(f);
-    let mut json = serde_json::to_vec(&doc).unwrap();
-    while !json.len().is_multiple_of(4) {
-        json.push(b' ');
-    }
-    let total = 12 + 8 + json.len() + 8 + bin.len();
-    let mut out = Vec::new();
-    out.extend_from_slice(b"glTF");
-    out.extend_from_slice(&2u32.to_le_bytes());
-    out.extend_from_slice(&(total as u32).to_le_bytes());
-    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"JSON");
-    out.extend_from_slice(&json);
-    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"BIN\0");
-    out.extend_from_slice(&bin);
-    std::fs::write(path, out).unwrap();
-}
-
-fn write_gltf_data_uri(path: &Path, f: Fixture) {
-    let (bin, mut doc) = quad(f);
-    doc["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{}", base64(&bin)));
-    std::fs::write(path, serde_json::to_vec_pretty(&doc).unwrap()).unwrap();
-}
-
-/// A .gltf whose buffer is the file `uri` (percent escapes of spaces decoded) beside it, the
-/// last `truncate` bytes cut off.
-fn write_gltf_external(path: &Path, f: Fixture, uri: &str, truncate: usize) {
-    let (bin, mut doc) = quad(f);
-    doc["buffers"][0]["uri"] = json!(uri);
-    std::fs::write(path.with_file_name(uri.replace("%20", " ")), &bin[..bin.len() - truncate]).unwrap();
-    std::fs::write(path, serde_json::to_vec_pretty(&doc).unwrap()).unwrap();
-}
-
-#[test]
-fn base64_encoder_matches_rfc_4648() {
-    assert_eq!(base64(b""), "");
-    assert_eq!(base64(b"f"), "Zg==");
-    assert_eq!(base64(b"fo"), "Zm8=");
-    assert_eq!(base64(b"foobar"), "Zm9vYmFy");
+/// Edits the JSON of a written .gltf in place: the malformed files the writer refuses to make.
+fn edit_json(path: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let mut doc: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    edit(&mut doc);
+    std::fs::write(path, serde_json::to_vec(&doc).unwrap()).unwrap();
 }
 
 #[test]
 fn gltf_fixtures_load_with_transforms_and_tangents_and_render_like_the_plane() {
     let d = btf_tests::output_dir("render-gltf");
-    let full = Fixture { tangents: true, uvs: true, normals: true };
-    let bare = Fixture { tangents: false, ..full };
     let glb = d.join("quad.glb");
     let data_uri = d.join("quad-no-tangents.gltf");
     let external = d.join("quad external.gltf");
-    write_glb(&glb, full);
-    write_gltf_data_uri(&data_uri, bare);
-    write_gltf_external(&external, full, "quad%20data.bin", 0);
+    write_quad(&glb, &quad());
+    write_quad(&data_uri, &GltfWriteOptions { tangents: false, ..quad() });
+    write_quad(&external, &GltfWriteOptions { external_buffer: Some("quad data.bin".into()), ..quad() });
+    // The buffer's URI escapes the space; the reader decodes it to the file beside the .gltf.
+    let text = std::fs::read_to_string(&external).unwrap();
+    assert!(text.contains("\"quad%20data.bin\"") && d.join("quad data.bin").is_file(), "{text}");
     let expected = {
         let mut p = Mesh::plane(2.0);
         p.transform(glam::Mat4::from_translation(Vec3::new(0.0, 0.5, 0.0)));
@@ -569,12 +461,9 @@ fn gltf_fixtures_load_with_transforms_and_tangents_and_render_like_the_plane() {
     // Without tangents the mesh is unwelded for MikkTSpace: 6 vertices instead of 4.
     assert_eq!((meshes[0].positions.len(), meshes[1].positions.len()), (4, 6));
     // The same mesh under a second root node: both instances, merged, each a primitive.
-    let (bin, mut doc) = quad(full);
-    doc["nodes"].as_array_mut().unwrap().push(json!({"translation": [3.0, 0.0, 0.0], "mesh": 0}));
-    doc["scenes"][0]["nodes"] = json!([0, 2]);
-    doc["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{}", base64(&bin)));
     let two = d.join("two-instances.gltf");
-    std::fs::write(&two, serde_json::to_vec(&doc).unwrap()).unwrap();
+    let second = vec![NodeTransform::from_translation(Vec3::new(3.0, 0.0, 0.0))];
+    write_quad(&two, &GltfWriteOptions { instances: vec![quad().instances[0].clone(), second], ..quad() });
     let m = load_gltf(&two).unwrap();
     assert_eq!((m.primitives.len(), m.positions.len(), m.triangle_count()), (2, 8, 4));
     assert_eq!(m.primitives[1].1, 6..12);
@@ -609,19 +498,28 @@ type ErrorCase = (&'static str, Box<dyn Fn(&Path)>, &'static [&'static str]);
 #[test]
 fn gltf_without_uvs_or_normals_or_with_short_buffers_is_a_clear_error() {
     let d = btf_tests::output_dir("render-gltf-errors");
-    let full = Fixture { tangents: false, uvs: true, normals: true };
+    let full = || GltfWriteOptions { tangents: false, ..quad() };
     let cases: [ErrorCase; 4] = [
         (
             "no-uv.glb",
-            Box::new(move |p| write_glb(p, Fixture { uvs: false, ..full })),
+            Box::new(move |p| write_quad(p, &GltfWriteOptions { uvs: false, ..full() })),
             &["no-uv.glb", "mesh 0 'quad' primitive 0", "TEXCOORD_0"],
         ),
         (
             "no-normal.gltf",
-            Box::new(move |p| write_gltf_data_uri(p, Fixture { normals: false, ..full })),
+            Box::new(move |p| write_quad(p, &GltfWriteOptions { normals: false, ..full() })),
             &["no-normal.gltf", "primitive 0", "NORMAL"],
         ),
-        ("short.gltf", Box::new(move |p| write_gltf_external(p, full, "short.bin", 8)), &["short.gltf", "byteLength"]),
+        (
+            "short.gltf",
+            Box::new(move |p| {
+                write_quad(p, &GltfWriteOptions { external_buffer: Some("short.bin".into()), ..full() });
+                let bin = p.with_file_name("short.bin");
+                let len = std::fs::metadata(&bin).unwrap().len();
+                std::fs::OpenOptions::new().write(true).open(&bin).unwrap().set_len(len - 8).unwrap();
+            }),
+            &["short.gltf", "byteLength"],
+        ),
         (
             "garbage.glb",
             Box::new(move |p| std::fs::write(p, b"glTF\x02\0\0\0\xff\xff\xff\xffnot json").unwrap()),
@@ -637,30 +535,33 @@ fn gltf_without_uvs_or_normals_or_with_short_buffers_is_a_clear_error() {
         }
         println!("{name}: {e}");
     }
-    // An index past the vertices: the accessor checks, not a panic in the reader.
-    let (bin, mut doc) = quad(full);
+    // A view shorter than its accessor: the accessor checks, not a panic in the reader.
     let path = d.join("bad-view.gltf");
-    doc["bufferViews"][0]["byteLength"] = json!(8);
-    doc["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{}", base64(&bin)));
-    std::fs::write(&path, serde_json::to_vec(&doc).unwrap()).unwrap();
+    write_quad(&path, &full());
+    edit_json(&path, |doc| {
+        let position = doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"].as_u64().unwrap() as usize;
+        let view = doc["accessors"][position]["bufferView"].as_u64().unwrap() as usize;
+        doc["bufferViews"][view]["byteLength"] = json!(8);
+    });
     let e = load_gltf(&path).expect_err("a view shorter than its accessor").to_string();
     assert!(e.contains("POSITION") && e.contains("past the view"), "{e}");
-    // An index past the vertices.
-    let (mut bin, mut doc) = quad(full);
-    let idx_view = doc["accessors"][3]["bufferView"].as_u64().unwrap() as usize;
-    let at = doc["bufferViews"][idx_view]["byteOffset"].as_u64().unwrap() as usize;
-    bin[at..at + 2].copy_from_slice(&7u16.to_le_bytes());
-    doc["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{}", base64(&bin)));
+    // An index past the vertices: the first u16 index of the external buffer set to 7.
     let path = d.join("bad-index.gltf");
-    std::fs::write(&path, serde_json::to_vec(&doc).unwrap()).unwrap();
+    write_quad(&path, &GltfWriteOptions { external_buffer: Some("bad-index.bin".into()), ..full() });
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let indices = &doc["accessors"][doc["meshes"][0]["primitives"][0]["indices"].as_u64().unwrap() as usize];
+    assert_eq!(indices["componentType"], json!(5123), "u16 indices expected: {indices}");
+    let at = doc["bufferViews"][indices["bufferView"].as_u64().unwrap() as usize]["byteOffset"].as_u64().unwrap();
+    let bin_path = d.join("bad-index.bin");
+    let mut bin = std::fs::read(&bin_path).unwrap();
+    bin[at as usize..at as usize + 2].copy_from_slice(&7u16.to_le_bytes());
+    std::fs::write(&bin_path, bin).unwrap();
     let e = load_gltf(&path).expect_err("an index past the vertices").to_string();
     assert!(e.contains("index 7 out of range for 4 vertices"), "{e}");
     // A node that is its own child: an error, not a stack overflow.
-    let (bin, mut doc) = quad(full);
-    doc["nodes"][1]["children"] = json!([1]);
-    doc["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{}", base64(&bin)));
     let path = d.join("cycle.gltf");
-    std::fs::write(&path, serde_json::to_vec(&doc).unwrap()).unwrap();
+    write_quad(&path, &full());
+    edit_json(&path, |doc| doc["nodes"][1]["children"] = json!([1]));
     let e = load_gltf(&path).expect_err("a node cycle").to_string();
     assert!(e.contains("cycle.gltf"), "{e}");
     println!("cycle.gltf: {e}");

@@ -15,6 +15,9 @@
 //! - `planes_f16` (the f16 fast path only, [`pack_f16_pairs`]): the same values as `planes`
 //!   rounded to binary16, two per u32, at the same indices; the feature fetches read it, a
 //!   method's tables (LUT rows, PCA mean and basis) still come from `planes`.
+//! - the hardware-filtered fast path (`btf_gpu::FetchPath::Hardware`) also uploads f_U, f_H
+//!   and f_D as 2D array textures, [`plane_texture_layers`] (RGBA layers of 4 channels), and
+//!   optionally as binary16 ([`f16_bits`]); the buffers above stay.
 //! - `mlp_layers` ([`GpuMlpLayers`], a small uniform: every invocation reads the same entries,
 //!   which hardware GPUs broadcast from their constant caches; on lavapipe it measured the same
 //!   as a storage table) and `mlp_params` (storage): per layer the weights (`[n_out][n_in]`
@@ -545,6 +548,47 @@ pub fn pack_f16_pairs(values: &[f32]) -> Result<Vec<u32>> {
     Ok(values.chunks(2).map(|p| half(p[0]) | (p.get(1).map_or(0, |&v| half(v)) << 16)).collect())
 }
 
+/// The texels of `plane` (located in `planes`) as the layers of a 2D array texture of RGBA
+/// texels for the hardware-filtered fast path (`btf_gpu::FetchPath::Hardware`, read by
+/// `plane_texture_fetch` in `shaders/plane_texture.wgsl`): ceil(C / 4) layers, one after the
+/// other, each row-major; channel `4 l + k` of texel (x, y) is component `k` of texel (x, y) of
+/// layer `l`, and the padding channels of the last layer are 0. Returns the texels and the
+/// number of layers (at least 1). Errors when `plane` does not lie inside `planes`.
+pub fn plane_texture_layers(planes: &[f32], plane: GpuPlane) -> Result<(Vec<[f32; 4]>, u32)> {
+    let (w, h, c) = (plane.width as usize, plane.height as usize, plane.channels as usize);
+    let start = plane.offset as usize;
+    let end = w.checked_mul(h).and_then(|n| n.checked_mul(c)).and_then(|n| n.checked_add(start));
+    let data = match end {
+        Some(end) if end <= planes.len() && w > 0 && h > 0 && c > 0 => &planes[start..end],
+        _ => {
+            return Err(Error::InvalidArgument(format!(
+                "plane {w} x {h} x {c} at {start} does not lie inside {} plane values",
+                planes.len()
+            )));
+        }
+    };
+    let layers = c.div_ceil(4);
+    let mut texels = vec![[0.0f32; 4]; layers * w * h];
+    for (t, values) in data.chunks_exact(c).enumerate() {
+        for (ch, &v) in values.iter().enumerate() {
+            texels[(ch / 4) * w * h + t][ch % 4] = v;
+        }
+    }
+    Ok((texels, layers as u32))
+}
+
+/// `values` as IEEE binary16 bits (rounded to nearest, ties to even), for Rgba16Float textures
+/// of the hardware-filtered path. Errors as [`pack_f16_pairs`] on what f16 cannot hold.
+pub fn f16_bits(values: &[f32]) -> Result<Vec<u16>> {
+    if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !(v.is_finite() && v.abs() <= F16_MAX)) {
+        return Err(Error::InvalidArgument(format!(
+            "value {v} at index {i} of a feature texture is outside f16's range (|x| <= {F16_MAX}); use f32 textures \
+             or the exact path"
+        )));
+    }
+    Ok(values.iter().map(|&v| half::f16::from_f32(v).to_bits()).collect())
+}
+
 fn u32_index(n: usize, what: &str) -> Result<u32> {
     u32::try_from(n).map_err(|_| Error::InvalidSize(format!("{what}: {n} values exceed u32 indexing")))
 }
@@ -555,6 +599,21 @@ mod tests {
     use crate::Direction;
     use crate::model::neural::NeuralConfig;
     use glam::{IVec2, Vec2, Vec3};
+
+    #[test]
+    fn plane_texture_layers_put_four_channels_per_layer() {
+        // A 2 x 1 plane of 5 channels after 3 unrelated values.
+        let mut planes = vec![9.0, 9.0, 9.0];
+        planes.extend((0..10).map(|v| v as f32));
+        let plane = GpuPlane { width: 2, height: 1, channels: 5, offset: 3 };
+        let (t, layers) = plane_texture_layers(&planes, plane).unwrap();
+        assert_eq!(layers, 2);
+        assert_eq!(t, vec![[0.0, 1.0, 2.0, 3.0], [5.0, 6.0, 7.0, 8.0], [4.0, 0.0, 0.0, 0.0], [9.0, 0.0, 0.0, 0.0]]);
+        let outside = GpuPlane { offset: 4, ..plane };
+        assert!(plane_texture_layers(&planes, outside).is_err());
+        assert_eq!(f16_bits(&[1.0, -2.0]).unwrap(), vec![0x3c00, 0xc000]);
+        assert!(f16_bits(&[0.0, 1e5]).unwrap_err().to_string().contains("index 1"));
+    }
 
     #[test]
     fn sizes_are_what_the_docs_say() {

@@ -137,6 +137,26 @@ pub struct SampleIndex {
     pub y: u32,
 }
 
+/// Samples [`mean_rgb`] draws: enough for the mean to 1 % of a sample's spread.
+pub const MEAN_RGB_SAMPLES: u32 = 4096;
+
+/// The mean RGB of [`MEAN_RGB_SAMPLES`] seeded random samples of `src` (seed 3): the initial
+/// output bias of a neural model (`btf train`, the demo, the viewer's demo, `btf chart`).
+pub fn mean_rgb(src: &dyn SampleSource) -> Vec3 {
+    let mut rng = crate::rng::Rng::new(3);
+    let idx: Vec<SampleIndex> = (0..MEAN_RGB_SAMPLES)
+        .map(|_| SampleIndex {
+            view: rng.below(src.views().len() as u32),
+            light: rng.below(src.lights().len() as u32),
+            x: rng.below(src.width()),
+            y: rng.below(src.height()),
+        })
+        .collect();
+    let mut v = vec![Vec3::ZERO; idx.len()];
+    src.sample_batch(&idx, &mut v);
+    v.iter().copied().sum::<Vec3>() / v.len() as f32
+}
+
 /// Checks a dense shape and returns the number of scalars (views * lights * h * w * 3).
 pub fn checked_scalar_count(
     views: usize,

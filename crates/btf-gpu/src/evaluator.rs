@@ -19,8 +19,19 @@
 //! Why storage buffers and not textures: the exact path weights the 4 texels of every fetch in
 //! f32 in the shader (hardware bilinear weights are often 8-bit), so nothing is gained from a
 //! sampler, and storage has no format, size or channel-count restrictions (a plane of 8 or 64
-//! channels is one array). A hardware-filtered texture path is not implemented (it would need
-//! the planes as 4-channel texture arrays and would lose exact parity by the sampler's weights).
+//! channels is one array).
+//!
+//! **The hardware-filtered fast path** ([`EvalOptions`] with [`FetchPath::Hardware`]): f_U,
+//! f_H and f_D are also uploaded as 2D array textures (ceil(C / 4) RGBA layers each,
+//! `btf_core::gpu_layout::plane_texture_layers`) and sampled with linear samplers (Repeat for
+//! f_U at the query's fraction, ClampToEdge for f_H and f_D) by `shaders/plane_texture.wgsl`.
+//! The texture format is [`hardware_texture_format`]: Rgba32Float when the device has
+//! `wgpu::Features::FLOAT32_FILTERABLE` (requested by [`crate::Gpu::new`] when the adapter has
+//! it) and f32 planes were asked for, else Rgba16Float (f32 is not filterable without that
+//! feature; the fallback also rounds the features to binary16). Parity is lost by the sampler's
+//! sub-texel weights (often 8 bits); the cost is measured in `tests/tests/gpu_hw_filter.rs`.
+//! Tiled f_U only: with a synthesis method (pyramid fetches) it is [`GpuError::Unsupported`]
+//! for now (the pyramids would need mip levels with exact window means and explicit LODs).
 //!
 //! **The f16 fast path** ([`EvalOptions`] with [`PlanePrecision::F16`], through
 //! [`Evaluator::with_options`]): the feature planes are also uploaded as binary16 pairs
@@ -50,7 +61,9 @@ use btf_core::model::{PositionalFeatures, Query};
 use btf_core::synth::{SynthMethod, Synthesizer};
 use glam::Vec3;
 
-use crate::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, PlanePrecision, PositionalSource, ShaderOptions, binding};
+use crate::shaders::{
+    self, Composed, EVAL_WORKGROUP_SIZE, FetchPath, PlanePrecision, PositionalSource, ShaderOptions, binding,
+};
 use crate::{Gpu, GpuError, scoped};
 
 /// Queries per dispatch at most (12 MiB of queries, 4 MiB of output).
@@ -62,14 +75,71 @@ const MAX_CHUNK: usize = 1 << 18;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct EvalOptions {
     /// How the feature planes are stored and read: [`PlanePrecision::F32`] (exact, default) or
-    /// [`PlanePrecision::F16`] (the fast path, see the module docs).
+    /// [`PlanePrecision::F16`] (the fast path, see the module docs). With
+    /// [`FetchPath::Hardware`], F16 asks for Rgba16Float textures.
     pub precision: PlanePrecision,
+    /// How bilinear plane fetches are filtered: [`FetchPath::Exact`] (4 taps weighted in f32,
+    /// default) or [`FetchPath::Hardware`] (textures and a linear sampler, tiled f_U only; see
+    /// the module docs).
+    pub fetch: FetchPath,
 }
 
 impl EvalOptions {
     /// The default options with `precision`.
     pub fn with_precision(precision: PlanePrecision) -> Self {
-        Self { precision }
+        Self { precision, fetch: FetchPath::Exact }
+    }
+
+    /// Options with `precision` and `fetch`.
+    pub fn new(precision: PlanePrecision, fetch: FetchPath) -> Self {
+        Self { precision, fetch }
+    }
+}
+
+/// The texture format of the hardware-filtered path ([`FetchPath::Hardware`]) on `gpu` for
+/// planes of `precision`: `Rgba32Float` when f32 planes are asked for and the device has
+/// `wgpu::Features::FLOAT32_FILTERABLE`, otherwise `Rgba16Float` (always filterable).
+pub fn hardware_texture_format(gpu: &Gpu, precision: PlanePrecision) -> wgpu::TextureFormat {
+    let f32_filterable = gpu.device.features().contains(wgpu::Features::FLOAT32_FILTERABLE);
+    if precision == PlanePrecision::F32 && f32_filterable {
+        wgpu::TextureFormat::Rgba32Float
+    } else {
+        wgpu::TextureFormat::Rgba16Float
+    }
+}
+
+/// One plane as a texture for the hardware path: its size, layers and texel bytes.
+struct PlaneTexture {
+    width: u32,
+    height: u32,
+    layers: u32,
+    bytes: Vec<u8>,
+}
+
+/// f_U, f_H, f_D as textures (1 x 1 zero placeholders for absent planes) and their format.
+struct PlaneTextures {
+    format: wgpu::TextureFormat,
+    planes: [PlaneTexture; 3],
+}
+
+impl PlaneTextures {
+    fn pack(data: &GpuNeuralData, format: wgpu::TextureFormat) -> Result<Self, GpuError> {
+        let one = |p: btf_core::gpu_layout::GpuPlane| -> Result<PlaneTexture, GpuError> {
+            let (texels, layers, width, height) = if p.channels == 0 {
+                (vec![[0.0f32; 4]], 1, 1, 1)
+            } else {
+                let (t, layers) = btf_core::gpu_layout::plane_texture_layers(&data.planes, p)?;
+                (t, layers, p.width, p.height)
+            };
+            let flat: &[f32] = bytemuck::cast_slice(&texels);
+            let bytes = match format {
+                wgpu::TextureFormat::Rgba32Float => bytemuck::cast_slice(flat).to_vec(),
+                _ => bytemuck::cast_slice(&btf_core::gpu_layout::f16_bits(flat)?).to_vec(),
+            };
+            Ok(PlaneTexture { width, height, layers, bytes })
+        };
+        let m = data.model;
+        Ok(Self { format, planes: [one(m.plane_u)?, one(m.plane_h)?, one(m.plane_d)?] })
     }
 }
 
@@ -127,6 +197,8 @@ pub struct Evaluator {
     pub(crate) mlp_params: wgpu::Buffer,
     /// The binary16 copy of `planes` ([`PlanePrecision::F16`]), or a 4-byte placeholder.
     pub(crate) planes_f16: wgpu::Buffer,
+    /// The texture format of the hardware-filtered path (`None` on the exact path).
+    texture_format: Option<wgpu::TextureFormat>,
     pub(crate) out_rgb: wgpu::Buffer,
     readback: wgpu::Buffer,
     pipeline: wgpu::ComputePipeline,
@@ -158,6 +230,8 @@ struct Upload<'a> {
     planes: &'a [f32],
     /// The binary16 pairs of `planes` for [`PlanePrecision::F16`].
     planes_f16: Option<Vec<u32>>,
+    /// The planes as textures for [`FetchPath::Hardware`].
+    textures: Option<PlaneTextures>,
     layers: GpuMlpLayers,
     mlp_params: &'a [f32],
     model: GpuNeural,
@@ -192,6 +266,86 @@ pub(crate) fn layout_entries(debug: bool) -> Vec<wgpu::BindGroupLayoutEntry> {
         e.push(buffer_entry(binding::DEBUG_OUT, rw));
     }
     e
+}
+
+/// The hardware path's textures (kept alive by their views in the bind group) and samplers.
+struct HardwareBindings {
+    views: [wgpu::TextureView; 3],
+    repeat: wgpu::Sampler,
+    clamp: wgpu::Sampler,
+}
+
+/// Uploads the textures of `t` and makes the two linear samplers (level 0 only: no mips).
+fn hardware_bindings(device: &wgpu::Device, queue: &wgpu::Queue, name: &str, t: &PlaneTextures) -> HardwareBindings {
+    use wgpu::util::DeviceExt;
+    let views = [0, 1, 2].map(|i| {
+        let p = &t.planes[i];
+        let label = format!("{name}.plane_tex_{}", ["u", "h", "d"][i]);
+        let texture = device.create_texture_with_data(
+            queue,
+            &wgpu::TextureDescriptor {
+                label: Some(&label),
+                size: wgpu::Extent3d { width: p.width, height: p.height, depth_or_array_layers: p.layers },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: t.format,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                view_formats: &[],
+            },
+            wgpu::util::TextureDataOrder::LayerMajor,
+            &p.bytes,
+        );
+        texture.create_view(&wgpu::TextureViewDescriptor {
+            label: Some(&label),
+            dimension: Some(wgpu::TextureViewDimension::D2Array),
+            ..Default::default()
+        })
+    });
+    let sampler = |label: &str, mode| {
+        device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some(&format!("{name}.{label}")),
+            address_mode_u: mode,
+            address_mode_v: mode,
+            address_mode_w: mode,
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            mipmap_filter: wgpu::MipmapFilterMode::Nearest,
+            ..Default::default()
+        })
+    };
+    HardwareBindings {
+        views,
+        repeat: sampler("plane_repeat", wgpu::AddressMode::Repeat),
+        clamp: sampler("plane_clamp", wgpu::AddressMode::ClampToEdge),
+    }
+}
+
+/// The layout entries of the hardware path's bindings ([`binding::PLANE_TEX_U`] ..).
+fn hardware_layout_entries() -> Vec<wgpu::BindGroupLayoutEntry> {
+    let texture = |binding| wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable: true },
+            view_dimension: wgpu::TextureViewDimension::D2Array,
+            multisampled: false,
+        },
+        count: None,
+    };
+    let sampler = |binding| wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+        count: None,
+    };
+    vec![
+        texture(binding::PLANE_TEX_U),
+        texture(binding::PLANE_TEX_H),
+        texture(binding::PLANE_TEX_D),
+        sampler(binding::PLANE_SAMPLER_REPEAT),
+        sampler(binding::PLANE_SAMPLER_CLAMP),
+    ]
 }
 
 /// A bind group entry of a whole buffer.
@@ -269,8 +423,11 @@ impl Evaluator {
 
     /// The general constructor: [`Evaluator::new`] when `synth` is `None`,
     /// [`Evaluator::with_synthesis`] otherwise, with `options` (the f16 fast path:
-    /// `EvalOptions::with_precision(PlanePrecision::F16)`). Errors: theirs, and with f16 a
-    /// feature value outside f16's range (|x| > 65504 or not finite).
+    /// `EvalOptions::with_precision(PlanePrecision::F16)`; the hardware-filtered path:
+    /// `EvalOptions::new(precision, FetchPath::Hardware)`). Errors: theirs, with f16 (or f16
+    /// textures) a feature value outside f16's range (|x| > 65504 or not finite), and
+    /// [`GpuError::Unsupported`] for [`FetchPath::Hardware`] with a synthesis method, or with a
+    /// plane larger than the device's texture limits ([`GpuError::TooLarge`]).
     pub fn with_options(
         gpu: &Gpu,
         model: &NeuralModel,
@@ -279,6 +436,13 @@ impl Evaluator {
     ) -> Result<Self, GpuError> {
         let synth = match synth {
             None => None,
+            Some(synth) if options.fetch == FetchPath::Hardware => {
+                return Err(GpuError::Unsupported(format!(
+                    "hardware-filtered fetches (FetchPath::Hardware) with synthesis method {}: only the tiled \
+                     plane has a texture path (pyramid fetches stay exact); use FetchPath::Exact",
+                    synth.method()
+                )));
+            }
             Some(synth) => {
                 if synth.channels() != model.config.u_channels {
                     return Err(GpuError::Unsupported(format!(
@@ -326,6 +490,7 @@ impl Evaluator {
                 options: ShaderOptions::for_width(coefficients)?,
                 planes: &data.planes,
                 planes_f16: None,
+                textures: None,
                 layers: GpuMlpLayers::default(),
                 mlp_params: &no_mlp,
                 model: GpuNeural::default(),
@@ -344,6 +509,13 @@ impl Evaluator {
         let mut data = GpuNeuralData::from_model(model)?;
         let mut options = ShaderOptions::for_width(data.max_width)?;
         options.precision = eval_options.precision;
+        options.fetch = eval_options.fetch;
+        let textures = match eval_options.fetch {
+            FetchPath::Exact => None,
+            FetchPath::Hardware => {
+                Some(PlaneTextures::pack(&data, hardware_texture_format(gpu, eval_options.precision))?)
+            }
+        };
         let mut synth_data = GpuSynth::default();
         if let Some((synth, source)) = synth {
             synth_data = GpuSynth::pack(synth, &mut data.planes)?;
@@ -361,6 +533,7 @@ impl Evaluator {
                 options,
                 planes: &data.planes,
                 planes_f16,
+                textures,
                 layers: data.layers,
                 mlp_params: &data.mlp_params,
                 model: data.model,
@@ -382,6 +555,28 @@ impl Evaluator {
         // The exact path binds a placeholder (a storage binding cannot be empty).
         let planes_f16: &[u32] = up.planes_f16.as_deref().unwrap_or(&[0]);
         check_size(&device, "the f16 feature planes", std::mem::size_of_val(planes_f16) as u64, true)?;
+        if let Some(t) = &up.textures {
+            let l = device.limits();
+            for (p, name) in t.planes.iter().zip(["f_U", "f_H", "f_D"]) {
+                let side = p.width.max(p.height) as u64;
+                let too_large = |bytes, limit, limit_name| GpuError::TooLarge {
+                    what: format!("the {name} texture of the hardware-filtered path"),
+                    bytes,
+                    limit,
+                    limit_name,
+                };
+                if side > l.max_texture_dimension_2d as u64 {
+                    return Err(too_large(side, l.max_texture_dimension_2d as u64, "max_texture_dimension_2d"));
+                }
+                if p.layers > l.max_texture_array_layers {
+                    return Err(too_large(
+                        p.layers as u64,
+                        l.max_texture_array_layers as u64,
+                        "max_texture_array_layers",
+                    ));
+                }
+            }
+        }
         let chunk = MAX_CHUNK
             .min(device.limits().max_storage_buffer_binding_size as usize / size_of::<GpuQuery>())
             .min(device.limits().max_compute_workgroups_per_dimension as usize * EVAL_WORKGROUP_SIZE as usize)
@@ -413,11 +608,13 @@ impl Evaluator {
             let out_bytes = (chunk * 16) as u64;
             let out_rgb = empty("out_rgb", out_bytes, U::STORAGE | U::COPY_SRC);
             let readback = empty("readback", out_bytes, U::MAP_READ | U::COPY_DST);
+            let hardware = up.textures.as_ref().map(|t| hardware_bindings(&device, &gpu.queue, name, t));
             let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                 label: Some(name),
                 entries: &[
                     layout_entries(false),
                     vec![buffer_entry(binding::PLANES_F16, wgpu::BufferBindingType::Storage { read_only: true })],
+                    if hardware.is_some() { hardware_layout_entries() } else { Vec::new() },
                 ]
                 .concat(),
             });
@@ -434,18 +631,33 @@ impl Evaluator {
                 compilation_options: Default::default(),
                 cache: None,
             });
+            let mut entries = vec![
+                entry(binding::PARAMS, &params),
+                entry(binding::QUERIES, &queries),
+                entry(binding::PLANES, &planes),
+                entry(binding::MLP_LAYERS, &mlp_layers),
+                entry(binding::MLP_PARAMS, &mlp_params),
+                entry(binding::OUT_RGB, &out_rgb),
+                entry(binding::PLANES_F16, &planes_f16),
+            ];
+            if let Some(h) = &hardware {
+                let tex = |binding, view| wgpu::BindGroupEntry {
+                    binding,
+                    resource: wgpu::BindingResource::TextureView(view),
+                };
+                let smp = |binding, s| wgpu::BindGroupEntry { binding, resource: wgpu::BindingResource::Sampler(s) };
+                entries.extend([
+                    tex(binding::PLANE_TEX_U, &h.views[0]),
+                    tex(binding::PLANE_TEX_H, &h.views[1]),
+                    tex(binding::PLANE_TEX_D, &h.views[2]),
+                    smp(binding::PLANE_SAMPLER_REPEAT, &h.repeat),
+                    smp(binding::PLANE_SAMPLER_CLAMP, &h.clamp),
+                ]);
+            }
             let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some(name),
                 layout: &layout,
-                entries: &[
-                    entry(binding::PARAMS, &params),
-                    entry(binding::QUERIES, &queries),
-                    entry(binding::PLANES, &planes),
-                    entry(binding::MLP_LAYERS, &mlp_layers),
-                    entry(binding::MLP_PARAMS, &mlp_params),
-                    entry(binding::OUT_RGB, &out_rgb),
-                    entry(binding::PLANES_F16, &planes_f16),
-                ],
+                entries: &entries,
             });
             let timestamps = gpu.has_timestamps().then(|| Timestamps {
                 set: device.create_query_set(&wgpu::QuerySetDescriptor {
@@ -481,6 +693,7 @@ impl Evaluator {
             mlp_layers,
             mlp_params,
             planes_f16,
+            texture_format: up.textures.as_ref().map(|t| t.format),
             out_rgb,
             readback,
             pipeline,
@@ -489,6 +702,12 @@ impl Evaluator {
             chunk,
             busy: Mutex::new(()),
         })
+    }
+
+    /// The texture format of the hardware-filtered path ([`FetchPath::Hardware`]:
+    /// [`hardware_texture_format`]), `None` on the exact path.
+    pub fn plane_texture_format(&self) -> Option<wgpu::TextureFormat> {
+        self.texture_format
     }
 
     /// Queries per dispatch at most.

@@ -20,8 +20,11 @@
 //!   - [`Evaluator::with_pca`]: the PCA-K baseline (`btf_core::model::pca::PcaModel`);
 //!   - [`Evaluator::with_options`]: either neural case with [`EvalOptions`], e.g. the f16 fast
 //!     path ([`PlanePrecision::F16`]: feature planes stored as binary16, arithmetic in f32; its
-//!     accuracy cost is measured in docs/BENCHMARKS.md). Every other constructor is the exact
-//!     path: the four taps of every plane fetch weighted in f32, never by hardware filtering.
+//!     accuracy cost is measured in docs/BENCHMARKS.md), or the hardware-filtered fast path
+//!     ([`FetchPath::Hardware`]: tiled f_U, f_H and f_D as textures through a linear sampler,
+//!     weights quantized by the hardware; format [`hardware_texture_format`]; measured cost in
+//!     docs/BENCHMARKS.md). Every other constructor is the exact path: the four taps of every
+//!     plane fetch weighted in f32, never by hardware filtering.
 //!
 //!   [`Evaluator::eval_timed`] adds the device's timestamps (`btf bench --gpu`). Validation
 //!   errors, out-of-memory and a lost device come back as [`GpuError`]s, never as panics.
@@ -81,16 +84,19 @@ pub mod shaders;
 #[cfg(feature = "stage-debug")]
 pub mod stages;
 
-pub use evaluator::{EvalOptions, Evaluator, Timed};
+pub use evaluator::{EvalOptions, Evaluator, Timed, hardware_texture_format};
 pub use renderer::{Frame, Renderer};
-pub use shaders::PlanePrecision;
+pub use shaders::{FetchPath, PlanePrecision};
 
 /// The features this crate uses when the adapter has them: GPU timestamps
 /// (`wgpu::Features::TIMESTAMP_QUERY`, for [`Evaluator::eval_timed`] and
-/// [`Renderer::last_gpu_seconds`]); nothing else beyond WebGPU's baseline. [`Gpu::new`] requests
-/// these; an embedding application (eframe) should request them on its own device.
+/// [`Renderer::last_gpu_seconds`]) and filterable f32 textures
+/// (`wgpu::Features::FLOAT32_FILTERABLE`, for the hardware-filtered fast path
+/// [`FetchPath::Hardware`] in Rgba32Float; without it that path falls back to Rgba16Float);
+/// nothing else beyond WebGPU's baseline. [`Gpu::new`] requests these; an embedding application
+/// (eframe) should request them on its own device.
 pub fn required_features(adapter: &wgpu::Adapter) -> wgpu::Features {
-    adapter.features() & wgpu::Features::TIMESTAMP_QUERY
+    adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::FLOAT32_FILTERABLE)
 }
 
 /// The limits this crate needs: WebGPU's defaults at the adapter's alignment, and

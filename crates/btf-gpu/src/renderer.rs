@@ -359,9 +359,17 @@ impl Renderer {
 
     /// [`Renderer::set_synthesis`] with the evaluator's options too: the f16 fast path
     /// (`EvalOptions::with_precision(PlanePrecision::F16)`) or back to the exact default. Later
-    /// `set_synthesis` calls keep `options`. Errors: those of [`Evaluator::with_options`]; the
+    /// `set_synthesis` calls keep `options`. Errors: those of [`Evaluator::with_options`], and
+    /// [`GpuError::Unsupported`] for `FetchPath::Hardware` (the evaluator's fast path only); the
     /// renderer keeps its previous source and options on error.
     pub fn set_source(&mut self, synth: Option<&Synthesizer>, options: EvalOptions) -> Result<(), GpuError> {
+        if options.fetch == crate::shaders::FetchPath::Hardware {
+            return Err(GpuError::Unsupported(
+                "hardware-filtered fetches (FetchPath::Hardware) in the renderer: only the evaluator has the \
+                 texture path; use FetchPath::Exact"
+                    .into(),
+            ));
+        }
         let evaluator = Evaluator::with_options(&self.gpu, &self.model, synth, options)?;
         let module =
             create_module(&self.gpu.device, &self.gpu.lost, &shaders::shade_shader(evaluator.shader_options()))?;

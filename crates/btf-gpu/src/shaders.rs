@@ -23,6 +23,7 @@
 //! | `shaders/concentric.wgsl` | `btf_core::concentric::{disk_to_square, hemisphere_to_plane}` |
 //! | `shaders/mlp.wgsl` | `btf_core::model::mlp::Mlp::eval_one` |
 //! | `shaders/plane_fetch.wgsl` | `btf_core::model::plane::FeaturePlane::{taps, fetch}` |
+//! | `shaders/plane_texture.wgsl` | `btf_core::model::plane::FeaturePlane::fetch` through the texture unit ([`FetchPath::Hardware`]; hardware weights are quantized) |
 //! | `shaders/triple_plane.wgsl` | `btf_core::model::neural::NeuralModel::eval_one` |
 //! | `shaders/eval.wgsl` | the compute entry (`BtfModel::eval_batch`) |
 //! | `shaders/lookup.wgsl` | `btf_core::lookup::direction_weights_excluding`, `Direction::angle_to` |
@@ -37,7 +38,7 @@
 //! `lookup` and `pca` only into the PCA shader. A test (`every_shader_file_is_in_the_table`)
 //! checks that each file under `shaders/` is named here and composed somewhere.
 //!
-//! Three things are generated here rather than written in a file:
+//! Four things are generated here rather than written in a file:
 //! - `MLP_MAX_WIDTH`, the length of the shader's per-invocation activation arrays: the model's
 //!   widest layer rounded up to a multiple of [`MLP_WIDTH_GRANULE`], at most
 //!   `btf_core::model::mlp::MAX_WIDTH` (256, the CPU's cap, so every model the CPU evaluates the
@@ -61,6 +62,19 @@
 //!   `wgpu::Features::SHADER_F16`, which not every adapter has, for the same storage saving)
 //!   and f16 MLP weights (the weights are a few KiB, read through the cache, not the
 //!   bandwidth a frame's plane fetches are).
+//!
+//! - `direction_fetch_h` / `direction_fetch_d`, the Triple Plane's f_H and f_D fetches, and
+//!   with them the tiled `positional_fetch` ([`FetchPath`]): the exact 4-tap `fetch` of
+//!   `shaders/plane_fetch.wgsl` (the default), or, for the hardware-filtered fast path,
+//!   `plane_texture_fetch` of `shaders/plane_texture.wgsl` reading 2D array textures (C / 4
+//!   RGBA layers per plane, bindings [`binding::PLANE_TEX_U`] ..
+//!   [`binding::PLANE_SAMPLER_CLAMP`], declared by the prelude only then) through a linear
+//!   sampler: Repeat for f_U at the `PlanePoint`'s fraction (the cell stays integer, so the
+//!   path is exact in position at any distance), ClampToEdge for f_H and f_D. The sampler's
+//!   bilinear weights are the hardware's (Vulkan guarantees only 4 bits of sub-texel
+//!   precision, 8 is typical); the accuracy cost is measured in `tests/tests/gpu_hw_filter.rs`.
+//!   Only the tiled plane has a hardware path; synthesis methods (pyramid fetches) are
+//!   rejected by the evaluator with [`GpuError::Unsupported`].
 //!
 //! The PCA-K baseline is not a neural model and has no MLP: [`pca_shader`] composes its own
 //! module (entry `pca_main`) from `position`, `plane_fetch`, `lookup` and `pca`, after a prelude
@@ -101,6 +115,18 @@ pub mod binding {
     /// generated prelude only then, but always in the evaluator's and renderer's layouts, bound
     /// to a 4-byte placeholder on the exact path).
     pub const PLANES_F16: u32 = 8;
+    /// `plane_tex_u: texture_2d_array<f32>`, f_U as C / 4 RGBA layers (the hardware-filtered
+    /// path only, [`super::FetchPath::Hardware`]; declared by the generated prelude).
+    pub const PLANE_TEX_U: u32 = 9;
+    /// `plane_tex_h: texture_2d_array<f32>`, f_H (hardware path; a 1 x 1 placeholder for
+    /// NeuMIP-like models).
+    pub const PLANE_TEX_H: u32 = 10;
+    /// `plane_tex_d: texture_2d_array<f32>`, f_D (hardware path; placeholder as for f_H).
+    pub const PLANE_TEX_D: u32 = 11;
+    /// `plane_repeat: sampler`, linear, Repeat addressing (f_U; hardware path).
+    pub const PLANE_SAMPLER_REPEAT: u32 = 12;
+    /// `plane_clamp: sampler`, linear, ClampToEdge addressing (f_H, f_D; hardware path).
+    pub const PLANE_SAMPLER_CLAMP: u32 = 13;
 }
 
 /// One WGSL file.
@@ -150,6 +176,8 @@ pub const CONCENTRIC: Source = source!("concentric.wgsl");
 pub const MLP: Source = source!("mlp.wgsl");
 /// `shaders/plane_fetch.wgsl`.
 pub const PLANE_FETCH: Source = source!("plane_fetch.wgsl");
+/// `shaders/plane_texture.wgsl`.
+pub const PLANE_TEXTURE: Source = source!("plane_texture.wgsl");
 /// `shaders/triple_plane.wgsl`.
 pub const TRIPLE_PLANE: Source = source!("triple_plane.wgsl");
 /// `shaders/eval.wgsl`.
@@ -158,7 +186,7 @@ pub const EVAL: Source = source!("eval.wgsl");
 pub const DEBUG_STAGES: Source = source!("debug_stages.wgsl");
 
 /// The evaluator's files in dependency order (after the generated prelude).
-pub const EVAL_SOURCES: [Source; 16] = [
+pub const EVAL_SOURCES: [Source; 17] = [
     POSITION,
     HASH,
     TRIANGLE_GRID,
@@ -166,6 +194,7 @@ pub const EVAL_SOURCES: [Source; 16] = [
     CONCENTRIC,
     MLP,
     PLANE_FETCH,
+    PLANE_TEXTURE,
     PYRAMID,
     TILING,
     PATCH,
@@ -238,6 +267,31 @@ impl PlanePrecision {
     }
 }
 
+/// How the feature planes' bilinear fetches are computed (the generated `direction_fetch_h`,
+/// `direction_fetch_d` and tiled `positional_fetch`, see the module docs).
+#[non_exhaustive]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FetchPath {
+    /// 4 texels read from the planes buffer and weighted in f32 in the shader: equal to the
+    /// CPU within rounding (the default).
+    #[default]
+    Exact,
+    /// The planes as 2D array textures sampled with a linear sampler: the texture unit
+    /// weights the texels, with the hardware's sub-texel precision (often 8 bits). Tiled f_U
+    /// only. Its measured accuracy cost is in docs/BENCHMARKS.md (`tests/tests/gpu_hw_filter.rs`).
+    Hardware,
+}
+
+impl FetchPath {
+    /// `"exact"` or `"hardware"` (as `btf bench --gpu` prints it).
+    pub fn name(self) -> &'static str {
+        match self {
+            FetchPath::Exact => "exact",
+            FetchPath::Hardware => "hardware",
+        }
+    }
+}
+
 /// What a composed shader depends on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ShaderOptions {
@@ -248,6 +302,8 @@ pub struct ShaderOptions {
     pub positional: PositionalSource,
     /// How feature planes are read.
     pub precision: PlanePrecision,
+    /// How the tiled f_U and the direction planes are filtered.
+    pub fetch: FetchPath,
 }
 
 impl ShaderOptions {
@@ -263,6 +319,7 @@ impl ShaderOptions {
             mlp_max_width: mlp_max_width.min(cap),
             positional: PositionalSource::Tiled,
             precision: PlanePrecision::F32,
+            fetch: FetchPath::Exact,
         })
     }
 }
@@ -315,7 +372,11 @@ impl Composed {
 }
 
 fn prelude(opts: ShaderOptions) -> String {
+    let hardware = opts.fetch == FetchPath::Hardware;
     let positional = match opts.positional {
+        PositionalSource::Tiled if hardware => {
+            "plane_texture_fetch(plane_tex_u, plane_repeat, plane_u.channels, pos.frac, out, out_offset);"
+        }
         PositionalSource::Tiled => "tiled_plane_fetch(plane_u, pos, out, out_offset);",
         PositionalSource::Tiling => "tiling_fetch(params.synth, pos, footprint, out, out_offset);",
         PositionalSource::Linear => "linear_blend_fetch(params.synth, pos, footprint, out, out_offset);",
@@ -329,10 +390,46 @@ fn prelude(opts: ShaderOptions) -> String {
          // The source of f_U ({:?}).\n\
          fn positional_fetch(plane_u: GpuPlane, pos: PlanePoint, footprint: f32, out: ptr<function, Activation>, out_offset: u32) {{\n    \
          {positional}\n\
-         }}\n{}",
+         }}\n{}{}",
         opts.mlp_max_width,
         opts.positional,
-        plane_value(opts.precision)
+        plane_value(opts.precision),
+        direction_fetch(opts.fetch)
+    )
+}
+
+/// The generated f_H / f_D fetches (and, for the hardware path, the texture bindings).
+fn direction_fetch(fetch: FetchPath) -> String {
+    let (h, d) = match fetch {
+        FetchPath::Exact => (
+            "fetch(plane, taps(plane, uv, ADDRESSING_CLAMP), out, out_offset);".to_string(),
+            "fetch(plane, taps(plane, uv, ADDRESSING_CLAMP), out, out_offset);".to_string(),
+        ),
+        FetchPath::Hardware => (
+            "plane_texture_fetch(plane_tex_h, plane_clamp, plane.channels, uv, out, out_offset);".to_string(),
+            "plane_texture_fetch(plane_tex_d, plane_clamp, plane.channels, uv, out, out_offset);".to_string(),
+        ),
+    };
+    let bindings = match fetch {
+        FetchPath::Exact => "// Bilinear fetches: 4 taps weighted in f32 (exact).\n".to_string(),
+        FetchPath::Hardware => format!(
+            "// Bilinear fetches: the texture unit's linear filter (hardware weights, shaders/plane_texture.wgsl).\n\
+             @group(0) @binding({}) var plane_tex_u: texture_2d_array<f32>;\n\
+             @group(0) @binding({}) var plane_tex_h: texture_2d_array<f32>;\n\
+             @group(0) @binding({}) var plane_tex_d: texture_2d_array<f32>;\n\
+             @group(0) @binding({}) var plane_repeat: sampler;\n\
+             @group(0) @binding({}) var plane_clamp: sampler;\n",
+            binding::PLANE_TEX_U,
+            binding::PLANE_TEX_H,
+            binding::PLANE_TEX_D,
+            binding::PLANE_SAMPLER_REPEAT,
+            binding::PLANE_SAMPLER_CLAMP
+        ),
+    };
+    format!(
+        "{bindings}\
+         fn direction_fetch_h(plane: GpuPlane, uv: vec2<f32>, out: ptr<function, Activation>, out_offset: u32) {{\n    {h}\n}}\n\
+         fn direction_fetch_d(plane: GpuPlane, uv: vec2<f32>, out: ptr<function, Activation>, out_offset: u32) {{\n    {d}\n}}\n"
     )
 }
 
@@ -512,6 +609,28 @@ mod tests {
                     let declares = c.source.contains("var<storage, read> planes_f16");
                     assert_eq!(declares, precision == PlanePrecision::F16, "{} {o:?}", c.label);
                 }
+            }
+        }
+    }
+
+    /// The hardware-filtered path changes only the generated fetches: naga validates it
+    /// (with f32 and f16 planes), it declares the textures and samplers, and the exact path
+    /// does not.
+    #[test]
+    fn hardware_fetch_compositions_validate() {
+        use naga::valid::{Capabilities, ValidationFlags, Validator};
+        for fetch in [FetchPath::Exact, FetchPath::Hardware] {
+            for precision in [PlanePrecision::F32, PlanePrecision::F16] {
+                let o = ShaderOptions { fetch, precision, ..ShaderOptions::for_width(32).unwrap() };
+                let c = eval_shader(o);
+                let module = naga::front::wgsl::parse_str(&c.source)
+                    .unwrap_or_else(|e| panic!("{} {o:?}: {}", c.label, e.emit_to_string(&c.source)));
+                Validator::new(ValidationFlags::all(), Capabilities::all())
+                    .validate(&module)
+                    .unwrap_or_else(|e| panic!("{} {o:?}: {}", c.label, e.emit_to_string(&c.source)));
+                let declares = c.source.contains("var plane_tex_u: texture_2d_array<f32>");
+                assert_eq!(declares, fetch == FetchPath::Hardware, "{o:?}");
+                assert_eq!(c.source.contains("plane_texture_fetch(plane_tex_u"), fetch == FetchPath::Hardware, "{o:?}");
             }
         }
     }

@@ -2,7 +2,7 @@
 //! all capabilities), and each host struct of `btf_core::gpu_layout` has the size and member
 //! offsets of its WGSL twin; constants and bindings shared with the host agree.
 
-use std::mem::{offset_of, size_of};
+mod common;
 
 use btf_core::gpu_layout::{
     FILTER_LINEAR, FILTER_NEAREST, GpuEvalParams, GpuLayer, GpuMlpLayers, GpuNeural, GpuPca, GpuPcaParams, GpuPlane,
@@ -10,34 +10,10 @@ use btf_core::gpu_layout::{
     PYRAMID_MAX_LEVELS, REPR_NEUMIP, REPR_TRIPLE_PLANE,
 };
 use btf_gpu::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, PositionalSource, ShaderOptions, binding};
-use naga::valid::{Capabilities, ValidationFlags, Validator};
+use common::{HostLayout, bindings, check_layouts, f32_constant, host_layout, owned_bindings, u32_constant, validate};
 
 /// Widths that cover the granule rounding, the default model and the cap.
 const WIDTHS: [u32; 3] = [3, 32, 256];
-
-/// Parses and validates, or panics with naga's report and the `shaders/` file and line.
-fn validate(c: &Composed) -> naga::Module {
-    let located = |loc: Option<naga::SourceLocation>| {
-        loc.and_then(|l| c.locate(l.line_number as usize))
-            .map(|(file, line)| format!("at {file}:{line}"))
-            .unwrap_or_else(|| "(no location)".into())
-    };
-    let module = match naga::front::wgsl::parse_str(&c.source) {
-        Ok(m) => m,
-        Err(e) => {
-            panic!("{}: WGSL parse error {}\n{}", c.label, located(e.location(&c.source)), e.emit_to_string(&c.source))
-        }
-    };
-    if let Err(e) = Validator::new(ValidationFlags::all(), Capabilities::all()).validate(&module) {
-        panic!(
-            "{}: naga validation error {}\n{}",
-            c.label,
-            located(e.location(&c.source)),
-            e.emit_to_string(&c.source)
-        );
-    }
-    module
-}
 
 fn composed() -> Vec<Composed> {
     WIDTHS
@@ -62,106 +38,35 @@ fn every_composed_shader_validates() {
     }
 }
 
-/// A WGSL struct name, the host twin's size, and its member names and byte offsets in
-/// declaration order.
-type HostLayout = (&'static str, usize, Vec<(&'static str, usize)>);
-
 fn host_layouts() -> Vec<HostLayout> {
     vec![
-        (
-            "PlanePoint",
-            size_of::<GpuPlanePoint>(),
-            vec![("cell", offset_of!(GpuPlanePoint, cell)), ("frac", offset_of!(GpuPlanePoint, frac))],
-        ),
-        (
-            "GpuQuery",
-            size_of::<GpuQuery>(),
-            vec![
-                ("pos", offset_of!(GpuQuery, pos)),
-                ("view", offset_of!(GpuQuery, view)),
-                ("light", offset_of!(GpuQuery, light)),
-            ],
-        ),
-        (
-            "GpuPlane",
-            size_of::<GpuPlane>(),
-            vec![
-                ("width", offset_of!(GpuPlane, width)),
-                ("height", offset_of!(GpuPlane, height)),
-                ("channels", offset_of!(GpuPlane, channels)),
-                ("offset", offset_of!(GpuPlane, offset)),
-            ],
-        ),
-        (
-            "GpuLayer",
-            size_of::<GpuLayer>(),
-            vec![
-                ("n_in", offset_of!(GpuLayer, n_in)),
-                ("n_out", offset_of!(GpuLayer, n_out)),
-                ("weight_offset", offset_of!(GpuLayer, weight_offset)),
-                ("bias_offset", offset_of!(GpuLayer, bias_offset)),
-            ],
-        ),
-        ("GpuMlpLayers", size_of::<GpuMlpLayers>(), vec![("layers", offset_of!(GpuMlpLayers, layers))]),
-        (
-            "GpuNeural",
-            size_of::<GpuNeural>(),
-            vec![
-                ("repr", offset_of!(GpuNeural, repr)),
-                ("n_layers", offset_of!(GpuNeural, n_layers)),
-                ("output_relu", offset_of!(GpuNeural, output_relu)),
-                ("pad0", offset_of!(GpuNeural, pad0)),
-                ("plane_u", offset_of!(GpuNeural, plane_u)),
-                ("plane_h", offset_of!(GpuNeural, plane_h)),
-                ("plane_d", offset_of!(GpuNeural, plane_d)),
-            ],
-        ),
-        (
-            "GpuEvalParams",
-            size_of::<GpuEvalParams>(),
-            vec![
-                ("n_queries", offset_of!(GpuEvalParams, n_queries)),
-                ("pad0", offset_of!(GpuEvalParams, pad0)),
-                ("pad1", offset_of!(GpuEvalParams, pad1)),
-                ("pad2", offset_of!(GpuEvalParams, pad2)),
-                ("model", offset_of!(GpuEvalParams, model)),
-                ("synth", offset_of!(GpuEvalParams, synth)),
-            ],
-        ),
-        (
-            "GpuSynth",
-            size_of::<GpuSynth>(),
-            vec![
-                ("seed", offset_of!(GpuSynth, seed)),
-                ("placement", offset_of!(GpuSynth, placement)),
-                ("channels", offset_of!(GpuSynth, channels)),
-                ("lut_width", offset_of!(GpuSynth, lut_width)),
-                ("lut_rows", offset_of!(GpuSynth, lut_rows)),
-                ("lut_offset", offset_of!(GpuSynth, lut_offset)),
-                ("mean_offset", offset_of!(GpuSynth, mean_offset)),
-                ("basis_offset", offset_of!(GpuSynth, basis_offset)),
-                ("hex_contrast", offset_of!(GpuSynth, hex_contrast)),
-                ("hex_rotation", offset_of!(GpuSynth, hex_rotation)),
-                ("hex_falloff", offset_of!(GpuSynth, hex_falloff)),
-                ("hex_exponent", offset_of!(GpuSynth, hex_exponent)),
-                ("importance_min", offset_of!(GpuSynth, importance_min)),
-                ("importance_max", offset_of!(GpuSynth, importance_max)),
-                ("quilt_example_width", offset_of!(GpuSynth, quilt_example_width)),
-                ("quilt_example_height", offset_of!(GpuSynth, quilt_example_height)),
-                ("pyramid", offset_of!(GpuSynth, pyramid)),
-            ],
-        ),
-        (
-            "GpuPyramid",
-            size_of::<GpuPyramid>(),
-            vec![
-                ("n_levels", offset_of!(GpuPyramid, n_levels)),
-                ("filter_mode", offset_of!(GpuPyramid, filter_mode)),
-                ("side", offset_of!(GpuPyramid, side)),
-                ("pad0", offset_of!(GpuPyramid, pad0)),
-                ("levels", offset_of!(GpuPyramid, levels)),
-            ],
-        ),
+        host_layout!("PlanePoint" = GpuPlanePoint { cell, frac }),
+        host_layout!(GpuQuery { pos, view, light }),
+        host_layout!(GpuPlane { width, height, channels, offset }),
+        host_layout!(GpuLayer { n_in, n_out, weight_offset, bias_offset }),
+        host_layout!(GpuMlpLayers { layers }),
+        host_layout!(GpuNeural { repr, n_layers, output_relu, pad0, plane_u, plane_h, plane_d }),
+        host_layout!(GpuEvalParams { n_queries, pad0, pad1, pad2, model, synth }),
+        host_layout!(GpuSynth {
+            seed,
+            placement,
+            channels,
+            lut_width,
+            lut_rows,
+            lut_offset,
+            mean_offset,
+            basis_offset,
+            hex_contrast,
+            hex_rotation,
+            hex_falloff,
+            hex_exponent,
+            importance_min,
+            importance_max,
+            quilt_example_width,
+            quilt_example_height,
+            pyramid,
+        }),
+        host_layout!(GpuPyramid { n_levels, filter_mode, side, pad0, levels }),
     ]
 }
 
@@ -171,36 +76,22 @@ fn pca_host_layouts() -> Vec<HostLayout> {
     let query = host_layouts().into_iter().filter(|l| matches!(l.0, "GpuQuery" | "GpuPlane" | "PlanePoint"));
     query
         .chain([
-            (
-                "GpuPca",
-                size_of::<GpuPca>(),
-                vec![
-                    ("k", offset_of!(GpuPca, k)),
-                    ("n_views", offset_of!(GpuPca, n_views)),
-                    ("n_lights", offset_of!(GpuPca, n_lights)),
-                    ("pad0", offset_of!(GpuPca, pad0)),
-                    ("coeffs", offset_of!(GpuPca, coeffs)),
-                    ("mean_offset", offset_of!(GpuPca, mean_offset)),
-                    ("basis_offset", offset_of!(GpuPca, basis_offset)),
-                    ("fitted_offset", offset_of!(GpuPca, fitted_offset)),
-                    ("views_offset", offset_of!(GpuPca, views_offset)),
-                    ("lights_offset", offset_of!(GpuPca, lights_offset)),
-                    ("pad1", offset_of!(GpuPca, pad1)),
-                    ("pad2", offset_of!(GpuPca, pad2)),
-                    ("pad3", offset_of!(GpuPca, pad3)),
-                ],
-            ),
-            (
-                "GpuPcaParams",
-                size_of::<GpuPcaParams>(),
-                vec![
-                    ("n_queries", offset_of!(GpuPcaParams, n_queries)),
-                    ("pad0", offset_of!(GpuPcaParams, pad0)),
-                    ("pad1", offset_of!(GpuPcaParams, pad1)),
-                    ("pad2", offset_of!(GpuPcaParams, pad2)),
-                    ("pca", offset_of!(GpuPcaParams, pca)),
-                ],
-            ),
+            host_layout!(GpuPca {
+                k,
+                n_views,
+                n_lights,
+                pad0,
+                coeffs,
+                mean_offset,
+                basis_offset,
+                fitted_offset,
+                views_offset,
+                lights_offset,
+                pad1,
+                pad2,
+                pad3,
+            }),
+            host_layout!(GpuPcaParams { n_queries, pad0, pad1, pad2, pca }),
         ])
         .collect()
 }
@@ -216,23 +107,14 @@ fn pca_shaders_validate_and_match_the_host() {
         let entries: Vec<(&str, [u32; 3])> =
             m.entry_points.iter().map(|e| (e.name.as_str(), e.workgroup_size)).collect();
         assert_eq!(entries, vec![("pca_main", [EVAL_WORKGROUP_SIZE, 1, 1])], "{n} coefficients");
-        check_layouts(&m, pca_host_layouts());
-        let mut found: Vec<(String, u32)> = m
-            .global_variables
-            .iter()
-            .filter_map(|(_, g)| g.binding.as_ref().map(|b| (g.name.clone().unwrap_or_default(), b.binding)))
-            .collect();
-        found.sort_by_key(|(_, b)| *b);
-        let expected: Vec<(String, u32)> = [
+        check_layouts(&m, &pca_host_layouts());
+        let expected = owned_bindings(&[
             ("params", binding::PARAMS),
             ("queries", binding::QUERIES),
             ("planes", binding::PLANES),
             ("out_rgb", binding::OUT_RGB),
-        ]
-        .iter()
-        .map(|(n, b)| (n.to_string(), *b))
-        .collect();
-        assert_eq!(found, expected, "PCA bindings (left) vs btf_gpu::shaders::binding (right)");
+        ]);
+        assert_eq!(bindings(&m), expected, "PCA bindings (left) vs btf_gpu::shaders::binding (right)");
     }
     assert!(shaders::pca_shader(0).is_err());
     assert!(shaders::pca_shader(65).is_err());
@@ -250,50 +132,7 @@ fn pca_shaders_validate_and_match_the_host() {
 fn host_structs_match_naga_layout() {
     let c = shaders::eval_shader(ShaderOptions::for_width(32).unwrap());
     let m = validate(&c);
-    check_layouts(&m, host_layouts());
-}
-
-/// Each host layout's size and members against the struct of that name in `m`.
-fn check_layouts(m: &naga::Module, layouts: Vec<HostLayout>) {
-    for (name, size, members) in layouts {
-        let ty = m
-            .types
-            .iter()
-            .find(|(_, t)| t.name.as_deref() == Some(name))
-            .unwrap_or_else(|| panic!("no struct {name} in the composed shader"))
-            .1;
-        let naga::TypeInner::Struct { members: wgsl, span } = &ty.inner else {
-            panic!("{name} is not a struct");
-        };
-        assert_eq!(*span as usize, size, "{name}: naga span {span} bytes, host struct {size} bytes");
-        let wgsl: Vec<(&str, usize)> =
-            wgsl.iter().map(|m| (m.name.as_deref().unwrap_or("?"), m.offset as usize)).collect();
-        assert_eq!(wgsl, members, "{name}: WGSL members (left) vs host members (right), name and byte offset");
-    }
-}
-
-fn u32_constant(m: &naga::Module, name: &str) -> u32 {
-    let (_, c) = m
-        .constants
-        .iter()
-        .find(|(_, c)| c.name.as_deref() == Some(name))
-        .unwrap_or_else(|| panic!("no constant {name}"));
-    match m.global_expressions[c.init] {
-        naga::Expression::Literal(naga::Literal::U32(v)) => v,
-        ref e => panic!("{name} is {e:?}, not a u32 literal"),
-    }
-}
-
-fn f32_constant(m: &naga::Module, name: &str) -> f32 {
-    let (_, c) = m
-        .constants
-        .iter()
-        .find(|(_, c)| c.name.as_deref() == Some(name))
-        .unwrap_or_else(|| panic!("no constant {name}"));
-    match m.global_expressions[c.init] {
-        naga::Expression::Literal(naga::Literal::F32(v)) => v,
-        ref e => panic!("{name} is {e:?}, not an f32 literal"),
-    }
+    check_layouts(&m, &host_layouts());
 }
 
 /// The triangle grid's and the hash's constants are the CPU's, to the bit
@@ -342,13 +181,6 @@ fn constants_and_bindings_match_the_host() {
         ("debug_in", binding::DEBUG_IN),
         ("debug_out", binding::DEBUG_OUT),
     ];
-    let mut found: Vec<(String, u32)> = m
-        .global_variables
-        .iter()
-        .filter_map(|(_, g)| g.binding.as_ref().map(|b| (g.name.clone().unwrap_or_default(), b.binding)))
-        .collect();
-    found.sort_by_key(|(_, b)| *b);
-    let expected: Vec<(String, u32)> = expected.iter().map(|(n, b)| (n.to_string(), *b)).collect();
-    assert_eq!(found, expected, "WGSL bindings (left) vs btf_gpu::shaders::binding (right)");
+    assert_eq!(bindings(&m), owned_bindings(&expected), "WGSL bindings (left) vs btf_gpu::shaders::binding (right)");
     assert!(m.global_variables.iter().all(|(_, g)| g.binding.as_ref().is_none_or(|b| b.group == 0)));
 }

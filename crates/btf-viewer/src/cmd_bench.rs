@@ -15,7 +15,9 @@
 //!
 //! - `eval` rows: [`btf_gpu::Evaluator::eval_timed`] for every positional source (the tiled
 //!   plane and each synthesis method: tiling, linear, histogram, hex, quilt), exact f32 and the
-//!   f16 fast path ([`btf_gpu::PlanePrecision::F16`]), and PCA. One warm-up call, then
+//!   f16 fast path ([`btf_gpu::PlanePrecision::F16`]), the hardware-filtered fast path of the
+//!   tiled plane ([`btf_gpu::FetchPath::Hardware`], f32 and f16 planes: textures sampled
+//!   through a linear sampler, `texture_format` says which), and PCA. One warm-up call, then
 //!   `--repeat` timed calls: median and min. `ms` is the sum of the compute passes by device
 //!   timestamps (the batch runs in dispatches of at most 2^18 queries); `wall_ms` adds the
 //!   upload of the queries (48 bytes each), the readback and the host's conversions.
@@ -44,11 +46,14 @@
 //!   "max_abs_diff_vs_cpu": f32,            // tiled f32 path vs the CPU reference, same queries
 //!   "eval": [ { "method": "tiled" | "tiling" | "linear" | "histogram" | "hex" | "quilt" | "pca",
 //!               "precision": "f32" | "f16",
+//!               "fetch": "exact" | "hardware",              // hardware: method "tiled" only
+//!               "texture_format": "Rgba32Float" | "Rgba16Float" | null,  // hardware rows only
 //!               "ms_median": f64, "ms_min": f64,            // by `timing`
 //!               "wall_ms_median": f64, "wall_ms_min": f64,
 //!               "ms_per_1920x1080_median": f64, "ms_per_1920x1080_min": f64,  // scaled by 2073600 / (W*H)
 //!               "dispatches": usize,
-//!               "max_abs_diff_vs_f32": f32 | null } ],      // f16 rows: vs the same method's f32
+//!               "max_abs_diff_vs_f32": f32 | null } ],      // f16 and hardware rows: vs the same
+//!                                                           // method's exact f32 row
 //!   "render": [ { "method": ..., "precision": ..., "scene": "plane",
 //!                 "ms_median", "ms_min", "wall_ms_median", "wall_ms_min",
 //!                 "ms_per_1920x1080_median", "ms_per_1920x1080_min",
@@ -297,7 +302,7 @@ fn random_pca(size: u32, rng: &mut Rng) -> Result<btf_core::model::pca::PcaModel
 /// Times the GPU evaluator and renderer (see the module docs).
 fn gpu_bench(model: &NeuralModel, (w, h): (u32, u32), repeat: usize, software: bool) -> Result<serde_json::Value> {
     use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer};
-    use btf_gpu::{EvalOptions, Evaluator, PlanePrecision};
+    use btf_gpu::{EvalOptions, Evaluator, FetchPath, PlanePrecision};
     let choice = if software { btf_gpu::AdapterChoice::Software } else { btf_gpu::AdapterChoice::HighPerformance };
     let gpu = btf_gpu::Gpu::new(choice)?;
     let timestamps = gpu.has_timestamps();
@@ -342,19 +347,35 @@ fn gpu_bench(model: &NeuralModel, (w, h): (u32, u32), repeat: usize, software: b
                 max_abs_diff_vs_cpu = Some(max_abs_diff(&cpu, &rgb));
             }
             eval_rows.push(merged(
-                json!({ "method": name, "precision": precision.name(), "dispatches": dispatches,
-                        "max_abs_diff_vs_f32": diff_vs_f32 }),
+                json!({ "method": name, "precision": precision.name(), "fetch": FetchPath::Exact.name(),
+                        "texture_format": null, "dispatches": dispatches, "max_abs_diff_vs_f32": diff_vs_f32 }),
                 t.json(n),
             ));
             if precision == PlanePrecision::F32 {
                 exact = Some(rgb);
             }
         }
+        if synth.is_none() {
+            // The hardware-filtered fast path: the tiled plane only (synthesis has none).
+            for precision in precisions {
+                let options = EvalOptions::new(precision, FetchPath::Hardware);
+                let e = Evaluator::with_options(&gpu, model, None, options)?;
+                let (t, rgb, dispatches) = time_eval(&e)?;
+                let format = e.plane_texture_format().map(|f| format!("{f:?}"));
+                eval_rows.push(merged(
+                    json!({ "method": name, "precision": precision.name(), "fetch": FetchPath::Hardware.name(),
+                            "texture_format": format, "dispatches": dispatches,
+                            "max_abs_diff_vs_f32": exact.as_ref().map(|x| max_abs_diff(x, &rgb)) }),
+                    t.json(n),
+                ));
+            }
+        }
     }
     let pca = random_pca(model.plane_u.width(), &mut Rng::new(11))?;
     let (t, _, dispatches) = time_eval(&Evaluator::with_pca(&gpu, &pca)?)?;
     eval_rows.push(merged(
-        json!({ "method": "pca", "precision": "f32", "dispatches": dispatches, "max_abs_diff_vs_f32": null }),
+        json!({ "method": "pca", "precision": "f32", "fetch": "exact", "texture_format": null,
+                "dispatches": dispatches, "max_abs_diff_vs_f32": null }),
         t.json(n),
     ));
 
@@ -364,7 +385,7 @@ fn gpu_bench(model: &NeuralModel, (w, h): (u32, u32), repeat: usize, software: b
     };
     let histogram = eval_rows
         .iter()
-        .find(|r| r["method"] == "histogram" && r["precision"] == "f32")
+        .find(|r| r["method"] == "histogram" && r["precision"] == "f32" && r["fetch"] == "exact")
         .and_then(|r| r["ms_per_1920x1080_median"].as_f64());
     let judged = !gpu.is_software() && timestamps;
     let mut note = String::new();
@@ -478,8 +499,12 @@ fn print_gpu(g: &serde_json::Map<String, serde_json::Value>) {
     for (kind, rows) in [("eval", &g["eval"]), ("render", &g["render"])] {
         for r in rows.as_array().into_iter().flatten() {
             let extra = r["max_abs_diff_vs_f32"].as_f64().map_or(String::new(), |d| format!(", vs f32 {d:.1e}"));
+            let fetch = match r["texture_format"].as_str() {
+                Some(format) => format!(" hw {format}"),
+                None => String::new(),
+            };
             eprintln!(
-                "  {kind:6} {:10} {}: {:9.3} ms median, {:9.3} min; per 1920x1080 {:9.3} ms median (wall {:.3} ms){extra}",
+                "  {kind:6} {:10} {}{fetch}: {:9.3} ms median, {:9.3} min; per 1920x1080 {:9.3} ms median (wall {:.3} ms){extra}",
                 r["method"].as_str().unwrap_or("?"),
                 r["precision"].as_str().unwrap_or("?"),
                 f(r, "ms_median"),

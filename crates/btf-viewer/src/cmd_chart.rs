@@ -22,8 +22,9 @@
 //! - Every point is the exact f32 path. The CPU has no f16 path; the GPU's f16 fast path
 //!   (`PlanePrecision::F16`: planes stored as binary16) is timed beside the f32 path on a
 //!   hardware adapter (`gpu_ms_1080p_f16`), not as a point of its own (its accuracy cost is
-//!   measured in `tests/tests/gpu_f16.rs`). Hardware texture filtering is not implemented: a
-//!   note in the output, not points.
+//!   measured in `tests/tests/gpu_f16.rs`). Hardware texture filtering (`FetchPath::Hardware`,
+//!   tiled plane only) is not a point either: it is timed by `btf bench --gpu` and its accuracy
+//!   cost measured in `tests/tests/gpu_hw_filter.rs`; a note in the output says so.
 //!
 //! # Output (`-o DIR`)
 //!
@@ -314,7 +315,7 @@ pub(crate) fn sweep(cfg: &SweepConfig, pb: &ProgressBar) -> Result<Value> {
     } else {
         Vec::new()
     };
-    let mean = crate::cmd_train::mean_rgb(src);
+    let mean = btf_core::samples::mean_rgb(src);
     let mut points = Vec::new();
     let mut baseline: Option<NeuralModel> = None;
     for spec in &specs {
@@ -495,7 +496,7 @@ pub(crate) fn sweep(cfg: &SweepConfig, pb: &ProgressBar) -> Result<Value> {
         },
         "gpu": gpu_json,
         "notes": [
-            "Every point is the exact f32 path. The CPU has no f16 path; the GPU's f16 fast path (planes stored as binary16, btf_gpu::PlanePrecision::F16) is timed as gpu_ms_1080p_f16 on a hardware adapter only, and is not a separate point. Hardware texture filtering is not implemented: no points.",
+            "Every point is the exact f32 path. The CPU has no f16 path; the GPU's f16 fast path (planes stored as binary16, btf_gpu::PlanePrecision::F16) is timed as gpu_ms_1080p_f16 on a hardware adapter only, and is not a separate point. Hardware texture filtering (btf_gpu::FetchPath::Hardware, tiled plane only) is not a point: see btf bench --gpu and tests/tests/gpu_hw_filter.rs.",
             "Synthesis points have no PSNR: synthesized positions have no reference. They are judged by W1 to the example (in example standard deviations) and autocorrelation at the example's period.",
             "CPU timings share the machine with whatever else runs on it; the thread count is recorded per point.",
         ],

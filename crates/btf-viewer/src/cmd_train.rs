@@ -3,13 +3,12 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use btf_core::SampleSource;
 use btf_core::model::Repr;
 use btf_core::model::file::{ModelInfo, load_checkpoint, save_checkpoint, save_model};
 use btf_core::model::neural::{NeuralConfig, NeuralModel};
 use btf_core::model::train::{TrainConfig, Trainer};
-use btf_core::{SampleIndex, SampleSource};
 use clap::Args;
-use glam::Vec3;
 
 use crate::progress;
 
@@ -91,22 +90,6 @@ pub(crate) fn checkpoint_path(model: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
-/// The mean RGB of 4,096 seeded samples: the initial output bias of a neural model.
-pub(crate) fn mean_rgb(src: &dyn SampleSource) -> Vec3 {
-    let mut rng = btf_core::rng::Rng::new(3);
-    let idx: Vec<SampleIndex> = (0..4096)
-        .map(|_| SampleIndex {
-            view: rng.below(src.views().len() as u32),
-            light: rng.below(src.lights().len() as u32),
-            x: rng.below(src.width()),
-            y: rng.below(src.height()),
-        })
-        .collect();
-    let mut v = vec![Vec3::ZERO; idx.len()];
-    src.sample_batch(&idx, &mut v);
-    v.iter().copied().sum::<Vec3>() / v.len() as f32
-}
-
 pub(crate) fn run(a: TrainArgs) -> Result<()> {
     let src = crate::source::open(&a.input)?;
     if a.repr == "pca" {
@@ -137,7 +120,8 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
             hidden,
             output_relu: true,
         };
-        let model = NeuralModel::new(cfg, src.width(), src.height(), mean_rgb(src.as_ref()), a.seed)?;
+        let model =
+            NeuralModel::new(cfg, src.width(), src.height(), btf_core::samples::mean_rgb(src.as_ref()), a.seed)?;
         let d = TrainConfig::default();
         let config = TrainConfig {
             steps: a.steps,

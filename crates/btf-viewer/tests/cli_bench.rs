@@ -1,5 +1,5 @@
 //! `btf bench --gpu --software` end to end at a tiny size: every method's evaluator row (f32 and
-//! f16) and PCA, every renderer row, finite positive times, the software flag and its label, the
+//! f16), the tiled plane's hardware-filtered rows and PCA, every renderer row, finite positive times, the software flag and its label, the
 //! JSON schema of the module docs of `cmd_bench.rs`; and a bad `--size`.
 //!
 //! The GPU case needs the software Vulkan driver (`mesa-vulkan-drivers libvulkan1`);
@@ -23,6 +23,13 @@ const GPU_CPU_MAX_DIFF: f64 = 1e-3;
 /// by the features' own size (~0.1 through the MLP).
 const F16_VS_F32_MAX: f64 = 1e-2;
 
+/// Hardware-filtered vs exact on the bench's random model (features below 1): lavapipe filters
+/// float textures with f32 weights (measured in tests/tests/gpu_hw_filter.rs), so the f32 row
+/// differs by rounding and the f16 row by f16's rounding, as `F16_VS_F32_MAX`; 8-bit hardware
+/// weights would move the features by < 2^-8 of their neighbour differences, also far below
+/// what a wrong texel or layer gives (~0.1 through the MLP).
+const HW_VS_EXACT_MAX: f64 = 1e-2;
+
 /// The plane scene fills the frame: every pixel but a few at the far corners sees the lit plane.
 const MIN_COVERED_FRACTION: f64 = 0.9;
 
@@ -44,11 +51,18 @@ fn check_times(row: &Value, queries: f64) {
 }
 
 fn find<'a>(rows: &'a Value, method: &str, precision: &str) -> &'a Value {
+    find_fetch(rows, method, precision, "exact")
+}
+
+/// The eval row of `method`, `precision` and `fetch` (render rows have no `fetch`: exact).
+fn find_fetch<'a>(rows: &'a Value, method: &str, precision: &str, fetch: &str) -> &'a Value {
     rows.as_array()
         .unwrap()
         .iter()
-        .find(|r| r["method"] == method && r["precision"] == precision)
-        .unwrap_or_else(|| panic!("no {method} {precision} row in {rows}"))
+        .find(|r| {
+            r["method"] == method && r["precision"] == precision && r["fetch"].as_str().unwrap_or("exact") == fetch
+        })
+        .unwrap_or_else(|| panic!("no {method} {precision} {fetch} row in {rows}"))
 }
 
 #[test]
@@ -88,7 +102,8 @@ fn bench_gpu_software_reports_every_method() {
     assert!(diff < GPU_CPU_MAX_DIFF, "GPU differs from CPU by {diff}");
 
     let eval = &g["eval"];
-    assert_eq!(eval.as_array().unwrap().len(), 2 * METHODS.len() + 1, "{eval}");
+    // f32 and f16 per method, the tiled plane's two hardware rows, PCA.
+    assert_eq!(eval.as_array().unwrap().len(), 2 * METHODS.len() + 2 + 1, "{eval}");
     for m in METHODS {
         check_times(find(eval, m, "f32"), queries);
         let f16 = find(eval, m, "f16");
@@ -99,6 +114,22 @@ fn bench_gpu_software_reports_every_method() {
         assert_eq!(find(eval, m, "f32")["dispatches"], 1);
     }
     check_times(find(eval, "pca", "f32"), queries);
+    for row in eval.as_array().unwrap() {
+        let fetch = row["fetch"].as_str().unwrap_or_else(|| panic!("no fetch in {row}"));
+        assert!(fetch == "exact" || (fetch == "hardware" && row["method"] == "tiled"), "{row}");
+        assert_eq!(row["texture_format"].is_null(), fetch == "exact", "{row}");
+    }
+    for p in ["f32", "f16"] {
+        let hw = find_fetch(eval, "tiled", p, "hardware");
+        check_times(hw, queries);
+        let format = hw["texture_format"].as_str().unwrap();
+        assert!(["Rgba32Float", "Rgba16Float"].contains(&format), "{hw}");
+        if p == "f16" {
+            assert_eq!(format, "Rgba16Float", "{hw}");
+        }
+        let d = hw["max_abs_diff_vs_f32"].as_f64().unwrap_or_else(|| panic!("no diff in {hw}"));
+        assert!(d.is_finite() && d < HW_VS_EXACT_MAX, "hardware {p} differs from exact f32 by {d}");
+    }
 
     assert!(g["render_error"].is_null(), "{}", g["render_error"]);
     let render = &g["render"];

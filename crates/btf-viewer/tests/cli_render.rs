@@ -7,6 +7,8 @@
 mod common;
 
 use btf_core::image::Image;
+use btf_core::render::Mesh;
+use btf_core::render::gltf::{GltfWriteOptions, write_gltf};
 use common::{dir as dir_in, fails, ok_all, s};
 
 fn dir(name: &str) -> std::path::PathBuf {
@@ -124,52 +126,11 @@ fn renders_a_gltf_file_and_reports_bad_input() {
     let d = dir("gltf");
     let m = model(&d);
     // A quad as .gltf with a base64 buffer: positions, normals, uvs (no tangents: MikkTSpace).
-    let f32s = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-    let mut bin = f32s(&[-1., 0., 1., 1., 0., 1., 1., 0., -1., -1., 0., -1.]);
-    bin.extend(f32s(&[0., 1., 0., 0., 1., 0., 0., 1., 0., 0., 1., 0.]));
-    bin.extend(f32s(&[0., 0., 1., 0., 1., 1., 0., 1.]));
-    bin.extend([0u16, 1, 2, 0, 2, 3].iter().flat_map(|i| i.to_le_bytes()));
-    let b64 = {
-        const A: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-        let mut s = String::new();
-        for c in bin.chunks(3) {
-            let n = (c[0] as u32) << 16 | (*c.get(1).unwrap_or(&0) as u32) << 8 | *c.get(2).unwrap_or(&0) as u32;
-            for k in 0..4 {
-                s.push(if k <= c.len() { A[(n >> (18 - 6 * k) & 63) as usize] as char } else { '=' });
-            }
-        }
-        s
-    };
-    let doc = |with_uv: bool| {
-        let attributes = if with_uv {
-            serde_json::json!({"POSITION": 0, "NORMAL": 1, "TEXCOORD_0": 2})
-        } else {
-            serde_json::json!({"POSITION": 0, "NORMAL": 1})
-        };
-        serde_json::json!({
-            "asset": {"version": "2.0"},
-            "scenes": [{"nodes": [0]}],
-            "nodes": [{"mesh": 0}],
-            "meshes": [{"primitives": [{"attributes": attributes, "indices": 3}]}],
-            "buffers": [{"byteLength": bin.len(), "uri": format!("data:application/octet-stream;base64,{b64}")}],
-            "bufferViews": [
-                {"buffer": 0, "byteOffset": 0, "byteLength": 48},
-                {"buffer": 0, "byteOffset": 48, "byteLength": 48},
-                {"buffer": 0, "byteOffset": 96, "byteLength": 32},
-                {"buffer": 0, "byteOffset": 128, "byteLength": 12}
-            ],
-            "accessors": [
-                {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-1, 0, -1], "max": [1, 0, 1]},
-                {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC3"},
-                {"bufferView": 2, "componentType": 5126, "count": 4, "type": "VEC2"},
-                {"bufferView": 3, "componentType": 5123, "count": 6, "type": "SCALAR"}
-            ]
-        })
-    };
     let good = d.join("quad.gltf");
     let no_uv = d.join("no-uv.gltf");
-    std::fs::write(&good, serde_json::to_vec(&doc(true)).unwrap()).unwrap();
-    std::fs::write(&no_uv, serde_json::to_vec(&doc(false)).unwrap()).unwrap();
+    let quad = GltfWriteOptions { tangents: false, ..GltfWriteOptions::default() };
+    write_gltf(&Mesh::plane(2.0), &good, &quad).unwrap();
+    write_gltf(&Mesh::plane(2.0), &no_uv, &GltfWriteOptions { uvs: false, ..quad }).unwrap();
     let out = d.join("quad.png");
     fails(&["render", s(&m), "--scene", s(&no_uv), "--size", "8x8", "-o", s(&out)], "TEXCOORD_0");
     fails(&["render", s(&m), "--scene", s(&no_uv), "--size", "8x8", "-o", s(&out)], "no-uv.gltf");

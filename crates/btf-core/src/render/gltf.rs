@@ -1,4 +1,5 @@
-//! glTF 2.0 scenes (.gltf with external or base64 buffers, .glb) as one [`Mesh`].
+//! glTF 2.0 scenes (.gltf with external or base64 buffers, .glb) as one [`Mesh`], and a
+//! [`Mesh`] as a glTF 2.0 file ([`write_gltf`]).
 //!
 //! The JSON is parsed and validated by the `gltf` crate; everything that decides how much we
 //! read or allocate is checked here first, so a hostile file is an error, not a panic or an
@@ -23,11 +24,25 @@
 //! list, is an error naming the file, the mesh and the primitive (the BTF needs a tangent
 //! frame and a position on the plane). Materials, textures, skins and morph targets are
 //! ignored.
+//!
+//! # Writing
+//!
+//! [`write_gltf`] writes a [`Mesh`] as glTF 2.0, .glb or .gltf (buffer embedded as base64 or
+//! in a .bin file beside it) by the path's extension: one mesh with one triangle-list
+//! primitive, f32 POSITION (with the min / max the specification requires), NORMAL,
+//! TEXCOORD_0 and TANGENT, u16 indices below 65535 vertices (else u32), under the node
+//! chains of [`GltfWriteOptions::instances`]. Tangents are written as a glTF file means them
+//! (w negated, the inverse of the reader's rule above), so writing and loading gives the mesh
+//! back. [`GltfWriteOptions`] can leave NORMAL, TEXCOORD_0 or TANGENT out: files without
+//! normals or uvs are what the reader must reject with a clear error, files without tangents
+//! what it completes with MikkTSpace. The writer never makes a malformed file (the mesh is
+//! validated first); tests that need one edit a written file.
 
 use std::path::Path;
 
 use base64::Engine as _;
-use glam::{Mat4, Vec2, Vec3, Vec4};
+use glam::{Mat4, Quat, Vec2, Vec3, Vec4};
+use serde_json::json;
 
 use super::mesh::{MAX_MESH_VERTICES, Mesh};
 use crate::error::{Error, Result};
@@ -294,9 +309,500 @@ fn add_mesh(path: &Path, buffers: &[Vec<u8>], mesh: &::gltf::Mesh<'_>, world: Ma
     Ok(())
 }
 
+/// A node's local transform as glTF stores it: scale, then rotation, then translation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NodeTransform {
+    /// Translation.
+    pub translation: Vec3,
+    /// Unit rotation quaternion.
+    pub rotation: Quat,
+    /// Scale along the node's axes.
+    pub scale: Vec3,
+}
+
+impl NodeTransform {
+    /// No transform.
+    pub const IDENTITY: NodeTransform =
+        NodeTransform { translation: Vec3::ZERO, rotation: Quat::IDENTITY, scale: Vec3::ONE };
+
+    /// A translation.
+    pub fn from_translation(translation: Vec3) -> NodeTransform {
+        NodeTransform { translation, ..NodeTransform::IDENTITY }
+    }
+
+    /// A scale.
+    pub fn from_scale(scale: Vec3) -> NodeTransform {
+        NodeTransform { scale, ..NodeTransform::IDENTITY }
+    }
+
+    /// The matrix (translation x rotation x scale).
+    pub fn matrix(&self) -> Mat4 {
+        Mat4::from_scale_rotation_translation(self.scale, self.rotation, self.translation)
+    }
+}
+
+impl Default for NodeTransform {
+    fn default() -> Self {
+        NodeTransform::IDENTITY
+    }
+}
+
+/// What [`write_gltf`] writes besides positions and indices.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GltfWriteOptions {
+    /// Write NORMAL (the reader rejects a file without).
+    pub normals: bool,
+    /// Write TEXCOORD_0 (the reader rejects a file without).
+    pub uvs: bool,
+    /// Write TANGENT (without, the reader computes MikkTSpace tangents).
+    pub tangents: bool,
+    /// The glTF mesh's name (the reader's messages and primitive names show it).
+    pub name: Option<String>,
+    /// .gltf only: the name of a file beside the .gltf that holds the buffer (written too; the
+    /// JSON holds its percent-escaped URI, so "a b.bin" is referred to as "a%20b.bin"). None:
+    /// the buffer is embedded as a base64 data URI. A plain file name, no folders.
+    pub external_buffer: Option<String>,
+    /// Every instance of the mesh in the scene: a chain of nodes from a root of the scene down
+    /// to the node that holds the mesh, parent first (the mesh's world transform is the
+    /// product of the chain's matrices in that order). At least one instance, each at least
+    /// one node.
+    pub instances: Vec<Vec<NodeTransform>>,
+}
+
+impl Default for GltfWriteOptions {
+    /// Every attribute, unnamed, the buffer embedded, one untransformed instance.
+    fn default() -> Self {
+        GltfWriteOptions {
+            normals: true,
+            uvs: true,
+            tangents: true,
+            name: None,
+            external_buffer: None,
+            instances: vec![vec![NodeTransform::IDENTITY]],
+        }
+    }
+}
+
+/// glTF's component type of f32.
+const COMPONENT_F32: u32 = 5126;
+/// glTF's component type of u16.
+const COMPONENT_U16: u32 = 5123;
+/// glTF's component type of u32.
+const COMPONENT_U32: u32 = 5125;
+/// glTF's buffer view target of vertex attributes.
+const TARGET_ARRAY_BUFFER: u32 = 34962;
+/// glTF's buffer view target of indices.
+const TARGET_ELEMENT_ARRAY_BUFFER: u32 = 34963;
+
+/// Writes `mesh` as a glTF 2.0 file (see the module docs): .glb, or .gltf with the buffer
+/// embedded or in [`GltfWriteOptions::external_buffer`], chosen by `path`'s extension. Every
+/// file is written atomically. Errors on an invalid mesh, another extension, an external
+/// buffer for a .glb or that is not a plain file name, empty or non-finite instances, a
+/// rotation that is not a unit quaternion, and I/O failures.
+pub fn write_gltf(mesh: &Mesh, path: &Path, opts: &GltfWriteOptions) -> Result<()> {
+    let bad = |why: String| Err(Error::InvalidArgument(format!("writing {}: {why}", path.display())));
+    mesh.validate().map_err(|e| Error::InvalidArgument(format!("writing {}: {e}", path.display())))?;
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let glb = match ext.as_deref() {
+        Some("glb") => true,
+        Some("gltf") => false,
+        _ => return bad("the file name must end in .gltf or .glb".into()),
+    };
+    if glb && opts.external_buffer.is_some() {
+        return bad("a .glb holds its buffer; an external buffer needs a .gltf".into());
+    }
+    if let Some(name) = &opts.external_buffer
+        && (name.is_empty() || name == "." || name == ".." || name.contains(['/', '\\']))
+    {
+        return bad(format!("external buffer '{name}' is not a plain file name"));
+    }
+    if opts.instances.is_empty() || opts.instances.iter().any(Vec::is_empty) {
+        return bad("at least one instance, each of at least one node".into());
+    }
+    for t in opts.instances.iter().flatten() {
+        if !(t.translation.is_finite() && t.scale.is_finite() && t.rotation.is_finite() && t.rotation.is_normalized()) {
+            return bad(format!("node transform {t:?}: values must be finite, the rotation a unit quaternion"));
+        }
+    }
+    let (doc, bin) = gltf_document(mesh, opts);
+    if glb {
+        return crate::fs::write_bytes_atomic(path, &glb_bytes(&doc, &bin));
+    }
+    let mut doc = doc;
+    doc["buffers"][0]["uri"] = match &opts.external_buffer {
+        Some(name) => {
+            crate::fs::write_bytes_atomic(&path.with_file_name(name), &bin)?;
+            json!(percent_encode(name))
+        }
+        None => json!(format!(
+            "data:application/octet-stream;base64,{}",
+            base64::engine::general_purpose::STANDARD.encode(&bin)
+        )),
+    };
+    let text = serde_json::to_vec_pretty(&doc).map_err(|e| Error::InvalidArgument(format!("glTF JSON: {e}")))?;
+    crate::fs::write_bytes_atomic(path, &text)
+}
+
+/// The JSON (buffer 0 without a uri) and the buffer of `mesh` under `opts` (validated).
+fn gltf_document(mesh: &Mesh, opts: &GltfWriteOptions) -> (serde_json::Value, Vec<u8>) {
+    let mut bin = Vec::new();
+    let mut views = Vec::new();
+    let mut accessors = Vec::new();
+    // One view per accessor, each starting on a 4-byte boundary (glTF's alignment rule).
+    let mut push = |bytes: Vec<u8>, target: u32, accessor: serde_json::Value| -> usize {
+        views.push(json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": bytes.len(), "target": target}));
+        bin.extend_from_slice(&bytes);
+        bin.resize(bin.len().next_multiple_of(4), 0);
+        let mut accessor = accessor;
+        accessor["bufferView"] = json!(views.len() - 1);
+        accessors.push(accessor);
+        accessors.len() - 1
+    };
+    let f32s = |v: &mut dyn Iterator<Item = f32>| v.flat_map(f32::to_le_bytes).collect::<Vec<u8>>();
+    let n = mesh.positions.len();
+    let (lo, hi) = mesh.bounds();
+    let mut attributes = serde_json::Map::new();
+    let position = push(
+        f32s(&mut mesh.positions.iter().flat_map(|v| v.to_array())),
+        TARGET_ARRAY_BUFFER,
+        json!({"componentType": COMPONENT_F32, "count": n, "type": "VEC3", "min": lo.to_array(), "max": hi.to_array()}),
+    );
+    attributes.insert("POSITION".into(), json!(position));
+    if opts.normals {
+        let bytes = f32s(&mut mesh.normals.iter().flat_map(|v| v.to_array()));
+        let a = push(bytes, TARGET_ARRAY_BUFFER, json!({"componentType": COMPONENT_F32, "count": n, "type": "VEC3"}));
+        attributes.insert("NORMAL".into(), json!(a));
+    }
+    if opts.uvs {
+        let bytes = f32s(&mut mesh.uv0.iter().flat_map(|v| v.to_array()));
+        let a = push(bytes, TARGET_ARRAY_BUFFER, json!({"componentType": COMPONENT_F32, "count": n, "type": "VEC2"}));
+        attributes.insert("TEXCOORD_0".into(), json!(a));
+    }
+    if opts.tangents {
+        // A file's bitangent points towards decreasing v, ours along increasing v: the file
+        // holds the opposite handedness (the reader's rule, inverted).
+        let bytes = f32s(&mut mesh.tangents.iter().flat_map(|t| [t.x, t.y, t.z, if t.w < 0.0 { 1.0 } else { -1.0 }]));
+        let a = push(bytes, TARGET_ARRAY_BUFFER, json!({"componentType": COMPONENT_F32, "count": n, "type": "VEC4"}));
+        attributes.insert("TANGENT".into(), json!(a));
+    }
+    // u16's largest value is reserved (primitive restart), so u16 holds indices below 65535.
+    let (index_bytes, component) = if n < u16::MAX as usize {
+        (mesh.indices.iter().flat_map(|&i| (i as u16).to_le_bytes()).collect(), COMPONENT_U16)
+    } else {
+        (mesh.indices.iter().flat_map(|&i| i.to_le_bytes()).collect(), COMPONENT_U32)
+    };
+    let indices = push(
+        index_bytes,
+        TARGET_ELEMENT_ARRAY_BUFFER,
+        json!({"componentType": component, "count": mesh.indices.len(), "type": "SCALAR"}),
+    );
+    let mut nodes = Vec::new();
+    let mut roots = Vec::new();
+    for chain in &opts.instances {
+        roots.push(nodes.len());
+        for (k, t) in chain.iter().enumerate() {
+            let mut node = serde_json::Map::new();
+            if t.translation != Vec3::ZERO {
+                node.insert("translation".into(), json!(t.translation.to_array()));
+            }
+            if t.rotation != Quat::IDENTITY {
+                node.insert("rotation".into(), json!(t.rotation.to_array()));
+            }
+            if t.scale != Vec3::ONE {
+                node.insert("scale".into(), json!(t.scale.to_array()));
+            }
+            if k + 1 < chain.len() {
+                node.insert("children".into(), json!([nodes.len() + 1]));
+            } else {
+                node.insert("mesh".into(), json!(0));
+            }
+            nodes.push(serde_json::Value::Object(node));
+        }
+    }
+    let mut gltf_mesh = json!({"primitives": [{"attributes": attributes, "indices": indices}]});
+    if let Some(name) = &opts.name {
+        gltf_mesh["name"] = json!(name);
+    }
+    let doc = json!({
+        "asset": {"version": "2.0", "generator": "btf-core write_gltf"},
+        "scene": 0,
+        "scenes": [{"nodes": roots}],
+        "nodes": nodes,
+        "meshes": [gltf_mesh],
+        "buffers": [{"byteLength": bin.len()}],
+        "bufferViews": views,
+        "accessors": accessors,
+    });
+    (doc, bin)
+}
+
+/// A GLB container: the 12-byte header, the JSON chunk (padded with spaces), the BIN chunk
+/// (`bin` is already a multiple of 4 bytes).
+fn glb_bytes(doc: &serde_json::Value, bin: &[u8]) -> Vec<u8> {
+    let mut json = doc.to_string().into_bytes();
+    json.resize(json.len().next_multiple_of(4), b' ');
+    let total = 12 + 8 + json.len() + 8 + bin.len();
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&json);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"BIN\0");
+    out.extend_from_slice(bin);
+    out
+}
+
+/// A file name as a URI reference: every byte but RFC 3986's unreserved characters as %XX
+/// (the inverse of `percent_decode`).
+fn percent_encode(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for b in s.bytes() {
+        if b.is_ascii_alphanumeric() || matches!(b, b'-' | b'.' | b'_' | b'~') {
+            out.push(b as char);
+        } else {
+            out.push_str(&format!("%{b:02X}"));
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Normals and tangents after a round trip (unit vectors): the reader renormalises what
+    /// was written bit for bit, and normalising an f32 unit vector moves each component by a
+    /// few ulp of 1 (1.2e-7 each).
+    const ROUND_TRIP_UNIT_VECTOR: f32 = 1e-6;
+    /// Positions under a node chain (world units, meshes of size ~2 moved by ~3): the reader's
+    /// and this test's matrix products round differently, a few ulp of the coordinates.
+    const TRANSFORMED_POSITION: f32 = 1e-5;
+    /// MikkTSpace's tangent of a flat quad against its analytic +x (unit vectors): rounding
+    /// of MikkTSpace's own f32 sums.
+    const MIKKTSPACE_FLAT: f32 = 1e-5;
+
+    fn dir(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("btf-gltf-test-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn assert_unit_vectors_close(what: &str, a: impl Iterator<Item = Vec3>, b: impl Iterator<Item = Vec3>) {
+        for (i, (x, y)) in a.zip(b).enumerate() {
+            let d = (x - y).abs().max_element();
+            assert!(d <= ROUND_TRIP_UNIT_VECTOR, "{what} {i}: {x} vs {y}, {d} > {ROUND_TRIP_UNIT_VECTOR}");
+        }
+    }
+
+    /// Loaded equals written: positions, uvs and indices bit for bit, normals and tangents
+    /// within [`ROUND_TRIP_UNIT_VECTOR`], handedness exactly.
+    fn assert_round_trip(what: &str, written: &Mesh, loaded: &Mesh) {
+        assert_eq!(loaded.positions, written.positions, "{what}: positions");
+        assert_eq!(loaded.uv0, written.uv0, "{what}: uvs");
+        assert_eq!(loaded.indices, written.indices, "{what}: indices");
+        assert_unit_vectors_close(what, loaded.normals.iter().copied(), written.normals.iter().copied());
+        let xyz = |m: &Mesh| m.tangents.iter().map(|t| t.truncate()).collect::<Vec<_>>();
+        assert_unit_vectors_close(what, xyz(loaded).into_iter(), xyz(written).into_iter());
+        let w = |m: &Mesh| m.tangents.iter().map(|t| t.w).collect::<Vec<_>>();
+        assert_eq!(w(loaded), w(written), "{what}: handedness");
+    }
+
+    #[test]
+    fn written_files_load_back_as_the_mesh() {
+        let d = dir("round-trip");
+        let mut mirrored = Mesh::plane(1.0);
+        mirrored.transform(Mat4::from_scale(Vec3::new(-1.0, 1.0, 1.0)));
+        assert!(mirrored.tangents.iter().all(|t| t.w == -1.0));
+        let meshes = [
+            ("plane", Mesh::plane(2.0)),
+            ("sphere", Mesh::sphere(1.0, 16, 8)),
+            ("cloth", Mesh::cloth(2.0, 8)),
+            ("mirrored", mirrored),
+        ];
+        for (name, mesh) in &meshes {
+            let named = GltfWriteOptions { name: Some(name.to_string()), ..GltfWriteOptions::default() };
+            let external = GltfWriteOptions { external_buffer: Some(format!("{name} data.bin")), ..named.clone() };
+            for (file, opts) in [
+                (format!("{name}.glb"), &named),
+                (format!("{name}.gltf"), &named),
+                (format!("{name} external.gltf"), &external),
+            ] {
+                let path = d.join(&file);
+                write_gltf(mesh, &path, opts).unwrap();
+                let loaded = load_gltf(&path).unwrap_or_else(|e| panic!("{file}: {e}"));
+                assert_round_trip(&file, mesh, &loaded);
+                assert_eq!(loaded.primitives.len(), 1);
+                assert!(loaded.primitives[0].0.contains(&format!("'{name}'")), "{file}: {:?}", loaded.primitives);
+            }
+            // The external buffer's name is escaped in the JSON and written unescaped beside it.
+            let text = std::fs::read_to_string(d.join(format!("{name} external.gltf"))).unwrap();
+            assert!(text.contains(&format!("\"{name}%20data.bin\"")), "{text}");
+            assert!(d.join(format!("{name} data.bin")).is_file());
+        }
+        // More vertices than u16 indices address: u32 indices.
+        let big = Mesh::cloth(1.0, 256);
+        assert!(big.positions.len() >= u16::MAX as usize);
+        let path = d.join("big.glb");
+        write_gltf(&big, &path, &GltfWriteOptions::default()).unwrap();
+        let g = ::gltf::Gltf::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        let indices = g.meshes().next().unwrap().primitives().next().unwrap().indices().unwrap();
+        assert_eq!(indices.data_type(), ::gltf::accessor::DataType::U32);
+        assert_round_trip("big.glb", &big, &load_gltf(&path).unwrap());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn written_tangents_mean_what_gltf_says() {
+        // Read with the gltf crate alone: a file's bitangent cross(n, t) * w points towards
+        // decreasing v (up in the texture image). The plane's v runs along -z, so the file's
+        // bitangent is +z, where ours (w = +1) is -z.
+        let d = dir("handedness");
+        let path = d.join("plane.glb");
+        write_gltf(&Mesh::plane(1.0), &path, &GltfWriteOptions::default()).unwrap();
+        let g = ::gltf::Gltf::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        let blob = g.blob.clone().unwrap();
+        let prim = g.meshes().next().unwrap().primitives().next().unwrap();
+        let reader = prim.reader(|_| Some(blob.as_slice()));
+        let normals: Vec<Vec3> = reader.read_normals().unwrap().map(Vec3::from_array).collect();
+        let tangents: Vec<Vec4> = reader.read_tangents().unwrap().map(Vec4::from_array).collect();
+        for (n, t) in normals.iter().zip(&tangents) {
+            assert_eq!(t.w, -1.0);
+            let bitangent = n.cross(t.truncate()) * t.w;
+            assert!((bitangent - Vec3::Z).length() < ROUND_TRIP_UNIT_VECTOR, "file bitangent {bitangent}");
+        }
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn instances_are_node_chains_applied_parent_first() {
+        let d = dir("instances");
+        let path = d.join("two.gltf");
+        let chain = vec![
+            NodeTransform::from_translation(Vec3::new(0.0, 0.5, 0.0)),
+            NodeTransform::from_scale(Vec3::splat(2.0)),
+        ];
+        let turned =
+            NodeTransform { rotation: Quat::from_rotation_y(0.7), ..NodeTransform::from_translation(Vec3::X * 3.0) };
+        let opts = GltfWriteOptions { instances: vec![chain.clone(), vec![turned]], ..GltfWriteOptions::default() };
+        let mesh = Mesh::cloth(1.0, 4);
+        write_gltf(&mesh, &path, &opts).unwrap();
+        let loaded = load_gltf(&path).unwrap();
+        let mut expected = Mesh::default();
+        for m in [chain[0].matrix() * chain[1].matrix(), turned.matrix()] {
+            let mut copy = mesh.clone();
+            copy.transform(m);
+            expected.append(copy).unwrap();
+        }
+        assert_eq!(loaded.primitives.len(), 2);
+        assert_eq!(loaded.indices, expected.indices);
+        for (i, (a, b)) in loaded.positions.iter().zip(&expected.positions).enumerate() {
+            assert!((*a - *b).abs().max_element() < TRANSFORMED_POSITION, "position {i}: {a} vs {b}");
+        }
+        assert_unit_vectors_close("normal", loaded.normals.iter().copied(), expected.normals.iter().copied());
+        let xyz = |m: &Mesh| m.tangents.iter().map(|t| t.truncate()).collect::<Vec<_>>();
+        assert_unit_vectors_close("tangent", xyz(&loaded).into_iter(), xyz(&expected).into_iter());
+        // translation * scale, not the other order: the first instance's plane lies at y = 0.5.
+        let first = &loaded.positions[..mesh.positions.len()];
+        let mean_y = first.iter().map(|p| p.y).sum::<f32>() / first.len() as f32;
+        let expected_y = 0.5 + 2.0 * mesh.positions.iter().map(|p| p.y).sum::<f32>() / first.len() as f32;
+        assert!((mean_y - expected_y).abs() < TRANSFORMED_POSITION, "{mean_y} vs {expected_y}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn omitted_attributes_give_the_readers_errors_or_mikktspace() {
+        let d = dir("omitted");
+        let quad = GltfWriteOptions { name: Some("quad".into()), ..GltfWriteOptions::default() };
+        let cases = [
+            (
+                "no-uv.glb",
+                GltfWriteOptions { uvs: false, ..quad.clone() },
+                ["no-uv.glb", "mesh 0 'quad' primitive 0", "TEXCOORD_0"],
+            ),
+            (
+                "no-normal.gltf",
+                GltfWriteOptions { normals: false, ..quad.clone() },
+                ["no-normal.gltf", "primitive 0", "NORMAL"],
+            ),
+        ];
+        for (file, opts, needles) in cases {
+            let path = d.join(file);
+            write_gltf(&Mesh::plane(1.0), &path, &opts).unwrap();
+            let e = load_gltf(&path).expect_err(file).to_string();
+            for n in needles {
+                assert!(e.contains(n), "{file}: expected '{n}' in: {e}");
+            }
+        }
+        // Without tangents: MikkTSpace on the unwelded quad, the plane's own frame.
+        let path = d.join("no-tangents.gltf");
+        write_gltf(&Mesh::plane(1.0), &path, &GltfWriteOptions { tangents: false, ..quad }).unwrap();
+        let m = load_gltf(&path).unwrap();
+        assert_eq!(m.positions.len(), 6);
+        for t in &m.tangents {
+            assert!((t.truncate() - Vec3::X).length() < MIKKTSPACE_FLAT && t.w == 1.0, "tangent {t}");
+        }
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn bad_requests_are_errors() {
+        let d = dir("bad");
+        let plane = Mesh::plane(1.0);
+        let ok = GltfWriteOptions::default();
+        let cases: [(&str, Mesh, GltfWriteOptions, &str); 7] = [
+            ("a.obj", plane.clone(), ok.clone(), ".gltf or .glb"),
+            (
+                "a.glb",
+                plane.clone(),
+                GltfWriteOptions { external_buffer: Some("a.bin".into()), ..ok.clone() },
+                "needs a .gltf",
+            ),
+            (
+                "a.gltf",
+                plane.clone(),
+                GltfWriteOptions { external_buffer: Some("../a.bin".into()), ..ok.clone() },
+                "plain file name",
+            ),
+            ("a.gltf", plane.clone(), GltfWriteOptions { instances: vec![], ..ok.clone() }, "at least one instance"),
+            (
+                "a.gltf",
+                plane.clone(),
+                GltfWriteOptions { instances: vec![vec![]], ..ok.clone() },
+                "at least one instance",
+            ),
+            (
+                "a.gltf",
+                plane.clone(),
+                GltfWriteOptions {
+                    instances: vec![vec![NodeTransform {
+                        rotation: Quat::from_xyzw(0.0, 0.0, 0.0, 2.0),
+                        ..NodeTransform::IDENTITY
+                    }]],
+                    ..ok.clone()
+                },
+                "unit quaternion",
+            ),
+            ("a.gltf", Mesh { indices: vec![0, 1, 9], ..plane.clone() }, ok.clone(), "out of range"),
+        ];
+        for (file, mesh, opts, needle) in cases {
+            let e = write_gltf(&mesh, &d.join(file), &opts).expect_err(needle).to_string();
+            assert!(e.contains(needle), "{file}: expected '{needle}' in: {e}");
+            assert!(!d.join(file).exists(), "{file} was written");
+        }
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn percent_escapes_encode_what_they_decode() {
+        assert_eq!(percent_encode("quad data.bin"), "quad%20data.bin");
+        assert_eq!(percent_encode("a-b_c~d.BIN"), "a-b_c~d.BIN");
+        for s in ["quad data.bin", "100%.bin", "ü #?.bin"] {
+            assert_eq!(percent_decode(&percent_encode(s)), s);
+        }
+    }
 
     #[test]
     fn percent_escapes_decode() {

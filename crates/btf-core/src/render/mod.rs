@@ -51,7 +51,7 @@ pub mod reference;
 use bytemuck::{Pod, Zeroable};
 use glam::{IVec2, Vec2, Vec3, Vec4};
 
-pub use self::gltf::load_gltf;
+pub use self::gltf::{GltfWriteOptions, NodeTransform, load_gltf, write_gltf};
 pub use camera::Camera;
 pub use mesh::Mesh;
 

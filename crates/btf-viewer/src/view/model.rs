@@ -18,7 +18,6 @@ use btf_core::model::BtfModel;
 use btf_core::model::file::{AnyModel, ModelInfo, load_any, save_model};
 use btf_core::model::neural::{NeuralConfig, NeuralModel};
 use btf_core::model::train::{TrainConfig, Trainer};
-use glam::Vec3;
 
 /// The demo material.
 pub(crate) const DEMO_MATERIAL: &str = "leather";
@@ -28,8 +27,6 @@ const DEMO_DIRS: &str = "ubo81";
 const DEMO_SEED: u64 = 1;
 /// Samples per training step of the demo (the command line's `btf demo` uses the same).
 const DEMO_BATCH: usize = 1 << 14;
-/// Samples used to estimate the material's mean colour (the MLP's initial output bias).
-const MEAN_SAMPLES: u32 = 4096;
 
 /// What to train for the demo.
 #[derive(Clone, Debug, PartialEq)]
@@ -109,26 +106,16 @@ impl DemoJob {
     }
 }
 
-fn mean_rgb(src: &dyn SampleSource) -> Vec3 {
-    let mut rng = btf_core::rng::Rng::new(3);
-    let idx: Vec<btf_core::SampleIndex> = (0..MEAN_SAMPLES)
-        .map(|_| btf_core::SampleIndex {
-            view: rng.below(src.views().len() as u32),
-            light: rng.below(src.lights().len() as u32),
-            x: rng.below(src.width()),
-            y: rng.below(src.height()),
-        })
-        .collect();
-    let mut v = vec![Vec3::ZERO; idx.len()];
-    src.sample_batch(&idx, &mut v);
-    v.iter().copied().sum::<Vec3>() / v.len() as f32
-}
-
 fn train_demo(spec: &DemoSpec, path: &Path, shared: &Mutex<TrainProgress>) -> Result<()> {
     let source_spec = spec.source_spec();
     let src = crate::source::open(&source_spec)?;
-    let model =
-        NeuralModel::new(NeuralConfig::triple_plane(), src.width(), src.height(), mean_rgb(src.as_ref()), DEMO_SEED)?;
+    let model = NeuralModel::new(
+        NeuralConfig::triple_plane(),
+        src.width(),
+        src.height(),
+        btf_core::samples::mean_rgb(src.as_ref()),
+        DEMO_SEED,
+    )?;
     let config = TrainConfig { steps: spec.steps, batch: DEMO_BATCH, seed: DEMO_SEED, ..TrainConfig::default() };
     let mut trainer = Trainer::new(src.as_ref(), model, config.clone(), None)?;
     eprintln!(

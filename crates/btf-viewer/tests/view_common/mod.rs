@@ -8,6 +8,8 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use btf_core::image::{Image, linear_to_srgb};
+use btf_core::render::Mesh;
+use btf_core::render::gltf::{GltfWriteOptions, write_gltf};
 
 /// Set to 1 to skip the tests that need a GPU adapter (or a virtual X server) on purpose.
 pub(crate) const SKIP_VAR: &str = "BTF_SKIP_GPU";
@@ -102,47 +104,10 @@ pub(crate) fn crop(img: &Image, x0: f32, y0: f32, x1: f32, y1: f32) -> Image {
     out
 }
 
-/// Writes a binary glTF (.glb) of the quad `Mesh::plane(2.0)` is: corners (-1, 0, 1), (1, 0, 1),
+/// Writes a binary glTF (.glb) of the quad `Mesh::plane(2.0)`: corners (-1, 0, 1), (1, 0, 1),
 /// (1, 0, -1), (-1, 0, -1) with uv (0, 0), (1, 0), (1, 1), (0, 1), normal +y, no tangents (the
 /// loader computes MikkTSpace ones).
 pub(crate) fn write_quad_glb(path: &Path) {
-    let f32s = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-    let mut bin = f32s(&[-1., 0., 1., 1., 0., 1., 1., 0., -1., -1., 0., -1.]);
-    bin.extend(f32s(&[0., 1., 0., 0., 1., 0., 0., 1., 0., 0., 1., 0.]));
-    bin.extend(f32s(&[0., 0., 1., 0., 1., 1., 0., 1.]));
-    bin.extend([0u16, 1, 2, 0, 2, 3].iter().flat_map(|i| i.to_le_bytes()));
-    bin.resize(bin.len().next_multiple_of(4), 0);
-    let json = serde_json::json!({
-        "asset": {"version": "2.0"},
-        "scenes": [{"nodes": [0]}],
-        "nodes": [{"mesh": 0}],
-        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1, "TEXCOORD_0": 2}, "indices": 3}]}],
-        "buffers": [{"byteLength": bin.len()}],
-        "bufferViews": [
-            {"buffer": 0, "byteOffset": 0, "byteLength": 48},
-            {"buffer": 0, "byteOffset": 48, "byteLength": 48},
-            {"buffer": 0, "byteOffset": 96, "byteLength": 32},
-            {"buffer": 0, "byteOffset": 128, "byteLength": 12}
-        ],
-        "accessors": [
-            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-1, 0, -1], "max": [1, 0, 1]},
-            {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC3"},
-            {"bufferView": 2, "componentType": 5126, "count": 4, "type": "VEC2"},
-            {"bufferView": 3, "componentType": 5123, "count": 6, "type": "SCALAR"}
-        ]
-    });
-    let mut text = serde_json::to_vec(&json).unwrap();
-    text.resize(text.len().next_multiple_of(4), b' ');
-    let total = 12 + 8 + text.len() + 8 + bin.len();
-    let mut glb = Vec::with_capacity(total);
-    glb.extend(b"glTF");
-    glb.extend(2u32.to_le_bytes());
-    glb.extend((total as u32).to_le_bytes());
-    glb.extend((text.len() as u32).to_le_bytes());
-    glb.extend(b"JSON");
-    glb.extend(&text);
-    glb.extend((bin.len() as u32).to_le_bytes());
-    glb.extend(b"BIN\0");
-    glb.extend(&bin);
-    std::fs::write(path, glb).unwrap();
+    let opts = GltfWriteOptions { tangents: false, ..GltfWriteOptions::default() };
+    write_gltf(&Mesh::plane(2.0), path, &opts).unwrap_or_else(|e| panic!("writing {}: {e}", path.display()));
 }
