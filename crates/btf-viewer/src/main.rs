@@ -64,7 +64,41 @@ enum Command {
     View(view::ViewArgs),
 }
 
+/// Gives the process a private `XDG_RUNTIME_DIR` when it has none (or a missing one): Vulkan's
+/// window-system layers of the software driver print "XDG_RUNTIME_DIR is invalid or not set"
+/// as errors at every adapter request otherwise, which reads like a failure on a headless
+/// machine. The folder is `$TMPDIR/btf-runtime-<uid>`, mode 0700; a session's own
+/// `XDG_RUNTIME_DIR` (a desktop) is left alone. Unix only (the variable means nothing elsewhere).
+#[cfg(unix)]
+fn ensure_runtime_dir() {
+    let valid = std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir());
+    if valid {
+        return;
+    }
+    // SAFETY of `getuid`: no preconditions, it cannot fail.
+    let dir = std::env::temp_dir().join(format!("btf-runtime-{}", unsafe { libc_getuid() }));
+    let made = std::fs::create_dir_all(&dir).and_then(|()| {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))
+    });
+    if made.is_ok() {
+        // SAFETY: called first thing in `main`, before any other thread exists, so nothing
+        // reads the environment concurrently.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
+    }
+}
+
+#[cfg(not(unix))]
+fn ensure_runtime_dir() {}
+
+#[cfg(unix)]
+unsafe extern "C" {
+    #[link_name = "getuid"]
+    fn libc_getuid() -> u32;
+}
+
 fn main() -> ExitCode {
+    ensure_runtime_dir();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Bench(a) => cmd_bench::run(a),
