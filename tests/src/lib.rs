@@ -56,3 +56,25 @@ pub fn python() -> Option<std::path::PathBuf> {
     );
     Some(p)
 }
+
+/// A Triple Plane of the default shape trained briefly (300 steps of 8,192 samples) on 32 x 32
+/// procedural leather on the UBO2003 dome: the model the GPU fast-path tests measure their
+/// accuracy cost on (`gpu_f16.rs`, `gpu_hw_filter.rs`). Deterministic (seed 3).
+pub fn trained_leather_model() -> btf_core::model::neural::NeuralModel {
+    use btf_core::generate::{Material, ProceduralBtf, generate};
+    use btf_core::model::neural::{NeuralConfig, NeuralModel};
+    use btf_core::model::train::{TrainConfig, Trainer};
+    let size = 32;
+    let dome = btf_core::DirectionSet::ubo2003();
+    let src = ProceduralBtf::new(Material::Leather, size, dome.clone(), dome, 3).unwrap();
+    let dense = generate(&src, btf_core::Precision::F16, &btf_core::no_progress).unwrap();
+    let model = NeuralModel::new(NeuralConfig::triple_plane(), size, size, glam::Vec3::splat(0.2), 3).unwrap();
+    let cfg = TrainConfig { steps: 300, batch: 8192, validate_every: 0, ..TrainConfig::default() };
+    let mut t = Trainer::new(&dense, model, cfg, None).unwrap();
+    let mut loss = f64::NAN;
+    for _ in 0..300 {
+        loss = t.train_step().unwrap();
+    }
+    println!("trained 300 steps of 8192 samples: L1 loss {loss:.4}");
+    t.model
+}

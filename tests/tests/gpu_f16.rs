@@ -6,10 +6,8 @@
 //! reports.
 
 use btf_core::Direction;
-use btf_core::generate::{Material, ProceduralBtf, generate};
 use btf_core::model::neural::{NeuralConfig, NeuralModel};
 use btf_core::model::plane::FeaturePlane;
-use btf_core::model::train::{TrainConfig, Trainer};
 use btf_core::model::{Query, Repr};
 use btf_core::position::PlanePoint;
 use btf_core::rng::Rng;
@@ -89,23 +87,6 @@ fn f16_planes_match_their_cpu_twin() {
     compare_rgb("f16_vs_cpu_twin", &cpu_twin, &gpu_rgb).assert_within(F16_TWIN_TOLERANCE, &[]);
 }
 
-/// A Triple Plane of the default shape trained briefly on procedural leather.
-fn trained_model() -> NeuralModel {
-    let size = 32;
-    let dome = btf_core::DirectionSet::ubo2003();
-    let src = ProceduralBtf::new(Material::Leather, size, dome.clone(), dome, 3).unwrap();
-    let dense = generate(&src, btf_core::Precision::F16, &btf_core::no_progress).unwrap();
-    let model = NeuralModel::new(NeuralConfig::triple_plane(), size, size, Vec3::splat(0.2), 3).unwrap();
-    let cfg = TrainConfig { steps: 300, batch: 8192, validate_every: 0, ..TrainConfig::default() };
-    let mut t = Trainer::new(&dense, model, cfg, None).unwrap();
-    let mut loss = f64::NAN;
-    for _ in 0..300 {
-        loss = t.train_step().unwrap();
-    }
-    println!("trained 300 steps of 8192 samples: L1 loss {loss:.4}");
-    t.model
-}
-
 /// The largest change of any MLP output when input i moves by at most `delta[i]`:
 /// |W_L| ... |W_1| delta, elementwise absolute weights. Valid for any input, not only to first
 /// order: |relu(a) - relu(b)| <= |a - b| elementwise and biases cancel in a difference.
@@ -181,7 +162,7 @@ fn channel_max(plane: &FeaturePlane) -> Vec<f32> {
 #[test]
 fn f16_accuracy_cost_on_a_trained_model() {
     let Some(gpu) = btf_tests::software_gpu() else { return };
-    let model = trained_model();
+    let model = btf_tests::trained_leather_model();
     let qs = queries(1 << 16, 9);
     // Inputs: f_U's channels, then f_H's and f_D's.
     let delta: Vec<f32> = [Some(&model.plane_u), model.plane_h.as_ref(), model.plane_d.as_ref()]

@@ -6,10 +6,8 @@
 //! the combinations it rejects. The figures printed here are the ones docs/BENCHMARKS.md reports.
 
 use btf_core::Direction;
-use btf_core::generate::{Material, ProceduralBtf, generate};
 use btf_core::model::neural::{NeuralConfig, NeuralModel};
 use btf_core::model::plane::FeaturePlane;
-use btf_core::model::train::{TrainConfig, Trainer};
 use btf_core::model::{Query, Repr};
 use btf_core::position::PlanePoint;
 use btf_core::rng::Rng;
@@ -292,24 +290,6 @@ fn bounds(gpu: &btf_gpu::Gpu, model: &NeuralModel, format: wgpu::TextureFormat) 
     (portable, adapter)
 }
 
-/// A Triple Plane of the default shape trained briefly on procedural leather (as in
-/// `gpu_f16.rs`).
-fn trained_model() -> NeuralModel {
-    let size = 32;
-    let dome = btf_core::DirectionSet::ubo2003();
-    let src = ProceduralBtf::new(Material::Leather, size, dome.clone(), dome, 3).unwrap();
-    let dense = generate(&src, btf_core::Precision::F16, &btf_core::no_progress).unwrap();
-    let model = NeuralModel::new(NeuralConfig::triple_plane(), size, size, Vec3::splat(0.2), 3).unwrap();
-    let cfg = TrainConfig { steps: 300, batch: 8192, validate_every: 0, ..TrainConfig::default() };
-    let mut t = Trainer::new(&dense, model, cfg, None).unwrap();
-    let mut loss = f64::NAN;
-    for _ in 0..300 {
-        loss = t.train_step().unwrap();
-    }
-    println!("trained 300 steps of 8192 samples: L1 loss {loss:.4}");
-    t.model
-}
-
 /// Max, mean |a - b| over RGB values and PSNR (peak 1).
 fn error_stats(a: &[Vec3], b: &[Vec3]) -> (f32, f64, f64) {
     let errors: Vec<f32> = a.iter().zip(b).flat_map(|(x, y)| (*x - *y).abs().to_array()).collect();
@@ -328,7 +308,7 @@ fn error_stats(a: &[Vec3], b: &[Vec3]) -> (f32, f64, f64) {
 #[test]
 fn hardware_filter_accuracy_cost_on_a_trained_model() {
     let Some(gpu) = btf_tests::software_gpu() else { return };
-    let model = trained_model();
+    let model = btf_tests::trained_leather_model();
     let qs = queries(1 << 16, 9);
     let exact = Evaluator::new(&gpu, &model).unwrap().eval(&qs).unwrap();
     for precision in [PlanePrecision::F32, PlanePrecision::F16] {
