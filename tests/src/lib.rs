@@ -78,3 +78,27 @@ pub fn trained_leather_model() -> btf_core::model::neural::NeuralModel {
     println!("trained 300 steps of 8192 samples: L1 loss {loss:.4}");
     t.model
 }
+
+/// `n` seeded queries spread over cells from about -488 to 488 (x) and -300 upward (y), views and
+/// lights up to 74 degrees from the normal; query i gets footprint `footprints[i % len]` (an empty
+/// slice: point samples). The query set of the GPU fast-path tests (`gpu_f16.rs`,
+/// `gpu_hw_filter.rs`).
+pub fn spread_queries(n: usize, seed: u64, footprints: &[f32]) -> Vec<btf_core::model::Query> {
+    use btf_core::model::Query;
+    use btf_core::position::PlanePoint;
+    use glam::{IVec2, Vec2};
+    let mut rng = btf_core::rng::Rng::new(seed);
+    (0..n)
+        .map(|i| {
+            let cell = IVec2::new(i as i32 % 977 - 488, (i as i32 / 977) * 7 - 300);
+            let pos = PlanePoint::new(cell, Vec2::new(rng.f32(), rng.f32()));
+            let v = btf_core::Direction::from_spherical(rng.f32() * 1.3, rng.f32() * std::f32::consts::TAU).unwrap();
+            let l = btf_core::Direction::from_spherical(rng.f32() * 1.3, rng.f32() * std::f32::consts::TAU).unwrap();
+            let mut q = Query::new(pos, v, l);
+            if !footprints.is_empty() {
+                q.footprint = footprints[i % footprints.len()];
+            }
+            q
+        })
+        .collect()
+}

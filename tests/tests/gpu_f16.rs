@@ -5,16 +5,13 @@
 //! and values f16 cannot hold. The figures printed here are the ones docs/BENCHMARKS.md
 //! reports.
 
-use btf_core::Direction;
 use btf_core::model::neural::{NeuralConfig, NeuralModel};
 use btf_core::model::plane::FeaturePlane;
 use btf_core::model::{Query, Repr};
-use btf_core::position::PlanePoint;
-use btf_core::rng::Rng;
 use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer};
 use btf_gpu::{EvalOptions, Evaluator, PlanePrecision};
 use btf_tests::parity::{Tolerance, compare_rgb};
-use glam::{IVec2, Vec2, Vec3};
+use glam::Vec3;
 
 /// Binary16's unit roundoff: rounding to nearest moves a normal value by at most 2^-11 of
 /// itself (10 stored mantissa bits).
@@ -37,20 +34,9 @@ const ACTIVATION_MARGIN: f32 = 1e-4;
 /// transcendental function): rounding only, as `NEUMIP_TOLERANCE` in `gpu_eval.rs`.
 const F16_TWIN_TOLERANCE: Tolerance = Tolerance { abs: 2e-5, rel: 1e-5 };
 
+/// The shared query set; point samples and footprints up to a few example texels (every pyramid level).
 fn queries(n: usize, seed: u64) -> Vec<Query> {
-    let mut rng = Rng::new(seed);
-    (0..n)
-        .map(|i| {
-            let cell = IVec2::new(i as i32 % 977 - 488, (i as i32 / 977) * 7 - 300);
-            let pos = PlanePoint::new(cell, Vec2::new(rng.f32(), rng.f32()));
-            let v = Direction::from_spherical(rng.f32() * 1.3, rng.f32() * std::f32::consts::TAU).unwrap();
-            let l = Direction::from_spherical(rng.f32() * 1.3, rng.f32() * std::f32::consts::TAU).unwrap();
-            let mut q = Query::new(pos, v, l);
-            // Point samples and footprints up to a few example texels (every pyramid level).
-            q.footprint = [0.0, 0.01, 0.05, 0.3][i % 4];
-            q
-        })
-        .collect()
+    btf_tests::spread_queries(n, seed, &[0.0, 0.01, 0.05, 0.3])
 }
 
 /// `plane` with every value rounded to binary16 and back.

@@ -5,15 +5,12 @@
 //! the sub-texel weight quantization), a NeuMIP-like model with a padded last texture layer, and
 //! the combinations it rejects. The figures printed here are the ones docs/BENCHMARKS.md reports.
 
-use btf_core::Direction;
 use btf_core::model::neural::{NeuralConfig, NeuralModel};
 use btf_core::model::plane::FeaturePlane;
 use btf_core::model::{Query, Repr};
-use btf_core::position::PlanePoint;
-use btf_core::rng::Rng;
 use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer};
 use btf_gpu::{EvalOptions, Evaluator, FetchPath, GpuError, PlanePrecision, hardware_texture_format};
-use glam::{IVec2, Vec2, Vec3};
+use glam::Vec3;
 
 /// The largest error of a hardware bilinear weight the portable bound assumes: 8 bits of
 /// sub-texel precision (typical of hardware texture units), truncated or rounded, move a
@@ -50,17 +47,9 @@ const FRACTION_SAMPLES: u32 = 65_536;
 /// quantized filter would look exact), 0.382 from the nearer.
 const FRACTION_PHASE: f32 = 0.381_966;
 
+/// The shared query set; point samples.
 fn queries(n: usize, seed: u64) -> Vec<Query> {
-    let mut rng = Rng::new(seed);
-    (0..n)
-        .map(|i| {
-            let cell = IVec2::new(i as i32 % 977 - 488, (i as i32 / 977) * 7 - 300);
-            let pos = PlanePoint::new(cell, Vec2::new(rng.f32(), rng.f32()));
-            let v = Direction::from_spherical(rng.f32() * 1.3, rng.f32() * std::f32::consts::TAU).unwrap();
-            let l = Direction::from_spherical(rng.f32() * 1.3, rng.f32() * std::f32::consts::TAU).unwrap();
-            Query::new(pos, v, l)
-        })
-        .collect()
+    btf_tests::spread_queries(n, seed, &[])
 }
 
 /// What one texture format's linear filter does at `FRACTION_SAMPLES` sub-texel fractions t
