@@ -4,6 +4,10 @@
 # (models, eval JSON) and prints a Markdown table for docs/BENCHMARKS.md.
 #
 #   bash benches/accuracy.sh [SIZE] [STEPS]     (defaults 48 and 2000)
+#
+# Environment (all optional): MATERIALS (default: every built-in material), REPRS (default:
+# "triple-plane neumip pca"), TRAIN_ARGS (extra `btf train` flags, e.g. "--hidden 128,128,128
+# --u-channels 16") and TAG (suffix of the model file names, so a variant keeps its own files).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 size=${1:-48}
@@ -14,16 +18,20 @@ cargo build --release -q -p btf-viewer
 btf=target/release/btf
 echo "| material | repr | held-out PSNR (dB) | L1 | DSSIM | FLIP | model KiB | CPU ns/query | train s |"
 echo "|---|---|---|---|---|---|---|---|---|"
-for m in leather carpet fabric wood stone wallpaper bricks; do
+materials=${MATERIALS:-leather carpet fabric wood stone wallpaper bricks}
+reprs=${REPRS:-triple-plane neumip pca}
+train_args=${TRAIN_ARGS:-}
+tag=${TAG:+-$TAG}
+for m in $materials; do
   data="$out/$m.safetensors"
   [ -f "$data" ] || $btf generate --material "$m" --size "$size" --dirs ubo81 -o "$data" 2>/dev/null
-  for repr in triple-plane neumip pca; do
-    model="$out/$m-$repr.safetensors"
+  for repr in $reprs; do
+    model="$out/$m-$repr$tag.safetensors"
     t0=$(date +%s.%N)
-    $btf train "$data" -o "$model" --repr "$repr" --steps "$steps" --checkpoint-every 0 >/dev/null 2>&1
+    $btf train "$data" -o "$model" --repr "$repr" --steps "$steps" --checkpoint-every 0 $train_args >/dev/null 2>&1
     t1=$(date +%s.%N)
-    $btf eval "$model" "$data" --json > "$out/$m-$repr.json"
-    python3 - "$out/$m-$repr.json" "$m" "$repr" "$t0" "$t1" <<'PY'
+    $btf eval "$model" "$data" --json > "$out/$m-$repr$tag.json"
+    python3 - "$out/$m-$repr$tag.json" "$m" "$repr" "$t0" "$t1" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))
 print(f"| {sys.argv[2]} | {sys.argv[3]} | {r['psnr_db']:.2f} | {r['l1']:.4f} | {r['dssim']:.4f} | {r['flip']:.4f} | "

@@ -14,7 +14,7 @@
 
 use std::time::Instant;
 
-use glam::{DVec2, IVec2, Vec2, Vec3};
+use glam::{DVec2, IVec2, Vec3};
 
 use crate::error::{Error, Result};
 use crate::image::{Image, Tonemap};
@@ -76,7 +76,7 @@ pub struct Accuracy {
 
 /// The query of texel (x, y) of a `w` x `h` example at (view, light): the texel's centre.
 fn texel_query(src: &dyn SampleSource, view: usize, light: usize, x: u32, y: u32) -> Query {
-    let uv = Vec2::new((x as f32 + 0.5) / src.width() as f32, (y as f32 + 0.5) / src.height() as f32);
+    let uv = crate::model::plane::texel_centre(x, y, src.width(), src.height());
     Query::new(PlanePoint::from_uv(uv), src.views().directions()[view], src.lights().directions()[light])
 }
 

@@ -15,7 +15,7 @@
 //! is fixed, so colours mean the same feature values in every view, and synthesized features
 //! outside that range clip, which is itself worth seeing.
 
-use glam::{Vec2, Vec3};
+use glam::Vec3;
 
 use crate::direction::Direction;
 use crate::error::{Error, Result};
@@ -113,10 +113,7 @@ pub fn plane_pca_image(plane: &FeaturePlane) -> Result<Image> {
     pca_rgb(&Decorrelation::new(plane), plane)
 }
 
-/// Texel centre (x, y) of a `width` x `height` example as a plane uv in [0, 1).
-fn texel_uv(x: u32, y: u32, width: u32, height: u32) -> Vec2 {
-    Vec2::new((x as f32 + 0.5) / width as f32, (y as f32 + 0.5) / height as f32)
-}
+use crate::model::plane::texel_centre as texel_uv;
 
 /// One (view, light) slice of measured data at every texel centre, directions interpolated
 /// between the measured ones ([`crate::lookup::reference`]; exact at measured directions).
@@ -329,7 +326,7 @@ mod tests {
         let c = compare(&model, &b, view, light).unwrap();
         // The model slice is the model at the texel centres (the batch's blocked kernels sum in
         // another order than eval_one).
-        let q = Query::new(PlanePoint::from_uv(Vec2::new(5.5 / 12.0, 2.5 / 12.0)), view, light);
+        let q = Query::new(PlanePoint::from_uv(glam::Vec2::new(5.5 / 12.0, 2.5 / 12.0)), view, light);
         let (got, want) = (c.model.get(5, 2), model.eval_one(&q));
         assert!((got - want).abs().max_element() < BATCH_VS_ONE, "texel (5, 2): {got} vs eval_one {want}");
         assert!(c.psnr.is_finite(), "an untrained model differs from the ramp");

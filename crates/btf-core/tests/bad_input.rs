@@ -10,7 +10,7 @@ use btf_core::{BtfMeta, BtfSamples, DirectionSet, Error, Precision, SampleSource
 use glam::Vec3;
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("btf-bad-input-{}", std::process::id()));
+    let d = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("btf-bad-input");
     std::fs::create_dir_all(&d).unwrap();
     d.join(name)
 }

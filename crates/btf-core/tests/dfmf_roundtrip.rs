@@ -12,7 +12,7 @@ use btf_core::{BtfMeta, BtfSamples, DirectionSet, Error, Precision, Quantity, Sa
 use glam::Vec3;
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("btf-dfmf-rt-{}", std::process::id()));
+    let d = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("btf-dfmf-rt");
     std::fs::create_dir_all(&d).unwrap();
     d.join(name)
 }

@@ -9,7 +9,7 @@ use btf_core::{BtfMeta, BtfSamples, DirectionSet, Precision, SampleSource};
 use glam::Vec3;
 
 fn tmp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("btf-ubo2003-{}", std::process::id()));
+    let d = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("btf-ubo2003");
     std::fs::create_dir_all(&d).unwrap();
     d.join(name)
 }

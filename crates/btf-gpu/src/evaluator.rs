@@ -584,7 +584,7 @@ impl Evaluator {
         let module = create_module(&device, &lost, &up.composed)?;
         let what = format!("{name}: creating buffers and pipeline");
         let params_bytes = if up.pca.is_some() { size_of::<GpuPcaParams>() } else { size_of::<GpuEvalParams>() } as u64;
-        let built = scoped(&device, &lost, &what, || {
+        scoped(&device, &lost, &what, || {
             use wgpu::util::DeviceExt;
             use wgpu::{BufferUsages as U, util::BufferInitDescriptor};
             let init = |part: &str, contents: &[u8], usage| {
@@ -669,38 +669,30 @@ impl Evaluator {
                 readback: empty("timestamps.readback", 16, U::MAP_READ | U::COPY_DST),
                 period_ns: gpu.queue.get_timestamp_period(),
             });
-            let buffers = (params, queries, planes, mlp_layers, mlp_params, planes_f16, out_rgb, readback);
-            (buffers, pipeline, bind_group, timestamps)
-        })?;
-        let (
-            (params, queries, planes, mlp_layers, mlp_params, planes_f16, out_rgb, readback),
-            pipeline,
-            bind_group,
-            timestamps,
-        ) = built;
-        Ok(Self {
-            label: name,
-            device,
-            queue: gpu.queue.clone(),
-            lost,
-            model: up.model,
-            synth: up.synth,
-            pca: up.pca,
-            options: up.options,
-            params,
-            queries,
-            planes,
-            mlp_layers,
-            mlp_params,
-            planes_f16,
-            texture_format: up.textures.as_ref().map(|t| t.format),
-            out_rgb,
-            readback,
-            pipeline,
-            bind_group,
-            timestamps,
-            chunk,
-            busy: Mutex::new(()),
+            Self {
+                label: name,
+                device: device.clone(),
+                queue: gpu.queue.clone(),
+                lost: lost.clone(),
+                model: up.model,
+                synth: up.synth,
+                pca: up.pca,
+                options: up.options,
+                params,
+                queries,
+                planes,
+                mlp_layers,
+                mlp_params,
+                planes_f16,
+                texture_format: up.textures.as_ref().map(|t| t.format),
+                out_rgb,
+                readback,
+                pipeline,
+                bind_group,
+                timestamps,
+                chunk,
+                busy: Mutex::new(()),
+            }
         })
     }
 

@@ -244,7 +244,7 @@ impl Renderer {
         let tonemap_module = create_module(device, &gpu.lost, &shaders::tonemap_shader())?;
         let shade_module = create_module(device, &gpu.lost, &shaders::shade_shader(evaluator.shader_options()))?;
         let mesh = upload_mesh(gpu, &Mesh::plane(2.0))?;
-        let built = scoped(device, &gpu.lost, "btf.render: creating pipelines", || {
+        scoped(device, &gpu.lost, "btf.render: creating pipelines", move || {
             use wgpu::BufferUsages as U;
             let uniform = |label, size: usize| {
                 device.create_buffer(&wgpu::BufferDescriptor {
@@ -301,7 +301,12 @@ impl Renderer {
                 copied: false,
                 map: None,
             });
-            (
+            Renderer {
+                gpu: gpu.clone(),
+                model: model.clone(),
+                evaluator,
+                options: EvalOptions::default(),
+                mesh,
                 gbuffer_params,
                 eval_params,
                 shade_params,
@@ -311,39 +316,10 @@ impl Renderer {
                 shade_pipeline,
                 tonemap_layout,
                 tonemap_pipeline,
+                targets: None,
                 timestamps,
-            )
-        })?;
-        let (
-            gbuffer_params,
-            eval_params,
-            shade_params,
-            gbuffer_bind_group,
-            gbuffer_pipeline,
-            shade_layout,
-            shade_pipeline,
-            tonemap_layout,
-            tonemap_pipeline,
-            timestamps,
-        ) = built;
-        Ok(Renderer {
-            gpu: gpu.clone(),
-            model: model.clone(),
-            evaluator,
-            options: EvalOptions::default(),
-            mesh,
-            gbuffer_params,
-            eval_params,
-            shade_params,
-            gbuffer_bind_group,
-            gbuffer_pipeline,
-            shade_layout,
-            shade_pipeline,
-            tonemap_layout,
-            tonemap_pipeline,
-            targets: None,
-            timestamps,
-            last_gpu_seconds: None,
+                last_gpu_seconds: None,
+            }
         })
     }
 

@@ -878,14 +878,26 @@ fn draw_on<DB: plotters::prelude::DrawingBackend>(
         }
         let c = *colour;
         chart
-            .draw_series(pts.iter().map(|(x, y, name)| {
-                EmptyElement::at((*x, *y))
-                    + Circle::new((0, 0), 5, c.filled())
-                    + Text::new(name.clone(), (7, -16), ("sans-serif", 13))
-            }))?
+            .draw_series(pts.iter().map(|(x, y, _)| Circle::new((*x, *y), POINT_RADIUS_PX, c.filled())))?
             .label(label.as_str())
-            .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+            .legend(move |(x, y)| Circle::new((x + 10, y), POINT_RADIUS_PX, c.filled()));
     }
+    // Point labels, placed so that they overlap neither each other nor the points.
+    let font: TextStyle = ("sans-serif", 13).into_font().into();
+    let named: Vec<(f64, f64, &String)> =
+        spec.series.iter().flat_map(|s| s.2.iter()).map(|(x, y, n)| (*x, *y, n)).collect();
+    let at: Vec<(i32, i32)> = named.iter().map(|(x, y, _)| chart.backend_coord(&(*x, *y))).collect();
+    let sizes: Vec<(i32, i32)> = named
+        .iter()
+        .map(|(_, _, n)| root.estimate_text_size(n, &font).map(|(w, h)| (w as i32, h as i32)).unwrap_or((0, 0)))
+        .collect();
+    let offsets = place_labels(&at, &sizes);
+    chart.draw_series(
+        named
+            .iter()
+            .zip(offsets)
+            .map(|((x, y, n), off)| EmptyElement::at((*x, *y)) + Text::new(n.to_string(), off, font.clone())),
+    )?;
     chart
         .configure_series_labels()
         .position(spec.legend.clone())
@@ -896,8 +908,74 @@ fn draw_on<DB: plotters::prelude::DrawingBackend>(
     Ok(())
 }
 
+/// Radius of a chart point, pixels.
+const POINT_RADIUS_PX: i32 = 5;
+
+/// Label offsets (from the point to the label's top-left corner, pixels): for each point in turn
+/// the first of a ring of candidate positions whose box misses every point and every label
+/// placed before it; the first candidate when none does. `at` are the points' pixel positions,
+/// `sizes` the labels' (width, height).
+fn place_labels(at: &[(i32, i32)], sizes: &[(i32, i32)]) -> Vec<(i32, i32)> {
+    type Rect = (i32, i32, i32, i32); // x0, y0, x1, y1
+    let overlaps = |a: Rect, b: Rect| a.0 < b.2 && b.0 < a.2 && a.1 < b.3 && b.1 < a.3;
+    let r = POINT_RADIUS_PX + 1;
+    let dots: Vec<Rect> = at.iter().map(|&(x, y)| (x - r, y - r, x + r, y + r)).collect();
+    let mut placed: Vec<Rect> = Vec::with_capacity(at.len());
+    at.iter()
+        .zip(sizes)
+        .map(|(&(x, y), &(w, h))| {
+            let gap = POINT_RADIUS_PX + 2;
+            let candidates = [
+                (gap, -h - 2),
+                (gap, 2),
+                (-gap - w, -h - 2),
+                (-gap - w, 2),
+                (gap, -h / 2),
+                (-gap - w, -h / 2),
+                (-w / 2, -h - gap),
+                (-w / 2, gap),
+                (gap, -2 * h - 4),
+                (gap, h + 4),
+                (-gap - w, -2 * h - 4),
+                (-gap - w, h + 4),
+            ];
+            let rect = |(dx, dy): (i32, i32)| (x + dx, y + dy, x + dx + w, y + dy + h);
+            let free = |c: &(i32, i32)| {
+                let b = rect(*c);
+                !placed.iter().chain(&dots).any(|&o| overlaps(b, o))
+            };
+            let choice = candidates.iter().copied().find(free).unwrap_or(candidates[0]);
+            placed.push(rect(choice));
+            choice
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn crowded_labels_do_not_overlap() {
+        // Four points a few pixels apart (as PCA-3/9/15/24 sit on the CPU-cost chart), labels
+        // 40 x 13 pixels: every label box must miss the others and every point.
+        let at = [(100, 100), (104, 96), (108, 104), (160, 100)];
+        let sizes = [(40, 13); 4];
+        let off = super::place_labels(&at, &sizes);
+        let rects: Vec<_> =
+            at.iter().zip(&off).map(|(&(x, y), &(dx, dy))| (x + dx, y + dy, x + dx + 40, y + dy + 13)).collect();
+        for (i, a) in rects.iter().enumerate() {
+            for b in &rects[i + 1..] {
+                assert!(!(a.0 < b.2 && b.0 < a.2 && a.1 < b.3 && b.1 < a.3), "labels {a:?} and {b:?} overlap");
+            }
+            for &(x, y) in &at {
+                let r = super::POINT_RADIUS_PX;
+                assert!(
+                    !(a.0 < x + r && x - r < a.2 && a.1 < y + r && y - r < a.3),
+                    "label {a:?} covers the point at ({x}, {y})"
+                );
+            }
+        }
+    }
+
     use super::*;
 
     #[test]

@@ -212,7 +212,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         let (reference, predicted) = btf_core::evaluate::slice_pair(&model, &src, v, l)?;
         for y in 0..a.size {
             for x in 0..a.size {
-                let uv = glam::Vec2::new((x as f32 + 0.5) / a.size as f32, (y as f32 + 0.5) / a.size as f32);
+                let uv = btf_core::model::plane::texel_centre(x, y, a.size, a.size);
                 slice_queries.push(btf_core::model::Query::new(btf_core::position::PlanePoint::from_uv(uv), vd, ld));
             }
         }

@@ -7,7 +7,6 @@ use btf_core::formats::samples_file::load_samples;
 use btf_core::image::{Image, Tonemap};
 use btf_core::{Direction, SampleSource, lookup};
 use clap::Args;
-use glam::Vec2;
 
 /// Arguments of `btf slice`.
 #[derive(Args)]
@@ -34,7 +33,7 @@ pub(crate) fn run(a: SliceArgs) -> Result<()> {
     let mut img = Image::new(w, h)?;
     for y in 0..h {
         for x in 0..w {
-            let uv = Vec2::new((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32);
+            let uv = btf_core::model::plane::texel_centre(x, y, w, h);
             img.set(x, y, lookup::reference(&btf, uv, a.view, a.light));
         }
     }

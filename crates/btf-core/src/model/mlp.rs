@@ -8,9 +8,11 @@
 //!   LLVM did not vectorise the generic code across lanes well (scalar FMAs, spilled
 //!   accumulators, ~6 GFLOP/s). Forward keeps up to 16 output neurons' accumulators in
 //!   registers so one load of an input row feeds 16 FMAs, weights broadcast from memory.
-//!   Backward keeps 8 input rows and their d loss / d input sums in registers while the output
-//!   neurons stream past, so the only memory traffic per multiply-add is the per-lane weight
-//!   gradient's read-modify-write.
+//!   Backward computes d loss / d input with 8 (AVX-512) or 4 (AVX2) input rows' sums in
+//!   registers while the output neurons stream past, then the weight gradient as a small matrix
+//!   product over the block's lanes, delta_out [n_out][LANES] x input^T [LANES][n_in], into a flat
+//!   [n_out][n_in] buffer (4 KB for a 32 x 32 layer: it stays in L1), 8 output neurons'
+//!   accumulators in registers and one input chunk loaded per 8 multiply-adds.
 //! - `Baseline` is the portable generic code (SSE2 on x86-64, no FMA): the fallback, and the
 //!   reference the SIMD kernels are tested against. Four output neurons share each input load.
 //!
@@ -19,14 +21,11 @@
 //! results differ only by rounding (a few ulps).
 //!
 //! Measured on the 2-core AVX-512 development machine (`benches/mlp.rs`, one thread, default
-//! widths): forward ~0.75 us per block (~125 GFLOP/s, ~85% of a plain FMA loop's ~147),
-//! backward ~4.4 us. Backward is bound by the per-lane weight-gradient accumulators, not by
-//! FMAs: 2,912 lanes x 64 B = 186 KB, more than L1, read and written once per block. Rejected:
-//! output-major backward order (sequential gradient streams, but delta_in read-modify-written
-//! per neuron: ~25% slower) and software prefetch of the next gradient rows (no gain). Summing
-//! over the block's lanes first (weight gradient = delta_out x^T into a flat [n_out][n_in]
-//! buffer that fits L1) measured ~2.2 us in a prototype, but changes what
-//! [`MlpGrads::weight`] holds.
+//! widths): forward ~0.75 us per block (~125 GFLOP/s, ~85% of a plain FMA loop's ~147).
+//! Rejected for backward: per-lane weight-gradient accumulators (no sums over lanes, but
+//! 2,912 lanes x 64 B = 186 KB read and written once per block, beyond L1: ~4.4 us per block;
+//! 1 MB for a 128-wide network), output-major order (delta_in read-modify-written per neuron:
+//! ~25% slower) and software prefetch of the gradient rows (no gain).
 //!
 //! GPU twin: `shaders/mlp.wgsl` (one query per invocation; same weight layout, same order).
 #![allow(
@@ -292,31 +291,49 @@ fn forward_avx2(mlp: &Mlp, a: &mut Activations) {
     }
 }
 
-/// Gradient accumulators of an MLP, kept per lane during a minibatch (no horizontal sums in the
-/// inner loop) and summed over lanes by [`MlpGrads::reduce`].
+/// Inputs per chunk of the weight-gradient product: one zmm (or two ymm) of f32. The rows of
+/// [`MlpGrads`]' weight gradients and of the transposed input are padded to a multiple of it.
+const WGRAD_CHUNK: usize = 16;
+
+/// `n_in` rounded up to whole [`WGRAD_CHUNK`]s: the row stride of a layer's weight gradient.
+fn wgrad_stride(n_in: usize) -> usize {
+    n_in.div_ceil(WGRAD_CHUNK) * WGRAD_CHUNK
+}
+
+/// Gradient accumulators of an MLP over a minibatch: weight gradients summed over each block's
+/// lanes by [`Mlp::backward`]; bias gradients kept per lane and summed by
+/// [`MlpGrads::reduce_into`].
 #[derive(Clone, Debug)]
 pub struct MlpGrads {
-    /// Per layer, [n_out * n_in] lanes of d loss / d weight.
-    pub weight: Vec<Vec<Lane>>,
+    /// Per layer, d loss / d weight, [n_out][wgrad_stride(n_in)] (the padding columns stay 0:
+    /// the transposed input's padding is zero).
+    weight: Vec<Vec<f32>>,
+    /// Per layer, its n_in.
+    n_in: Vec<usize>,
     /// Per layer, [n_out] lanes of d loss / d bias.
-    pub bias: Vec<Vec<Lane>>,
+    bias: Vec<Vec<Lane>>,
     /// Scratch: d loss / d activation rows per layer.
     delta: Vec<Vec<Lane>>,
+    /// Scratch: one layer's input transposed, [LANES][wgrad_stride(n_in)] (padding zeroed).
+    xt: Vec<f32>,
 }
 
 impl MlpGrads {
     /// Zero accumulators for `mlp`.
     pub fn new(mlp: &Mlp) -> Self {
+        let widest = mlp.layers.iter().map(|l| wgrad_stride(l.n_in)).max().unwrap_or(0);
         Self {
-            weight: mlp.layers.iter().map(|l| vec![[0.0; LANES]; l.n_in * l.n_out]).collect(),
+            weight: mlp.layers.iter().map(|l| vec![0.0; l.n_out * wgrad_stride(l.n_in)]).collect(),
+            n_in: mlp.layers.iter().map(|l| l.n_in).collect(),
             bias: mlp.layers.iter().map(|l| vec![[0.0; LANES]; l.n_out]).collect(),
             delta: mlp.widths().iter().map(|&w| vec![[0.0; LANES]; w]).collect(),
+            xt: vec![0.0; LANES * widest],
         }
     }
 
     /// Zeroes the accumulators.
     pub fn clear(&mut self) {
-        self.weight.iter_mut().flatten().for_each(|v| *v = [0.0; LANES]);
+        self.weight.iter_mut().flatten().for_each(|v| *v = 0.0);
         self.bias.iter_mut().flatten().for_each(|v| *v = [0.0; LANES]);
     }
 
@@ -334,10 +351,12 @@ impl MlpGrads {
     /// `out` (shaped like the MLP's parameters, layer by layer: weights then biases).
     pub fn reduce_into(&self, out: &mut [f32]) {
         let mut o = 0;
-        for (w, b) in self.weight.iter().zip(&self.bias) {
-            for lane in w {
-                out[o] += lane.iter().sum::<f32>();
-                o += 1;
+        for ((w, b), &n_in) in self.weight.iter().zip(&self.bias).zip(&self.n_in) {
+            for row in w.chunks_exact(wgrad_stride(n_in)) {
+                for v in &row[..n_in] {
+                    out[o] += v;
+                    o += 1;
+                }
             }
             for lane in b {
                 out[o] += lane.iter().sum::<f32>();
@@ -369,6 +388,7 @@ fn backward_generic<const F: bool>(mlp: &Mlp, a: &Activations, g: &mut MlpGrads)
         for row in delta_in.iter_mut().take(layer.n_in) {
             *row = [0.0; LANES];
         }
+        let stride = wgrad_stride(layer.n_in);
         for j in 0..layer.n_out {
             let dj = delta_out[j];
             let bj = &mut g.bias[k][j];
@@ -376,18 +396,32 @@ fn backward_generic<const F: bool>(mlp: &Mlp, a: &Activations, g: &mut MlpGrads)
                 bj[l] += dj[l];
             }
             let wrow = &layer.weight[j * layer.n_in..(j + 1) * layer.n_in];
-            let grow = &mut g.weight[k][j * layer.n_in..(j + 1) * layer.n_in];
+            let grow = &mut g.weight[k][j * stride..j * stride + layer.n_in];
             for i in 0..layer.n_in {
                 let xi = &x[i];
-                let gi = &mut grow[i];
                 let di = &mut delta_in[i];
                 let w = wrow[i];
+                // The weight gradient summed over the lanes in lane order, as the SIMD kernels.
+                let mut gi = grow[i];
                 for l in 0..LANES {
-                    gi[l] = fma::<F>(dj[l], xi[l], gi[l]);
+                    gi = fma::<F>(dj[l], xi[l], gi);
                     di[l] = fma::<F>(w, dj[l], di[l]);
                 }
+                grow[i] = gi;
             }
         }
+    }
+}
+
+/// Writes `x`'s first `n_in` rows transposed into `xt`, [LANES][wgrad_stride(n_in)], and zeroes
+/// the padding columns (the scratch is shared by layers of different widths).
+fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
+    let stride = wgrad_stride(n_in);
+    for (l, out) in xt[..LANES * stride].chunks_exact_mut(stride).enumerate() {
+        for (o, row) in out.iter_mut().zip(&x[..n_in]) {
+            *o = row[l];
+        }
+        out[n_in..].fill(0.0);
     }
 }
 
@@ -396,10 +430,11 @@ fn backward_generic<const F: bool>(mlp: &Mlp, a: &Activations, g: &mut MlpGrads)
 fn backward_avx512(mlp: &Mlp, a: &Activations, g: &mut MlpGrads) {
     for k in (0..mlp.layers.len()).rev() {
         let (lo, hi) = g.delta.split_at_mut(k + 1);
+        transpose_input(&a.acts[k], mlp.layers[k].n_in, &mut g.xt);
         avx512::layer_backward(
             &mlp.layers[k],
             mlp.relu_after(k),
-            &a.acts[k],
+            &g.xt,
             &a.acts[k + 1],
             &mut hi[0],
             &mut lo[k],
@@ -414,10 +449,11 @@ fn backward_avx512(mlp: &Mlp, a: &Activations, g: &mut MlpGrads) {
 fn backward_avx2(mlp: &Mlp, a: &Activations, g: &mut MlpGrads) {
     for k in (0..mlp.layers.len()).rev() {
         let (lo, hi) = g.delta.split_at_mut(k + 1);
+        transpose_input(&a.acts[k], mlp.layers[k].n_in, &mut g.xt);
         avx2::layer_backward(
             &mlp.layers[k],
             mlp.relu_after(k),
-            &a.acts[k],
+            &g.xt,
             &a.acts[k + 1],
             &mut hi[0],
             &mut lo[k],
@@ -535,33 +571,15 @@ mod avx512 {
         }
     }
 
-    /// Input rows `i0..i0 + C` of one layer's backward pass: weight-gradient lanes
-    /// g[j][i] += delta_out[j] * x[i] and delta_in[i] = sum_j weight[j][i] * delta_out[j].
+    /// Input rows `i0..i0 + C` of d loss / d input: delta_in[i] = sum_j weight[j][i] * delta_out[j].
     #[target_feature(enable = "avx512f,fma")]
     #[inline]
-    fn backward_cols<const C: usize>(
-        layer: &Layer,
-        i0: usize,
-        x: &[Lane],
-        delta_out: &[Lane],
-        delta_in: &mut [Lane],
-        gw: &mut [Lane],
-    ) {
-        let n_in = layer.n_in;
-        let zero = _mm512_setzero_ps();
-        let mut xs = [zero; C];
-        for c in 0..C {
-            xs[c] = load(&x[i0 + c]);
-        }
-        let mut di = [zero; C];
-        let rows = layer.weight.chunks_exact(n_in).zip(gw.chunks_exact_mut(n_in));
-        for (d, (wrow, grow)) in delta_out[..layer.n_out].iter().zip(rows) {
+    fn delta_in_cols<const C: usize>(layer: &Layer, i0: usize, delta_out: &[Lane], delta_in: &mut [Lane]) {
+        let mut di = [_mm512_setzero_ps(); C];
+        for (d, wrow) in delta_out[..layer.n_out].iter().zip(layer.weight.chunks_exact(layer.n_in)) {
             let d = load(d);
             let w = &wrow[i0..i0 + C];
-            let g = &mut grow[i0..i0 + C];
             for c in 0..C {
-                let gc = _mm512_fmadd_ps(d, xs[c], load(&g[c]));
-                store(&mut g[c], gc);
                 di[c] = _mm512_fmadd_ps(_mm512_set1_ps(w[c]), d, di[c]);
             }
         }
@@ -571,18 +589,48 @@ mod avx512 {
         }
     }
 
+    /// Weight-gradient rows `j0..j0 + R`, inputs `i0..i0 + 16`: g[j][i] += sum over lanes l of
+    /// delta_out[j][l] * xt[l][i], summed in lane order.
+    #[target_feature(enable = "avx512f,fma")]
+    #[inline]
+    fn wgrad_rows<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[Lane], xt: &[f32], gw: &mut [f32]) {
+        let chunk = |v: &[f32], at: usize| -> __m512 {
+            let c: &[f32; 16] = v[at..at + 16].try_into().expect("invariant: a whole chunk");
+            // SAFETY: `c` is 16 readable f32 and `loadu` has no alignment requirement.
+            unsafe { _mm512_loadu_ps(c.as_ptr()) }
+        };
+        let mut acc = [_mm512_setzero_ps(); R];
+        for r in 0..R {
+            acc[r] = chunk(gw, (j0 + r) * stride + i0);
+        }
+        let d = &delta_out[j0..j0 + R];
+        for l in 0..LANES {
+            let xv = chunk(xt, l * stride + i0);
+            for r in 0..R {
+                acc[r] = _mm512_fmadd_ps(_mm512_set1_ps(d[r][l]), xv, acc[r]);
+            }
+        }
+        for r in 0..R {
+            let at = (j0 + r) * stride + i0;
+            let c: &mut [f32; 16] = (&mut gw[at..at + 16]).try_into().expect("invariant: a whole chunk");
+            // SAFETY: `c` is 16 writable f32 and `storeu` has no alignment requirement.
+            unsafe { _mm512_storeu_ps(c.as_mut_ptr(), acc[r]) }
+        }
+    }
+
     /// One layer's backward pass over a block: masks `delta_out` by the ReLU (post-activation
-    /// `y` > 0, in place), accumulates the bias and weight gradient lanes, writes `delta_in`.
+    /// `y` > 0, in place), accumulates the bias gradient lanes and the weight gradient (`gw`,
+    /// [n_out][stride], from the transposed input `xt`, [LANES][stride]), writes `delta_in`.
     #[allow(clippy::too_many_arguments, reason = "the hot kernel takes its buffers explicitly")]
     #[target_feature(enable = "avx512f,fma")]
     pub(super) fn layer_backward(
         layer: &Layer,
         relu: bool,
-        x: &[Lane],
+        xt: &[f32],
         y: &[Lane],
         delta_out: &mut [Lane],
         delta_in: &mut [Lane],
-        gw: &mut [Lane],
+        gw: &mut [f32],
         gb: &mut [Lane],
     ) {
         let (n_in, n_out) = (layer.n_in, layer.n_out);
@@ -600,24 +648,43 @@ mod avx512 {
         let delta_out = &*delta_out;
         let mut i = 0;
         while n_in - i >= 8 {
-            backward_cols::<8>(layer, i, x, delta_out, delta_in, gw);
+            delta_in_cols::<8>(layer, i, delta_out, delta_in);
             i += 8;
         }
         match n_in - i {
             0 => {}
-            1 => backward_cols::<1>(layer, i, x, delta_out, delta_in, gw),
-            2 => backward_cols::<2>(layer, i, x, delta_out, delta_in, gw),
-            3 => backward_cols::<3>(layer, i, x, delta_out, delta_in, gw),
-            4 => backward_cols::<4>(layer, i, x, delta_out, delta_in, gw),
-            5 => backward_cols::<5>(layer, i, x, delta_out, delta_in, gw),
-            6 => backward_cols::<6>(layer, i, x, delta_out, delta_in, gw),
-            _ => backward_cols::<7>(layer, i, x, delta_out, delta_in, gw),
+            1 => delta_in_cols::<1>(layer, i, delta_out, delta_in),
+            2 => delta_in_cols::<2>(layer, i, delta_out, delta_in),
+            3 => delta_in_cols::<3>(layer, i, delta_out, delta_in),
+            4 => delta_in_cols::<4>(layer, i, delta_out, delta_in),
+            5 => delta_in_cols::<5>(layer, i, delta_out, delta_in),
+            6 => delta_in_cols::<6>(layer, i, delta_out, delta_in),
+            _ => delta_in_cols::<7>(layer, i, delta_out, delta_in),
+        }
+        let stride = super::wgrad_stride(n_in);
+        for i0 in (0..stride).step_by(16) {
+            let mut j = 0;
+            while n_out - j >= 8 {
+                wgrad_rows::<8>(j, i0, stride, delta_out, xt, gw);
+                j += 8;
+            }
+            match n_out - j {
+                0 => {}
+                1 => wgrad_rows::<1>(j, i0, stride, delta_out, xt, gw),
+                2 => wgrad_rows::<2>(j, i0, stride, delta_out, xt, gw),
+                3 => wgrad_rows::<3>(j, i0, stride, delta_out, xt, gw),
+                4 => wgrad_rows::<4>(j, i0, stride, delta_out, xt, gw),
+                5 => wgrad_rows::<5>(j, i0, stride, delta_out, xt, gw),
+                6 => wgrad_rows::<6>(j, i0, stride, delta_out, xt, gw),
+                _ => wgrad_rows::<7>(j, i0, stride, delta_out, xt, gw),
+            }
         }
     }
 }
 
 /// The AVX2 + FMA kernels: two ymm registers per [`Lane`], the same blocking as [`avx512`]
-/// scaled to 16 registers (4 output neurons forward, 2 input rows backward).
+/// scaled to 16 registers (4 output neurons forward, 4 input rows for d loss / d input, the
+/// weight gradient in chunks of 8 inputs).
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
@@ -661,13 +728,6 @@ mod avx2 {
             _mm256_storeu_ps(lo.as_mut_ptr(), v.0);
             _mm256_storeu_ps(hi.as_mut_ptr(), v.1);
         }
-    }
-
-    /// a * b + c, fused.
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    fn fmadd(a: V, b: V, c: V) -> V {
-        V(_mm256_fmadd_ps(a.0, b.0, c.0), _mm256_fmadd_ps(a.1, b.1, c.1))
     }
 
     /// s * b + c, fused, for a scalar s broadcast once.
@@ -753,32 +813,15 @@ mod avx2 {
         }
     }
 
-    /// Input rows `i0..i0 + C` of one layer's backward pass: weight-gradient lanes
-    /// g[j][i] += delta_out[j] * x[i] and delta_in[i] = sum_j weight[j][i] * delta_out[j].
+    /// Input rows `i0..i0 + C` of d loss / d input: delta_in[i] = sum_j weight[j][i] * delta_out[j].
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    fn backward_cols<const C: usize>(
-        layer: &Layer,
-        i0: usize,
-        x: &[Lane],
-        delta_out: &[Lane],
-        delta_in: &mut [Lane],
-        gw: &mut [Lane],
-    ) {
-        let n_in = layer.n_in;
-        let mut xs = [zero(); C];
-        for c in 0..C {
-            xs[c] = load(&x[i0 + c]);
-        }
+    fn delta_in_cols<const C: usize>(layer: &Layer, i0: usize, delta_out: &[Lane], delta_in: &mut [Lane]) {
         let mut di = [zero(); C];
-        let rows = layer.weight.chunks_exact(n_in).zip(gw.chunks_exact_mut(n_in));
-        for (d, (wrow, grow)) in delta_out[..layer.n_out].iter().zip(rows) {
+        for (d, wrow) in delta_out[..layer.n_out].iter().zip(layer.weight.chunks_exact(layer.n_in)) {
             let d = load(d);
             let w = &wrow[i0..i0 + C];
-            let g = &mut grow[i0..i0 + C];
             for c in 0..C {
-                let gc = fmadd(d, xs[c], load(&g[c]));
-                store(&mut g[c], gc);
                 di[c] = fmadd_s(w[c], d, di[c]);
             }
         }
@@ -788,18 +831,48 @@ mod avx2 {
         }
     }
 
+    /// Weight-gradient rows `j0..j0 + R`, inputs `i0..i0 + 8`: g[j][i] += sum over lanes l of
+    /// delta_out[j][l] * xt[l][i], summed in lane order.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn wgrad_rows<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[Lane], xt: &[f32], gw: &mut [f32]) {
+        let chunk = |v: &[f32], at: usize| -> __m256 {
+            let c: &[f32; 8] = v[at..at + 8].try_into().expect("invariant: a whole chunk");
+            // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
+            unsafe { _mm256_loadu_ps(c.as_ptr()) }
+        };
+        let mut acc = [_mm256_setzero_ps(); R];
+        for r in 0..R {
+            acc[r] = chunk(gw, (j0 + r) * stride + i0);
+        }
+        let d = &delta_out[j0..j0 + R];
+        for l in 0..LANES {
+            let xv = chunk(xt, l * stride + i0);
+            for r in 0..R {
+                acc[r] = _mm256_fmadd_ps(_mm256_set1_ps(d[r][l]), xv, acc[r]);
+            }
+        }
+        for r in 0..R {
+            let at = (j0 + r) * stride + i0;
+            let c: &mut [f32; 8] = (&mut gw[at..at + 8]).try_into().expect("invariant: a whole chunk");
+            // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.
+            unsafe { _mm256_storeu_ps(c.as_mut_ptr(), acc[r]) }
+        }
+    }
+
     /// One layer's backward pass over a block: masks `delta_out` by the ReLU (post-activation
-    /// `y` > 0, in place), accumulates the bias and weight gradient lanes, writes `delta_in`.
+    /// `y` > 0, in place), accumulates the bias gradient lanes and the weight gradient (`gw`,
+    /// [n_out][stride], from the transposed input `xt`, [LANES][stride]), writes `delta_in`.
     #[allow(clippy::too_many_arguments, reason = "the hot kernel takes its buffers explicitly")]
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn layer_backward(
         layer: &Layer,
         relu: bool,
-        x: &[Lane],
+        xt: &[f32],
         y: &[Lane],
         delta_out: &mut [Lane],
         delta_in: &mut [Lane],
-        gw: &mut [Lane],
+        gw: &mut [f32],
         gb: &mut [Lane],
     ) {
         let (n_in, n_out) = (layer.n_in, layer.n_out);
@@ -817,12 +890,33 @@ mod avx2 {
         }
         let delta_out = &*delta_out;
         let mut i = 0;
-        while n_in - i >= 2 {
-            backward_cols::<2>(layer, i, x, delta_out, delta_in, gw);
-            i += 2;
+        while n_in - i >= 4 {
+            delta_in_cols::<4>(layer, i, delta_out, delta_in);
+            i += 4;
         }
-        if n_in - i == 1 {
-            backward_cols::<1>(layer, i, x, delta_out, delta_in, gw);
+        match n_in - i {
+            0 => {}
+            1 => delta_in_cols::<1>(layer, i, delta_out, delta_in),
+            2 => delta_in_cols::<2>(layer, i, delta_out, delta_in),
+            _ => delta_in_cols::<3>(layer, i, delta_out, delta_in),
+        }
+        let stride = super::wgrad_stride(n_in);
+        for i0 in (0..stride).step_by(8) {
+            let mut j = 0;
+            while n_out - j >= 8 {
+                wgrad_rows::<8>(j, i0, stride, delta_out, xt, gw);
+                j += 8;
+            }
+            match n_out - j {
+                0 => {}
+                1 => wgrad_rows::<1>(j, i0, stride, delta_out, xt, gw),
+                2 => wgrad_rows::<2>(j, i0, stride, delta_out, xt, gw),
+                3 => wgrad_rows::<3>(j, i0, stride, delta_out, xt, gw),
+                4 => wgrad_rows::<4>(j, i0, stride, delta_out, xt, gw),
+                5 => wgrad_rows::<5>(j, i0, stride, delta_out, xt, gw),
+                6 => wgrad_rows::<6>(j, i0, stride, delta_out, xt, gw),
+                _ => wgrad_rows::<7>(j, i0, stride, delta_out, xt, gw),
+            }
         }
     }
 }
@@ -987,17 +1081,18 @@ mod tests {
                         mlp.backward(k, &a, &mut g);
                         input_grads.push(g.input_grad().to_vec());
                     }
+                    // ReLU masks must have zeroed some activations, or the test would not cover them.
+                    let masked = a.acts[1..a.acts.len() - 1].iter().flatten().flatten().any(|&v| v == 0.0);
                     let mut flat = vec![0.0; mlp.param_count()];
                     g.reduce_into(&mut flat);
-                    (g.weight, g.bias, input_grads, flat)
+                    (g.weight, g.bias, input_grads, flat, masked)
                 };
-                let (want_w, want_b, want_in, want_flat) = run(Kernel::Baseline);
-                // ReLU masks must have zeroed some lanes, or the test would not cover them.
-                assert!(want_w.iter().flatten().flatten().any(|&v| v == 0.0), "no masked lane in {widths:?}");
+                let (want_w, want_b, want_in, want_flat, masked) = run(Kernel::Baseline);
+                assert!(masked || widths.len() == 2, "no masked activation in {widths:?}");
                 for k in kernels().into_iter().skip(1) {
-                    let (got_w, got_b, got_in, got_flat) = run(k);
+                    let (got_w, got_b, got_in, got_flat, _) = run(k);
                     let groups = [
-                        ("weight lanes", got_w.concat().concat(), want_w.concat().concat()),
+                        ("weight gradients", got_w.concat(), want_w.concat()),
                         ("bias lanes", got_b.concat().concat(), want_b.concat().concat()),
                         ("input grad lanes", got_in.concat().concat(), want_in.concat().concat()),
                         ("reduced", got_flat, want_flat.clone()),

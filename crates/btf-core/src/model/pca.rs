@@ -13,7 +13,7 @@
 //! ([`MAX_PCA_VALUES`]): a UBO2014 material at full size (400^2 texels x 151^2 pairs) is far
 //! beyond it and needs a crop; that is the baseline's cost, not hidden.
 
-use glam::{Vec2, Vec3};
+use glam::Vec3;
 use rayon::prelude::*;
 
 use super::plane::{Addressing, FeaturePlane};
@@ -260,14 +260,10 @@ impl BtfModel for PcaModel {
     }
 }
 
-/// Uv of texel (x, y)'s centre.
-pub fn texel_centre(x: u32, y: u32, w: u32, h: u32) -> Vec2 {
-    Vec2::new((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::plane::texel_centre;
     use crate::position::PlanePoint;
     use crate::samples::{BtfMeta, BtfSamples, Precision};
 

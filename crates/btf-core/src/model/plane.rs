@@ -10,6 +10,12 @@ use glam::Vec2;
 
 use crate::error::{Error, Result};
 
+/// The plane coordinates of texel (x, y)'s centre in a `width` x `height` grid:
+/// ((x + 0.5) / width, (y + 0.5) / height), where a fetch returns the texel exactly.
+pub fn texel_centre(x: u32, y: u32, width: u32, height: u32) -> Vec2 {
+    Vec2::new((x as f32 + 0.5) / width as f32, (y as f32 + 0.5) / height as f32)
+}
+
 /// How coordinates outside [0, 1) are addressed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Addressing {

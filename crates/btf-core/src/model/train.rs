@@ -18,7 +18,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use glam::{Vec2, Vec3};
+use glam::Vec3;
 use rayon::prelude::*;
 
 use super::mlp::{Activations, Kernel, LANES, MlpGrads};
@@ -314,7 +314,7 @@ impl<'a> Trainer<'a> {
         idx.iter()
             .zip(values)
             .map(|((i, p), target)| TrainSample {
-                uv: Vec2::new((i.x as f32 + 0.5) / w as f32, (i.y as f32 + 0.5) / h as f32),
+                uv: super::plane::texel_centre(i.x, i.y, w, h),
                 code: self.codes[*p as usize],
                 target,
             })
