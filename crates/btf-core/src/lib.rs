@@ -38,6 +38,7 @@ pub mod image;
 pub mod lookup;
 pub mod metrics;
 pub mod model;
+mod num;
 pub mod position;
 pub mod render;
 pub mod rng;

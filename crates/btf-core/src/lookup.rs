@@ -77,7 +77,7 @@ pub fn direction_weights_excluding(
 pub fn bilinear<S: SampleSource + ?Sized>(src: &S, view: usize, light: usize, uv: Vec2) -> Vec3 {
     let (w, h) = (src.width(), src.height());
     let p = uv * Vec2::new(w as f32, h as f32) - 0.5;
-    let p0 = p.floor();
+    let p0 = crate::num::floor2(p);
     let f = p - p0;
     let x0 = (p0.x as i64).rem_euclid(w as i64) as u32;
     let y0 = (p0.y as i64).rem_euclid(h as i64) as u32;

@@ -23,7 +23,7 @@ impl PlanePoint {
     /// From a cell and any offset (carried into the cell so frac ends in [0, 1)).
     #[inline]
     pub fn new(cell: IVec2, offset: Vec2) -> Self {
-        let fl = offset.floor();
+        let fl = crate::num::floor2(offset);
         let mut frac = offset - fl;
         let mut cell = cell + fl.as_ivec2();
         // offset - floor(offset) can round up to exactly 1.0 for tiny negative offsets.

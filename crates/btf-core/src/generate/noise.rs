@@ -146,7 +146,7 @@ impl Lattice {
     #[inline]
     fn locate(&self, p: Vec2) -> (i32, i32, Vec2) {
         let q = p * self.freq;
-        let f = q.floor();
+        let f = crate::num::floor2(q);
         (f.x as i32, f.y as i32, q - f)
     }
 

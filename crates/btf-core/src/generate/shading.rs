@@ -93,7 +93,7 @@ pub(crate) trait Nodes {
 #[inline]
 fn split(p: f32) -> (i32, f32) {
     let u = p - 0.5;
-    let f = u.floor();
+    let f = crate::num::floor(u);
     (f as i32, u - f)
 }
 
@@ -148,7 +148,7 @@ impl Grid {
     #[inline]
     fn axis(&self, p: f32) -> (usize, f32) {
         let u = p - 0.5;
-        let f = u.floor();
+        let f = crate::num::floor(u);
         let i = (f as i32).saturating_add(self.pad);
         let max = self.side as i32 - 2;
         if i < 0 {

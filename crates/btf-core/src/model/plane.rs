@@ -108,7 +108,7 @@ impl FeaturePlane {
     pub fn taps(&self, uv: Vec2, addressing: Addressing) -> Taps {
         let (w, h) = (self.width as i32, self.height as i32);
         let p = uv * Vec2::new(w as f32, h as f32) - 0.5;
-        let p0 = p.floor();
+        let p0 = crate::num::floor2(p);
         let f = p - p0;
         let (ix, iy) = (p0.x as i32, p0.y as i32);
         let (x0, x1, y0, y1) = match addressing {

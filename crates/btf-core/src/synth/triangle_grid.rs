@@ -108,7 +108,7 @@ pub fn skewed_coord(pos: PlanePoint) -> (IVec2, Vec2) {
     let int_y = pos.cell.y.wrapping_mul(4);
     let ty = 4.0 * pos.frac.y;
     let t = Vec2::new(tx, ty);
-    let fl = t.floor();
+    let fl = crate::num::floor2(t);
     let mut f = t - fl;
     let mut base = IVec2::new(int_x.wrapping_add(fl.x as i32), int_y.wrapping_add(fl.y as i32));
     // t - floor(t) rounds up to 1.0 for tiny negative t.
