@@ -453,16 +453,8 @@ struct Channel {
 pub struct DfmfFile {
     path: PathBuf,
     bytes: Backing,
-    info: DfmfInfo,
-    fields: Vec<HeaderField>,
-    views: DirectionSet,
-    lights: DirectionSet,
-    meta: BtfMeta,
-    colour_model: ColourModel,
-    channels: [Channel; 3],
-    rotations: Vec<[f32; 9]>,
-    /// Per light: the factor that turns the file's values into the canonical quantity.
-    to_canonical: Vec<f32>,
+    /// What the header and the factor blocks' headers say.
+    p: Parsed,
 }
 
 /// Everything [`DfmfFile`] holds but its bytes and path.
@@ -475,12 +467,13 @@ struct Parsed {
     colour_model: ColourModel,
     channels: [Channel; 3],
     rotations: Vec<[f32; 9]>,
+    /// Per light: the factor that turns the file's values into the canonical quantity.
     to_canonical: Vec<f32>,
 }
 
 impl std::fmt::Debug for DfmfFile {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("DfmfFile").field("path", &self.path).field("info", &self.info).finish_non_exhaustive()
+        f.debug_struct("DfmfFile").field("path", &self.path).field("info", &self.p.info).finish_non_exhaustive()
     }
 }
 
@@ -525,8 +518,7 @@ impl DfmfFile {
             Err(e) if marker => Self::parse_parts(&bytes, &path, false).map_err(|_| e)?,
             other => other?,
         };
-        let Parsed { info, fields, views, lights, meta, colour_model, channels, rotations, to_canonical } = parts;
-        Ok(Self { path, bytes, info, fields, views, lights, meta, colour_model, channels, rotations, to_canonical })
+        Ok(Self { path, bytes, p: parts })
     }
 
     fn parse_parts(b: &[u8], path: &Path, rotations_present: bool) -> Result<Parsed> {
@@ -785,22 +777,22 @@ impl DfmfFile {
 
     /// What the header says.
     pub fn info(&self) -> &DfmfInfo {
-        &self.info
+        &self.p.info
     }
 
     /// Where every integer field of the header lies (names as in [`HeaderField`]).
     pub fn header_fields(&self) -> &[HeaderField] {
-        &self.fields
+        &self.p.fields
     }
 
     /// The rotation matrices (row-major), empty when the file has none.
     pub fn rotations(&self) -> &[[f32; 9]] {
-        &self.rotations
+        &self.p.rotations
     }
 
     /// The singular values of channel `c` (0..3) as stored (they are folded into SxV already).
     pub fn singular_values(&self, c: usize) -> Vec<f32> {
-        let ch = &self.channels[c];
+        let ch = &self.p.channels[c];
         let mut out = vec![0f32; ch.k];
         decode_into(&self.bytes[ch.singular..ch.singular + ch.k * ch.scalar.bytes() as usize], ch.scalar, &mut out);
         out
@@ -808,25 +800,25 @@ impl DfmfFile {
 
     /// Whether the file's values include cos(theta_light) (its cosine flag).
     pub fn includes_cosine(&self) -> bool {
-        self.info.cosine_flag.unwrap_or(false)
+        self.p.info.cosine_flag.unwrap_or(false)
     }
 
     /// The file's column index of our texel (x, y): rows are flipped (module docs).
     #[inline]
     fn column(&self, x: u32, y: u32) -> usize {
-        (self.info.height - 1 - y) as usize * self.info.width as usize + x as usize
+        (self.p.info.height - 1 - y) as usize * self.p.info.width as usize + x as usize
     }
 
     /// The three factorised channels at (view, light, x, y), before the colour transform.
     /// Indices must be in range (may panic otherwise).
     #[inline]
     pub fn channels(&self, view: usize, light: usize, x: u32, y: u32) -> [f32; 3] {
-        assert!(view < self.info.views && light < self.info.lights, "sample index out of range");
-        let row = view * self.info.lights + light;
+        assert!(view < self.p.info.views && light < self.p.info.lights, "sample index out of range");
+        let row = view * self.p.info.lights + light;
         let col = self.column(x, y);
         let b: &[u8] = &self.bytes;
         std::array::from_fn(|c| {
-            let ch = &self.channels[c];
+            let ch = &self.p.channels[c];
             let u = &ch.u[row * ch.k..(row + 1) * ch.k];
             let s = ch.scalar.bytes() as usize;
             let start = ch.sxv + col * ch.k * s;
@@ -838,7 +830,7 @@ impl DfmfFile {
     /// after the colour transform.
     #[inline]
     pub fn raw_sample(&self, view: usize, light: usize, x: u32, y: u32) -> Vec3 {
-        self.colour_model.to_rgb(self.channels(view, light, x, y))
+        self.p.colour_model.to_rgb(self.channels(view, light, x, y))
     }
 
     /// Fills `out` for `idx` serially, prefetching the factor rows of the sample
@@ -855,12 +847,12 @@ impl DfmfFile {
     /// Hints the cache to load the factor rows of sample `i` (never faults, any index).
     #[inline]
     fn prefetch(&self, i: &SampleIndex) {
-        let row = i.view as usize * self.info.lights + i.light as usize;
-        let col = (self.info.height.wrapping_sub(1).wrapping_sub(i.y) as usize)
-            .wrapping_mul(self.info.width as usize)
+        let row = i.view as usize * self.p.info.lights + i.light as usize;
+        let col = (self.p.info.height.wrapping_sub(1).wrapping_sub(i.y) as usize)
+            .wrapping_mul(self.p.info.width as usize)
             .wrapping_add(i.x as usize);
         let base = self.bytes.as_ptr();
-        for ch in &self.channels {
+        for ch in &self.p.channels {
             let u = ch.u.as_ptr().wrapping_add(row.wrapping_mul(ch.k)) as *const u8;
             let len_u = ch.k * 4;
             let v = base.wrapping_add(ch.sxv.wrapping_add(col.wrapping_mul(ch.k * ch.scalar.bytes() as usize)));
@@ -896,23 +888,23 @@ fn prefetch_line(p: *const u8) {
 
 impl SampleSource for DfmfFile {
     fn views(&self) -> &DirectionSet {
-        &self.views
+        &self.p.views
     }
     fn lights(&self) -> &DirectionSet {
-        &self.lights
+        &self.p.lights
     }
     fn width(&self) -> u32 {
-        self.info.width
+        self.p.info.width
     }
     fn height(&self) -> u32 {
-        self.info.height
+        self.p.info.height
     }
     fn meta(&self) -> &BtfMeta {
-        &self.meta
+        &self.p.meta
     }
     #[inline]
     fn sample(&self, view: usize, light: usize, x: u32, y: u32) -> Vec3 {
-        self.raw_sample(view, light, x, y) * self.to_canonical[light]
+        self.raw_sample(view, light, x, y) * self.p.to_canonical[light]
     }
     /// Parallel over chunks of 1024 samples (each sample is independent; the factors are
     /// shared read-only). Sorting a chunk by row or column to share decoded factor rows was
