@@ -6,7 +6,8 @@
 //!   positional source); the HDR images agree within a named tolerance. Run for the tiled
 //!   plane and every synthesis method, on the sphere.
 //! - **Raster vs ray**: the GPU plane render against the CPU reference renderer
-//!   (`render::reference`), G-buffer and shaded image, on covered interior pixels.
+//!   (`render::reference`), G-buffer and shaded image, on covered interior pixels; the sphere and
+//!   the cloth against the CPU ray cast of their triangles (G-buffer).
 //! - The sphere and the cloth render non-blank with the coverage the geometry predicts, black
 //!   exactly where view or light is below the horizon.
 //! - glTF: fixtures written by `btf_core::render::gltf::write_gltf` (.glb with tangents, .gltf
@@ -310,6 +311,75 @@ fn sphere_and_cloth_render_with_plausible_coverage_and_shading() {
     let lz: Vec<f32> = g.iter().filter(|t| t.lit()).map(|t| t.light.z).collect();
     let (lo, hi) = lz.iter().fold((1.0f32, 0.0f32), |(a, b), &z| (a.min(z), b.max(z)));
     assert!(hi - lo > 0.2, "cloth: local light z only in [{lo}, {hi}]: no folds?");
+}
+
+/// The GPU raster of the sphere and the cloth against the CPU ray cast of the same triangles
+/// (`reference::mesh_gbuffer`), on pixels whose 3 x 3 neighbourhood both cover. The same
+/// float-rounding causes as the plane's raster-vs-ray tolerances, with curved meshes: the
+/// rasteriser's barycentrics (from screen-space edge functions, perspective-corrected) and the
+/// ray's (Moller-Trumbore in world space) differ in their last bits, and the attributes they
+/// blend vary faster than on the plane. Measured on lavapipe: positions 8.3e-7 (sphere) and
+/// 2.4e-6 (cloth) example widths, directions 8.6e-7 and 1.2e-6, footprint 2.7e-5 and 1.5e-5.
+/// Outliers: a pixel whose centre lies on the edge between two triangles belongs to one of them
+/// under the rasteriser's rule and possibly the other under the ray's inside test; position
+/// and directions agree there (the attributes are continuous) but the footprint is that
+/// triangle's derivative, which jumps across the edge (measured 0.5-4.5 %, at 2 of 1,516 sphere
+/// and 3 of 1,529 cloth pixels). At most MESH_RASTER_OUTLIERS of the interior pixels may exceed
+/// a tolerance.
+const MESH_RASTER_POSITION_TOLERANCE: f32 = 2e-5;
+const MESH_RASTER_DIRECTION_TOLERANCE: f32 = 2e-5;
+const MESH_RASTER_FOOTPRINT_TOLERANCE: f32 = 1e-3;
+const MESH_RASTER_OUTLIERS: f64 = 0.01;
+
+#[test]
+fn mesh_raster_matches_the_cpu_ray_cast() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    let m = model();
+    let mut r = Renderer::new(&gpu, &m).unwrap();
+    let scenes = [
+        ("sphere", Mesh::sphere(1.0, 64, 32), Camera::orbit(Vec3::ZERO, 3.0, 0.0, 10.0, 40.0)),
+        ("cloth", Mesh::cloth(2.0, 48), Camera::orbit(Vec3::ZERO, 2.4, 20.0, 40.0, 45.0)),
+    ];
+    for (label, mesh, camera) in scenes {
+        r.set_mesh(&mesh).unwrap();
+        let s = settings(camera, sun(), 4.0);
+        let frame = r.render(&s).unwrap();
+        let gpu_g = r.read_gbuffer().unwrap();
+        let cpu_g = reference::mesh_gbuffer(&mesh, &s).unwrap();
+        let cpu_img = reference::render_mesh(&m, &render::tiled(&m), &mesh, &s).unwrap();
+        save(&format!("{label}-raycast-cpu"), &cpu_img);
+        save(&format!("{label}-raycast-gpu"), &frame.hdr);
+        let inside = interior(&gpu_g, &cpu_g);
+        let n_inside = inside.iter().filter(|&&b| b).count();
+        assert!(n_inside > (WIDTH * HEIGHT / 5) as usize, "{label}: {n_inside} interior pixels");
+        let disagree = gpu_g.iter().zip(&cpu_g).filter(|(a, b)| a.covered != b.covered).count();
+        println!("{label}: coverage differs at {disagree} pixels");
+        assert!(disagree < (2 * (WIDTH + HEIGHT)) as usize, "{label}: coverage differs at {disagree} pixels");
+        let (mut dp, mut dd, mut df, mut outliers) = (0.0f32, 0.0f32, 0.0f32, 0usize);
+        for i in (0..inside.len()).filter(|&i| inside[i]) {
+            let (g, c) = (&gpu_g[i], &cpu_g[i]);
+            let p = (g.pos.to_f64() - c.pos.to_f64()).abs().max_element() as f32;
+            let d = (g.view - c.view).abs().max_element().max((g.light - c.light).abs().max_element());
+            let f = (g.footprint - c.footprint).abs() / c.footprint;
+            if p > MESH_RASTER_POSITION_TOLERANCE
+                || d > MESH_RASTER_DIRECTION_TOLERANCE
+                || f > MESH_RASTER_FOOTPRINT_TOLERANCE
+            {
+                println!("{label}: outlier at pixel {i}: position {p:.2e}, directions {d:.2e}, footprint {f:.2e}");
+                outliers += 1;
+                continue;
+            }
+            (dp, dd, df) = (dp.max(p), dd.max(d), df.max(f));
+        }
+        println!(
+            "{label}: {n_inside} interior pixels, {outliers} outliers; others: position {dp:.2e}, directions \
+             {dd:.2e}, footprint {df:.2e} (relative)"
+        );
+        assert!(
+            outliers as f64 <= MESH_RASTER_OUTLIERS * n_inside as f64,
+            "{label}: {outliers} of {n_inside} interior pixels differ by more than the tolerances"
+        );
+    }
 }
 
 /// Sphere tessellation (64 x 32 quads) against the analytic sphere, on pixels whose 3 x 3

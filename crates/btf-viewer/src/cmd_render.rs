@@ -1,6 +1,6 @@
 //! `btf render`: a mesh (built-in plane, sphere, cloth, or a glTF file) with a model's BTF,
-//! f_U synthesized by a method, rendered on the GPU (`btf_gpu::Renderer`), or the plane
-//! scene on the CPU reference (`btf_core::render::reference`) with `--cpu`.
+//! f_U synthesized by a method, rendered on the GPU (`btf_gpu::Renderer`), or the same
+//! scene on the CPU ray-cast reference (`btf_core::render::reference`) with `--cpu`.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -147,7 +147,8 @@ pub(crate) struct RenderArgs {
     /// Plane sampling: linear (trilinear) or nearest.
     #[arg(long, default_value = "linear", value_parser = ["linear", "nearest"])]
     filter: String,
-    /// Render on the CPU reference instead of the GPU (ray per pixel; the plane scene only).
+    /// Render on the CPU reference instead of the GPU: one ray per pixel (the plane scene as the
+    /// exact plane, other scenes against their triangles), the GPU's G-buffer and shading rules.
     #[arg(long)]
     cpu: bool,
     /// Use the software GPU adapter (Mesa lavapipe) instead of the high-performance one.
@@ -171,9 +172,6 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
     match a.output.extension().and_then(|e| e.to_str()) {
         Some("png" | "exr") => {}
         _ => bail!("{}: the output must be a .png or .exr file", a.output.display()),
-    }
-    if a.cpu && a.scene != Scene::Plane {
-        bail!("--cpu renders the plane scene only (the CPU reference intersects one ray per pixel with the plane)");
     }
     let (model, _) = load_any(&a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let model = match model {
@@ -227,9 +225,14 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
     );
     if a.cpu {
         let t0 = Instant::now();
-        let img = match &synth {
-            Some(s) => render::reference::render_plane(&model, s, &settings, PLANE_SIZE)?,
-            None => render::reference::render_plane(&model, &render::tiled(&model), &settings, PLANE_SIZE)?,
+        let tiled = render::tiled(&model);
+        let source: &dyn btf_core::model::PositionalFeatures = match &synth {
+            Some(s) => s,
+            None => &tiled,
+        };
+        let img = match a.scene {
+            Scene::Plane => render::reference::render_plane(&model, source, &settings, PLANE_SIZE)?,
+            _ => render::reference::render_mesh(&model, source, &mesh, &settings)?,
         };
         eprintln!("[cpu] reference renderer: {}x{} in {:.2} s", a.size.0, a.size.1, t0.elapsed().as_secs_f64());
         img.save(&a.output, Tonemap { exposure: a.exposure })

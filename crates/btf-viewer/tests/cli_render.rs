@@ -6,6 +6,8 @@
 
 mod common;
 
+use std::path::Path;
+
 use btf_core::image::Image;
 use btf_core::render::Mesh;
 use btf_core::render::gltf::{GltfWriteOptions, write_gltf};
@@ -92,25 +94,18 @@ fn renders_the_built_in_scenes_and_the_plane_on_the_cpu() {
     assert!(a.min_element() > 0.0 && ((a - b).abs() / a).max_element() < 0.02, "cpu mean {a}, gpu mean {b}");
     for (scene, light) in [("sphere", "dir:30,50"), ("cloth", "point:0.5,1.5,0.5")] {
         let out = d.join(format!("{scene}.png"));
-        ok_all(&[
-            "render",
-            s(&m),
-            "--scene",
-            scene,
-            "--method",
-            "histogram",
-            "--light",
-            light,
-            "--intensity",
-            "2",
-            "--camera",
-            "-20,40",
-            "--size",
-            "32x24",
-            "--software",
-            "-o",
-            s(&out),
-        ]);
+        let render = |device: &str, out: &Path| {
+            let mut a = vec!["render", s(&m), "--scene", scene, "--method", "histogram", "--light", light];
+            a.extend(["--intensity", "2", "--camera", "-20,40", "--size", "32x24", device, "-o", s(out)]);
+            ok_all(&a)
+        };
+        render("--software", &out);
+        // The CPU reference ray-casts the same triangles: the means agree within 3% (edges follow
+        // different coverage rules; 8-bit PNG).
+        let cpu_out = d.join(format!("{scene}-cpu.png"));
+        render("--cpu", &cpu_out);
+        let (a, b) = (Image::load(&cpu_out).unwrap().mean(), Image::load(&out).unwrap().mean());
+        assert!(((a - b).abs() / a).max_element() < 0.03, "{scene}: cpu mean {a}, gpu mean {b}");
         let img = Image::load(&out).unwrap();
         assert_eq!((img.width(), img.height()), (32, 24));
         assert!(lit_fraction(&img) > 0.2, "{scene}: {} of the pixels are not black", lit_fraction(&img));
@@ -135,7 +130,6 @@ fn renders_a_gltf_file_and_reports_bad_input() {
     fails(&["render", s(&m), "--scene", s(&no_uv), "--size", "8x8", "-o", s(&out)], "TEXCOORD_0");
     fails(&["render", s(&m), "--scene", s(&no_uv), "--size", "8x8", "-o", s(&out)], "no-uv.gltf");
     fails(&["render", s(&m), "--scene", "cube", "-o", s(&out)], "expected plane, sphere, cloth");
-    fails(&["render", s(&m), "--scene", "sphere", "--cpu", "-o", s(&out)], "plane scene only");
     fails(&["render", s(&m), "--light", "dir:30", "-o", s(&out)], "dir:AZ,EL");
     fails(&["render", s(&m), "--size", "8x8", "--cpu", "-o", s(&d.join("x.jpg"))], ".png or .exr");
     fails(&["render", s(&d.join("missing.safetensors")), "--cpu", "-o", s(&out)], "missing.safetensors");

@@ -76,8 +76,15 @@ impl Camera {
 
     /// The projection for an image of `aspect` = width / height (depth in [0, 1]).
     pub fn projection(&self, aspect: f32) -> Mat4 {
+        let (near, far) = self.depth_range();
+        Mat4::perspective_rh(self.fov_y, aspect, near, far)
+    }
+
+    /// The near and far clipping distances along the viewing direction (world units): what the
+    /// rasteriser keeps, and so what the CPU ray cast keeps.
+    pub fn depth_range(&self) -> (f32, f32) {
         let d = self.distance();
-        Mat4::perspective_rh(self.fov_y, aspect, NEAR_FRACTION * d, FAR_FACTOR * d)
+        (NEAR_FRACTION * d, FAR_FACTOR * d)
     }
 
     /// Projection times view for an image of `width` x `height` pixels: what the G-buffer
