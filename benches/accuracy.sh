@@ -5,14 +5,17 @@
 #
 #   bash benches/accuracy.sh [SIZE] [STEPS]     (defaults 48 and 2000)
 #
-# Environment (all optional): MATERIALS (default: every built-in material), REPRS (default:
+# Environment (all optional): MATERIALS (default: every built-in material), DIRS (the dome of
+# views and lights: ubo81, the default, or ubo151, UBO2014's), REPRS (default:
 # "triple-plane neumip pca"), TRAIN_ARGS (extra `btf train` flags, e.g. "--hidden 128,128,128
 # --u-channels 16") and TAG (suffix of the model file names, so a variant keeps its own files).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 size=${1:-48}
 steps=${2:-2000}
+dirs=${DIRS:-ubo81}
 out=target/bench-accuracy
+[ "$dirs" = ubo81 ] || out="$out/$dirs"
 mkdir -p "$out"
 cargo build --release -q -p btf-viewer
 btf=target/release/btf
@@ -24,7 +27,7 @@ train_args=${TRAIN_ARGS:-}
 tag=${TAG:+-$TAG}
 for m in $materials; do
   data="$out/$m.safetensors"
-  [ -f "$data" ] || $btf generate --material "$m" --size "$size" --dirs ubo81 -o "$data" 2>/dev/null
+  [ -f "$data" ] || $btf generate --material "$m" --size "$size" --dirs "$dirs" -o "$data" 2>/dev/null
   for repr in $reprs; do
     model="$out/$m-$repr$tag.safetensors"
     t0=$(date +%s.%N)

@@ -36,6 +36,10 @@ pub(crate) struct TrainArgs {
     /// Samples per step.
     #[arg(long, default_value_t = 1 << 15)]
     batch: usize,
+    /// Training loss: l1 (the seed's, robust to outliers) or l2 (mean squared error, what PSNR
+    /// measures).
+    #[arg(long, default_value = "l1", value_parser = ["l1", "l2"])]
+    loss: String,
     /// Channels of the positional plane.
     #[arg(long, default_value_t = 8)]
     u_channels: usize,
@@ -45,7 +49,9 @@ pub(crate) struct TrainArgs {
     /// Side of the direction planes, texels.
     #[arg(long, default_value_t = 32)]
     dir_resolution: u32,
-    /// Hidden layer widths, comma-separated.
+    /// Hidden layer widths, comma-separated. The default is the seed's network; for accuracy,
+    /// `--hidden 128,128,128 --u-channels 16` (3.6x the CPU cost per query) gained 0.4-11 dB
+    /// of held-out PSNR over PCA-15 on six of the seven built-in materials (docs/BENCHMARKS.md).
     #[arg(long, default_value = "32,32,32")]
     hidden: String,
     /// Seed of initialisation, sampling and the held-out split.
@@ -131,6 +137,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
             lr_planes: a.lr_planes.unwrap_or(d.lr_planes),
             lr_mlp: a.lr_mlp.unwrap_or(d.lr_mlp),
             blur_start: a.blur.unwrap_or(d.blur_start),
+            loss: if a.loss == "l2" { btf_core::model::train::Loss::L2 } else { btf_core::model::train::Loss::L1 },
             ..d
         };
         (model, config, None)
@@ -196,6 +203,7 @@ pub(crate) fn train_quiet(spec: &str, output: &Path, steps: u64) -> Result<()> {
         steps,
         time: None,
         batch: 1 << 14,
+        loss: "l1".into(),
         u_channels: 8,
         dir_channels: 8,
         dir_resolution: 32,

@@ -45,7 +45,7 @@ fn generate_info_slice() {
 fn train_checkpoint_and_resume() {
     let d = dir("train");
     let m = d.join("model.safetensors");
-    let common = ["--batch", "2048", "--checkpoint-every", "10", "--hidden", "16,16"];
+    let common = ["--batch", "2048", "--checkpoint-every", "10", "--hidden", "16,16", "--loss", "l2"];
     let mut a = vec!["train", "procedural:leather:16", "-o", s(&m), "--steps", "20"];
     a.extend(common);
     ok(&a);
@@ -53,12 +53,14 @@ fn train_checkpoint_and_resume() {
     let (model, info) = btf_core::model::file::load_model(&m).unwrap();
     assert_eq!(model.plane_u.width(), 16);
     assert_eq!(info.training["status"]["step"], 20);
+    assert_eq!(info.training["config"]["loss"], "l2", "{}", info.training);
     // Resume to 30 steps.
     let mut a = vec!["train", "procedural:leather:16", "-o", s(&m), "--steps", "30", "--resume"];
     a.extend(common);
     ok(&a);
     let (_, info) = btf_core::model::file::load_model(&m).unwrap();
     assert_eq!(info.training["status"]["step"], 30);
+    assert_eq!(info.training["config"]["loss"], "l2", "the resumed run's loss");
 }
 
 #[test]
@@ -75,6 +77,7 @@ fn bad_input_is_a_clear_error() {
     fails(&["slice", s(&junk), "--light", "nan,0", "-o", s(&d.join("x.png"))], "not finite");
     fails(&["train", "procedural:leather:16", "-o", s(&d.join("m")), "--resume"], "no checkpoint");
     fails(&["train", "procedural:leather:16", "-o", s(&d.join("m")), "--time", "0s"], "must be positive");
+    fails(&["train", "procedural:leather:16", "-o", s(&d.join("m")), "--loss", "huber"], "possible values: l1, l2");
 }
 
 #[test]

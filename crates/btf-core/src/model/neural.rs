@@ -352,9 +352,11 @@ impl NeuralModel {
     /// parameter gradients (scaled by `grad_scale`, e.g. 1 / batch size, for the L1 mean) into
     /// `plane_grads` (f_U, f_H, f_D data-shaped buffers) and `mlp_grads`.
     #[allow(clippy::too_many_arguments, reason = "the hot training kernel takes its buffers explicitly")]
+    #[allow(clippy::too_many_arguments, reason = "the training loop's per-thread buffers, passed explicitly")]
     pub(crate) fn train_block(
         &self,
         kernel: Kernel,
+        loss_fn: super::train::Loss,
         samples: &[TrainSample],
         grad_scale: f32,
         acts: &mut Activations,
@@ -368,20 +370,14 @@ impl NeuralModel {
         self.mlp.forward(kernel, acts);
         let mut loss = 0.0f64;
         {
-            let out: Vec<[f32; LANES]> = acts.output().to_vec();
+            let out = acts.output();
             let g = mlp_grads.output_grad_mut();
             for c in 0..3 {
                 for l in 0..LANES {
                     if l < n {
-                        let e = out[c][l] - samples[l].target[c];
-                        loss += e.abs() as f64;
-                        g[c][l] = if e > 0.0 {
-                            grad_scale
-                        } else if e < 0.0 {
-                            -grad_scale
-                        } else {
-                            0.0
-                        };
+                        let (v, d) = loss_fn.of(out[c][l] - samples[l].target[c]);
+                        loss += v as f64;
+                        g[c][l] = d * grad_scale;
                     } else {
                         g[c][l] = 0.0;
                     }
@@ -394,7 +390,7 @@ impl NeuralModel {
             // keeps the seed's ReLU; without this, a channel whose pre-activation turns negative
             // everywhere early in training (dark materials: mean values ~0.01) never recovers.
             // The output rows are read by the backward pass only for this mask.
-            let g: Vec<[f32; LANES]> = mlp_grads.output_grad_mut().to_vec();
+            let g = mlp_grads.output_grad_mut();
             let out = acts.acts.last_mut().expect("invariant: an output layer");
             for c in 0..3 {
                 for l in 0..LANES {
@@ -487,12 +483,21 @@ mod tests {
         }
     }
 
-    /// Finite differences of the L1 loss agree with the hand-written backward pass, for every
+    #[test]
+    fn gradient_check_every_group_l1() {
+        gradient_check(crate::model::train::Loss::L1);
+    }
+
+    #[test]
+    fn gradient_check_every_group_l2() {
+        gradient_check(crate::model::train::Loss::L2);
+    }
+
+    /// Finite differences of the loss agree with the hand-written backward pass, for every
     /// parameter group (f_U, f_H, f_D, every MLP layer). Targets lie far below the outputs, so
     /// the L1 loss has no sign kink near the probe; a parameter whose +-step crosses a hidden
     /// ReLU kink has a one-sided derivative, so a small fraction `FD_KINK_FRACTION` may disagree.
-    #[test]
-    fn gradient_check_every_group() {
+    fn gradient_check(loss_fn: crate::model::train::Loss) {
         const FD_STEP: f32 = 1e-3;
         /// Absolute + relative agreement: outputs carry f32 rounding ~1e-7 absolute, which over
         /// 2 * step is ~1e-4 at worst; 1% covers the rest.
@@ -513,6 +518,7 @@ mod tests {
         for p in [Some(&mut model.plane_u), model.plane_h.as_mut(), model.plane_d.as_mut()].into_iter().flatten() {
             p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
         }
+        let target_offset = if loss_fn == crate::model::train::Loss::L1 { 20.0 } else { 0.5 };
         let samples: Vec<TrainSample> = (0..LANES)
             .map(|_| {
                 let v = crate::Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.0).unwrap();
@@ -520,7 +526,9 @@ mod tests {
                 TrainSample {
                     uv: Vec2::new(rng.f32(), rng.f32()),
                     code: model.direction_code(v, l),
-                    target: Vec3::new(rng.f32(), rng.f32(), rng.f32()) - 20.0,
+                    // L1: far below the outputs (no sign kink); L2 is smooth, so targets near the
+                    // outputs keep its gradients as large as L1's (ReLU kinks then matter alike).
+                    target: Vec3::new(rng.f32(), rng.f32(), rng.f32()) - target_offset,
                 }
             })
             .collect();
@@ -530,8 +538,10 @@ mod tests {
             let mut a = Activations::new(&m.mlp);
             let mut t = BlockTaps::default();
             let out = m.eval_samples(kernel, &samples, &mut a, &mut t);
-            out.iter().zip(&samples).map(|(o, s)| (*o - s.target).abs().element_sum() as f64).sum::<f64>()
-                * scale as f64
+            let e = out.iter().zip(&samples).flat_map(|(o, s)| (*o - s.target).to_array());
+            // In f64: e^2 of errors ~20 in f32 would round by more than the step's change.
+            let of = |e: f64| if loss_fn == crate::model::train::Loss::L1 { e.abs() } else { e * e };
+            e.map(|e| of(e as f64)).sum::<f64>() * scale as f64
         };
         // Analytic gradients (train_block scales by grad_scale per output component).
         let mut a = Activations::new(&model.mlp);
@@ -543,7 +553,7 @@ mod tests {
             model.plane_d.as_ref().unwrap().data().len(),
         ];
         let mut pg = [vec![0.0; sizes[0]], vec![0.0; sizes[1]], vec![0.0; sizes[2]]];
-        model.train_block(kernel, &samples, scale, &mut a, &mut t, &mut mg, &mut pg);
+        model.train_block(kernel, loss_fn, &samples, scale, &mut a, &mut t, &mut mg, &mut pg);
         let mut mlp_grad = vec![0.0; model.mlp.param_count()];
         mg.reduce_into(&mut mlp_grad);
 
@@ -587,7 +597,7 @@ mod tests {
             check("mlp", i, mlp_grad[i], plus, minus);
         }
         let frac = bad as f64 / checked as f64;
-        println!("gradient check: {checked} parameters, {bad} disagree (kinks)");
+        println!("gradient check ({loss_fn:?}): {checked} parameters, {bad} disagree (kinks)");
         assert!(frac <= FD_KINK_FRACTION, "{bad} of {checked} gradients disagree with finite differences");
         // Every group must actually receive gradient.
         for (g, name) in ["plane_u", "plane_h", "plane_d"].iter().enumerate() {

@@ -28,6 +28,37 @@ use crate::error::{Error, Result};
 use crate::rng::Rng;
 use crate::samples::{SampleIndex, SampleSource};
 
+/// The training loss on each RGB component's error e = model - target.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Loss {
+    /// |e|: the seed's loss (robust to outliers; the default).
+    #[default]
+    L1,
+    /// e^2: what PSNR measures (mean squared error).
+    L2,
+}
+
+impl Loss {
+    /// The loss of one error and its derivative d loss / d e.
+    #[inline]
+    pub fn of(self, e: f32) -> (f32, f32) {
+        match self {
+            Loss::L1 => (
+                e.abs(),
+                if e > 0.0 {
+                    1.0
+                } else if e < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                },
+            ),
+            Loss::L2 => (e * e, 2.0 * e),
+        }
+    }
+}
+
 /// Training hyper-parameters.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrainConfig {
@@ -57,6 +88,9 @@ pub struct TrainConfig {
     pub validate_every: u64,
     /// Held-out samples used for validation.
     pub validation_samples: usize,
+    /// The loss (files written before it existed trained with L1).
+    #[serde(default)]
+    pub loss: Loss,
 }
 
 impl Default for TrainConfig {
@@ -75,6 +109,7 @@ impl Default for TrainConfig {
             chunks: rayon::current_num_threads().max(1),
             validate_every: 250,
             validation_samples: 1 << 15,
+            loss: Loss::L1,
         }
     }
 }
@@ -400,7 +435,16 @@ impl<'a> Trainer<'a> {
             b.flat.fill(0.0);
             b.loss = 0.0;
             for block in samples.chunks(LANES) {
-                b.loss += fwd.train_block(kernel, block, scale, &mut b.acts, &mut b.taps, &mut b.mg, &mut b.pg);
+                b.loss += fwd.train_block(
+                    kernel,
+                    this.config.loss,
+                    block,
+                    scale,
+                    &mut b.acts,
+                    &mut b.taps,
+                    &mut b.mg,
+                    &mut b.pg,
+                );
             }
             b.mg.reduce_into(&mut b.flat);
         });
