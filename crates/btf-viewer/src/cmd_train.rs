@@ -50,8 +50,10 @@ pub(crate) struct TrainArgs {
     #[arg(long, default_value_t = 32)]
     dir_resolution: u32,
     /// Hidden layer widths, comma-separated. The default is the seed's network; for accuracy,
-    /// `--hidden 128,128,128 --u-channels 16` (3.6x the CPU cost per query) gained 0.4-11 dB
-    /// of held-out PSNR over PCA-15 on six of the seven built-in materials (docs/BENCHMARKS.md).
+    /// `--hidden 128,128,128 --u-channels 16 --steps 6000` (3-5x the CPU cost per query) beat
+    /// PCA-15 by 0.4-11 dB of held-out PSNR on six of the seven built-in materials at less
+    /// storage (bricks -0.4 dB; with `--loss l2` +2.4 dB, and with 192-wide layers +3.2 dB);
+    /// see docs/BENCHMARKS.md.
     #[arg(long, default_value = "32,32,32")]
     hidden: String,
     /// Seed of initialisation, sampling and the held-out split.
