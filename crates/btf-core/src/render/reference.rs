@@ -45,6 +45,26 @@ fn hit(settings: &RenderSettings, size: f32, pixel: Vec2) -> Option<(Vec3, Vec2)
     Some((p, Vec2::new((p.x + h) / size, (h - p.z) / size)))
 }
 
+/// The footprint of pixel (x, y), as `dpdxFine` / `dpdyFine` give it: the longer of the uv *
+/// `uv_scale` differences between the odd and the even pixel of its 2 x 2 quad, along its row
+/// and along its column; `uv_at` is the uv seen through an image point (`None`: no value there,
+/// that axis does not count).
+fn quad_footprint(x: usize, y: usize, uv_scale: f32, uv_at: impl Fn(Vec2) -> Option<Vec2>) -> f32 {
+    let centre = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
+    let (x0, y0) = ((x & !1) as f32 + 0.5, (y & !1) as f32 + 0.5);
+    let pairs = [
+        (Vec2::new(x0, centre.y), Vec2::new(x0 + 1.0, centre.y)),
+        (Vec2::new(centre.x, y0), Vec2::new(centre.x, y0 + 1.0)),
+    ];
+    let mut footprint = 0.0f32;
+    for (even, odd) in pairs {
+        if let (Some(a), Some(b)) = (uv_at(even), uv_at(odd)) {
+            footprint = footprint.max(((b - a) * uv_scale).length());
+        }
+    }
+    footprint
+}
+
 /// The G-buffer of the plane scene: one texel per pixel, rows top to bottom.
 pub fn plane_gbuffer(settings: &RenderSettings, size: f32) -> Result<Vec<GBufferTexel>> {
     settings.validate()?;
@@ -58,17 +78,7 @@ pub fn plane_gbuffer(settings: &RenderSettings, size: f32) -> Result<Vec<GBuffer
             if p.x.abs() > h_size || p.z.abs() > h_size {
                 continue;
             }
-            let mut footprint = 0.0f32;
-            let (x0, y0) = ((x & !1) as f32 + 0.5, (y & !1) as f32 + 0.5);
-            let pairs = [
-                (Vec2::new(x0, centre.y), Vec2::new(x0 + 1.0, centre.y)),
-                (Vec2::new(centre.x, y0), Vec2::new(centre.x, y0 + 1.0)),
-            ];
-            for (even, odd) in pairs {
-                if let (Some((_, a)), Some((_, b))) = (hit(settings, size, even), hit(settings, size, odd)) {
-                    footprint = footprint.max(((b - a) * settings.uv_scale).length());
-                }
-            }
+            let footprint = quad_footprint(x, y, settings.uv_scale, |px| hit(settings, size, px).map(|h| h.1));
             let s = SurfacePoint { position: p, normal: Vec3::Y, tangent: Vec4::new(1.0, 0.0, 0.0, 1.0), uv };
             *texel = gbuffer_texel(&s, footprint, settings.camera.eye, &settings.light, settings.uv_scale);
         }
@@ -268,17 +278,7 @@ pub fn mesh_gbuffer(mesh: &Mesh, settings: &RenderSettings) -> Result<Vec<GBuffe
                     .filter(|h| h.0 > 0.0)
                     .map(|(_, b1, b2)| surface_point(mesh, t, b1, b2).uv)
             };
-            let mut footprint = 0.0f32;
-            let (x0, y0) = ((x & !1) as f32 + 0.5, (y & !1) as f32 + 0.5);
-            let pairs = [
-                (Vec2::new(x0, centre.y), Vec2::new(x0 + 1.0, centre.y)),
-                (Vec2::new(centre.x, y0), Vec2::new(centre.x, y0 + 1.0)),
-            ];
-            for (even, odd) in pairs {
-                if let (Some(a), Some(b)) = (uv_at(even), uv_at(odd)) {
-                    footprint = footprint.max(((b - a) * settings.uv_scale).length());
-                }
-            }
+            let footprint = quad_footprint(x, y, settings.uv_scale, uv_at);
             let s = surface_point(mesh, t, b1, b2);
             *texel = gbuffer_texel(&s, footprint, c.eye, &settings.light, settings.uv_scale);
         }
