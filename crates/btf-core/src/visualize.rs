@@ -113,7 +113,7 @@ pub fn plane_pca_image(plane: &FeaturePlane) -> Result<Image> {
     pca_rgb(&Decorrelation::new(plane), plane)
 }
 
-use crate::model::plane::texel_centre as texel_uv;
+use crate::model::plane::texel_centre;
 
 /// One (view, light) slice of measured data at every texel centre, directions interpolated
 /// between the measured ones ([`crate::lookup::reference`]; exact at measured directions).
@@ -122,7 +122,7 @@ pub fn reference_slice<S: SampleSource + ?Sized>(src: &S, view: Direction, light
     let mut img = Image::new(w, h)?;
     for y in 0..h {
         for x in 0..w {
-            img.set(x, y, crate::lookup::reference(src, texel_uv(x, y, w, h), view, light));
+            img.set(x, y, crate::lookup::reference(src, texel_centre(x, y, w, h), view, light));
         }
     }
     Ok(img)
@@ -134,7 +134,7 @@ pub fn model_slice(model: &dyn BtfModel, width: u32, height: u32, view: Directio
     let mut queries = Vec::new();
     for y in 0..height {
         for x in 0..width {
-            queries.push(Query::new(PlanePoint::from_uv(texel_uv(x, y, width, height)), view, light));
+            queries.push(Query::new(PlanePoint::from_uv(texel_centre(x, y, width, height)), view, light));
         }
     }
     let mut out = vec![Vec3::ZERO; queries.len()];

@@ -94,8 +94,18 @@ pub fn render_plane(
     settings: &RenderSettings,
     size: f32,
 ) -> Result<Image> {
+    shaded(model, source, settings, || plane_gbuffer(settings, size))
+}
+
+/// Checks `source` against `model`, then shades the G-buffer `gbuffer` makes into an HDR image.
+fn shaded(
+    model: &NeuralModel,
+    source: &dyn PositionalFeatures,
+    settings: &RenderSettings,
+    gbuffer: impl FnOnce() -> Result<Vec<GBufferTexel>>,
+) -> Result<Image> {
     check_source(model, source)?;
-    let texels = plane_gbuffer(settings, size)?;
+    let texels = gbuffer()?;
     let mut rgb = vec![Vec3::ZERO; texels.len()];
     shade_batch(model, source, &texels, &settings.light, &mut rgb);
     Image::from_pixels(settings.width, settings.height, rgb)
@@ -126,12 +136,11 @@ struct Bvh {
 impl Bvh {
     fn new(mesh: &Mesh) -> Bvh {
         let n = mesh.indices.len() / 3;
-        let corners = |t: u32| corners(mesh, t);
-        let centroids: Vec<Vec3> = (0..n as u32).map(|t| corners(t).iter().sum::<Vec3>() / 3.0).collect();
+        let centroids: Vec<Vec3> = (0..n as u32).map(|t| corners(mesh, t).iter().sum::<Vec3>() / 3.0).collect();
         let mut bvh =
             Bvh { nodes: Vec::with_capacity(2 * n.div_ceil(LEAF_TRIANGLES)), triangles: (0..n as u32).collect() };
         // Explicit stack of (node index, range of `triangles`): no recursion depth to worry about.
-        let mut todo = vec![(bvh.push_node(0, n, &corners), 0usize, n)];
+        let mut todo = vec![(bvh.push_node(mesh, 0, n), 0usize, n)];
         while let Some((node, start, end)) = todo.pop() {
             if end - start <= LEAF_TRIANGLES {
                 continue;
@@ -152,8 +161,8 @@ impl Bvh {
             bvh.triangles[start..end].select_nth_unstable_by(mid - start, |&a, &b| {
                 centroids[a as usize][axis].total_cmp(&centroids[b as usize][axis])
             });
-            let left = bvh.push_node(start, mid, &corners);
-            let right = bvh.push_node(mid, end, &corners);
+            let left = bvh.push_node(mesh, start, mid);
+            let right = bvh.push_node(mesh, mid, end);
             let n = &mut bvh.nodes[node as usize];
             (n.count, n.first, n.right) = (0, left, right);
             todo.push((right, mid, end));
@@ -163,9 +172,9 @@ impl Bvh {
     }
 
     /// Appends a leaf over `triangles[start..end]` (split later when large) and returns its index.
-    fn push_node(&mut self, start: usize, end: usize, corners: &impl Fn(u32) -> [Vec3; 3]) -> u32 {
+    fn push_node(&mut self, mesh: &Mesh, start: usize, end: usize) -> u32 {
         let (lo, hi) = self.triangles[start..end].iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &t| {
-            corners(t).iter().fold((lo, hi), |(lo, hi), &p| (lo.min(p), hi.max(p)))
+            corners(mesh, t).iter().fold((lo, hi), |(lo, hi), &p| (lo.min(p), hi.max(p)))
         });
         self.nodes.push(Node { lo, hi, right: 0, first: start as u32, count: (end - start) as u32 });
         (self.nodes.len() - 1) as u32
@@ -295,11 +304,7 @@ pub fn render_mesh(
     mesh: &Mesh,
     settings: &RenderSettings,
 ) -> Result<Image> {
-    check_source(model, source)?;
-    let texels = mesh_gbuffer(mesh, settings)?;
-    let mut rgb = vec![Vec3::ZERO; texels.len()];
-    shade_batch(model, source, &texels, &settings.light, &mut rgb);
-    Image::from_pixels(settings.width, settings.height, rgb)
+    shaded(model, source, settings, || mesh_gbuffer(mesh, settings))
 }
 
 #[cfg(test)]
