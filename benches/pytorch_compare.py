@@ -34,9 +34,13 @@ def concentric_inverse(x, y):
 
 def half_diff(view, light):
     h = F.normalize(view + light, dim=1)
-    st = torch.sqrt(h[:, 0] ** 2 + h[:, 1] ** 2).clamp(min=1e-12)
+    st = torch.sqrt(h[:, 0] ** 2 + h[:, 1] ** 2)
     ct = h[:, 2]
-    cp, sp = h[:, 0] / st, h[:, 1] / st
+    # Within rounding of the pole phi_h is the light's azimuth, as in btf-core.
+    pole = st < 1e-4
+    sl = torch.sqrt(light[:, 0] ** 2 + light[:, 1] ** 2).clamp(min=1e-12)
+    cp = torch.where(pole, light[:, 0] / sl, h[:, 0] / st.clamp(min=1e-12))
+    sp = torch.where(pole, light[:, 1] / sl, h[:, 1] / st.clamp(min=1e-12))
     tx = light[:, 0] * cp + light[:, 1] * sp
     ty = -light[:, 0] * sp + light[:, 1] * cp
     tz = light[:, 2]

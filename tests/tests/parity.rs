@@ -111,6 +111,12 @@ fn direction_pairs(n: usize) -> (Vec<(Direction, Direction)>, Vec<String>) {
         let l = Direction::from_spherical(FRAC_PI_2, p + PI + 1e-3).unwrap();
         push(v, l, "nearly opposite");
     }
+    // Mirror pairs from f32 angles, as a measured dome has them: h.xy is rounding noise, and
+    // both sides take the pole rule (phi_h = the light's azimuth).
+    for &[theta, phi] in btf_core::DirectionSet::ubo2003().angles().iter().skip(1) {
+        let v = Direction::from_spherical(theta, phi).unwrap();
+        push(v, Direction::from_spherical(theta, phi + PI).unwrap(), "dome mirror");
+    }
     for _ in 0..n {
         let v = random_direction(&mut rng);
         let l = random_direction(&mut rng);

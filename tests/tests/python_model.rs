@@ -28,10 +28,16 @@ fn python_rebuilds_the_model_from_the_docs() {
     let path = dir.join("model.safetensors");
     save_model(&model, &ModelInfo::default(), &path).unwrap();
     let mut queries = Vec::new();
-    for _ in 0..40 {
+    for i in 0..40 {
         let u = Vec2::new(rng.f32(), rng.f32());
         let v = Direction::from_spherical(rng.f32() * 1.4, rng.f32() * std::f32::consts::TAU).unwrap();
-        let l = Direction::from_spherical(rng.f32() * 1.4, rng.f32() * std::f32::consts::TAU).unwrap();
+        let l = if i < 8 {
+            // Exact mirror pairs from f32 angles, as a measured dome has them: the pole rule.
+            let (theta, phi) = (v.vec().z.acos(), v.vec().y.atan2(v.vec().x));
+            Direction::from_spherical(theta, phi + std::f32::consts::PI).unwrap()
+        } else {
+            Direction::from_spherical(rng.f32() * 1.4, rng.f32() * std::f32::consts::TAU).unwrap()
+        };
         let o = model.eval_one(&Query::new(PlanePoint::from_uv(u), v, l));
         let (v, l) = (v.vec(), l.vec());
         queries.push(serde_json::json!([u.x, u.y, v.x, v.y, v.z, l.x, l.y, l.z, o.x, o.y, o.z]));

@@ -72,6 +72,30 @@ pub struct Accuracy {
     pub cpu_ns_per_query: f64,
     /// Threads `eval_batch` ran on (rayon's pool).
     pub cpu_threads: usize,
+    /// The held-out pairs with the largest squared error, worst first (at most
+    /// [`WORST_PAIRS`]): where the PSNR is lost. One bright pair can dominate a whole data set's
+    /// PSNR (the procedural leather's grazing mirror pair holds most of its squared error).
+    pub worst_pairs: Vec<PairError>,
+}
+
+/// How many of the worst held-out pairs [`Accuracy::worst_pairs`] lists.
+pub const WORST_PAIRS: usize = 5;
+
+/// The error of one held-out (view, light) pair.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct PairError {
+    /// Pair index (view * lights + light).
+    pub pair: u32,
+    /// View direction (theta, phi), degrees.
+    pub view_deg: [f32; 2],
+    /// Light direction (theta, phi), degrees.
+    pub light_deg: [f32; 2],
+    /// Angle between the half vector and the normal, degrees (0 = the mirror configuration).
+    pub theta_h_deg: f32,
+    /// PSNR over this pair's samples, dB, peak 1.
+    pub psnr_db: f64,
+    /// Its share of the summed squared error of every held-out sample, [0, 1].
+    pub se_share: f64,
 }
 
 /// The query of texel (x, y) of a `w` x `h` example at (view, light): the texel's centre.
@@ -116,14 +140,16 @@ pub fn evaluate(model: &dyn BtfModel, src: &dyn SampleSource, heldout: &[u32], o
     let texels = w as u64 * h as u64;
     let total = heldout.len() as u64 * texels;
     let stride = total.div_ceil(opts.max_samples.max(1) as u64).max(1);
-    let idx: Vec<SampleIndex> = (0..total)
+    // The samples, and for each the position of its pair in `heldout`.
+    let (idx, slots): (Vec<SampleIndex>, Vec<usize>) = (0..total)
         .step_by(stride as usize)
         .map(|i| {
-            let p = heldout[(i / texels) as usize];
+            let slot = (i / texels) as usize;
+            let p = heldout[slot];
             let t = (i % texels) as u32;
-            SampleIndex { view: p / nl, light: p % nl, x: t % w, y: t / w }
+            (SampleIndex { view: p / nl, light: p % nl, x: t % w, y: t / w }, slot)
         })
-        .collect();
+        .unzip();
     let mut reference = vec![Vec3::ZERO; idx.len()];
     src.sample_batch(&idx, &mut reference);
     let queries: Vec<Query> =
@@ -136,12 +162,18 @@ pub fn evaluate(model: &dyn BtfModel, src: &dyn SampleSource, heldout: &[u32], o
         secs = secs.min(t0.elapsed().as_secs_f64());
     }
     let (mut l1, mut se) = (0.0f64, 0.0f64);
-    for (o, r) in out.iter().zip(&reference) {
+    // Per held-out pair: (summed squared error, samples).
+    let mut per_pair = vec![(0.0f64, 0u64); heldout.len()];
+    for ((o, r), &slot) in out.iter().zip(&reference).zip(&slots) {
         let e = *o - *r;
         l1 += e.abs().element_sum() as f64;
-        se += e.dot(e) as f64;
+        let e2 = e.dot(e) as f64;
+        se += e2;
+        per_pair[slot].0 += e2;
+        per_pair[slot].1 += 1;
     }
     let n = 3.0 * out.len() as f64;
+    let worst_pairs = worst_pairs(src, heldout, &per_pair, se);
     // DSSIM and FLIP on whole slices of the first held-out pairs.
     let mut slice_metrics = Vec::new();
     if w as usize >= metrics::SSIM_WINDOW && h as usize >= metrics::SSIM_WINDOW {
@@ -166,7 +198,35 @@ pub fn evaluate(model: &dyn BtfModel, src: &dyn SampleSource, heldout: &[u32], o
         macs_per_query: model.macs_per_query(),
         cpu_ns_per_query: secs * 1e9 / out.len().max(1) as f64,
         cpu_threads: rayon::current_num_threads(),
+        worst_pairs,
     })
+}
+
+/// The [`WORST_PAIRS`] held-out pairs of largest summed squared error, from per-pair
+/// (squared error, samples) sums in the order of `heldout`; `total_se` is their sum.
+fn worst_pairs(src: &dyn SampleSource, heldout: &[u32], per_pair: &[(f64, u64)], total_se: f64) -> Vec<PairError> {
+    let nl = src.lights().len() as u32;
+    let mut order: Vec<usize> = (0..heldout.len()).filter(|&k| per_pair[k].1 > 0).collect();
+    order.sort_by(|&a, &b| per_pair[b].0.total_cmp(&per_pair[a].0).then(a.cmp(&b)));
+    let deg = |d: crate::Direction| [d.theta().to_degrees(), d.phi().to_degrees().rem_euclid(360.0)];
+    order
+        .into_iter()
+        .take(WORST_PAIRS)
+        .map(|k| {
+            let (pair, (se, count)) = (heldout[k], per_pair[k]);
+            let view = src.views().directions()[(pair / nl) as usize];
+            let light = src.lights().directions()[(pair % nl) as usize];
+            let half = crate::rusinkiewicz::half_diff(view, light).half;
+            PairError {
+                pair,
+                view_deg: deg(view),
+                light_deg: deg(light),
+                theta_h_deg: half.truncate().length().atan2(half.z).to_degrees(),
+                psnr_db: metrics::psnr_from_mse(se / (3 * count) as f64, 1.0),
+                se_share: if total_se > 0.0 { se / total_se } else { 0.0 },
+            }
+        })
+        .collect()
 }
 
 /// Statistics of a synthesized window against its example (see [`stats`]).
@@ -272,6 +332,60 @@ mod tests {
         assert!(a.dssim.is_some_and(|v| v >= 0.0) && a.flip.is_some_and(|v| v >= 0.0));
         assert!(evaluate(&model, &src, &[], &opts).is_err());
         assert!(evaluate(&model, &src, &[81 * 81], &opts).is_err());
+    }
+
+    /// The data itself, off by [`OnePairOff::ERROR`] on one (view, light) pair.
+    struct OnePairOff<'a> {
+        src: &'a ProceduralBtf,
+        bad: (usize, usize),
+    }
+
+    impl OnePairOff<'_> {
+        const ERROR: f32 = 0.25;
+    }
+
+    impl BtfModel for OnePairOff<'_> {
+        fn eval_batch(&self, queries: &[Query], out: &mut [Vec3]) {
+            let index = |set: &[crate::Direction], d| set.iter().position(|&x| x == d).unwrap();
+            for (q, o) in queries.iter().zip(out) {
+                let uv = q.pos.to_f64();
+                let (x, y) = ((uv.x * self.src.width() as f64) as u32, (uv.y * self.src.height() as f64) as u32);
+                let (v, l) =
+                    (index(self.src.views().directions(), q.view), index(self.src.lights().directions(), q.light));
+                let off = if (v, l) == self.bad { Self::ERROR } else { 0.0 };
+                *o = self.src.sample(v, l, x, y) + Vec3::splat(off);
+            }
+        }
+        fn stored_bytes(&self) -> u64 {
+            0
+        }
+        fn repr(&self) -> crate::model::Repr {
+            crate::model::Repr::Pca
+        }
+        fn macs_per_query(&self) -> usize {
+            0
+        }
+    }
+
+    #[test]
+    fn worst_pairs_name_where_the_error_is() {
+        let d = DirectionSet::ubo2003();
+        let src = ProceduralBtf::new(Material::Leather, 8, d.clone(), d, 1).unwrap();
+        let (_, held) = heldout_split(81 * 81, 0.05, 1);
+        let bad = held[7];
+        let model = OnePairOff { src: &src, bad: ((bad / 81) as usize, (bad % 81) as usize) };
+        let opts = EvalOptions { slices: 0, ..EvalOptions::default() };
+        let a = evaluate(&model, &src, &held, &opts).unwrap();
+        assert_eq!(a.worst_pairs.len(), WORST_PAIRS);
+        let w = &a.worst_pairs[0];
+        assert_eq!(w.pair, bad);
+        // Every sample of that pair is off by ERROR in each channel, and nothing else is off.
+        let want_psnr = -20.0 * (OnePairOff::ERROR as f64).log10();
+        assert!((w.psnr_db - want_psnr).abs() < 1e-3, "{} vs {want_psnr}", w.psnr_db);
+        assert!((w.se_share - 1.0).abs() < 1e-9 && a.worst_pairs[1].se_share == 0.0);
+        let view = src.views().directions()[model.bad.0];
+        assert!((w.view_deg[0] - view.theta().to_degrees()).abs() < 1e-4);
+        assert!((0.0..=90.0).contains(&w.theta_h_deg));
     }
 
     #[test]

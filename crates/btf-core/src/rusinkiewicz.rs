@@ -8,9 +8,21 @@
 //! half of the f32 digits near the pole (acos(1 - e) ~ sqrt(2e)).
 //!
 //! Degenerate cases (documented, tested):
+//! - h at (or within rounding of) the pole, |h.xy| < [`POLE_SIN_THETA_H`] (0.006 degrees): phi_h
+//!   is undefined there, and we take it to be the light's azimuth, so d = (sin theta_l, 0,
+//!   cos theta_l): every mirror pair of a given theta meets at one point of the difference plane,
+//!   the limit approached in the plane of incidence. The pair's common azimuth is not
+//!   represented in (h, d) there, and [`from_half_diff`] returns the pair turned to azimuth 0.
+//!   Why a rule at all: exact mirror pairs are in every measured dome (views and lights share one
+//!   direction set, so every view has one), and there view + light has an xy part of rounding
+//!   noise only (about 1e-7), whose direction, the phi_h a plain atan2 gives, is random; d's
+//!   azimuth followed it, and the Triple Plane's difference plane saw those pairs at random
+//!   points. Rejected: phi_h = 0 (d = light, which keeps the azimuth). It puts each mirror pair
+//!   at its own point of the difference plane, five texels from the next, and a held-out one
+//!   learns nothing from its neighbours: on the procedural wood (2,000 steps, default network)
+//!   held-out PSNR 10.5 dB against 16.5 with this rule, whose grazing mirror pair dominates it.
 //! - view = -light: possible for validated directions only when both lie on the horizon. h is then
-//!   undefined; we return h = the normal (0, 0, 1), which makes d = light (d.z = 0).
-//! - h at the pole: phi_h = atan2(0, 0) = 0, a valid rotation; no special case.
+//!   undefined; we return h = the normal (0, 0, 1), and the pole rule gives d = (1, 0, 0).
 //! - directions below the horizon or NaN cannot reach this code: [`Direction`] rejects them.
 
 use glam::Vec3;
@@ -19,6 +31,12 @@ use crate::direction::Direction;
 
 /// |view + light| below which h is taken to be the normal (see the module docs).
 pub const DEGENERATE_HALF_LENGTH: f32 = 1e-6;
+
+/// sin(theta_h) = |h.xy| below which h is taken to be at the pole, phi_h = the light's azimuth
+/// (see the module docs). Bounded below by the rounding of two f32 unit vectors built from f32 angles (a few
+/// 1e-7, divided by |view + light| = 2 cos(theta_d) >= 0.35 up to theta_d = 80 degrees) and above
+/// by the finest direction sampling anyone measures (UBO2014's dome: about 7 degrees = 0.12).
+pub const POLE_SIN_THETA_H: f32 = 1e-4;
 
 /// Half and difference vectors of a (view, light) pair.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -66,8 +84,13 @@ pub fn half_diff(view: Direction, light: Direction) -> HalfDiff {
     // cos/sin of theta_h and phi_h without acos: sin_theta_h = |h.xy|.
     let sin_theta_h = half.truncate().length();
     let cos_theta_h = half.z;
-    let (cos_phi_h, sin_phi_h) =
-        if sin_theta_h > 0.0 { (half.x / sin_theta_h, half.y / sin_theta_h) } else { (1.0, 0.0) };
+    let (cos_phi_h, sin_phi_h) = if sin_theta_h >= POLE_SIN_THETA_H {
+        (half.x / sin_theta_h, half.y / sin_theta_h)
+    } else {
+        // The pole: phi_h = the light's azimuth (0 when the light is at the pole too).
+        let sin_theta_l = light.truncate().length();
+        if sin_theta_l > 0.0 { (light.x / sin_theta_l, light.y / sin_theta_l) } else { (1.0, 0.0) }
+    };
     // d = Ry(-theta_h) Rz(-phi_h) light.
     let temp = rotate_z(light, cos_phi_h, -sin_phi_h);
     let diff = rotate_y(temp, cos_theta_h, -sin_theta_h);
@@ -75,14 +98,15 @@ pub fn half_diff(view: Direction, light: Direction) -> HalfDiff {
 }
 
 /// (h, d) -> (view, light): light = Rz(phi_h) Ry(theta_h) d, view = the reflection of light
-/// about h. The results are unit vectors but may point below the horizon for (h, d) pairs that
+/// about h. At the pole (|h.xy| < [`POLE_SIN_THETA_H`]) phi_h = 0: the pair's azimuth is not in
+/// (h, d) there, so a mirror pair comes back turned to azimuth 0. The results are unit vectors but may point below the horizon for (h, d) pairs that
 /// do not come from two upper-hemisphere directions; validate them with [`Direction::try_new`].
 #[inline]
 pub fn from_half_diff(half: Vec3, diff: Vec3) -> (Vec3, Vec3) {
     let sin_theta_h = half.truncate().length();
     let cos_theta_h = half.z;
     let (cos_phi_h, sin_phi_h) =
-        if sin_theta_h > 0.0 { (half.x / sin_theta_h, half.y / sin_theta_h) } else { (1.0, 0.0) };
+        if sin_theta_h >= POLE_SIN_THETA_H { (half.x / sin_theta_h, half.y / sin_theta_h) } else { (1.0, 0.0) };
     let temp = rotate_y(diff, cos_theta_h, sin_theta_h);
     let light = rotate_z(temp, cos_phi_h, sin_phi_h);
     let view = 2.0 * half.dot(light) * half - light;
@@ -121,7 +145,7 @@ mod tests {
         let l = Direction::try_new(-Vec3::X).unwrap();
         let hd = half_diff(v, l);
         assert_eq!(hd.half, Vec3::Z);
-        assert!((hd.diff - l.vec()).length() < 1e-7);
+        assert!((hd.diff - Vec3::X).length() < 1e-7, "{:?}", hd.diff);
         assert!(hd.half.is_finite() && hd.diff.is_finite());
     }
 }

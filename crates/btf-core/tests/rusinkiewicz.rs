@@ -1,8 +1,8 @@
 //! Rusinkiewicz coordinates: round trip over 10^6 seeded random pairs, an independent formulation,
 //! ranges, and the degenerate cases.
 
-use btf_core::Direction;
 use btf_core::rusinkiewicz::{from_half_diff, half_diff};
+use btf_core::{Direction, DirectionSet};
 use glam::Vec3;
 
 /// SplitMix64: a seeded generator, no wall-clock randomness.
@@ -115,9 +115,19 @@ fn agrees_with_explicit_frame() {
     }
 }
 
-/// The mirror configuration: h = the normal. There phi_h is undefined (the parametrisation's own
-/// singularity): float noise in h.xy picks an arbitrary phi_h, and d's azimuth follows it. What
-/// is defined, and tested: h, and d's polar angle (= the light's).
+/// d = (sin theta_l, 0, cos theta_l) for mirror pairs to within this, per component: the pole
+/// rule's rotations leave the rounding of h (a few 1e-7) and of the light's azimuth.
+const MIRROR_DIFF_MAX_ERROR: f32 = 1e-5;
+
+/// Where the pole rule puts a mirror pair's d: the light turned to azimuth 0.
+fn pole_diff(light: Vec3) -> Vec3 {
+    Vec3::new(light.truncate().length(), 0.0, light.z)
+}
+
+/// The mirror configuration: h = the normal, where phi_h is the parametrisation's own singularity.
+/// Within rounding of the pole phi_h is the light's azimuth, so d = (sin theta_l, 0, cos theta_l):
+/// defined, not float noise (which put a measured dome's mirror pairs at random points of the
+/// difference plane).
 #[test]
 fn mirror_configuration() {
     let v = Direction::from_spherical_deg(45.0, 30.0).unwrap();
@@ -125,15 +135,51 @@ fn mirror_configuration() {
     let hd = half_diff(v, l);
     assert!((hd.half - Vec3::Z).length() < 1e-6);
     assert!((hd.angles().theta_d - 45f32.to_radians()).abs() < 1e-5);
-    // Exactly on the pole, phi_h = 0 and d = light.
-    let v = Direction::try_new(Vec3::new(0.6, 0.0, 0.8)).unwrap();
-    let l = Direction::try_new(Vec3::new(-0.6, 0.0, 0.8)).unwrap();
+    assert!((hd.diff - pole_diff(l.vec())).abs().max_element() < MIRROR_DIFF_MAX_ERROR, "{:?}", hd.diff);
+    // Exactly on the pole, the same.
+    let v = Direction::try_new(Vec3::new(0.0, 0.6, 0.8)).unwrap();
+    let l = Direction::try_new(Vec3::new(0.0, -0.6, 0.8)).unwrap();
     let hd = half_diff(v, l);
     assert_eq!(hd.half, Vec3::Z);
-    assert!((hd.diff - l.vec()).length() < 1e-6);
-    // view = light: d = normal (theta_d = 0).
+    assert!((hd.diff - Vec3::new(0.6, 0.0, 0.8)).length() < 1e-6, "{:?}", hd.diff);
+    // view = light at the pole: d = the normal.
+    let hd = half_diff(Direction::NORMAL, Direction::NORMAL);
+    assert!(hd.angles().theta_d < 1e-6);
+    // view = light elsewhere: d = the normal (theta_d = 0).
     let hd = half_diff(v, v);
     assert!(hd.angles().theta_d < 1e-3);
+}
+
+/// Every exact mirror pair of the measured domes (built from f32 angles, so h.xy is rounding
+/// noise) lands on the pole rule's point, whatever its azimuth; from (h, d) it comes back turned
+/// to azimuth 0.
+#[test]
+fn dome_mirror_pairs_meet_at_one_point_per_theta() {
+    for set in [DirectionSet::ubo2003(), DirectionSet::ubo2014()] {
+        let dirs: Vec<Direction> = (0..set.len()).map(|i| set.get(i).unwrap()).collect();
+        let mut mirrors = 0;
+        for &v in &dirs {
+            for &l in &dirs {
+                let (a, b) = (v.vec(), l.vec());
+                if (a.z - b.z).abs() > 1e-6 || (a.truncate() + b.truncate()).length() > 1e-5 || a.z > 0.999 {
+                    continue;
+                }
+                mirrors += 1;
+                let hd = half_diff(v, l);
+                let e = (hd.diff - pole_diff(b)).abs().max_element();
+                assert!(e <= MIRROR_DIFF_MAX_ERROR, "{}: view {a:?} light {b:?}: d {:?}", set.name(), hd.diff);
+                let (v2, l2) = from_half_diff(hd.half, hd.diff);
+                let turned = (Vec3::new(-pole_diff(a).x, 0.0, a.z), pole_diff(b));
+                assert!(
+                    (v2 - turned.0).abs().max_element() <= ROUND_TRIP_MAX_ERROR
+                        && (l2 - turned.1).abs().max_element() <= ROUND_TRIP_MAX_ERROR,
+                    "{v2:?} {l2:?}"
+                );
+            }
+        }
+        // Every direction but the pole has its mirror in these domes.
+        assert_eq!(mirrors, set.len() - 1, "{}", set.name());
+    }
 }
 
 #[test]

@@ -94,6 +94,22 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
             r["macs_per_query"],
             r["cpu_ns_per_query"].as_f64().unwrap_or(f64::NAN),
             r["cpu_threads"],
-        ))
+        ))?;
+        let mut worst = String::from("  worst held-out pairs (view theta/phi -> light theta/phi, degrees):\n");
+        for p in r["worst_pairs"].as_array().into_iter().flatten() {
+            let deg = |k: &str, i: usize| p[k][i].as_f64().unwrap_or(f64::NAN);
+            worst += &format!(
+                "    pair {:>5}: {:>4.0}/{:<4.0}-> {:>4.0}/{:<4.0} theta_h {:>5.1}  PSNR {:>6.2} dB  {:>5.1} % of the squared error\n",
+                p["pair"],
+                deg("view_deg", 0),
+                deg("view_deg", 1),
+                deg("light_deg", 0),
+                deg("light_deg", 1),
+                p["theta_h_deg"].as_f64().unwrap_or(f64::NAN),
+                p["psnr_db"].as_f64().unwrap_or(f64::NAN),
+                100.0 * p["se_share"].as_f64().unwrap_or(f64::NAN),
+            );
+        }
+        crate::print_stdout(&worst)
     }
 }

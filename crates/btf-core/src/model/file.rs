@@ -27,7 +27,7 @@ pub fn conventions() -> serde_json::Value {
     serde_json::json!({
         "frame": "z = normal, x = tangent (increasing u), y = bitangent",
         "directions": "view towards the camera, light towards the light",
-        "rusinkiewicz": "MERL: h = normalize(view + light); d = Ry(-theta_h) Rz(-phi_h) light",
+        "rusinkiewicz": "MERL: h = normalize(view + light); d = Ry(-theta_h) Rz(-phi_h) light; where |h.xy| < 1e-4, phi_h = the light's azimuth",
         "plane_coordinates": "inverse Shirley-Chiu concentric map of (x, y), then [-1,1] -> [0,1]",
         "texel_centres": "(i + 0.5) / size",
         "addressing": { "plane_u": "wrap", "plane_h": "clamp", "plane_d": "clamp" },
