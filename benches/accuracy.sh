@@ -8,7 +8,9 @@
 # Environment (all optional): MATERIALS (default: every built-in material), DIRS (the dome of
 # views and lights: ubo81, the default, or ubo151, UBO2014's), REPRS (default:
 # "triple-plane neumip pca"), TRAIN_ARGS (extra `btf train` flags, e.g. "--hidden 128,128,128
-# --u-channels 16") and TAG (suffix of the model file names, so a variant keeps its own files).
+# --u-channels 16"), TAG (suffix of the model file names, so a variant keeps its own files) and
+# BTF (a `btf` binary to use instead of building target/release/btf, so that a long run is not
+# changed by a rebuild under it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 size=${1:-48}
@@ -17,8 +19,12 @@ dirs=${DIRS:-ubo81}
 out=target/bench-accuracy
 [ "$dirs" = ubo81 ] || out="$out/$dirs"
 mkdir -p "$out"
-cargo build --release -q -p btf-viewer
-btf=target/release/btf
+if [ -n "${BTF:-}" ]; then
+  btf=$BTF
+else
+  cargo build --release -q -p btf-viewer
+  btf=target/release/btf
+fi
 echo "| material | repr | held-out PSNR (dB) | L1 | DSSIM | FLIP | model KiB | CPU ns/query | train s |"
 echo "|---|---|---|---|---|---|---|---|---|"
 materials=${MATERIALS:-leather carpet fabric wood stone wallpaper bricks}

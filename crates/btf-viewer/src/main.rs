@@ -44,7 +44,8 @@ enum Command {
     Demo(cmd_generate::DemoArgs),
     /// Generate a procedural measured-like BTF (virtual gonioreflectometer) into a samples file.
     Generate(cmd_generate::GenerateArgs),
-    /// Accuracy of a model on held-out (view, light) pairs of measured data: L1, PSNR, DSSIM, FLIP, speed.
+    /// Accuracy of a model on held-out (view, light) pairs of measured data: L1, PSNR, DSSIM, FLIP, speed,
+    /// and the worst held-out pairs (where the PSNR is lost).
     Eval(cmd_eval::EvalArgs),
     /// Describe a BTF file: format, sizes, directions, metadata, value range.
     Info(cmd_info::InfoArgs),

@@ -117,7 +117,14 @@ fn eval_query_and_pca() {
         assert!(psnr.is_finite() && psnr > 10.0, "{repr}: PSNR {psnr}");
         assert!(r["dssim"].as_f64().unwrap() >= 0.0 && r["flip"].as_f64().unwrap() >= 0.0);
         assert!(r["cpu_ns_per_query"].as_f64().unwrap() > 0.0);
+        // The worst pairs, worst first, with shares of the squared error that sum to at most 1.
+        let worst = r["worst_pairs"].as_array().unwrap();
+        assert_eq!(worst.len(), btf_core::evaluate::WORST_PAIRS);
+        let shares: Vec<f64> = worst.iter().map(|p| p["se_share"].as_f64().unwrap()).collect();
+        assert!(shares.windows(2).all(|w| w[0] >= w[1]) && shares.iter().sum::<f64>() <= 1.0 + 1e-9, "{shares:?}");
     }
+    let text = ok(&["eval", s(&m), data, "--slices", "0"]);
+    assert!(text.contains("worst held-out pairs") && text.contains("% of the squared error"), "{text}");
     // Queries at far coordinates and arbitrary directions, against the library.
     let q = d.join("q.npy");
     let rows: Vec<[f32; 8]> = vec![
