@@ -483,6 +483,42 @@ mod tests {
         }
     }
 
+    /// Outputs of one texel for the mirror pairs of one ring agree to within the f32 rounding of
+    /// the pole rule's d (a few 1e-7), times the plane's slope (32 texels per unit, N(0, 1)
+    /// texels: up to ~4 per texel) and the random network's gain: 1e-4 absolute (measured 1.6e-5).
+    const MIRROR_RING_SPREAD: f32 = 1e-4;
+
+    /// Where the Triple Plane cannot follow the data, recorded: at the pole (exact mirror pairs)
+    /// its inputs do not depend on the pair's azimuth, so every mirror pair of a ring gets one
+    /// image (the measured ones differ: glints face the light; see docs/BENCHMARKS.md, the
+    /// leather's ceiling). NeuMIP-like, fed raw directions, keeps the azimuth.
+    #[test]
+    fn mirror_pairs_of_a_ring_look_alike_to_the_triple_plane() {
+        let ring: Vec<(Direction, Direction)> = (0..24)
+            .map(|k| {
+                let phi = k as f32 * std::f32::consts::TAU / 24.0;
+                let v = Direction::from_spherical(75f32.to_radians(), phi).unwrap();
+                (v, Direction::from_spherical(75f32.to_radians(), phi + std::f32::consts::PI).unwrap())
+            })
+            .collect();
+        let eval = |m: &NeuralModel| -> Vec<Vec3> {
+            let p = PlanePoint::from_uv(Vec2::new(0.3, 0.6));
+            ring.iter().map(|&(v, l)| m.eval_one(&Query::new(p, v, l))).collect()
+        };
+        let spread = |o: &[Vec3]| o.iter().map(|x| (*x - o[0]).abs().max_element()).fold(0.0f32, f32::max);
+        let mut tp = NeuralModel::new(NeuralConfig::triple_plane(), 8, 8, Vec3::splat(0.3), 4).unwrap();
+        let mut np = NeuralModel::new(NeuralConfig::neumip(), 8, 8, Vec3::splat(0.3), 4).unwrap();
+        let mut rng = crate::rng::Rng::new(3);
+        for m in [&mut tp, &mut np] {
+            for p in [Some(&mut m.plane_u), m.plane_h.as_mut(), m.plane_d.as_mut()].into_iter().flatten() {
+                p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
+            }
+        }
+        let (tp_spread, np_spread) = (spread(&eval(&tp)), spread(&eval(&np)));
+        assert!(tp_spread <= MIRROR_RING_SPREAD, "Triple Plane spread {tp_spread}");
+        assert!(np_spread > 100.0 * MIRROR_RING_SPREAD, "NeuMIP-like spread {np_spread}");
+    }
+
     #[test]
     fn gradient_check_every_group_l1() {
         gradient_check(crate::model::train::Loss::L1);
