@@ -51,9 +51,9 @@ pub(crate) struct TrainArgs {
     dir_resolution: u32,
     /// Hidden layer widths, comma-separated. The default is the seed's network; for accuracy,
     /// `--hidden 128,128,128 --u-channels 16 --steps 6000` (3-5x the CPU cost per query) beat
-    /// PCA-15 by 0.4-11 dB of held-out PSNR on six of the seven built-in materials at less
-    /// storage (bricks -0.4 dB; with `--loss l2` +2.4 dB, and with 192-wide layers +3.2 dB);
-    /// see docs/BENCHMARKS.md.
+    /// PCA-15 by 1.0-8.2 dB of held-out PSNR at less storage on leather, fabric, wood and
+    /// wallpaper (3.4 dB there with `--loss l2`), and 192-wide layers with `--loss l2` by
+    /// 1.3-3.8 dB on carpet, stone and bricks (7-8x the cost); see docs/BENCHMARKS.md.
     #[arg(long, default_value = "32,32,32")]
     hidden: String,
     /// Seed of initialisation, sampling and the held-out split.
