@@ -242,11 +242,22 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         timing_repeats: 1,
     };
     let all = btf_core::evaluate::evaluate(&model, &src, &heldout, &opts)?;
+    // Where the PSNR is lost: one bright pair can hold most of the squared error.
+    let worst = all.worst_pairs.first().map_or(String::new(), |w| {
+        format!(
+            "; the worst pair (view {:.0}/{:.0}, light {:.0}/{:.0} deg) holds {:.0} % of the squared error",
+            w.view_deg[0],
+            w.view_deg[1],
+            w.light_deg[0],
+            w.light_deg[1],
+            100.0 * w.se_share
+        )
+    });
     accuracy.insert(
         0,
         AccuracyRow {
             what: format!(
-                "all {} held-out pairs ({} samples; DSSIM, FLIP on {} slices at exposure 1)",
+                "all {} held-out pairs ({} samples; DSSIM, FLIP on {} slices at exposure 1{worst})",
                 all.heldout_pairs, all.samples, all.slices
             ),
             psnr_db: all.psnr_db,
@@ -468,7 +479,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     crate::report::write(&report, &report_path)?;
     println!("{}", report_path.display());
     eprintln!("[cpu] Triple Plane vs reference on held-out (view, light) pairs (left: reference, right: model):");
-    eprintln!("  all {} held-out pairs: PSNR {:.2} dB, L1 {:.4}", all.heldout_pairs, all.psnr_db, all.l1);
+    eprintln!("  all {} held-out pairs: PSNR {:.2} dB, L1 {:.4}{worst}", all.heldout_pairs, all.psnr_db, all.l1);
     for r in rows_txt {
         eprintln!("{r}");
     }

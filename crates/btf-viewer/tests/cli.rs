@@ -214,6 +214,10 @@ fn demo_writes_every_file_and_the_report() {
     let accuracy = &html[html.find("<table id=\"accuracy\"").unwrap()..];
     let accuracy = &accuracy[..accuracy.find("</table>").unwrap()];
     assert_eq!(accuracy.matches("<tr>").count(), 1 + 1 + 3, "header, all held-out pairs, 3 slices:\n{accuracy}");
+    assert!(
+        accuracy.contains("% of the squared error"),
+        "the accuracy table does not name the worst pair:\n{accuracy}"
+    );
     // Which step ran where: the CPU, and the software adapter (or why not).
     assert!(html.contains("CPU ("), "report.html does not name the CPU steps' device");
     assert!(html.contains("software adapter"), "report.html does not say what ran on the software adapter");
