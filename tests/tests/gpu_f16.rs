@@ -197,7 +197,7 @@ fn f16_accuracy_cost_on_a_trained_model() {
             // at most 2^-11 sum_k w_k |x_ik| + 2^-25 (the bilinear blend of the stored values'
             // rounding errors), the fetch of |planes| at the same taps.
             let mut abs = model.clone();
-            for p in [Some(&mut abs.plane_u), abs.plane_h.as_mut(), abs.plane_d.as_mut()].into_iter().flatten() {
+            for p in abs.planes_mut() {
                 p.data_mut().iter_mut().for_each(|v| *v = v.abs());
             }
             let mut ratios = Vec::with_capacity(qs.len());

@@ -139,7 +139,7 @@ fn model(repr: Repr, u: (u32, u32, usize), dirs: (u32, usize), hidden: Vec<usize
     let cfg = NeuralConfig { repr, u_channels: u.2, dir_channels: dirs.1, dir_resolution: dirs.0, hidden, output_relu };
     let mut m = NeuralModel::new(cfg, u.0, u.1, Vec3::new(0.3, 0.2, 0.1), 17).unwrap();
     let mut rng = Rng::new(5);
-    for p in [Some(&mut m.plane_u), m.plane_h.as_mut(), m.plane_d.as_mut()].into_iter().flatten() {
+    for p in m.planes_mut() {
         p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
     }
     m

@@ -22,7 +22,7 @@ fn python_rebuilds_the_model_from_the_docs() {
     let mut model = NeuralModel::new(NeuralConfig::triple_plane(), 12, 10, Vec3::splat(0.4), 5).unwrap();
     // Make the planes matter (fresh planes are small noise).
     let mut rng = Rng::new(8);
-    for p in [Some(&mut model.plane_u), model.plane_h.as_mut(), model.plane_d.as_mut()].into_iter().flatten() {
+    for p in model.planes_mut() {
         p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
     }
     let path = dir.join("model.safetensors");

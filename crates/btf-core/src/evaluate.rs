@@ -216,12 +216,11 @@ fn worst_pairs(src: &dyn SampleSource, heldout: &[u32], per_pair: &[(f64, u64)],
             let (pair, (se, count)) = (heldout[k], per_pair[k]);
             let view = src.views().directions()[(pair / nl) as usize];
             let light = src.lights().directions()[(pair % nl) as usize];
-            let half = crate::rusinkiewicz::half_diff(view, light).half;
             PairError {
                 pair,
                 view_deg: deg(view),
                 light_deg: deg(light),
-                theta_h_deg: half.truncate().length().atan2(half.z).to_degrees(),
+                theta_h_deg: crate::rusinkiewicz::half_diff(view, light).angles().theta_h.to_degrees(),
                 psnr_db: metrics::psnr_from_mse(se / (3 * count) as f64, 1.0),
                 se_share: if total_se > 0.0 { se / total_se } else { 0.0 },
             }

@@ -151,6 +151,11 @@ impl Default for BlockTaps {
 }
 
 impl NeuralModel {
+    /// The model's feature planes: f_U, then f_H and f_D where the representation has them.
+    pub fn planes_mut(&mut self) -> impl Iterator<Item = &mut FeaturePlane> {
+        [Some(&mut self.plane_u), self.plane_h.as_mut(), self.plane_d.as_mut()].into_iter().flatten()
+    }
+
     /// A freshly initialised model for an example of `width` x `height` texels: planes with
     /// small seeded noise (N(0, 0.1^2)), He-uniform MLP, output biases at `mean_rgb`.
     pub fn new(config: NeuralConfig, width: u32, height: u32, mean_rgb: Vec3, seed: u64) -> Result<Self> {
@@ -352,7 +357,6 @@ impl NeuralModel {
     /// parameter gradients (scaled by `grad_scale`, e.g. 1 / batch size, for the L1 mean) into
     /// `plane_grads` (f_U, f_H, f_D data-shaped buffers) and `mlp_grads`.
     #[allow(clippy::too_many_arguments, reason = "the hot training kernel takes its buffers explicitly")]
-    #[allow(clippy::too_many_arguments, reason = "the training loop's per-thread buffers, passed explicitly")]
     pub(crate) fn train_block(
         &self,
         kernel: Kernel,
@@ -510,7 +514,7 @@ mod tests {
         let mut np = NeuralModel::new(NeuralConfig::neumip(), 8, 8, Vec3::splat(0.3), 4).unwrap();
         let mut rng = crate::rng::Rng::new(3);
         for m in [&mut tp, &mut np] {
-            for p in [Some(&mut m.plane_u), m.plane_h.as_mut(), m.plane_d.as_mut()].into_iter().flatten() {
+            for p in m.planes_mut() {
                 p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
             }
         }
@@ -551,7 +555,7 @@ mod tests {
         let mut model = NeuralModel::new(cfg, 4, 4, Vec3::splat(0.2), 9).unwrap();
         // Larger plane values so the planes matter.
         let mut rng = crate::rng::Rng::new(77);
-        for p in [Some(&mut model.plane_u), model.plane_h.as_mut(), model.plane_d.as_mut()].into_iter().flatten() {
+        for p in model.planes_mut() {
             p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
         }
         let target_offset = if loss_fn == crate::model::train::Loss::L1 { 20.0 } else { 0.5 };
