@@ -33,9 +33,10 @@ use crate::direction::Direction;
 pub const DEGENERATE_HALF_LENGTH: f32 = 1e-6;
 
 /// sin(theta_h) = |h.xy| below which h is taken to be at the pole, phi_h = the light's azimuth
-/// (see the module docs). Bounded below by the rounding of two f32 unit vectors built from f32 angles (a few
-/// 1e-7, divided by |view + light| = 2 cos(theta_d) >= 0.35 up to theta_d = 80 degrees) and above
-/// by the finest direction sampling anyone measures (UBO2014's dome: about 7 degrees = 0.12).
+/// (see the module docs). Bounded below by the rounding of two f32 unit vectors built from f32
+/// angles (a few 1e-7, divided by |view + light| = 2 cos(theta_d) >= 0.35 up to theta_d = 80
+/// degrees) and above by the finest direction sampling anyone measures (UBO2014's dome: about 7
+/// degrees = 0.12).
 pub const POLE_SIN_THETA_H: f32 = 1e-4;
 
 /// Half and difference vectors of a (view, light) pair.
@@ -99,8 +100,9 @@ pub fn half_diff(view: Direction, light: Direction) -> HalfDiff {
 
 /// (h, d) -> (view, light): light = Rz(phi_h) Ry(theta_h) d, view = the reflection of light
 /// about h. At the pole (|h.xy| < [`POLE_SIN_THETA_H`]) phi_h = 0: the pair's azimuth is not in
-/// (h, d) there, so a mirror pair comes back turned to azimuth 0. The results are unit vectors but may point below the horizon for (h, d) pairs that
-/// do not come from two upper-hemisphere directions; validate them with [`Direction::try_new`].
+/// (h, d) there, so a mirror pair comes back turned to azimuth 0. The results are unit vectors
+/// but may point below the horizon for (h, d) pairs that do not come from two upper-hemisphere
+/// directions; validate them with [`Direction::try_new`].
 #[inline]
 pub fn from_half_diff(half: Vec3, diff: Vec3) -> (Vec3, Vec3) {
     let sin_theta_h = half.truncate().length();

@@ -75,41 +75,39 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
         tonemap: Tonemap { exposure: a.exposure },
         timing_repeats: 1,
     };
-    let r = serde_json::to_value(evaluate(model.as_model(), src.as_ref(), &heldout, &opts)?)?;
+    let r = evaluate(model.as_model(), src.as_ref(), &heldout, &opts)?;
     if a.json {
-        crate::print_stdout(&format!("{}\n", serde_json::to_string_pretty(&r)?))
-    } else {
-        let opt = |v: &serde_json::Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.4}"));
-        crate::print_stdout(&format!(
-            "{} on {} held-out pairs ({} samples):\n  L1 {:.5}  PSNR {:.2} dB  DSSIM {}  FLIP {} ({} slices)\n  {:.1} KiB, {} MACs/query, {:.1} ns/query on {} CPU threads\n",
-            r["repr"].as_str().unwrap_or("?"),
-            r["heldout_pairs"],
-            r["samples"],
-            r["l1"].as_f64().unwrap_or(f64::NAN),
-            r["psnr_db"].as_f64().unwrap_or(f64::NAN),
-            opt(&r["dssim"]),
-            opt(&r["flip"]),
-            r["slices"],
-            r["model_bytes"].as_f64().unwrap_or(0.0) / 1024.0,
-            r["macs_per_query"],
-            r["cpu_ns_per_query"].as_f64().unwrap_or(f64::NAN),
-            r["cpu_threads"],
-        ))?;
-        let mut worst = String::from("  worst held-out pairs (view theta/phi -> light theta/phi, degrees):\n");
-        for p in r["worst_pairs"].as_array().into_iter().flatten() {
-            let deg = |k: &str, i: usize| p[k][i].as_f64().unwrap_or(f64::NAN);
-            worst += &format!(
-                "    pair {:>5}: {:>4.0}/{:<4.0}-> {:>4.0}/{:<4.0} theta_h {:>5.1}  PSNR {:>6.2} dB  {:>5.1} % of the squared error\n",
-                p["pair"],
-                deg("view_deg", 0),
-                deg("view_deg", 1),
-                deg("light_deg", 0),
-                deg("light_deg", 1),
-                p["theta_h_deg"].as_f64().unwrap_or(f64::NAN),
-                p["psnr_db"].as_f64().unwrap_or(f64::NAN),
-                100.0 * p["se_share"].as_f64().unwrap_or(f64::NAN),
-            );
-        }
-        crate::print_stdout(&worst)
+        return crate::print_stdout(&format!("{}\n", serde_json::to_string_pretty(&r)?));
     }
+    let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
+    let mut text = format!(
+        "{} on {} held-out pairs ({} samples):\n  L1 {:.5}  PSNR {:.2} dB  DSSIM {}  FLIP {} ({} slices)\n  {:.1} KiB, {} MACs/query, {:.1} ns/query on {} CPU threads\n",
+        r.repr,
+        r.heldout_pairs,
+        r.samples,
+        r.l1,
+        r.psnr_db,
+        opt(r.dssim),
+        opt(r.flip),
+        r.slices,
+        r.model_bytes as f64 / 1024.0,
+        r.macs_per_query,
+        r.cpu_ns_per_query,
+        r.cpu_threads,
+    );
+    text += "  worst held-out pairs (view theta/phi -> light theta/phi, degrees):\n";
+    for p in &r.worst_pairs {
+        text += &format!(
+            "    pair {:>5}: {:>4.0}/{:<4.0}-> {:>4.0}/{:<4.0} theta_h {:>5.1}  PSNR {:>6.2} dB  {:>5.1} % of the squared error\n",
+            p.pair,
+            p.view_deg[0],
+            p.view_deg[1],
+            p.light_deg[0],
+            p.light_deg[1],
+            p.theta_h_deg,
+            p.psnr_db,
+            100.0 * p.se_share,
+        );
+    }
+    crate::print_stdout(&text)
 }
