@@ -4,7 +4,8 @@
 //
 // MLP inputs, in this order:
 // 1. f_U at the query position (u channels), through `positional_fetch` (the plane tiled,
-//    `tiled_plane_fetch`, or a synthesis method: the composer picks the definition);
+//    `tiled_plane_fetch`, or a synthesis method: the composer picks the definition); with a
+//    parallax offset, fetched again where channel 0's height moves the view ray;
 // 2. Triple Plane: f_H at the concentric-map coordinates of h, then f_D at those of d (clamp,
 //    through the generated `direction_fetch_h` / `direction_fetch_d`);
 //    NeuMIP-like: view.x, view.y, light.x, light.y.
@@ -18,7 +19,8 @@ struct GpuNeural {
     repr: u32,
     n_layers: u32,
     output_relu: u32,
-    pad0: u32,
+    // 1: channel 0 of f_U is a parallax height in texels (`NeuralConfig::parallax`).
+    parallax: u32,
     plane_u: GpuPlane,
     plane_h: GpuPlane,
     plane_d: GpuPlane,
@@ -39,6 +41,16 @@ fn direction_code(model: GpuNeural, view: vec3<f32>, light: vec3<f32>) -> Direct
     return DirectionCode(view.xy, light.xy);
 }
 
+// Must match PARALLAX_MIN_COS and PARALLAX_HEIGHT_SCALE in crates/btf-core/src/model/neural.rs:
+// the steepest view the offset follows, and texels of height per unit of f_U's channel 0.
+const PARALLAX_MIN_COS: f32 = 0.25;
+const PARALLAX_HEIGHT_SCALE: f32 = 32.0;
+
+// parallax_slope: texels the fetch moves per unit of channel 0.
+fn parallax_slope(view: vec3<f32>) -> vec2<f32> {
+    return PARALLAX_HEIGHT_SCALE * view.xy / max(view.z, PARALLAX_MIN_COS);
+}
+
 // TiledPlane::fetch: the example plane repeated; only the fraction of the position matters,
 // so the result is exact at any distance.
 fn tiled_plane_fetch(plane_u: GpuPlane, pos: PlanePoint, out: ptr<function, Activation>, out_offset: u32) {
@@ -49,6 +61,12 @@ fn tiled_plane_fetch(plane_u: GpuPlane, pos: PlanePoint, out: ptr<function, Acti
 fn neural_eval_one(model: GpuNeural, pos: PlanePoint, footprint: f32, view: vec3<f32>, light: vec3<f32>) -> vec3<f32> {
     var input: Activation;
     positional_fetch(model.plane_u, pos, footprint, &input, 0u);
+    if model.parallax != 0u {
+        // parallax_shift: channel 0 along the slope, in example widths and heights.
+        let size = vec2<f32>(f32(model.plane_u.width), f32(model.plane_u.height));
+        let shift = input[0] * parallax_slope(view) / size;
+        positional_fetch(model.plane_u, plane_point_offset(pos, shift), footprint, &input, 0u);
+    }
     let code = direction_code(model, view, light);
     let cu = model.plane_u.channels;
     if model.repr == REPR_TRIPLE_PLANE {

@@ -12,7 +12,6 @@
 use std::f32::consts::{FRAC_PI_2, PI};
 
 use btf_core::Direction;
-use btf_core::model::PositionalFeatures;
 use btf_core::model::Query;
 use btf_core::model::neural::{DirectionCode, NeuralConfig, NeuralModel, TiledPlane};
 use btf_core::model::plane::Addressing;
@@ -136,7 +135,15 @@ fn cpu_and_gpu(model: &NeuralModel) -> Option<(Cpu<'_>, Gpu)> {
 /// A model with N(0, 1) planes: positional plane `u` = (width, height, channels), direction
 /// planes `dirs` = (side, channels) (ignored by NeuMIP-like), the given hidden widths.
 fn model(repr: Repr, u: (u32, u32, usize), dirs: (u32, usize), hidden: Vec<usize>, output_relu: bool) -> NeuralModel {
-    let cfg = NeuralConfig { repr, u_channels: u.2, dir_channels: dirs.1, dir_resolution: dirs.0, hidden, output_relu };
+    let cfg = NeuralConfig {
+        repr,
+        u_channels: u.2,
+        dir_channels: dirs.1,
+        dir_resolution: dirs.0,
+        hidden,
+        output_relu,
+        parallax: false,
+    };
     let mut m = NeuralModel::new(cfg, u.0, u.1, Vec3::new(0.3, 0.2, 0.1), 17).unwrap();
     let mut rng = Rng::new(5);
     for p in m.planes_mut() {
@@ -354,11 +361,11 @@ fn query_image(width: u32, height: u32, seed: u64) -> Vec<Query> {
 
 /// `NeuralModel::eval_one` of a Triple Plane model at a given direction code, from btf-core's
 /// public pieces (checked to equal `eval_one` at the query's own code).
-fn eval_with_code(m: &NeuralModel, pos: PlanePoint, code: DirectionCode) -> Vec3 {
+fn eval_with_code(m: &NeuralModel, q: &Query, code: DirectionCode) -> Vec3 {
     let (cu, cd) = (m.config.u_channels, m.config.dir_channels);
     let (ph, pd) = (m.plane_h.as_ref().unwrap(), m.plane_d.as_ref().unwrap());
     let mut input = vec![0.0; m.config.mlp_inputs()];
-    TiledPlane(&m.plane_u).fetch(pos, 0.0, &mut input[..cu]);
+    m.positional_features(&TiledPlane(&m.plane_u), q, &mut input[..cu]);
     ph.fetch(&ph.taps(code.a, Addressing::Clamp), &mut input[cu..cu + cd]);
     pd.fetch(&pd.taps(code.b, Addressing::Clamp), &mut input[cu + cd..]);
     let o = m.mlp.eval_one(&input);
@@ -374,7 +381,7 @@ fn coordinate_allowance(m: &NeuralModel, queries: &[Query]) -> Vec<f32> {
     let mut out = Vec::with_capacity(3 * queries.len());
     for q in queries {
         let code = m.direction_code(q.view, q.light);
-        let base = eval_with_code(m, q.pos, code);
+        let base = eval_with_code(m, q, code);
         assert_eq!(base, m.eval_one(q), "eval_with_code reproduces eval_one");
         let mut allowance = Vec3::ZERO;
         for k in 0..4 {
@@ -388,7 +395,7 @@ fn coordinate_allowance(m: &NeuralModel, queries: &[Query]) -> Vec<f32> {
                     2 => c.b.x += d,
                     _ => c.b.y += d,
                 }
-                worst = worst.max((eval_with_code(m, q.pos, c) - base).abs());
+                worst = worst.max((eval_with_code(m, q, c) - base).abs());
             }
             allowance += worst;
         }
@@ -421,6 +428,17 @@ fn query_triple_plane() {
     // The default shape: 8 + 8 + 8 -> 32 -> 32 -> 32 -> 3, 32 x 32 direction planes.
     let m = model(Repr::TriplePlane, (48, 40, 8), (32, 8), vec![32, 32, 32], true);
     check_query_parity("query_triple_plane", &m);
+}
+
+/// The parallax offset (second positional fetch at the height-moved position) on both sides:
+/// heights of N(0, 4) texels moved up to 4x by grazing views, across far cells.
+#[test]
+fn query_triple_plane_with_parallax() {
+    let mut m = model(Repr::TriplePlane, (48, 40, 8), (32, 8), vec![32, 32, 32], true);
+    m.config.parallax = true;
+    // Channel 0 is the height: N(0, 1) / 8 units are N(0, 4) texels.
+    m.plane_u.data_mut().iter_mut().step_by(8).for_each(|v| *v /= 8.0);
+    check_query_parity("query_triple_plane_with_parallax", &m);
 }
 
 #[test]

@@ -13,7 +13,7 @@
 
 use btf_core::Direction;
 use btf_core::model::Query;
-use btf_core::model::neural::{NeuralConfig, NeuralModel};
+use btf_core::model::neural::{NeuralConfig, NeuralModel, PARALLAX_HEIGHT_SCALE};
 use btf_core::model::plane::FeaturePlane;
 use btf_core::model::{BtfModel, Repr};
 use btf_core::position::PlanePoint;
@@ -46,6 +46,14 @@ const BLEND_QUERY_TOLERANCE: Tolerance = Tolerance { abs: 5e-5, rel: 1e-5 };
 /// MLP. Measured on lavapipe: 7.3e-6 (inside, trilinear), 6.6e-7 (wrap), 9.5e-7 (inside,
 /// nearest).
 const HISTOGRAM_QUERY_TOLERANCE: Tolerance = Tolerance { abs: 2e-4, rel: 1e-5 };
+
+/// Histogram blending with the parallax offset, RGB: [`HISTOGRAM_QUERY_TOLERANCE`]'s causes,
+/// plus their error on the synthesized height (channel 0), which moves the second fetch by
+/// PARALLAX_HEIGHT_SCALE (32) x the view's slope (up to 4) / the model's width (5 texels) =
+/// up to 26 example widths per unit, i.e. ~600 example texels: a height error of 1e-7 moves
+/// the fetch 6e-5 texels, times the example's gradient (~2 per texel) and the MLP. Measured on
+/// lavapipe: 1.5e-4 (trilinear), 9.5e-7 (nearest).
+const HISTOGRAM_PARALLAX_QUERY_TOLERANCE: Tolerance = Tolerance { abs: 1e-3, rel: 1e-5 };
 
 /// Hex-tiling, RGB: [`BLEND_QUERY_TOLERANCE`]'s causes, plus the weights' transcendentals:
 /// WGSL `pow` (exp2 of y log2 x; Vulkan bounds it by exp2's and log2's 3 ulp, i.e. about
@@ -81,6 +89,7 @@ fn neumip(u: (u32, u32, usize)) -> NeuralModel {
         dir_resolution: 2,
         hidden: vec![32, 16],
         output_relu: false,
+        parallax: false,
     };
     NeuralModel::new(cfg, u.0, u.1, Vec3::new(0.3, 0.2, 0.1), 19).unwrap()
 }
@@ -117,10 +126,22 @@ fn queries(seed: u64) -> Vec<Query> {
 /// Runs `options` on the CPU (`eval_batch_with`) and the GPU (`Evaluator::with_synthesis`)
 /// over [`queries`] and compares the images under `tolerance`.
 fn check(gpu: &btf_gpu::Gpu, stage: &str, options: SynthOptions, tolerance: Tolerance) {
+    check_with(gpu, stage, options, tolerance, false)
+}
+
+/// [`check`], optionally with the parallax offset: the model's second positional fetch goes
+/// through the synthesizer too, at the position the synthesized height (channel 0) moves.
+fn check_with(gpu: &btf_gpu::Gpu, stage: &str, options: SynthOptions, tolerance: Tolerance, parallax: bool) {
     let c = 8;
-    let m = neumip((5, 4, c));
+    let mut m = neumip((5, 4, c));
+    m.config.parallax = parallax;
     let q = queries(71);
-    let synth = Synthesizer::new(example(23, 17, c, 72), options).unwrap();
+    let mut ex = example(23, 17, c, 72);
+    if parallax {
+        // Heights of about a model texel (channel 0 is PARALLAX_HEIGHT_SCALE texels per unit).
+        ex.data_mut().iter_mut().step_by(c).for_each(|v| *v /= PARALLAX_HEIGHT_SCALE);
+    }
+    let synth = Synthesizer::new(ex, options).unwrap();
     let mut cpu = vec![Vec3::ZERO; q.len()];
     m.eval_batch_with(&synth, &q, &mut cpu);
     let eval = Evaluator::with_synthesis(gpu, &m, &synth).unwrap_or_else(|e| panic!("{stage}: uploading: {e}"));
@@ -163,6 +184,17 @@ fn histogram_blending_far_from_the_origin() {
             options,
             HISTOGRAM_QUERY_TOLERANCE,
         );
+    }
+}
+
+/// The parallax offset through histogram blending: two synthesized fetches per query.
+#[test]
+fn histogram_blending_with_parallax() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    for filter in [Filter::Linear, Filter::Nearest] {
+        let options = SynthOptions { filter, seed: 11, ..SynthOptions::new(SynthMethod::Histogram) };
+        let stage = format!("synth_histogram_parallax_{}", filter.name());
+        check_with(&gpu, &stage, options, HISTOGRAM_PARALLAX_QUERY_TOLERANCE, true);
     }
 }
 

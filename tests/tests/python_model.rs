@@ -17,13 +17,28 @@ const PYTHON_MODEL_TOLERANCE: f64 = 1e-4;
 
 #[test]
 fn python_rebuilds_the_model_from_the_docs() {
+    check_python_rebuild("python_model", NeuralConfig::triple_plane());
+}
+
+/// The parallax offset as documented: heights of a few texels moved along grazing views.
+#[test]
+fn python_rebuilds_a_parallax_model_from_the_docs() {
+    check_python_rebuild("python_model_parallax", NeuralConfig { parallax: true, ..NeuralConfig::triple_plane() });
+}
+
+fn check_python_rebuild(name: &str, config: NeuralConfig) {
     let Some(py) = btf_tests::python() else { return };
-    let dir = btf_tests::output_dir("python_model");
-    let mut model = NeuralModel::new(NeuralConfig::triple_plane(), 12, 10, Vec3::splat(0.4), 5).unwrap();
+    let dir = btf_tests::output_dir(name);
+    let mut model = NeuralModel::new(config, 12, 10, Vec3::splat(0.4), 5).unwrap();
     // Make the planes matter (fresh planes are small noise).
     let mut rng = Rng::new(8);
     for p in model.planes_mut() {
         p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
+    }
+    if model.config.parallax {
+        // Channel 0 is the height: N(0, 1) / 8 units are N(0, 4) texels.
+        let c = model.config.u_channels;
+        model.plane_u.data_mut().iter_mut().step_by(c).for_each(|v| *v /= 8.0);
     }
     let path = dir.join("model.safetensors");
     save_model(&model, &ModelInfo::default(), &path).unwrap();

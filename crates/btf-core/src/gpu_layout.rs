@@ -139,8 +139,8 @@ pub struct GpuNeural {
     pub n_layers: u32,
     /// 1 when the output layer has a ReLU.
     pub output_relu: u32,
-    /// Padding (0).
-    pub pad0: u32,
+    /// 1 when channel 0 of f_U is a parallax height ([`crate::model::neural::NeuralConfig::parallax`]).
+    pub parallax: u32,
     /// f_U.
     pub plane_u: GpuPlane,
     /// f_H (zero for NeuMIP-like).
@@ -516,7 +516,7 @@ impl GpuNeuralData {
             repr,
             n_layers: model.mlp.layers.len() as u32,
             output_relu: model.mlp.output_relu as u32,
-            pad0: 0,
+            parallax: model.config.parallax as u32,
             plane_u,
             plane_h,
             plane_d,

@@ -45,7 +45,7 @@ fn host_layouts() -> Vec<HostLayout> {
         host_layout!(GpuPlane { width, height, channels, offset }),
         host_layout!(GpuLayer { n_in, n_out, weight_offset, bias_offset }),
         host_layout!(GpuMlpLayers { layers }),
-        host_layout!(GpuNeural { repr, n_layers, output_relu, pad0, plane_u, plane_h, plane_d }),
+        host_layout!(GpuNeural { repr, n_layers, output_relu, parallax, plane_u, plane_h, plane_d }),
         host_layout!(GpuEvalParams { n_queries, pad0, pad1, pad2, model, synth }),
         host_layout!(GpuSynth {
             seed,

@@ -56,6 +56,11 @@ pub(crate) struct TrainArgs {
     /// 1.3-3.8 dB on carpet, stone and bricks (7-8x the cost); see docs/BENCHMARKS.md.
     #[arg(long, default_value = "32,32,32")]
     hidden: String,
+    /// Parallax offset (beyond the seed): the first positional channel becomes a learned height
+    /// and f_U is fetched again where that height moves the view ray, for tall relief (pile,
+    /// bricks) whose texture slides with the view. Costs a second positional fetch per query.
+    #[arg(long)]
+    parallax: bool,
     /// Seed of initialisation, sampling and the held-out split.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -127,6 +132,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
             dir_resolution: a.dir_resolution,
             hidden,
             output_relu: true,
+            parallax: a.parallax,
         };
         let model =
             NeuralModel::new(cfg, src.width(), src.height(), btf_core::samples::mean_rgb(src.as_ref()), a.seed)?;
@@ -217,6 +223,7 @@ pub(crate) fn train_quiet(spec: &str, output: &Path, steps: u64) -> Result<()> {
         blur: None,
         checkpoint_every: 0,
         resume: false,
+        parallax: false,
     })
 }
 

@@ -106,7 +106,8 @@ fn eval_query_and_pca() {
     let m = d.join("tp.safetensors");
     let pca = d.join("pca.safetensors");
     let data = "procedural:stone:12";
-    ok(&["train", data, "-o", s(&m), "--steps", "8", "--batch", "2048", "--hidden", "16"]);
+    // The Triple Plane with the parallax offset: eval and query go through its second fetch.
+    ok(&["train", data, "-o", s(&m), "--steps", "8", "--batch", "2048", "--hidden", "16", "--parallax"]);
     ok(&["train", data, "-o", s(&pca), "--repr", "pca", "--components", "3"]);
     for (model, repr) in [(&m, "triple-plane"), (&pca, "pca")] {
         let r: serde_json::Value =
@@ -138,6 +139,7 @@ fn eval_query_and_pca() {
     let rgb = read_npy(&out).unwrap();
     assert_eq!((rgb.rows, rgb.cols), (3, 3));
     let (model, _) = btf_core::model::file::load_model(&m).unwrap();
+    assert!(model.config.parallax, "--parallax is stored in the model file");
     for (i, r) in rows.iter().enumerate() {
         let v = btf_core::Direction::try_new(glam::Vec3::new(r[2], r[3], r[4])).unwrap();
         let l = btf_core::Direction::try_new(glam::Vec3::new(r[5], r[6], r[7])).unwrap();

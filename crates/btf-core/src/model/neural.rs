@@ -24,6 +24,35 @@ use crate::error::{Error, Result};
 use crate::position::PlanePoint;
 use crate::rusinkiewicz::half_diff;
 
+/// The steepest view the parallax offset follows: below this cosine of the view's polar angle
+/// (75.5 degrees) the offset stops growing, so grazing views cannot throw the fetch arbitrarily
+/// far. Unitless; UBO2003's and UBO2014's domes reach 75 degrees.
+pub const PARALLAX_MIN_COS: f32 = 0.25;
+
+/// Texels of parallax height per unit of f_U's channel 0. Adam moves a plane value by about the
+/// plane learning rate (1e-2) per step whatever its gradient, so unscaled heights crawled (the
+/// carpet's learned height stayed under 1 texel of its 4); on the carpet (default network,
+/// 2,000 steps) scales 16, 32 and 64 gave 41.0, 41.1 and 41.0 dB, scale 1 38.8, no offset 38.6.
+pub const PARALLAX_HEIGHT_SCALE: f32 = 32.0;
+
+/// How far the parallax offset moves the positional fetch per unit of f_U's channel 0, in
+/// texels along (x, y): [`PARALLAX_HEIGHT_SCALE`] * view.xy / max(view.z, [`PARALLAX_MIN_COS`]).
+/// A point `z` texels above the reference plane is seen where it covers the plane point moved
+/// by `z` view.xy / view.z (first-order parallax: the height is read at the unmoved point).
+/// GPU twin: `parallax_slope` in `shaders/triple_plane.wgsl`.
+#[inline]
+pub fn parallax_slope(view: crate::Direction) -> Vec2 {
+    let v = view.vec();
+    PARALLAX_HEIGHT_SCALE * v.truncate() / v.z.max(PARALLAX_MIN_COS)
+}
+
+/// The parallax offset in plane coordinates (example widths and heights) of channel 0's value
+/// `height` along `slope` ([`parallax_slope`]) on the positional plane `plane`.
+#[inline]
+fn parallax_shift(height: f32, slope: Vec2, plane: &FeaturePlane) -> Vec2 {
+    height * slope / Vec2::new(plane.width() as f32, plane.height() as f32)
+}
+
 /// Configuration of a neural representation (stored in the model file).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NeuralConfig {
@@ -39,6 +68,12 @@ pub struct NeuralConfig {
     pub hidden: Vec<usize>,
     /// ReLU on the output layer (seed: yes).
     pub output_relu: bool,
+    /// Parallax offset (beyond the seed, off by default): channel 0 of f_U is a learned height
+    /// ([`PARALLAX_HEIGHT_SCALE`] texels per unit), and the positional features are fetched a
+    /// second time at the position moved by that height along the view ([`parallax_slope`]).
+    /// Files without the field have none.
+    #[serde(default)]
+    pub parallax: bool,
 }
 
 impl NeuralConfig {
@@ -51,6 +86,7 @@ impl NeuralConfig {
             dir_resolution: 32,
             hidden: vec![32, 32, 32],
             output_relu: true,
+            parallax: false,
         }
     }
 
@@ -138,7 +174,12 @@ impl PositionalFeatures for TiledPlane<'_> {
 /// Taps of one block, kept for the backward pass.
 #[derive(Clone, Debug)]
 pub(crate) struct BlockTaps {
+    /// f_U at the (parallax-moved) position whose features feed the MLP.
     pub(crate) u: [Taps; LANES],
+    /// f_U at the unmoved position, where the parallax height (channel 0) is read.
+    pub(crate) z: [Taps; LANES],
+    /// Parallax slope of each lane's view, texels per texel of height.
+    pub(crate) slope: [Vec2; LANES],
     pub(crate) h: [Taps; LANES],
     pub(crate) d: [Taps; LANES],
 }
@@ -146,7 +187,7 @@ pub(crate) struct BlockTaps {
 impl Default for BlockTaps {
     fn default() -> Self {
         let t = Taps { offsets: [0; 4], weights: [0.0; 4] };
-        Self { u: [t; LANES], h: [t; LANES], d: [t; LANES] }
+        Self { u: [t; LANES], z: [t; LANES], slope: [Vec2::ZERO; LANES], h: [t; LANES], d: [t; LANES] }
     }
 }
 
@@ -247,6 +288,18 @@ impl NeuralModel {
         }
     }
 
+    /// The MLP's positional inputs of query `q` from `source` into `out[..u_channels]`: the
+    /// features at the query position or, with a parallax offset, at that position moved by
+    /// the height found there (channel 0) along the view.
+    #[inline]
+    pub fn positional_features(&self, source: &dyn PositionalFeatures, q: &Query, out: &mut [f32]) {
+        source.fetch(q.pos, q.footprint, out);
+        if self.config.parallax {
+            let shift = parallax_shift(out[0], parallax_slope(q.view), &self.plane_u);
+            source.fetch(q.pos.offset(shift), q.footprint, out);
+        }
+    }
+
     /// Evaluates `queries` with positional features from `source`, multi-threaded.
     pub fn eval_batch_with(&self, source: &dyn PositionalFeatures, queries: &[Query], out: &mut [Vec3]) {
         assert_eq!(queries.len(), out.len(), "eval_batch: one output per query");
@@ -280,7 +333,7 @@ impl NeuralModel {
         for l in 0..LANES {
             // Short blocks repeat their last query; the extra lanes are not read back.
             let q = &qs[l.min(qs.len() - 1)];
-            source.fetch(q.pos, q.footprint, &mut f);
+            self.positional_features(source, q, &mut f);
             let input = acts.input_mut();
             for c in 0..cu {
                 input[c][l] = f[c];
@@ -294,7 +347,7 @@ impl NeuralModel {
     /// One query, scalar path (tests, the GPU twin's reference).
     pub fn eval_one(&self, q: &Query) -> Vec3 {
         let mut input = vec![0.0f32; self.config.mlp_inputs()];
-        TiledPlane(&self.plane_u).fetch(q.pos, q.footprint, &mut input);
+        self.positional_features(&TiledPlane(&self.plane_u), q, &mut input);
         let code = self.direction_code(q.view, q.light);
         let cu = self.config.u_channels;
         match (&self.plane_h, &self.plane_d) {
@@ -329,6 +382,12 @@ impl NeuralModel {
         for l in 0..LANES {
             let s = &samples[l.min(samples.len() - 1)];
             taps.u[l] = self.plane_u.taps(s.uv, Addressing::Wrap);
+            if self.config.parallax {
+                taps.z[l] = taps.u[l];
+                taps.slope[l] = s.slope;
+                let z = self.plane_u.fetch_channel(&taps.z[l], 0);
+                taps.u[l] = self.plane_u.taps(s.uv + parallax_shift(z, s.slope, &self.plane_u), Addressing::Wrap);
+            }
             self.plane_u.fetch(&taps.u[l], &mut f);
             let input = acts.input_mut();
             for c in 0..cu {
@@ -411,6 +470,12 @@ impl NeuralModel {
             for c in 0..cu {
                 gf[c] = gin[c][l];
             }
+            if self.config.parallax {
+                // The height moves the fetch: d loss / d height = grad . (d f_U / d position)
+                // along the slope, scattered into channel 0 where the height was read.
+                let dz = self.plane_u.directional_grad(&taps.u[l], &gf[..cu], taps.slope[l]);
+                self.plane_u.scatter_channel_grad(&taps.z[l], 0, dz, &mut plane_grads[0]);
+            }
             self.plane_u.scatter_grad(&taps.u[l], &gf[..cu], &mut plane_grads[0]);
             if let (Some(ph), Some(pd)) = (&self.plane_h, &self.plane_d) {
                 let cd = self.config.dir_channels;
@@ -435,6 +500,8 @@ pub struct TrainSample {
     pub uv: Vec2,
     /// Direction code of the measured (view, light) pair.
     pub code: DirectionCode,
+    /// [`parallax_slope`] of the pair's view (used when the model has a parallax offset).
+    pub slope: Vec2,
     /// The measured RGB.
     pub target: Vec3,
 }
@@ -525,19 +592,26 @@ mod tests {
 
     #[test]
     fn gradient_check_every_group_l1() {
-        gradient_check(crate::model::train::Loss::L1);
+        gradient_check(crate::model::train::Loss::L1, false);
     }
 
     #[test]
     fn gradient_check_every_group_l2() {
-        gradient_check(crate::model::train::Loss::L2);
+        gradient_check(crate::model::train::Loss::L2, false);
+    }
+
+    /// The parallax height's gradient goes through the bilinear slope of f_U at the moved
+    /// position (and f_U's through both fetches).
+    #[test]
+    fn gradient_check_every_group_with_parallax() {
+        gradient_check(crate::model::train::Loss::L2, true);
     }
 
     /// Finite differences of the loss agree with the hand-written backward pass, for every
     /// parameter group (f_U, f_H, f_D, every MLP layer). Targets lie far below the outputs, so
     /// the L1 loss has no sign kink near the probe; a parameter whose +-step crosses a hidden
     /// ReLU kink has a one-sided derivative, so a small fraction `FD_KINK_FRACTION` may disagree.
-    fn gradient_check(loss_fn: crate::model::train::Loss) {
+    fn gradient_check(loss_fn: crate::model::train::Loss, parallax: bool) {
         const FD_STEP: f32 = 1e-3;
         /// Absolute + relative agreement: outputs carry f32 rounding ~1e-7 absolute, which over
         /// 2 * step is ~1e-4 at worst; 1% covers the rest.
@@ -551,12 +625,19 @@ mod tests {
             hidden: vec![8, 8],
             output_relu: false,
             repr: Repr::TriplePlane,
+            parallax,
         };
         let mut model = NeuralModel::new(cfg, 4, 4, Vec3::splat(0.2), 9).unwrap();
         // Larger plane values so the planes matter.
         let mut rng = crate::rng::Rng::new(77);
         for p in model.planes_mut() {
             p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
+        }
+        if parallax {
+            // Heights of about a texel (a step of FD_STEP then moves the fetch a few hundredths
+            // of a texel, so few probes cross a bilinear cell edge, where the slope jumps).
+            let c = model.config.u_channels;
+            model.plane_u.data_mut().iter_mut().step_by(c).for_each(|v| *v /= PARALLAX_HEIGHT_SCALE);
         }
         let target_offset = if loss_fn == crate::model::train::Loss::L1 { 20.0 } else { 0.5 };
         let samples: Vec<TrainSample> = (0..LANES)
@@ -566,6 +647,7 @@ mod tests {
                 TrainSample {
                     uv: Vec2::new(rng.f32(), rng.f32()),
                     code: model.direction_code(v, l),
+                    slope: parallax_slope(v),
                     // L1: far below the outputs (no sign kink); L2 is smooth, so targets near the
                     // outputs keep its gradients as large as L1's (ReLU kinks then matter alike).
                     target: Vec3::new(rng.f32(), rng.f32(), rng.f32()) - target_offset,

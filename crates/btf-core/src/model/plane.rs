@@ -143,6 +143,37 @@ impl FeaturePlane {
         }
     }
 
+    /// Channel `c` of the bilinear blend of the taps.
+    #[inline]
+    pub fn fetch_channel(&self, taps: &Taps, c: usize) -> f32 {
+        (0..4).map(|k| taps.weights[k] * self.data[taps.offsets[k] as usize + c]).sum()
+    }
+
+    /// The derivative of `grad . fetch(position)` along `dir` (texels), at the taps' position:
+    /// the bilinear blend's slope within the tapped cell (piecewise constant across cells).
+    #[inline]
+    pub fn directional_grad(&self, taps: &Taps, grad: &[f32], dir: Vec2) -> f32 {
+        let w = &taps.weights;
+        let (fx, fy) = (w[1] + w[3], w[2] + w[3]);
+        let t = |k: usize| &self.data[taps.offsets[k] as usize..taps.offsets[k] as usize + self.channels];
+        let (t0, t1, t2, t3) = (t(0), t(1), t(2), t(3));
+        let mut sum = 0.0;
+        for c in 0..self.channels {
+            let dx = (1.0 - fy) * (t1[c] - t0[c]) + fy * (t3[c] - t2[c]);
+            let dy = (1.0 - fx) * (t2[c] - t0[c]) + fx * (t3[c] - t1[c]);
+            sum += grad[c] * (dx * dir.x + dy * dir.y);
+        }
+        sum
+    }
+
+    /// Adds `grad` times the taps' weights into channel `c` of `plane_grad`.
+    #[inline]
+    pub fn scatter_channel_grad(&self, taps: &Taps, c: usize, grad: f32, plane_grad: &mut [f32]) {
+        for k in 0..4 {
+            plane_grad[taps.offsets[k] as usize + c] += taps.weights[k] * grad;
+        }
+    }
+
     /// Adds the gradient of a fetch (d loss / d features = `grad`) into `plane_grad`, a buffer
     /// shaped like this plane's data.
     #[inline]

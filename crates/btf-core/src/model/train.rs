@@ -235,6 +235,8 @@ pub struct Trainer<'a> {
     train_pairs: Vec<u32>,
     heldout_pairs: Vec<u32>,
     codes: Vec<DirectionCode>,
+    /// Parallax slope per view.
+    slopes: Vec<glam::Vec2>,
     validation: Vec<TrainSample>,
     kernel: Kernel,
     last_val: Option<(f64, f64)>,
@@ -303,6 +305,7 @@ impl<'a> Trainer<'a> {
             train_pairs,
             heldout_pairs,
             codes,
+            slopes: source.views().directions().iter().map(|&v| super::neural::parallax_slope(v)).collect(),
             validation: Vec::new(),
             kernel: Kernel::detect(),
             last_val: None,
@@ -351,6 +354,7 @@ impl<'a> Trainer<'a> {
             .map(|((i, p), target)| TrainSample {
                 uv: super::plane::texel_centre(i.x, i.y, w, h),
                 code: self.codes[*p as usize],
+                slope: self.slopes[(*p / nl) as usize],
                 target,
             })
             .collect()
