@@ -102,6 +102,10 @@ pub(crate) struct BenchArgs {
     /// and are never GPU performance.
     #[arg(long)]
     software: bool,
+    /// Bench the model with the parallax offset (`btf train --parallax`): a second positional
+    /// fetch per query, and its gradient in training.
+    #[arg(long)]
+    parallax: bool,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -123,7 +127,9 @@ pub(crate) fn run(a: BenchArgs) -> Result<()> {
     let threads = rayon::current_num_threads();
     let kernel = btf_core::model::mlp::Kernel::detect();
     let size = 64;
-    let model = NeuralModel::new(NeuralConfig::triple_plane(), size, size, Vec3::splat(0.2), 1)?;
+    let config = NeuralConfig { parallax: a.parallax, ..NeuralConfig::triple_plane() };
+    let model = NeuralModel::new(config, size, size, Vec3::splat(0.2), 1)?;
+    let with = if a.parallax { " with the parallax offset (2 positional fetches)" } else { "" };
     let macs = model.mlp.macs() as f64;
     let mut rng = Rng::new(5);
     let queries: Vec<Query> = (0..a.queries)
@@ -168,7 +174,8 @@ pub(crate) fn run(a: BenchArgs) -> Result<()> {
         "gpu": gpu,
         "machine": { "cpu": cpu_name(), "threads": threads, "kernel": format!("{kernel:?}") },
         "inference": {
-            "what": "Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3, full query (Rusinkiewicz, 3 plane fetches, MLP)",
+            "what": format!("Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3{with}, full query (Rusinkiewicz, plane fetches, MLP)"),
+            "parallax": a.parallax,
             "queries": a.queries,
             "seconds": best_inf,
             "queries_per_s": qps,
@@ -416,8 +423,11 @@ fn gpu_bench(model: &NeuralModel, (w, h): (u32, u32), repeat: usize, software: b
         "height": h,
         "queries": n,
         "repeats": repeat,
-        "model": "Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3, 64x64 positional plane, randomly initialised (seed 1), \
-                  untrained (timing depends on the shape, not the weights); PCA-15 random on the UBO2003 dome",
+        "model": format!(
+            "Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3{}, 64x64 positional plane, randomly initialised (seed 1), \
+             untrained (timing depends on the shape, not the weights); PCA-15 random on the UBO2003 dome",
+            if model.config.parallax { " with the parallax offset" } else { "" }
+        ),
         "max_abs_diff_vs_cpu": max_abs_diff_vs_cpu,
         "eval": eval_rows,
         "render": render_rows,

@@ -56,9 +56,10 @@ pub(crate) struct TrainArgs {
     /// 1.3-3.8 dB on carpet, stone and bricks (7-8x the cost); see docs/BENCHMARKS.md.
     #[arg(long, default_value = "32,32,32")]
     hidden: String,
-    /// Parallax offset (beyond the seed): the first positional channel becomes a learned height
-    /// and f_U is fetched again where that height moves the view ray, for tall relief (pile,
-    /// bricks) whose texture slides with the view. Costs a second positional fetch per query.
+    /// Parallax offset (beyond the seed; off = the seed's model): the first positional channel
+    /// becomes a learned height and f_U is fetched again where that height moves the view ray,
+    /// for relief whose texture slides with the view (carpet pile: +3.4 dB held-out PSNR on the
+    /// wide network with --loss l2; see docs/BENCHMARKS.md). A second positional fetch per query.
     #[arg(long)]
     parallax: bool,
     /// Seed of initialisation, sampling and the held-out split.

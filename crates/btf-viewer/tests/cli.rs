@@ -243,4 +243,20 @@ fn bench_reports_cpu_throughput() {
     assert!(r["inference"]["queries_per_s"].as_f64().unwrap() > 0.0);
     assert!(r["training"]["samples_per_s"].as_f64().unwrap() > 0.0);
     assert!(r["gpu"].is_null(), "no --gpu, no GPU rows: {}", r["gpu"]);
+    assert_eq!(r["inference"]["parallax"], false);
+    let p: serde_json::Value = serde_json::from_str(&ok(&[
+        "bench",
+        "--json",
+        "--queries",
+        "4096",
+        "--batch",
+        "1024",
+        "--repeat",
+        "1",
+        "--parallax",
+    ]))
+    .unwrap();
+    assert_eq!(p["inference"]["parallax"], true);
+    assert!(p["inference"]["what"].as_str().unwrap().contains("parallax"), "{}", p["inference"]["what"]);
+    assert!(p["training"]["samples_per_s"].as_f64().unwrap() > 0.0);
 }
