@@ -4,7 +4,8 @@
 //! What is measured (all by btf-core's own functions, as `btf eval` measures them):
 //! - **Representations**: Triple Plane with several positional-channel counts, hidden widths and
 //!   direction-plane resolutions (one change at a time from the seed's 8 / 32,32,32 / 32), the
-//!   NeuMIP-like model, PCA with several K. All are trained or fitted on the same dense copy of
+//!   seed's network with the parallax offset (`tp-par`), the NeuMIP-like model, PCA with
+//!   several K. All are trained or fitted on the same dense copy of
 //!   the material and judged on the same held-out (view, light) pairs
 //!   (`btf_core::evaluate::evaluate`: PSNR and L1 over held-out texels, DSSIM and LDR-FLIP on
 //!   whole held-out slices, CPU ns per query of `eval_batch`, fastest of the repeats).
@@ -204,6 +205,7 @@ fn repr_specs() -> Vec<ReprSpec> {
         n("tp-h64", "Triple Plane 64x3 hidden", with(&|c| c.hidden = vec![64, 64, 64])),
         n("tp-d16", "Triple Plane dir 16", with(&|c| c.dir_resolution = 16)),
         n("tp-d64", "Triple Plane dir 64", with(&|c| c.dir_resolution = 64)),
+        n("tp-par", "Triple Plane + parallax offset", with(&|c| c.parallax = true)),
         n("neumip", "NeuMIP-like 8u, 32x3", NeuralConfig::neumip()),
         ReprSpec::Pca { id: "pca-3", k: 1 },
         ReprSpec::Pca { id: "pca-9", k: 3 },

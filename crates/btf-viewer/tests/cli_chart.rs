@@ -7,8 +7,10 @@ use common::{dir, ok, s};
 use serde_json::Value;
 
 /// The representations the sweep promises (Triple Plane variants, NeuMIP-like, PCA-K).
-const REPRESENTATIONS: [&str; 12] =
-    ["tp", "tp-u4", "tp-u16", "tp-h16", "tp-h64", "tp-d16", "tp-d64", "neumip", "pca-3", "pca-9", "pca-15", "pca-24"];
+const REPRESENTATIONS: [&str; 13] = [
+    "tp", "tp-u4", "tp-u16", "tp-h16", "tp-h64", "tp-d16", "tp-d64", "tp-par", "neumip", "pca-3", "pca-9", "pca-15",
+    "pca-24",
+];
 /// The synthesis methods.
 const SYNTHESIS: [&str; 5] = ["synth-tiling", "synth-linear", "synth-histogram", "synth-hex", "synth-quilt"];
 /// The charts, each as SVG and PNG.
