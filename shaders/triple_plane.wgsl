@@ -41,10 +41,12 @@ fn direction_code(model: GpuNeural, view: vec3<f32>, light: vec3<f32>) -> Direct
     return DirectionCode(view.xy, light.xy);
 }
 
-// Must match PARALLAX_MIN_COS and PARALLAX_HEIGHT_SCALE in crates/btf-core/src/model/neural.rs:
-// the steepest view the offset follows, and texels of height per unit of f_U's channel 0.
+// Must match PARALLAX_MIN_COS, PARALLAX_HEIGHT_SCALE and PARALLAX_MAX_HEIGHT in
+// crates/btf-core/src/model/neural.rs: the steepest view the offset follows, texels of height
+// per unit of f_U's channel 0, and the largest |channel 0| followed.
 const PARALLAX_MIN_COS: f32 = 0.25;
 const PARALLAX_HEIGHT_SCALE: f32 = 32.0;
+const PARALLAX_MAX_HEIGHT: f32 = 32.0;
 
 // parallax_slope: texels the fetch moves per unit of channel 0.
 fn parallax_slope(view: vec3<f32>) -> vec2<f32> {
@@ -64,7 +66,8 @@ fn neural_eval_one(model: GpuNeural, pos: PlanePoint, footprint: f32, view: vec3
     if model.parallax != 0u {
         // parallax_shift: channel 0 along the slope, in example widths and heights.
         let size = vec2<f32>(f32(model.plane_u.width), f32(model.plane_u.height));
-        let shift = input[0] * parallax_slope(view) / size;
+        let height = clamp(input[0], -PARALLAX_MAX_HEIGHT, PARALLAX_MAX_HEIGHT);
+        let shift = height * parallax_slope(view) / size;
         positional_fetch(model.plane_u, plane_point_offset(pos, shift), footprint, &input, 0u);
     }
     let code = direction_code(model, view, light);

@@ -46,11 +46,19 @@ pub fn parallax_slope(view: crate::Direction) -> Vec2 {
     PARALLAX_HEIGHT_SCALE * v.truncate() / v.z.max(PARALLAX_MIN_COS)
 }
 
+/// The largest |channel 0| the parallax offset follows (1,024 texels of height at
+/// [`PARALLAX_HEIGHT_SCALE`]): a model file's finite but absurd heights (1e30) then move the
+/// fetch by at most 4,096 texels instead of overflowing the plane point's cell. Trained heights
+/// stay near the relief (carpet: under 6 texels).
+pub const PARALLAX_MAX_HEIGHT: f32 = 32.0;
+
 /// The parallax offset in plane coordinates (example widths and heights) of channel 0's value
-/// `height` along `slope` ([`parallax_slope`]) on the positional plane `plane`.
+/// `height` (clamped to +-[`PARALLAX_MAX_HEIGHT`]) along `slope` ([`parallax_slope`]) on the
+/// positional plane `plane`.
 #[inline]
 fn parallax_shift(height: f32, slope: Vec2, plane: &FeaturePlane) -> Vec2 {
-    height * slope / Vec2::new(plane.width() as f32, plane.height() as f32)
+    height.clamp(-PARALLAX_MAX_HEIGHT, PARALLAX_MAX_HEIGHT) * slope
+        / Vec2::new(plane.width() as f32, plane.height() as f32)
 }
 
 /// Configuration of a neural representation (stored in the model file).
@@ -178,7 +186,7 @@ pub(crate) struct BlockTaps {
     pub(crate) u: [Taps; LANES],
     /// f_U at the unmoved position, where the parallax height (channel 0) is read.
     pub(crate) z: [Taps; LANES],
-    /// Parallax slope of each lane's view, texels per texel of height.
+    /// Parallax slope of each lane's view ([`parallax_slope`]; zero where the height is clamped).
     pub(crate) slope: [Vec2; LANES],
     pub(crate) h: [Taps; LANES],
     pub(crate) d: [Taps; LANES],
@@ -384,8 +392,9 @@ impl NeuralModel {
             taps.u[l] = self.plane_u.taps(s.uv, Addressing::Wrap);
             if self.config.parallax {
                 taps.z[l] = taps.u[l];
-                taps.slope[l] = s.slope;
                 let z = self.plane_u.fetch_channel(&taps.z[l], 0);
+                // Where the height is clamped it does not move the fetch: no gradient.
+                taps.slope[l] = if z.abs() <= PARALLAX_MAX_HEIGHT { s.slope } else { Vec2::ZERO };
                 taps.u[l] = self.plane_u.taps(s.uv + parallax_shift(z, s.slope, &self.plane_u), Addressing::Wrap);
             }
             self.plane_u.fetch(&taps.u[l], &mut f);
@@ -588,6 +597,47 @@ mod tests {
         let (tp_spread, np_spread) = (spread(&eval(&tp)), spread(&eval(&np)));
         assert!(tp_spread <= MIRROR_RING_SPREAD, "Triple Plane spread {tp_spread}");
         assert!(np_spread > 100.0 * MIRROR_RING_SPREAD, "NeuMIP-like spread {np_spread}");
+    }
+
+    /// A model file's heights are finite but may be absurd (1e30, f32::MAX): the second fetch
+    /// moves only as far as [`PARALLAX_MAX_HEIGHT`] moves it, even at far cells (no overflow
+    /// of the plane point's cell).
+    #[test]
+    fn absurd_parallax_heights_are_bounded() {
+        /// Features whose channel 0 is a fixed height; records where it was fetched.
+        struct Height(f32, std::sync::Mutex<Vec<PlanePoint>>);
+        impl PositionalFeatures for Height {
+            fn channels(&self) -> usize {
+                8
+            }
+            fn fetch(&self, pos: PlanePoint, _footprint: f32, out: &mut [f32]) {
+                self.1.lock().unwrap().push(pos);
+                out[..8].fill(0.0);
+                out[0] = self.0;
+            }
+        }
+        let cfg = NeuralConfig { parallax: true, ..NeuralConfig::triple_plane() };
+        let m = NeuralModel::new(cfg, 8, 8, Vec3::splat(0.3), 4).unwrap();
+        let view = Direction::from_spherical(1.5, 0.4).unwrap();
+        let light = Direction::from_spherical(0.2, 2.0).unwrap();
+        let far = i32::MAX - 1000;
+        let q = Query::new(PlanePoint::new(glam::IVec2::new(far, -far), Vec2::new(0.3, 0.7)), view, light);
+        let moved_to = |h: f32| {
+            let source = Height(h, std::sync::Mutex::new(Vec::new()));
+            let mut out = [0.0f32; 8];
+            m.positional_features(&source, &q, &mut out);
+            let fetched = source.1.into_inner().unwrap();
+            assert_eq!(fetched.len(), 2, "one fetch for the height, one moved");
+            fetched[1]
+        };
+        let bound = moved_to(PARALLAX_MAX_HEIGHT);
+        assert_ne!(bound, q.pos, "the bound still moves the fetch");
+        // At most 1,024 texels x the slope at the steepest view (1 / PARALLAX_MIN_COS) over 8.
+        assert!((bound.to_f64() - q.pos.to_f64()).abs().max_element() <= 1024.0 * 4.0 / 8.0 + 1.0);
+        for h in [1e30, f32::MAX] {
+            assert_eq!(moved_to(h), bound, "height {h} is clamped");
+            assert_eq!(moved_to(-h), moved_to(-PARALLAX_MAX_HEIGHT), "height {} is clamped", -h);
+        }
     }
 
     #[test]
