@@ -50,16 +50,15 @@ pub(crate) struct TrainArgs {
     #[arg(long, default_value_t = 32)]
     dir_resolution: u32,
     /// Hidden layer widths, comma-separated. The default is the seed's network; for accuracy,
-    /// `--hidden 128,128,128 --u-channels 16 --steps 6000` (3-5x the CPU cost per query) beat
-    /// PCA-15 by 1.0-8.2 dB of held-out PSNR at less storage on leather, fabric, wood and
-    /// wallpaper (3.4 dB there with `--loss l2`), and 192-wide layers with `--loss l2` by
-    /// 1.3-3.8 dB on carpet, stone and bricks (7-8x the cost); see docs/BENCHMARKS.md.
+    /// `--hidden 128,128,128 --u-channels 16 --steps 6000 --parallax` (3-5x the CPU cost per
+    /// query) beat PCA-15 by 3.1-9.6 dB of held-out PSNR at 60 % of its storage on every
+    /// built-in material (without --parallax: -0.4 to +8.2 dB); see docs/BENCHMARKS.md.
     #[arg(long, default_value = "32,32,32")]
     hidden: String,
     /// Parallax offset (beyond the seed; off = the seed's model): the first positional channel
     /// becomes a learned height and f_U is fetched again where that height moves the view ray,
-    /// for relief whose texture slides with the view (carpet pile: +3.4 dB held-out PSNR on the
-    /// wide network with --loss l2; see docs/BENCHMARKS.md). A second positional fetch per query.
+    /// for relief whose texture slides with the view (carpet pile: +3.5-3.8 dB of held-out PSNR
+    /// on the wide network; see docs/BENCHMARKS.md). A second positional fetch per query.
     #[arg(long)]
     parallax: bool,
     /// Seed of initialisation, sampling and the held-out split.
