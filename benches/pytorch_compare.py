@@ -8,7 +8,10 @@ Usage (from the repository root):
 Both sides compute the full query: Rusinkiewicz (h, d) of (view, light), concentric-map plane
 coordinates, three bilinear plane fetches (8 channels each; f_U wraps, f_H/f_D clamp), and the
 MLP 24 -> 32 -> 32 -> 32 -> 3 with ReLU after every layer. Training is one step of L1 loss,
-backward, and Adam over planes and MLP. Prints one JSON object with both sides' figures.
+backward, and Adam over planes and MLP. `--parallax` times both sides with the parallax offset
+(`btf train --parallax`): channel 0 of f_U as a height (32 texels per unit, clamped to +-32),
+f_U fetched again at the position it moves along the view. Prints one JSON object with both
+sides' figures.
 """
 import argparse
 import json
@@ -49,8 +52,9 @@ def half_diff(view, light):
 
 
 class TriplePlane(torch.nn.Module):
-    def __init__(self, size=64, res=32, c=8):
+    def __init__(self, size=64, res=32, c=8, parallax=False):
         super().__init__()
+        self.size, self.parallax = size, parallax
         self.pu = torch.nn.Parameter(0.1 * torch.randn(1, c, size, size))
         self.ph = torch.nn.Parameter(0.1 * torch.randn(1, c, res, res))
         self.pd = torch.nn.Parameter(0.1 * torch.randn(1, c, res, res))
@@ -70,6 +74,9 @@ class TriplePlane(torch.nn.Module):
         ha, hb = concentric_inverse(h[:, 0], h[:, 1])
         da, db = concentric_inverse(d[:, 0], d[:, 1])
         fu = self.fetch(self.pu, uv, "wrap")
+        if self.parallax:
+            slope = 32.0 * view[:, :2] / view[:, 2:].clamp(min=0.25)
+            fu = self.fetch(self.pu, uv + fu[:, :1].clamp(-32, 32) * slope / self.size, "wrap")
         fh = self.fetch(self.ph, torch.stack([(ha + 1) / 2, (hb + 1) / 2], 1), "clamp")
         fd = self.fetch(self.pd, torch.stack([(da + 1) / 2, (db + 1) / 2], 1), "clamp")
         return self.mlp(torch.cat([fu, fh, fd], 1))
@@ -95,10 +102,11 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--batch", type=int, default=65536)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--parallax", action="store_true")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
-    m = TriplePlane()
+    m = TriplePlane(parallax=a.parallax)
     n = a.batch
     uv, view, light = torch.rand(n, 2), random_dirs(n), random_dirs(n)
     target = torch.rand(n, 3)
@@ -118,9 +126,11 @@ def main():
         step()
     tr = best_of(step, a.repeat)
     ours = json.loads(subprocess.run(["target/release/btf", "bench", "--json", "--queries", str(n), "--batch", str(n),
-                                      "--repeat", str(a.repeat)], check=True, capture_output=True, text=True).stdout)
+                                      "--repeat", str(a.repeat)] + (["--parallax"] if a.parallax else []),
+                                     check=True, capture_output=True, text=True).stdout)
     print(json.dumps({
         "pytorch": {"version": torch.__version__, "threads": torch.get_num_threads(), "batch": n,
+                    "parallax": a.parallax,
                     "inference_queries_per_s": n / inf, "training_samples_per_s": n / tr},
         "btf": ours,
         "ratio_inference": ours["inference"]["queries_per_s"] / (n / inf),
