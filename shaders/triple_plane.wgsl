@@ -19,7 +19,8 @@ struct GpuNeural {
     repr: u32,
     n_layers: u32,
     output_relu: u32,
-    // 1: channel 0 of f_U is a parallax height in texels (`NeuralConfig::parallax`).
+    // 1: channel 0 of f_U is a parallax height, PARALLAX_HEIGHT_SCALE texels per unit
+    // (`NeuralConfig::parallax`).
     parallax: u32,
     plane_u: GpuPlane,
     plane_h: GpuPlane,
