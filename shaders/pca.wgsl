@@ -2,7 +2,7 @@
 // CPU twin: crates/btf-core/src/model/pca.rs (`PcaModel::pair_value`, `PcaModel::blend`,
 // `PcaModel::eval_one`; names prefixed pca_); same step order, the held-out fallback included.
 // The coefficient plane is fetched like f_U (4 taps weighted in f32, wrapping,
-// plane_fetch.wgsl); the direction weights are lookup.wgsl's. Host side:
+// plane.wgsl); the direction weights are lookup.wgsl's. Host side:
 // `Evaluator::with_pca` in crates/btf-gpu/src/evaluator.rs; layout `GpuPcaData` in
 // crates/btf-core/src/gpu_layout.rs. Composed without eval.wgsl (its own entry, uniform and
 // query struct), after a prelude that sets the length of `Activation` to hold 3 K

@@ -5,7 +5,7 @@
 // crates/btf-core/src/model/plane.rs (`FeaturePlane::fetch` at `FeaturePlane::taps`), with one
 // caveat: the texture unit, not this code, weights the 4 texels, with its own sub-texel
 // precision (Vulkan guarantees 4 bits, 8 is typical), so the result differs from the exact
-// path (`shaders/plane_fetch.wgsl`) by up to that quantization of the neighbouring texels'
+// path (`shaders/plane.wgsl`) by up to that quantization of the neighbouring texels'
 // differences. Texel centres and addressing are the same as the exact path's: centre of
 // texel (x, y) at ((x + 0.5) / width, (y + 0.5) / height); a Repeat sampler is `Addressing::Wrap`
 // (f_U, at the `PlanePoint`'s fraction: the integer cell never reaches the sampler), a

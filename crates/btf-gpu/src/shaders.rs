@@ -22,16 +22,16 @@
 //! | `shaders/rusinkiewicz.wgsl` | `btf_core::rusinkiewicz::half_diff` |
 //! | `shaders/concentric.wgsl` | `btf_core::concentric::{disk_to_square, hemisphere_to_plane}` |
 //! | `shaders/mlp.wgsl` | `btf_core::model::mlp::Mlp::eval_one` |
-//! | `shaders/plane_fetch.wgsl` | `btf_core::model::plane::FeaturePlane::{taps, fetch}` |
+//! | `shaders/plane.wgsl` | `btf_core::model::plane::FeaturePlane::{taps, fetch}` |
 //! | `shaders/plane_texture.wgsl` | `btf_core::model::plane::FeaturePlane::fetch` through the texture unit ([`FetchPath::Hardware`]; hardware weights are quantized) |
-//! | `shaders/triple_plane.wgsl` | `btf_core::model::neural::NeuralModel::eval_one` |
+//! | `shaders/neural.wgsl` | `btf_core::model::neural::NeuralModel::eval_one` |
 //! | `shaders/eval.wgsl` | the compute entry (`BtfModel::eval_batch`) |
 //! | `shaders/lookup.wgsl` | `btf_core::lookup::direction_weights_excluding`, `Direction::angle_to` |
 //! | `shaders/pca.wgsl` | `btf_core::model::pca::PcaModel::{pair_value, blend, eval_one}` and its entry ([`pca_shader`]) |
 //! | `shaders/debug_stages.wgsl` | one debug entry per stage, for parity tests only ([`stage_debug_shader`]) |
-//! | `shaders/gbuffer.wgsl` | `btf_core::render::gbuffer_texel` (the renderer's raster pass, [`gbuffer_shader`]; `GpuGBufferParams`, `GpuVertex`) |
-//! | `shaders/shade.wgsl` | `btf_core::render::{shade, shade_batch}` (the renderer's shading pass, appended to the evaluator's files by [`shade_shader`]) |
-//! | `shaders/tonemap.wgsl` | `btf_core::render::tonemap_srgb8`, `btf_core::image::Tonemap` (the renderer's last pass, [`tonemap_shader`]) |
+//! | `shaders/gbuffer.wgsl` | `btf_core::render::gbuffer::gbuffer_texel` (the renderer's raster pass, [`gbuffer_shader`]; `GpuGBufferParams`, `GpuVertex`) |
+//! | `shaders/shade.wgsl` | `btf_core::render::shade::{shade, shade_batch}` (the renderer's shading pass, appended to the evaluator's files by [`shade_shader`]) |
+//! | `shaders/tonemap.wgsl` | `btf_core::render::tonemap::tonemap_srgb8`, `btf_core::image::Tonemap` (the renderer's last pass, [`tonemap_shader`]) |
 //!
 //! The synthesis files (`pyramid`, `tiling`, `patch`, `linear_blend`, `histogram`, `hex_tile`,
 //! `quilt`) and `hash` / `triangle_grid` are composed into every evaluator and shading shader;
@@ -65,7 +65,7 @@
 //!
 //! - `direction_fetch_h` / `direction_fetch_d`, the Triple Plane's f_H and f_D fetches, and
 //!   with them the tiled `positional_fetch` ([`FetchPath`]): the exact 4-tap `fetch` of
-//!   `shaders/plane_fetch.wgsl` (the default), or, for the hardware-filtered fast path,
+//!   `shaders/plane.wgsl` (the default), or, for the hardware-filtered fast path,
 //!   `plane_texture_fetch` of `shaders/plane_texture.wgsl` reading 2D array textures (C / 4
 //!   RGBA layers per plane, bindings [`binding::PLANE_TEX_U`] ..
 //!   [`binding::PLANE_SAMPLER_CLAMP`], declared by the prelude only then) through a linear
@@ -99,7 +99,7 @@ pub mod binding {
     pub const PARAMS: u32 = 0;
     /// `queries: array<GpuQuery>`, `shaders/eval.wgsl`.
     pub const QUERIES: u32 = 1;
-    /// `planes: array<f32>`, `shaders/plane_fetch.wgsl`.
+    /// `planes: array<f32>`, `shaders/plane.wgsl`.
     pub const PLANES: u32 = 2;
     /// `mlp_layers: GpuMlpLayers` (uniform), `shaders/mlp.wgsl`.
     pub const MLP_LAYERS: u32 = 3;
@@ -174,12 +174,12 @@ pub const RUSINKIEWICZ: Source = source!("rusinkiewicz.wgsl");
 pub const CONCENTRIC: Source = source!("concentric.wgsl");
 /// `shaders/mlp.wgsl`.
 pub const MLP: Source = source!("mlp.wgsl");
-/// `shaders/plane_fetch.wgsl`.
-pub const PLANE_FETCH: Source = source!("plane_fetch.wgsl");
+/// `shaders/plane.wgsl`.
+pub const PLANE: Source = source!("plane.wgsl");
 /// `shaders/plane_texture.wgsl`.
 pub const PLANE_TEXTURE: Source = source!("plane_texture.wgsl");
-/// `shaders/triple_plane.wgsl`.
-pub const TRIPLE_PLANE: Source = source!("triple_plane.wgsl");
+/// `shaders/neural.wgsl`.
+pub const NEURAL: Source = source!("neural.wgsl");
 /// `shaders/eval.wgsl`.
 pub const EVAL: Source = source!("eval.wgsl");
 /// `shaders/debug_stages.wgsl`.
@@ -193,7 +193,7 @@ pub const EVAL_SOURCES: [Source; 17] = [
     RUSINKIEWICZ,
     CONCENTRIC,
     MLP,
-    PLANE_FETCH,
+    PLANE,
     PLANE_TEXTURE,
     PYRAMID,
     TILING,
@@ -202,12 +202,12 @@ pub const EVAL_SOURCES: [Source; 17] = [
     HISTOGRAM,
     HEX_TILE,
     QUILT,
-    TRIPLE_PLANE,
+    NEURAL,
     EVAL,
 ];
 
 /// The PCA evaluator's files in dependency order (after its prelude, [`pca_shader`]).
-pub const PCA_SOURCES: [Source; 4] = [POSITION, PLANE_FETCH, LOOKUP, PCA];
+pub const PCA_SOURCES: [Source; 4] = [POSITION, PLANE, LOOKUP, PCA];
 
 /// Where the positional features f_U come from.
 #[non_exhaustive]

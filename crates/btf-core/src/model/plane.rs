@@ -4,7 +4,7 @@
 //! a fetch at a texel centre returns that texel exactly. The positional plane f_U wraps (the
 //! example is treated as periodic); the direction planes f_H and f_D clamp to the edge.
 //! The four taps are weighted in f32 (never hardware filtering), so the GPU twin
-//! `shaders/plane_fetch.wgsl` gives the same result within float rounding.
+//! `shaders/plane.wgsl` gives the same result within float rounding.
 
 use glam::Vec2;
 

@@ -17,14 +17,12 @@
 //! horizontal and vertical pairs (anisotropic data such as wood's stripes show a seam in one
 //! direction only), and the larger of the two is reported.
 
-mod synth_common;
-
+use crate::synth_common::*;
 use btf_core::generate::Material;
 use btf_core::model::plane::FeaturePlane;
 use btf_core::position::PlanePoint;
 use btf_core::synth::{Placement, SynthMethod, SynthOptions, Synthesizer, Window};
 use glam::DVec2;
-use synth_common::*;
 
 /// A patch counts for a pixel when its blend weight exceeds this.
 const W_MIN: f32 = 0.05;

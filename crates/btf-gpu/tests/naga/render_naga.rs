@@ -3,11 +3,9 @@
 //! them with every flag, the host structs of `btf_core::render` have the sizes and member
 //! offsets of their WGSL twins, and the constants and bindings agree with the host.
 
-mod common;
-
+use crate::common::{HostLayout, bindings, check_layouts, host_layout, owned_bindings, u32_constant, validate};
 use btf_core::render::{GpuGBufferParams, GpuShadeParams, LIGHT_DIRECTIONAL, LIGHT_POINT};
 use btf_gpu::shaders::{self, PositionalSource, RENDER_WORKGROUP_SIDE, ShaderOptions, binding, render_binding};
-use common::{HostLayout, bindings, check_layouts, host_layout, owned_bindings, u32_constant, validate};
 
 #[test]
 fn gbuffer_shader_validates_and_matches_the_host() {

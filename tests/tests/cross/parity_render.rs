@@ -637,7 +637,7 @@ fn gltf_without_uvs_or_normals_or_with_short_buffers_is_a_clear_error() {
     println!("cycle.gltf: {e}");
 }
 
-#[path = "../../crates/btf-gpu/examples/render_mesh.rs"]
+#[path = "../../../crates/btf-gpu/examples/render_mesh.rs"]
 #[allow(dead_code, reason = "the example's main is not called here; run() is")]
 mod render_mesh;
 

@@ -15,14 +15,12 @@
 //! over random directions of standardised channel space) measures the joint distribution; it
 //! is reported, not bounded (measured 0.036 and 0.058, small: the odd colours are rare).
 
-mod synth_common;
-
+use crate::synth_common::*;
 use btf_core::generate::Material;
 use btf_core::model::plane::FeaturePlane;
 use btf_core::position::PlanePoint;
 use btf_core::synth::{Filter, SynthMethod, SynthOptions, Synthesizer, Window, stats};
 use glam::DVec2;
-use synth_common::*;
 
 /// Histogram blending's W1 to the example with nearest fetches, in example standard deviations
 /// (mean over channels). Bounded by the LUT's resolution (512 entries: ~0.005), the dependence

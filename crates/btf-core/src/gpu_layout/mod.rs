@@ -30,26 +30,20 @@
 //!   uniform ([`GpuPcaParams`]): its coefficient plane, mean and basis ABRDFs, fitted flags and
 //!   measured directions are all in `planes`; it has no MLP.
 
+mod neural;
+mod pca;
+mod synth;
+
+pub use neural::*;
+pub use pca::*;
+pub use synth::*;
+
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
-use crate::model::PositionalFeatures;
 use crate::model::Query;
-use crate::model::neural::NeuralModel;
-use crate::model::pca::PcaModel;
 use crate::model::plane::FeaturePlane;
-use crate::model::{Repr, mlp::Layer};
 use crate::position::PlanePoint;
-use crate::synth::decorrelate::Decorrelation;
-use crate::synth::pyramid::{Filter, Pyramid};
-use crate::synth::{Placement, SynthMethod, Synthesizer};
-
-/// [`GpuNeural::repr`] of a Triple Plane model. Must match `REPR_TRIPLE_PLANE` in
-/// `shaders/triple_plane.wgsl`.
-pub const REPR_TRIPLE_PLANE: u32 = 0;
-/// [`GpuNeural::repr`] of a NeuMIP-like model. Must match `REPR_NEUMIP` in
-/// `shaders/triple_plane.wgsl`.
-pub const REPR_NEUMIP: u32 = 1;
 
 /// A [`PlanePoint`] as the GPU reads it (16 bytes). Must match `PlanePoint` in
 /// `shaders/position.wgsl`.
@@ -88,7 +82,7 @@ impl From<&Query> for GpuQuery {
 }
 
 /// Where a feature plane lies in the `planes` buffer (16 bytes). Must match `GpuPlane` in
-/// `shaders/plane_fetch.wgsl`. All zero for an absent plane.
+/// `shaders/plane.wgsl`. All zero for an absent plane.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
 pub struct GpuPlane {
@@ -102,224 +96,8 @@ pub struct GpuPlane {
     pub offset: u32,
 }
 
-/// One dense layer (16 bytes). Must match `GpuLayer` in `shaders/mlp.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
-pub struct GpuLayer {
-    /// Inputs.
-    pub n_in: u32,
-    /// Outputs.
-    pub n_out: u32,
-    /// Index (in f32 elements) of `weight[0][0]` in `mlp_params`.
-    pub weight_offset: u32,
-    /// Index of `bias[0]` in `mlp_params`.
-    pub bias_offset: u32,
-}
-
-/// Layers an MLP may have on the GPU: the most hidden layers a
-/// [`NeuralConfig`](crate::model::neural::NeuralConfig) accepts (16) plus the output layer.
-/// Must match `MLP_MAX_LAYERS` in `shaders/mlp.wgsl`.
-pub const MLP_MAX_LAYERS: usize = 17;
-
-/// The layer table (272 bytes). Must match `GpuMlpLayers` in `shaders/mlp.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
-pub struct GpuMlpLayers {
-    /// Layers, input first; entries past `GpuNeural::n_layers` are zero.
-    pub layers: [GpuLayer; MLP_MAX_LAYERS],
-}
-
-/// A neural model's shape (64 bytes). Must match `GpuNeural` in `shaders/triple_plane.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
-pub struct GpuNeural {
-    /// [`REPR_TRIPLE_PLANE`] or [`REPR_NEUMIP`].
-    pub repr: u32,
-    /// Layers of the MLP.
-    pub n_layers: u32,
-    /// 1 when the output layer has a ReLU.
-    pub output_relu: u32,
-    /// 1 when channel 0 of f_U is a parallax height ([`crate::model::neural::NeuralConfig::parallax`]).
-    pub parallax: u32,
-    /// f_U.
-    pub plane_u: GpuPlane,
-    /// f_H (zero for NeuMIP-like).
-    pub plane_h: GpuPlane,
-    /// f_D (zero for NeuMIP-like).
-    pub plane_d: GpuPlane,
-}
-
-/// Levels a [`GpuPyramid`] holds at most: a plane side is at most 2^14 texels, so 15 levels.
-/// Must match `PYRAMID_MAX_LEVELS` in `shaders/pyramid.wgsl`.
-pub const PYRAMID_MAX_LEVELS: usize = 15;
-
-/// [`GpuPyramid::filter_mode`] of [`Filter::Linear`] (trilinear). Must match `FILTER_LINEAR` in
-/// `shaders/pyramid.wgsl`.
-pub const FILTER_LINEAR: u32 = 0;
-/// [`GpuPyramid::filter_mode`] of [`Filter::Nearest`]. Must match `FILTER_NEAREST` in
-/// `shaders/pyramid.wgsl`.
-pub const FILTER_NEAREST: u32 = 1;
-
-/// The prefiltered levels of a plane ([`Pyramid`]) located in the `planes` buffer (256 bytes).
-/// Must match `GpuPyramid` in `shaders/pyramid.wgsl`. All zero when the evaluator fetches the
-/// plain tiled plane.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuPyramid {
-    /// Levels in use (1..=[`PYRAMID_MAX_LEVELS`]; 0 when unused).
-    pub n_levels: u32,
-    /// [`FILTER_LINEAR`] or [`FILTER_NEAREST`] (`filter` is a reserved word in WGSL).
-    pub filter_mode: u32,
-    /// max(width, height) of level 0 in texels (the `side` of `synth::tiling::fetch`).
-    pub side: f32,
-    /// Padding (0).
-    pub pad0: u32,
-    /// Each level's place in `planes`, level 0 first; entries past `n_levels` are zero.
-    pub levels: [GpuPlane; PYRAMID_MAX_LEVELS],
-}
-
-impl GpuPyramid {
-    /// Appends every level of `pyramid` to `planes` and says where they are. Errors when a
-    /// level would not be addressable with u32 indices or memory runs out.
-    pub fn pack(pyramid: &Pyramid, planes: &mut Vec<f32>) -> Result<Self> {
-        let levels = pyramid.levels();
-        if levels.len() > PYRAMID_MAX_LEVELS {
-            return Err(Error::InvalidArgument(format!(
-                "{} pyramid levels; the GPU takes at most {PYRAMID_MAX_LEVELS}",
-                levels.len()
-            )));
-        }
-        let mut out = Self {
-            n_levels: levels.len() as u32,
-            filter_mode: match pyramid.filter() {
-                Filter::Linear => FILTER_LINEAR,
-                Filter::Nearest => FILTER_NEAREST,
-            },
-            side: levels[0].width().max(levels[0].height()) as f32,
-            ..Self::default()
-        };
-        for (slot, level) in out.levels.iter_mut().zip(levels) {
-            *slot = push_plane(planes, level)?;
-        }
-        Ok(out)
-    }
-}
-
-/// [`GpuSynth::placement`] of [`Placement::Inside`]. Must match `PLACEMENT_INSIDE` in
-/// `shaders/patch.wgsl`.
-pub const PLACEMENT_INSIDE: u32 = 0;
-/// [`GpuSynth::placement`] of [`Placement::Wrap`]. Must match `PLACEMENT_WRAP` in
-/// `shaders/patch.wgsl`.
-pub const PLACEMENT_WRAP: u32 = 1;
-
-/// A synthesis method's per-model data (320 bytes): its parameters and where its derived data
-/// lies in the `planes` buffer. Must match `GpuSynth` in `shaders/eval.wgsl`. All zero when the
-/// evaluator fetches the plain tiled plane. Which method runs is fixed when the shader is
-/// composed (`btf_gpu::shaders::PositionalSource`), not read from here; fields of other methods
-/// are zero.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuSynth {
-    /// Seed of the patch placements (`SynthOptions::seed`).
-    pub seed: u32,
-    /// [`PLACEMENT_INSIDE`] or [`PLACEMENT_WRAP`].
-    pub placement: u32,
-    /// Channels of the example.
-    pub channels: u32,
-    /// Histogram blending: LUT entries per channel and row.
-    pub lut_width: u32,
-    /// Histogram blending: LUT rows (one per pyramid level).
-    pub lut_rows: u32,
-    /// Histogram blending: index in `planes` of the LUT (rows x channels x width, row-major).
-    pub lut_offset: u32,
-    /// Histogram blending and hex-tiling: index in `planes` of the PCA mean (C values).
-    pub mean_offset: u32,
-    /// Histogram blending and hex-tiling: index in `planes` of the PCA basis (C x C, row k =
-    /// eigenvector k; hex-tiling reads row 0, PC1, for its importance).
-    pub basis_offset: u32,
-    /// Hex-tiling: [`HexOptions::contrast`](crate::synth::HexOptions::contrast).
-    pub hex_contrast: f32,
-    /// Hex-tiling: [`HexOptions::rotation`](crate::synth::HexOptions::rotation).
-    pub hex_rotation: f32,
-    /// Hex-tiling: [`HexOptions::falloff`](crate::synth::HexOptions::falloff).
-    pub hex_falloff: f32,
-    /// Hex-tiling: [`HexOptions::exponent`](crate::synth::HexOptions::exponent).
-    pub hex_exponent: f32,
-    /// Hex-tiling: the example's smallest value on PC1 (`Decorrelation::axis_min()[0]`).
-    pub importance_min: f32,
-    /// Hex-tiling: the example's largest value on PC1 (`Decorrelation::axis_max()[0]`).
-    pub importance_max: f32,
-    /// Quilting: width of the example in texels (a cell of the plane is one example width).
-    pub quilt_example_width: u32,
-    /// Quilting: height of the example in texels.
-    pub quilt_example_height: u32,
-    /// The pyramid fetched (the example's; the Gaussianized example's for histogram blending;
-    /// the quilt's for quilting).
-    pub pyramid: GpuPyramid,
-}
-
-impl GpuSynth {
-    /// Packs `synth`'s data after the model's planes in `planes`. Errors when `planes` would
-    /// not be u32-addressable or memory runs out.
-    ///
-    /// What the synthesizer keeps private (its pyramids, hex-tiling's PCA basis) is rebuilt here
-    /// from what it exposes ([`Synthesizer::example`], [`Quilt::plane`](crate::synth::quilt::Quilt::plane)):
-    /// each is a deterministic function of that plane, so the GPU reads the same levels and
-    /// basis the CPU fetches from.
-    pub fn pack(synth: &Synthesizer, planes: &mut Vec<f32>) -> Result<Self> {
-        let o = synth.options();
-        let mut out = Self {
-            seed: o.seed,
-            placement: match o.placement {
-                Placement::Inside => PLACEMENT_INSIDE,
-                Placement::Wrap => PLACEMENT_WRAP,
-            },
-            channels: synth.channels() as u32,
-            ..Self::default()
-        };
-        match synth.method() {
-            SynthMethod::Tiling | SynthMethod::Linear => {
-                // The synthesizer's own pyramid is private to it; rebuilding it from the
-                // example gives the same levels (a deterministic function of the example).
-                let pyramid = Pyramid::new(synth.example().clone())?.with_filter(o.filter);
-                out.pyramid = GpuPyramid::pack(&pyramid, planes)?;
-            }
-            SynthMethod::Histogram => {
-                let h = synth.histogram().expect("invariant: a histogram synthesizer has its data");
-                out.pyramid = GpuPyramid::pack(h.gaussian(), planes)?;
-                out.lut_width = h.lut_width();
-                out.lut_rows = h.lut_rows();
-                out.lut_offset = push_values(planes, h.lut())?;
-                out.mean_offset = push_values(planes, h.decorrelation().mean())?;
-                out.basis_offset = push_values(planes, h.decorrelation().basis())?;
-            }
-            SynthMethod::Hex => {
-                let pyramid = Pyramid::new(synth.example().clone())?.with_filter(o.filter);
-                let d = Decorrelation::new(synth.example());
-                out.pyramid = GpuPyramid::pack(&pyramid, planes)?;
-                out.mean_offset = push_values(planes, d.mean())?;
-                out.basis_offset = push_values(planes, d.basis())?;
-                out.hex_contrast = o.hex.contrast;
-                out.hex_rotation = o.hex.rotation;
-                out.hex_falloff = o.hex.falloff;
-                out.hex_exponent = o.hex.exponent;
-                out.importance_min = d.axis_min()[0];
-                out.importance_max = d.axis_max()[0];
-            }
-            SynthMethod::Quilt => {
-                let q = synth.quilt().expect("invariant: a quilt synthesizer has its quilt");
-                let pyramid = Pyramid::new(q.plane().clone())?.with_filter(o.filter);
-                out.pyramid = GpuPyramid::pack(&pyramid, planes)?;
-                out.quilt_example_width = synth.example().width();
-                out.quilt_example_height = synth.example().height();
-            }
-        }
-        Ok(out)
-    }
-}
-
 /// Appends `values` to `planes`: where they start.
-fn push_values(planes: &mut Vec<f32>, values: &[f32]) -> Result<u32> {
+pub(crate) fn push_values(planes: &mut Vec<f32>, values: &[f32]) -> Result<u32> {
     let offset = u32_index(planes.len(), "feature planes")?;
     planes.try_reserve(values.len()).map_err(|_| Error::InvalidSize("feature planes: out of memory".into()))?;
     planes.extend_from_slice(values);
@@ -328,7 +106,7 @@ fn push_values(planes: &mut Vec<f32>, values: &[f32]) -> Result<u32> {
 }
 
 /// Appends `p`'s data to `planes`: where it starts.
-fn push_plane(planes: &mut Vec<f32>, p: &FeaturePlane) -> Result<GpuPlane> {
+pub(crate) fn push_plane(planes: &mut Vec<f32>, p: &FeaturePlane) -> Result<GpuPlane> {
     let offset = u32_index(planes.len(), "feature planes")?;
     planes.try_reserve(p.data().len()).map_err(|_| Error::InvalidSize("feature planes: out of memory".into()))?;
     planes.extend_from_slice(p.data());
@@ -353,176 +131,6 @@ pub struct GpuEvalParams {
     pub model: GpuNeural,
     /// The synthesis method's data (zero for the plain tiled plane).
     pub synth: GpuSynth,
-}
-
-/// A [`PcaModel`]'s shape and where its data lies in the `planes` buffer (64 bytes). Must match
-/// `GpuPca` in `shaders/pca.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
-pub struct GpuPca {
-    /// Components per colour channel (K).
-    pub k: u32,
-    /// Measured view directions.
-    pub n_views: u32,
-    /// Measured light directions.
-    pub n_lights: u32,
-    /// Padding (0).
-    pub pad0: u32,
-    /// The coefficient plane (3 K channels, channel-major `c * K + k`), fetched wrapping.
-    pub coeffs: GpuPlane,
-    /// Index in `planes` of the mean ABRDF (`[pairs][3]`).
-    pub mean_offset: u32,
-    /// Index in `planes` of the basis ABRDFs (`[pairs][3][K]`).
-    pub basis_offset: u32,
-    /// Index in `planes` of the fitted flags (one per pair: 1.0 fitted, 0.0 held out).
-    pub fitted_offset: u32,
-    /// Index in `planes` of the view directions (x, y, z per direction).
-    pub views_offset: u32,
-    /// Index in `planes` of the light directions (x, y, z per direction).
-    pub lights_offset: u32,
-    /// Padding (0).
-    pub pad1: u32,
-    /// Padding (0).
-    pub pad2: u32,
-    /// Padding (0).
-    pub pad3: u32,
-}
-
-/// The uniform of one dispatch of the PCA evaluator (80 bytes). Must match `GpuPcaParams` in
-/// `shaders/pca.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
-pub struct GpuPcaParams {
-    /// Queries in this dispatch; invocations past it return at once.
-    pub n_queries: u32,
-    /// Padding (0).
-    pub pad0: u32,
-    /// Padding (0).
-    pub pad1: u32,
-    /// Padding (0).
-    pub pad2: u32,
-    /// The model.
-    pub pca: GpuPca,
-}
-
-/// A [`PcaModel`] packed into one f32 buffer (the PCA evaluator's `planes`).
-#[derive(Clone, Debug, PartialEq)]
-pub struct GpuPcaData {
-    /// Shape and offsets.
-    pub pca: GpuPca,
-    /// The coefficient plane, then mean, basis, fitted flags, view and light directions.
-    pub planes: Vec<f32>,
-}
-
-impl GpuPcaData {
-    /// Packs `model`. Errors when its parts disagree in size (its fields are public, so a
-    /// hand-built model is checked here) or the buffer would not be u32-addressable.
-    pub fn from_model(model: &PcaModel) -> Result<Self> {
-        let k = model.k;
-        let (nv, nl) = (model.views.len(), model.lights.len());
-        let pairs = nv * nl;
-        let mismatch = |what: &str, got: usize, want: usize| {
-            Err(Error::ShapeMismatch(format!("PCA model: {what} has {got} values, {want} expected")))
-        };
-        if k == 0 || model.coeffs.channels() != 3 * k {
-            return mismatch("the coefficient plane's channels", model.coeffs.channels(), 3 * k.max(1));
-        }
-        if model.mean.len() != pairs {
-            return mismatch("the mean ABRDF", model.mean.len(), pairs);
-        }
-        if model.basis.len() != pairs * 3 * k {
-            return mismatch("the basis", model.basis.len(), pairs * 3 * k);
-        }
-        if model.fitted.len() != pairs {
-            return mismatch("the fitted flags", model.fitted.len(), pairs);
-        }
-        let mut planes = Vec::new();
-        let coeffs = push_plane(&mut planes, &model.coeffs)?;
-        let flat_mean: Vec<f32> = model.mean.iter().flatten().copied().collect();
-        let mean_offset = push_values(&mut planes, &flat_mean)?;
-        let basis_offset = push_values(&mut planes, &model.basis)?;
-        let fitted: Vec<f32> = model.fitted.iter().map(|&f| if f { 1.0 } else { 0.0 }).collect();
-        let fitted_offset = push_values(&mut planes, &fitted)?;
-        let xyz = |set: &crate::direction::DirectionSet| -> Vec<f32> {
-            set.directions().iter().flat_map(|d| d.vec().to_array()).collect()
-        };
-        let views_offset = push_values(&mut planes, &xyz(&model.views))?;
-        let lights_offset = push_values(&mut planes, &xyz(&model.lights))?;
-        let pca = GpuPca {
-            k: k as u32,
-            n_views: nv as u32,
-            n_lights: nl as u32,
-            coeffs,
-            mean_offset,
-            basis_offset,
-            fitted_offset,
-            views_offset,
-            lights_offset,
-            ..GpuPca::default()
-        };
-        Ok(Self { pca, planes })
-    }
-}
-
-/// A neural model packed into the evaluator's buffers.
-#[derive(Clone, Debug, PartialEq)]
-pub struct GpuNeuralData {
-    /// The model's shape and plane locations.
-    pub model: GpuNeural,
-    /// Every plane's data (see the module docs).
-    pub planes: Vec<f32>,
-    /// One entry per MLP layer.
-    pub layers: GpuMlpLayers,
-    /// Weights and biases.
-    pub mlp_params: Vec<f32>,
-    /// The widest MLP layer (inputs included): what the shader's activation arrays must hold.
-    pub max_width: u32,
-}
-
-impl GpuNeuralData {
-    /// Packs a validated model. Errors when the model is inconsistent ([`NeuralModel::validate`])
-    /// or a buffer would not be addressable with u32 element indices.
-    pub fn from_model(model: &NeuralModel) -> Result<Self> {
-        model.validate()?;
-        let repr = match model.config.repr {
-            Repr::TriplePlane => REPR_TRIPLE_PLANE,
-            Repr::NeuMip => REPR_NEUMIP,
-            other => return Err(Error::InvalidArgument(format!("{} has no GPU evaluator", other.name()))),
-        };
-        let mut planes = Vec::new();
-        let mut push_plane = |p: &FeaturePlane| push_plane(&mut planes, p);
-        let plane_u = push_plane(&model.plane_u)?;
-        let (plane_h, plane_d) = match (&model.plane_h, &model.plane_d) {
-            (Some(h), Some(d)) => (push_plane(h)?, push_plane(d)?),
-            _ => (GpuPlane::default(), GpuPlane::default()),
-        };
-        if model.mlp.layers.len() > MLP_MAX_LAYERS {
-            return Err(Error::InvalidArgument(format!(
-                "{} MLP layers; the GPU evaluator takes at most {MLP_MAX_LAYERS}",
-                model.mlp.layers.len()
-            )));
-        }
-        let mut layers = GpuMlpLayers::default();
-        let mut mlp_params = Vec::with_capacity(model.mlp.param_count());
-        for (k, Layer { n_in, n_out, weight, bias }) in model.mlp.layers.iter().enumerate() {
-            let weight_offset = u32_index(mlp_params.len(), "MLP parameters")?;
-            mlp_params.extend_from_slice(weight);
-            let bias_offset = u32_index(mlp_params.len(), "MLP parameters")?;
-            mlp_params.extend_from_slice(bias);
-            layers.layers[k] = GpuLayer { n_in: *n_in as u32, n_out: *n_out as u32, weight_offset, bias_offset };
-        }
-        let max_width = model.mlp.widths().into_iter().max().unwrap_or(0) as u32;
-        let gpu = GpuNeural {
-            repr,
-            n_layers: model.mlp.layers.len() as u32,
-            output_relu: model.mlp.output_relu as u32,
-            parallax: model.config.parallax as u32,
-            plane_u,
-            plane_h,
-            plane_d,
-        };
-        Ok(Self { model: gpu, planes, layers, mlp_params, max_width })
-    }
 }
 
 /// The largest finite IEEE binary16 value: what [`pack_f16_pairs`] accepts in magnitude.
@@ -589,7 +197,7 @@ pub fn f16_bits(values: &[f32]) -> Result<Vec<u16>> {
     Ok(values.iter().map(|&v| half::f16::from_f32(v).to_bits()).collect())
 }
 
-fn u32_index(n: usize, what: &str) -> Result<u32> {
+pub(crate) fn u32_index(n: usize, what: &str) -> Result<u32> {
     u32::try_from(n).map_err(|_| Error::InvalidSize(format!("{what}: {n} values exceed u32 indexing")))
 }
 
@@ -597,7 +205,10 @@ fn u32_index(n: usize, what: &str) -> Result<u32> {
 mod tests {
     use super::*;
     use crate::Direction;
-    use crate::model::neural::NeuralConfig;
+    use crate::model::neural::{NeuralConfig, NeuralModel};
+    use crate::model::pca::PcaModel;
+    use crate::synth::decorrelate::Decorrelation;
+    use crate::synth::{SynthMethod, Synthesizer};
     use glam::{IVec2, Vec2, Vec3};
 
     #[test]

@@ -6,14 +6,11 @@
 //! Needs the software Vulkan driver (`mesa-vulkan-drivers libvulkan1`); without it the tests
 //! fail with the viewer's message. `BTF_SKIP_GPU=1` skips them.
 
-mod common;
-mod view_common;
-
 use std::path::Path;
 use std::process::Command;
 
+use crate::view_common::*;
 use btf_core::image::{Image, linear_to_srgb};
-use view_common::*;
 
 /// Window size of the offscreen runs, pixels (small: lavapipe shades about 0.2 M pixels/s).
 const SIZE: (u32, u32) = (480, 320);
@@ -34,9 +31,9 @@ fn view(dir: &Path, script: &str, extra: &[&str]) -> std::process::Output {
     std::fs::write(&s, script).unwrap();
     let size = format!("{}x{}", SIZE.0, SIZE.1);
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_btf"));
-    cmd.args(["view", "--offscreen", "--software", "--size", &size, "--script", common::s(&s)])
+    cmd.args(["view", "--offscreen", "--software", "--size", &size, "--script", crate::common::s(&s)])
         .args(DEMO_ARGS)
-        .args(["--cache-dir", common::s(&dir.join("cache"))])
+        .args(["--cache-dir", crate::common::s(&dir.join("cache"))])
         .args(extra);
     run_with_deadline(cmd)
 }
@@ -46,7 +43,7 @@ fn methods_and_uv_scales_render_differently_and_deterministically() {
     if skipped("methods_and_uv_scales") {
         return;
     }
-    let dir = common::dir("view", "offscreen");
+    let dir = crate::common::dir("view", "offscreen");
     let d = |n: &str| dir.join(n).display().to_string();
     let script = format!(
         "exposure 1\nmethod tiling\nuv-scale 1\nsave-frame {}\nsave-frame {}\nscreenshot {}\n\
@@ -141,9 +138,9 @@ fn methods_and_uv_scales_render_differently_and_deterministically() {
         std::fs::write(&s, again).unwrap();
         let size = format!("{}x{}", SIZE.0, SIZE.1);
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_btf"));
-        cmd.args(["view", "--offscreen", "--software", "--size", &size, "--script", common::s(&s)])
+        cmd.args(["view", "--offscreen", "--software", "--size", &size, "--script", crate::common::s(&s)])
             .args(DEMO_ARGS)
-            .args(["--cache-dir", common::s(&dir.join("cache"))]);
+            .args(["--cache-dir", crate::common::s(&dir.join("cache"))]);
         run_with_deadline(cmd)
     };
     let out = expect_success(&o, "second btf view");
@@ -156,7 +153,7 @@ fn errors_are_shown_in_the_window_and_failing_scripts_fail() {
     if skipped("errors_are_shown") {
         return;
     }
-    let dir = common::dir("view", "offscreen-errors");
+    let dir = crate::common::dir("view", "offscreen-errors");
     std::fs::write(dir.join("broken.glb"), b"not a glTF file").unwrap();
     std::fs::write(dir.join("broken.safetensors"), b"\x05\x00\x00\x00\x00\x00\x00\x00{}").unwrap();
     let script = format!(
@@ -193,15 +190,43 @@ fn errors_are_shown_in_the_window_and_failing_scripts_fail() {
     // window says so once it is gone.
     let data = dir.join("data.safetensors");
     let model = dir.join("model.safetensors");
-    common::ok(&["generate", "--material", "stone", "--size", "16", "--dirs", "ubo81", "-o", common::s(&data)]);
-    common::ok(&["train", common::s(&data), "-o", common::s(&model), "--steps", "3", "--batch", "4096"]);
+    crate::common::ok(&[
+        "generate",
+        "--material",
+        "stone",
+        "--size",
+        "16",
+        "--dirs",
+        "ubo81",
+        "-o",
+        crate::common::s(&data),
+    ]);
+    crate::common::ok(&[
+        "train",
+        crate::common::s(&data),
+        "-o",
+        crate::common::s(&model),
+        "--steps",
+        "3",
+        "--batch",
+        "4096",
+    ]);
     let compare = |expect: &str| {
         let script = format!("mode compare\nuv-scale 1\nwait-frames 1\nexpect-message {expect}\nquit\n");
         let s = dir.join("compare.txt");
         std::fs::write(&s, script).unwrap();
         let size = format!("{}x{}", SIZE.0, SIZE.1);
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_btf"));
-        cmd.args(["view", common::s(&model), "--offscreen", "--software", "--size", &size, "--script", common::s(&s)]);
+        cmd.args([
+            "view",
+            crate::common::s(&model),
+            "--offscreen",
+            "--software",
+            "--size",
+            &size,
+            "--script",
+            crate::common::s(&s),
+        ]);
         expect_success(&run_with_deadline(cmd), &format!("btf view MODEL, compare, expecting '{expect}'"));
     };
     compare("PSNR");
@@ -219,13 +244,13 @@ fn errors_are_shown_in_the_window_and_failing_scripts_fail() {
 #[test]
 fn bad_arguments_fail_before_any_window() {
     // No GPU needed: these fail while parsing.
-    let dir = common::dir("view", "offscreen-args");
+    let dir = crate::common::dir("view", "offscreen-args");
     let s = dir.join("bad.txt");
     std::fs::write(&s, "method histogram\nuv-scale lots\n").unwrap();
-    common::fails(&["view", "--offscreen", "--script", common::s(&s)], "line 2: 'lots' is not a number");
-    common::fails(&["view", "--offscreen"], "--offscreen needs --script");
-    common::fails(&["view", "--size", "10x10", "--offscreen"], "must be 64..=8192");
-    common::fails(&["view", "--demo-size", "2", "--offscreen"], "--demo-size must be 8..=1024");
-    let help = common::ok(&["view", "--help-script"]);
+    crate::common::fails(&["view", "--offscreen", "--script", crate::common::s(&s)], "line 2: 'lots' is not a number");
+    crate::common::fails(&["view", "--offscreen"], "--offscreen needs --script");
+    crate::common::fails(&["view", "--size", "10x10", "--offscreen"], "must be 64..=8192");
+    crate::common::fails(&["view", "--demo-size", "2", "--offscreen"], "--demo-size must be 8..=1024");
+    let help = crate::common::ok(&["view", "--help-script"]);
     assert!(help.contains("uv-scale") && help.contains("screenshot"), "{help}");
 }

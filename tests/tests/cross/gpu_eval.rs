@@ -12,7 +12,7 @@ use btf_gpu::{Evaluator, GpuError};
 use btf_tests::parity::{Tolerance, compare_rgb};
 use glam::{IVec2, Vec2, Vec3};
 
-#[path = "../../crates/btf-gpu/examples/eval_batch.rs"]
+#[path = "../../../crates/btf-gpu/examples/eval_batch.rs"]
 #[allow(dead_code, reason = "the example's main is not called here; run() is")]
 mod eval_batch;
 

@@ -5,9 +5,7 @@
 //! The GPU case needs the software Vulkan driver (`mesa-vulkan-drivers libvulkan1`);
 //! `BTF_SKIP_GPU=1` skips it explicitly.
 
-mod common;
-
-use common::{fails, ok};
+use crate::common::{fails, ok};
 use serde_json::Value;
 
 /// The positional sources the GPU evaluator and renderer support.

@@ -6,13 +6,11 @@
 //! brick along x, two courses along y): near the example's own value when bricks stay bricks,
 //! near 0 when mortar lines no longer line up. Retention = output / example.
 
-mod synth_common;
-
+use crate::synth_common::*;
 use btf_core::generate::Material;
 use btf_core::position::PlanePoint;
 use btf_core::synth::{SynthMethod, stats};
 use glam::{DVec2, IVec2};
-use synth_common::*;
 
 /// Tiling keeps the layout (its only loss is the border's discontinuity: 96 texels are not a
 /// multiple of the 20-texel course period). Measured 0.92.

@@ -4,14 +4,12 @@
 //! The GPU cases need the software Vulkan driver (`mesa-vulkan-drivers libvulkan1`);
 //! `BTF_SKIP_GPU=1` skips them explicitly.
 
-mod common;
-
 use std::path::Path;
 
+use crate::common::{dir as dir_in, fails, ok_all, s};
 use btf_core::image::Image;
 use btf_core::render::Mesh;
 use btf_core::render::gltf::{GltfWriteOptions, write_gltf};
-use common::{dir as dir_in, fails, ok_all, s};
 
 fn dir(name: &str) -> std::path::PathBuf {
     dir_in("cli-render", name)

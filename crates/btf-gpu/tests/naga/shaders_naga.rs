@@ -2,15 +2,15 @@
 //! all capabilities), and each host struct of `btf_core::gpu_layout` has the size and member
 //! offsets of its WGSL twin; constants and bindings shared with the host agree.
 
-mod common;
-
+use crate::common::{
+    HostLayout, bindings, check_layouts, f32_constant, host_layout, owned_bindings, u32_constant, validate,
+};
 use btf_core::gpu_layout::{
     FILTER_LINEAR, FILTER_NEAREST, GpuEvalParams, GpuLayer, GpuMlpLayers, GpuNeural, GpuPca, GpuPcaParams, GpuPlane,
     GpuPlanePoint, GpuPyramid, GpuQuery, GpuSynth, MLP_MAX_LAYERS, PLACEMENT_INSIDE, PLACEMENT_WRAP,
     PYRAMID_MAX_LEVELS, REPR_NEUMIP, REPR_TRIPLE_PLANE,
 };
 use btf_gpu::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, PositionalSource, ShaderOptions, binding};
-use common::{HostLayout, bindings, check_layouts, f32_constant, host_layout, owned_bindings, u32_constant, validate};
 
 /// Widths that cover the granule rounding, the default model and the cap.
 const WIDTHS: [u32; 3] = [3, 32, 256];

@@ -1,13 +1,11 @@
 //! Repetition: the normalised autocorrelation of a large synthesized window at the example's
 //! period. Plain tiling repeats exactly (near 1); the dynamic methods must not.
 
-mod synth_common;
-
+use crate::synth_common::*;
 use btf_core::generate::Material;
 use btf_core::position::PlanePoint;
 use btf_core::synth::{SynthMethod, stats};
 use glam::{DVec2, IVec2};
-use synth_common::*;
 
 /// Tiling's autocorrelation at the example period: exactly periodic at the texel rate, so 1 up to
 /// f64 rounding of the sums.

@@ -2,15 +2,13 @@
 //! the same statistics and the same sharpness as at the origin, no blockiness, and
 //! bit-identical results for identical queries. A control shows what f32 positions would give.
 
-mod synth_common;
-
+use crate::synth_common::*;
 use btf_core::generate::Material;
 use btf_core::model::PositionalFeatures;
 use btf_core::model::plane::FeaturePlane;
 use btf_core::position::PlanePoint;
 use btf_core::synth::{SynthMethod, Window, stats};
 use glam::{IVec2, Vec2};
-use synth_common::*;
 
 /// |W1(far) - W1(origin)| in example standard deviations: the sampling noise of different
 /// random patches over 3 x 3 examples (measured below 0.02).

@@ -6,12 +6,9 @@
 //! `scripts/test-all.sh` installs them. Missing, the test fails saying so; `BTF_SKIP_GPU=1`
 //! skips it.
 
-mod common;
-mod view_common;
-
 use std::process::Command;
 
-use view_common::*;
+use crate::view_common::*;
 
 /// The window's inner size, pixels (at one pixel per point, forced below).
 const SIZE: (u32, u32) = (640, 400);
@@ -33,7 +30,7 @@ fn window_switches_method_and_uv_scale_and_saves_screenshots() {
              (scripts/test-all.sh does), or set {SKIP_VAR}=1 to skip the GPU tests"
         ),
     }
-    let dir = common::dir("view", "window");
+    let dir = crate::common::dir("view", "window");
     let d = |n: &str| dir.join(n).display().to_string();
     let script = format!(
         "method tiling\nuv-scale 1\nwait-frames 2\nscreenshot {}\n\
@@ -48,7 +45,7 @@ fn window_switches_method_and_uv_scale_and_saves_screenshots() {
     let size = format!("{}x{}", SIZE.0, SIZE.1);
     let mut cmd = Command::new("xvfb-run");
     cmd.args(["-a", "-s", "-screen 0 1024x768x24", env!("CARGO_BIN_EXE_btf"), "view", "--software"])
-        .args(["--size", &size, "--script", common::s(&s), "--cache-dir", common::s(&dir.join("cache"))])
+        .args(["--size", &size, "--script", crate::common::s(&s), "--cache-dir", crate::common::s(&dir.join("cache"))])
         .args(DEMO_ARGS)
         // winit would otherwise derive a scale factor from the virtual screen's DPI.
         .env("WINIT_X11_SCALE_FACTOR", "1");

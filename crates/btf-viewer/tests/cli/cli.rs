@@ -1,8 +1,6 @@
 //! The `btf` command line end to end: every subcommand on tiny data, and its errors.
 
-mod common;
-
-use common::{dir as dir_in, fails, ok, s};
+use crate::common::{dir as dir_in, fails, ok, s};
 
 fn dir(name: &str) -> std::path::PathBuf {
     dir_in("cli", name)

@@ -1,9 +1,7 @@
 //! `btf synth` and `btf texture` end to end: every method on tiny data, far coordinates,
 //! determinism, and their errors.
 
-mod common;
-
-use common::{dir as dir_in, fails, ok_all, s};
+use crate::common::{dir as dir_in, fails, ok_all, s};
 
 fn dir(name: &str) -> std::path::PathBuf {
     dir_in("cli-synth", name)

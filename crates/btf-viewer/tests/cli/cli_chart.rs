@@ -1,9 +1,7 @@
 //! `btf chart --quick`: every point of the sweep is present with finite numbers, the Pareto
 //! fronts are non-empty and really non-dominated, and the SVG and PNG charts are valid files.
 
-mod common;
-
-use common::{dir, ok, s};
+use crate::common::{dir, ok, s};
 use serde_json::Value;
 
 /// The representations the sweep promises (Triple Plane variants, NeuMIP-like, PCA-K).
@@ -173,7 +171,7 @@ fn quick_chart_has_every_point_a_real_front_and_valid_images() {
             "{name}.svg differs when redrawn"
         );
     }
-    common::fails(&["chart", "--redraw", s(&again.join("psnr-vs-ns.svg")), "-o", s(&again)], "not JSON");
+    crate::common::fails(&["chart", "--redraw", s(&again.join("psnr-vs-ns.svg")), "-o", s(&again)], "not JSON");
 }
 
 /// Without a usable font the charts cannot be drawn: a clear error naming what to do, and
@@ -194,6 +192,6 @@ fn missing_font_is_a_clear_error_and_keeps_the_json() {
     assert!(json["png_error"].as_str().is_some_and(|e| e.contains("no-such-font.ttf")), "{}", json["png_error"]);
     assert_eq!(json["gpu"]["reason"], "not probed (--no-gpu)");
     assert!(!d.join("psnr-vs-ns.svg").exists() && !d.join("psnr-vs-ns.png").exists());
-    common::fails(&["chart", "--quick", "--size", "5", "-o", s(&d)], "--size must be 11..=256");
-    common::fails(&["chart", "--quick", "--steps", "0", "-o", s(&d)], "--steps must be at least 1");
+    crate::common::fails(&["chart", "--quick", "--size", "5", "-o", s(&d)], "--size must be 11..=256");
+    crate::common::fails(&["chart", "--quick", "--steps", "0", "-o", s(&d)], "--steps must be at least 1");
 }

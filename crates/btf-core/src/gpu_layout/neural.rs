@@ -1,0 +1,126 @@
+//! The neural models' layouts: the model shape, the MLP layer table, and the packing of a
+//! [`NeuralModel`] into the evaluator's buffers.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::{Error, Result};
+use crate::model::neural::NeuralModel;
+use crate::model::plane::FeaturePlane;
+use crate::model::{Repr, mlp::Layer};
+
+use super::{GpuPlane, push_plane, u32_index};
+
+/// [`GpuNeural::repr`] of a Triple Plane model. Must match `REPR_TRIPLE_PLANE` in
+/// `shaders/neural.wgsl`.
+pub const REPR_TRIPLE_PLANE: u32 = 0;
+/// [`GpuNeural::repr`] of a NeuMIP-like model. Must match `REPR_NEUMIP` in
+/// `shaders/neural.wgsl`.
+pub const REPR_NEUMIP: u32 = 1;
+
+/// One dense layer (16 bytes). Must match `GpuLayer` in `shaders/mlp.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct GpuLayer {
+    /// Inputs.
+    pub n_in: u32,
+    /// Outputs.
+    pub n_out: u32,
+    /// Index (in f32 elements) of `weight[0][0]` in `mlp_params`.
+    pub weight_offset: u32,
+    /// Index of `bias[0]` in `mlp_params`.
+    pub bias_offset: u32,
+}
+
+/// Layers an MLP may have on the GPU: the most hidden layers a
+/// [`NeuralConfig`](crate::model::neural::NeuralConfig) accepts (16) plus the output layer.
+/// Must match `MLP_MAX_LAYERS` in `shaders/mlp.wgsl`.
+pub const MLP_MAX_LAYERS: usize = 17;
+
+/// The layer table (272 bytes). Must match `GpuMlpLayers` in `shaders/mlp.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct GpuMlpLayers {
+    /// Layers, input first; entries past `GpuNeural::n_layers` are zero.
+    pub layers: [GpuLayer; MLP_MAX_LAYERS],
+}
+
+/// A neural model's shape (64 bytes). Must match `GpuNeural` in `shaders/neural.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct GpuNeural {
+    /// [`REPR_TRIPLE_PLANE`] or [`REPR_NEUMIP`].
+    pub repr: u32,
+    /// Layers of the MLP.
+    pub n_layers: u32,
+    /// 1 when the output layer has a ReLU.
+    pub output_relu: u32,
+    /// 1 when channel 0 of f_U is a parallax height ([`crate::model::neural::NeuralConfig::parallax`]).
+    pub parallax: u32,
+    /// f_U.
+    pub plane_u: GpuPlane,
+    /// f_H (zero for NeuMIP-like).
+    pub plane_h: GpuPlane,
+    /// f_D (zero for NeuMIP-like).
+    pub plane_d: GpuPlane,
+}
+
+/// A neural model packed into the evaluator's buffers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GpuNeuralData {
+    /// The model's shape and plane locations.
+    pub model: GpuNeural,
+    /// Every plane's data (see the module docs).
+    pub planes: Vec<f32>,
+    /// One entry per MLP layer.
+    pub layers: GpuMlpLayers,
+    /// Weights and biases.
+    pub mlp_params: Vec<f32>,
+    /// The widest MLP layer (inputs included): what the shader's activation arrays must hold.
+    pub max_width: u32,
+}
+
+impl GpuNeuralData {
+    /// Packs a validated model. Errors when the model is inconsistent ([`NeuralModel::validate`])
+    /// or a buffer would not be addressable with u32 element indices.
+    pub fn from_model(model: &NeuralModel) -> Result<Self> {
+        model.validate()?;
+        let repr = match model.config.repr {
+            Repr::TriplePlane => REPR_TRIPLE_PLANE,
+            Repr::NeuMip => REPR_NEUMIP,
+            other => return Err(Error::InvalidArgument(format!("{} has no GPU evaluator", other.name()))),
+        };
+        let mut planes = Vec::new();
+        let mut push_plane = |p: &FeaturePlane| push_plane(&mut planes, p);
+        let plane_u = push_plane(&model.plane_u)?;
+        let (plane_h, plane_d) = match (&model.plane_h, &model.plane_d) {
+            (Some(h), Some(d)) => (push_plane(h)?, push_plane(d)?),
+            _ => (GpuPlane::default(), GpuPlane::default()),
+        };
+        if model.mlp.layers.len() > MLP_MAX_LAYERS {
+            return Err(Error::InvalidArgument(format!(
+                "{} MLP layers; the GPU evaluator takes at most {MLP_MAX_LAYERS}",
+                model.mlp.layers.len()
+            )));
+        }
+        let mut layers = GpuMlpLayers::default();
+        let mut mlp_params = Vec::with_capacity(model.mlp.param_count());
+        for (k, Layer { n_in, n_out, weight, bias }) in model.mlp.layers.iter().enumerate() {
+            let weight_offset = u32_index(mlp_params.len(), "MLP parameters")?;
+            mlp_params.extend_from_slice(weight);
+            let bias_offset = u32_index(mlp_params.len(), "MLP parameters")?;
+            mlp_params.extend_from_slice(bias);
+            layers.layers[k] = GpuLayer { n_in: *n_in as u32, n_out: *n_out as u32, weight_offset, bias_offset };
+        }
+        let max_width = model.mlp.widths().into_iter().max().unwrap_or(0) as u32;
+        let gpu = GpuNeural {
+            repr,
+            n_layers: model.mlp.layers.len() as u32,
+            output_relu: model.mlp.output_relu as u32,
+            parallax: model.config.parallax as u32,
+            plane_u,
+            plane_h,
+            plane_d,
+        };
+        Ok(Self { model: gpu, planes, layers, mlp_params, max_width })
+    }
+}

@@ -1,0 +1,269 @@
+//! The AVX2 + FMA kernels: two ymm registers per [`Lane`], the same blocking as the AVX-512 kernels
+//! scaled to 16 registers (4 output neurons forward, 4 input rows for d loss / d input, the
+//! weight gradient in chunks of 8 inputs).
+
+#![allow(
+    clippy::needless_range_loop,
+    reason = "explicit lane and row indices keep the kernels in the shape LLVM vectorises, and comparable to the WGSL twin"
+)]
+
+use std::arch::x86_64::*;
+
+use super::{Activations, LANES, Lane, Layer, Mlp, MlpGrads};
+
+const _: () = assert!(LANES == 16, "two ymm registers hold one Lane");
+
+/// One Lane in two ymm registers (lanes 0..8, 8..16).
+#[derive(Clone, Copy)]
+struct V(__m256, __m256);
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn zero() -> V {
+    V(_mm256_setzero_ps(), _mm256_setzero_ps())
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn splat(s: f32) -> V {
+    V(_mm256_set1_ps(s), _mm256_set1_ps(s))
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn load(l: &Lane) -> V {
+    let (lo, hi) = l.split_at(8);
+    // SAFETY: `lo` and `hi` are 8 readable f32 (32 bytes) each and `loadu` has no alignment
+    // requirement.
+    unsafe { V(_mm256_loadu_ps(lo.as_ptr()), _mm256_loadu_ps(hi.as_ptr())) }
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn store(l: &mut Lane, v: V) {
+    let (lo, hi) = l.split_at_mut(8);
+    // SAFETY: `lo` and `hi` are 8 writable f32 (32 bytes) each and `storeu` has no alignment
+    // requirement.
+    unsafe {
+        _mm256_storeu_ps(lo.as_mut_ptr(), v.0);
+        _mm256_storeu_ps(hi.as_mut_ptr(), v.1);
+    }
+}
+
+/// s * b + c, fused, for a scalar s broadcast once.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn fmadd_s(s: f32, b: V, c: V) -> V {
+    let s = _mm256_set1_ps(s);
+    V(_mm256_fmadd_ps(s, b.0, c.0), _mm256_fmadd_ps(s, b.1, c.1))
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn add(a: V, b: V) -> V {
+    V(_mm256_add_ps(a.0, b.0), _mm256_add_ps(a.1, b.1))
+}
+
+/// Output rows `j0..j0 + R` of one layer: act(bias[j] + sum_i weight[j][i] * input[i]).
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn forward_rows<const R: usize>(layer: &Layer, j0: usize, input: &[Lane], output: &mut [Lane], relu: bool) {
+    let n_in = layer.n_in;
+    let input = &input[..n_in];
+    let w = &layer.weight[j0 * n_in..(j0 + R) * n_in];
+    // Weights are read unchecked below: indexing `w` leaves a bounds check per FMA (LLVM cannot
+    // prove r * n_in + i < R * n_in), which measured ~1.6x slower.
+    let mut acc = [zero(); R];
+    for r in 0..R {
+        acc[r] = splat(layer.bias[j0 + r]);
+    }
+    // Fewer than 4 neurons (8 registers) cannot hide the FMA latency: interleave a second
+    // set over odd inputs (compile-time choice; it only changes the rounding order).
+    let mut odd = [zero(); R];
+    let split = R < 4;
+    let mut i = 0;
+    if split {
+        for pair in input.chunks_exact(2) {
+            let (x0, x1) = (load(&pair[0]), load(&pair[1]));
+            for r in 0..R {
+                // SAFETY: r < R and i + 1 < n_in (`pair` is inputs i and i + 1 of
+                // `input[..n_in]`), so both indices are below R * n_in = w.len().
+                let (w0, w1) = unsafe { (*w.get_unchecked(r * n_in + i), *w.get_unchecked(r * n_in + i + 1)) };
+                acc[r] = fmadd_s(w0, x0, acc[r]);
+                odd[r] = fmadd_s(w1, x1, odd[r]);
+            }
+            i += 2;
+        }
+    }
+    for x in &input[i..] {
+        let x = load(x);
+        for r in 0..R {
+            // SAFETY: r < R and i < n_in (`x` is input i of `input[..n_in]`), so the index is
+            // below R * n_in = w.len().
+            let wi = unsafe { *w.get_unchecked(r * n_in + i) };
+            acc[r] = fmadd_s(wi, x, acc[r]);
+        }
+        i += 1;
+    }
+    let z = _mm256_setzero_ps();
+    let out = &mut output[j0..j0 + R];
+    for r in 0..R {
+        let mut v = if split { add(acc[r], odd[r]) } else { acc[r] };
+        if relu {
+            v = V(_mm256_max_ps(v.0, z), _mm256_max_ps(v.1, z));
+        }
+        store(&mut out[r], v);
+    }
+}
+
+/// One layer over a block: output[j] = act(bias[j] + sum_i weight[j][i] * input[i]).
+#[target_feature(enable = "avx2,fma")]
+pub(super) fn layer_forward(layer: &Layer, input: &[Lane], output: &mut [Lane], relu: bool) {
+    let n_out = layer.n_out;
+    let mut j = 0;
+    while n_out - j >= 4 {
+        forward_rows::<4>(layer, j, input, output, relu);
+        j += 4;
+    }
+    match n_out - j {
+        0 => {}
+        1 => forward_rows::<1>(layer, j, input, output, relu),
+        2 => forward_rows::<2>(layer, j, input, output, relu),
+        _ => forward_rows::<3>(layer, j, input, output, relu),
+    }
+}
+
+/// Input rows `i0..i0 + C` of d loss / d input: delta_in[i] = sum_j weight[j][i] * delta_out[j].
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn delta_in_cols<const C: usize>(layer: &Layer, i0: usize, delta_out: &[Lane], delta_in: &mut [Lane]) {
+    let mut di = [zero(); C];
+    for (d, wrow) in delta_out[..layer.n_out].iter().zip(layer.weight.chunks_exact(layer.n_in)) {
+        let d = load(d);
+        let w = &wrow[i0..i0 + C];
+        for c in 0..C {
+            di[c] = fmadd_s(w[c], d, di[c]);
+        }
+    }
+    let out = &mut delta_in[i0..i0 + C];
+    for c in 0..C {
+        store(&mut out[c], di[c]);
+    }
+}
+
+/// Weight-gradient rows `j0..j0 + R`, inputs `i0..i0 + 8`: g[j][i] += sum over lanes l of
+/// delta_out[j][l] * xt[l][i], summed in lane order.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn wgrad_rows<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[Lane], xt: &[f32], gw: &mut [f32]) {
+    let chunk = |v: &[f32], at: usize| -> __m256 {
+        let c: &[f32; 8] = v[at..at + 8].try_into().expect("invariant: a whole chunk");
+        // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
+        unsafe { _mm256_loadu_ps(c.as_ptr()) }
+    };
+    let mut acc = [_mm256_setzero_ps(); R];
+    for r in 0..R {
+        acc[r] = chunk(gw, (j0 + r) * stride + i0);
+    }
+    let d = &delta_out[j0..j0 + R];
+    for l in 0..LANES {
+        let xv = chunk(xt, l * stride + i0);
+        for r in 0..R {
+            acc[r] = _mm256_fmadd_ps(_mm256_set1_ps(d[r][l]), xv, acc[r]);
+        }
+    }
+    for r in 0..R {
+        let at = (j0 + r) * stride + i0;
+        let c: &mut [f32; 8] = (&mut gw[at..at + 8]).try_into().expect("invariant: a whole chunk");
+        // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.
+        unsafe { _mm256_storeu_ps(c.as_mut_ptr(), acc[r]) }
+    }
+}
+
+/// One layer's backward pass over a block: masks `delta_out` by the ReLU (post-activation
+/// `y` > 0, in place), accumulates the bias gradient lanes and the weight gradient (`gw`,
+/// [n_out][stride], from the transposed input `xt`, [LANES][stride]), writes `delta_in`.
+#[allow(clippy::too_many_arguments, reason = "the hot kernel takes its buffers explicitly")]
+#[target_feature(enable = "avx2,fma")]
+pub(super) fn layer_backward(
+    layer: &Layer,
+    relu: bool,
+    xt: &[f32],
+    y: &[Lane],
+    delta_out: &mut [Lane],
+    delta_in: &mut [Lane],
+    gw: &mut [f32],
+    gb: &mut [Lane],
+) {
+    let (n_in, n_out) = (layer.n_in, layer.n_out);
+    let z = _mm256_setzero_ps();
+    for ((d, y), b) in delta_out[..n_out].iter_mut().zip(&y[..n_out]).zip(&mut gb[..n_out]) {
+        let mut dv = load(d);
+        if relu {
+            // Not (y <= 0), as the Baseline's test: a NaN activation keeps its delta.
+            let yv = load(y);
+            let live = V(_mm256_cmp_ps::<_CMP_NLE_UQ>(yv.0, z), _mm256_cmp_ps::<_CMP_NLE_UQ>(yv.1, z));
+            dv = V(_mm256_and_ps(live.0, dv.0), _mm256_and_ps(live.1, dv.1));
+            store(d, dv);
+        }
+        store(b, add(load(b), dv));
+    }
+    let delta_out = &*delta_out;
+    let mut i = 0;
+    while n_in - i >= 4 {
+        delta_in_cols::<4>(layer, i, delta_out, delta_in);
+        i += 4;
+    }
+    match n_in - i {
+        0 => {}
+        1 => delta_in_cols::<1>(layer, i, delta_out, delta_in),
+        2 => delta_in_cols::<2>(layer, i, delta_out, delta_in),
+        _ => delta_in_cols::<3>(layer, i, delta_out, delta_in),
+    }
+    let stride = super::wgrad_stride(n_in);
+    for i0 in (0..stride).step_by(8) {
+        let mut j = 0;
+        while n_out - j >= 8 {
+            wgrad_rows::<8>(j, i0, stride, delta_out, xt, gw);
+            j += 8;
+        }
+        match n_out - j {
+            0 => {}
+            1 => wgrad_rows::<1>(j, i0, stride, delta_out, xt, gw),
+            2 => wgrad_rows::<2>(j, i0, stride, delta_out, xt, gw),
+            3 => wgrad_rows::<3>(j, i0, stride, delta_out, xt, gw),
+            4 => wgrad_rows::<4>(j, i0, stride, delta_out, xt, gw),
+            5 => wgrad_rows::<5>(j, i0, stride, delta_out, xt, gw),
+            6 => wgrad_rows::<6>(j, i0, stride, delta_out, xt, gw),
+            _ => wgrad_rows::<7>(j, i0, stride, delta_out, xt, gw),
+        }
+    }
+}
+
+/// Forward pass over one block (see [`Mlp::forward`]).
+#[target_feature(enable = "avx2,fma")]
+pub(super) fn forward(mlp: &Mlp, a: &mut Activations) {
+    for (k, layer) in mlp.layers.iter().enumerate() {
+        let (lo, hi) = a.acts.split_at_mut(k + 1);
+        layer_forward(layer, &lo[k], &mut hi[0], mlp.relu_after(k));
+    }
+}
+
+/// Backward pass over one block (see [`Mlp::backward`]).
+#[target_feature(enable = "avx2,fma")]
+pub(super) fn backward(mlp: &Mlp, a: &Activations, g: &mut MlpGrads) {
+    for k in (0..mlp.layers.len()).rev() {
+        let (lo, hi) = g.delta.split_at_mut(k + 1);
+        super::transpose_input(&a.acts[k], mlp.layers[k].n_in, &mut g.xt);
+        layer_backward(
+            &mlp.layers[k],
+            mlp.relu_after(k),
+            &g.xt,
+            &a.acts[k + 1],
+            &mut hi[0],
+            &mut lo[k],
+            &mut g.weight[k],
+            &mut g.bias[k],
+        );
+    }
+}

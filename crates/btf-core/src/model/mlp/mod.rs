@@ -1,0 +1,503 @@
+//! The MLP that recombines features into RGB, evaluated on blocks of [`LANES`] queries at once.
+//!
+//! Activations are stored feature-major ("structure of arrays"): one `[f32; LANES]` row per
+//! neuron, so each weight is broadcast against a whole row and the inner loop is one fused
+//! multiply-add per lane. Three variants are picked at run time ([`Kernel::detect`]):
+//!
+//! - `Avx512` and `Avx2Fma` are written with `std::arch` intrinsics (modules `avx512`, `avx2`):
+//!   LLVM did not vectorise the generic code across lanes well (scalar FMAs, spilled
+//!   accumulators, ~6 GFLOP/s). Forward keeps up to 16 output neurons' accumulators in
+//!   registers so one load of an input row feeds 16 FMAs, weights broadcast from memory.
+//!   Backward computes d loss / d input with 8 (AVX-512) or 4 (AVX2) input rows' sums in
+//!   registers while the output neurons stream past, then the weight gradient as a small matrix
+//!   product over the block's lanes, delta_out [n_out][LANES] x input^T [LANES][n_in], into a flat
+//!   [n_out][n_in] buffer (4 KB for a 32 x 32 layer: it stays in L1), 8 output neurons'
+//!   accumulators in registers and one input chunk loaded per 8 multiply-adds.
+//! - `Baseline` is the portable generic code (SSE2 on x86-64, no FMA): the fallback, and the
+//!   reference the SIMD kernels are tested against. Four output neurons share each input load.
+//!
+//! All variants sum in the same order (except the SIMD forward's blocks of fewer than 8 (AVX-512)
+//! or 4 (AVX2) neurons, which split each sum over even and odd inputs to hide FMA latency), so
+//! results differ only by rounding (a few ulps).
+//!
+//! Measured on the 2-core AVX-512 development machine (`benches/mlp.rs`, one thread, default
+//! widths): forward ~0.75 us per block (~125 GFLOP/s, ~85% of a plain FMA loop's ~147).
+//! Rejected for backward: per-lane weight-gradient accumulators (no sums over lanes, but
+//! 2,912 lanes x 64 B = 186 KB read and written once per block, beyond L1: ~4.4 us per block;
+//! 1 MB for a 128-wide network), output-major order (delta_in read-modify-written per neuron:
+//! ~25% slower) and software prefetch of the gradient rows (no gain).
+//!
+//! GPU twin: `shaders/mlp.wgsl` (one query per invocation; same weight layout, same order).
+#![allow(
+    clippy::needless_range_loop,
+    reason = "explicit lane and row indices keep the kernels in the shape LLVM vectorises, and comparable to the WGSL twin"
+)]
+
+use crate::error::{Error, Result};
+use crate::rng::Rng;
+
+/// Queries per block.
+pub const LANES: usize = 16;
+/// One neuron's values over a block.
+pub type Lane = [f32; LANES];
+
+/// The widest layer accepted.
+pub const MAX_WIDTH: usize = 256;
+
+/// A dense layer: `weight` is [n_out][n_in] row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layer {
+    /// Inputs.
+    pub n_in: usize,
+    /// Outputs.
+    pub n_out: usize,
+    /// Weights, [n_out][n_in].
+    pub weight: Vec<f32>,
+    /// Biases, [n_out].
+    pub bias: Vec<f32>,
+}
+
+/// A ReLU MLP: ReLU after every hidden layer, and after the output layer when `output_relu`
+/// (the seed's runtime applies it after every layer, which keeps outputs non-negative).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mlp {
+    /// The layers, input first.
+    pub layers: Vec<Layer>,
+    /// ReLU on the output layer.
+    pub output_relu: bool,
+}
+
+/// Which compiled variant of the kernels runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// AVX-512F with FMA.
+    Avx512,
+    /// AVX2 with FMA.
+    Avx2Fma,
+    /// Baseline (SSE2 on x86-64), no FMA.
+    Baseline,
+}
+
+impl Kernel {
+    /// The best variant this CPU supports.
+    pub fn detect() -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if let Some(k) = [Kernel::Avx512, Kernel::Avx2Fma].into_iter().find(|k| k.is_supported()) {
+                return k;
+            }
+        }
+        Kernel::Baseline
+    }
+
+    /// Whether this CPU has the variant's instructions (`std` caches the CPUID query, so this
+    /// is a load and a test).
+    #[cfg(target_arch = "x86_64")]
+    fn is_supported(self) -> bool {
+        let fma = std::is_x86_feature_detected!("fma");
+        match self {
+            Kernel::Avx512 => fma && std::is_x86_feature_detected!("avx512f"),
+            Kernel::Avx2Fma => fma && std::is_x86_feature_detected!("avx2"),
+            Kernel::Baseline => true,
+        }
+    }
+
+    /// Off x86-64 every variant runs the Baseline code, so all are supported ([`Kernel::detect`]
+    /// still names `Baseline`).
+    #[cfg(not(target_arch = "x86_64"))]
+    fn is_supported(self) -> bool {
+        true
+    }
+}
+
+impl Mlp {
+    /// An MLP with the given widths (input first, output last; at least 2 entries), He-uniform
+    /// weights, zero biases, and the last layer's biases set to `output_bias`.
+    pub fn new(widths: &[usize], output_relu: bool, output_bias: &[f32], seed: u64) -> Result<Self> {
+        if widths.len() < 2 {
+            return Err(Error::InvalidArgument(format!("an MLP needs at least 2 widths, got {widths:?}")));
+        }
+        if let Some(w) = widths.iter().find(|&&w| w == 0 || w > MAX_WIDTH) {
+            return Err(Error::InvalidArgument(format!("layer width {w} outside 1..={MAX_WIDTH}")));
+        }
+        let mut rng = Rng::new(seed);
+        let mut layers = Vec::new();
+        for pair in widths.windows(2) {
+            let (n_in, n_out) = (pair[0], pair[1]);
+            let bound = (6.0 / n_in as f32).sqrt();
+            let weight = (0..n_in * n_out).map(|_| (rng.f32() * 2.0 - 1.0) * bound).collect();
+            layers.push(Layer { n_in, n_out, weight, bias: vec![0.0; n_out] });
+        }
+        let last = layers.last_mut().expect("invariant: at least one layer");
+        for (b, &o) in last.bias.iter_mut().zip(output_bias) {
+            *b = o;
+        }
+        Ok(Self { layers, output_relu })
+    }
+
+    /// Checks the layer chain (used after loading).
+    pub fn validate(&self) -> Result<()> {
+        if self.layers.is_empty() {
+            return Err(Error::InvalidArgument("an MLP needs at least one layer".into()));
+        }
+        for (k, l) in self.layers.iter().enumerate() {
+            if l.weight.len() != l.n_in * l.n_out || l.bias.len() != l.n_out || l.n_in == 0 || l.n_out == 0 {
+                return Err(Error::ShapeMismatch(format!("MLP layer {k}: inconsistent weight or bias sizes")));
+            }
+            if l.n_in > MAX_WIDTH || l.n_out > MAX_WIDTH {
+                return Err(Error::InvalidArgument(format!("MLP layer {k} wider than {MAX_WIDTH}")));
+            }
+            if k > 0 && self.layers[k - 1].n_out != l.n_in {
+                return Err(Error::ShapeMismatch(format!(
+                    "MLP layer {k} takes {} inputs, previous gives {}",
+                    l.n_in,
+                    self.layers[k - 1].n_out
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Inputs.
+    pub fn n_in(&self) -> usize {
+        self.layers[0].n_in
+    }
+    /// Outputs.
+    pub fn n_out(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.n_out)
+    }
+    /// Multiply-adds per query.
+    pub fn macs(&self) -> usize {
+        self.layers.iter().map(|l| l.n_in * l.n_out).sum()
+    }
+    /// Parameters.
+    pub fn param_count(&self) -> usize {
+        self.layers.iter().map(|l| l.weight.len() + l.bias.len()).sum()
+    }
+    /// Widths, input first.
+    pub fn widths(&self) -> Vec<usize> {
+        let mut w = vec![self.n_in()];
+        w.extend(self.layers.iter().map(|l| l.n_out));
+        w
+    }
+    fn relu_after(&self, k: usize) -> bool {
+        k + 1 < self.layers.len() || self.output_relu
+    }
+}
+
+/// Per-thread buffers of a forward pass: every layer's post-activation values over a block
+/// (`acts[0]` is the input, `acts[k + 1]` the output of layer k).
+#[derive(Clone, Debug)]
+pub struct Activations {
+    /// Rows per layer.
+    pub acts: Vec<Vec<Lane>>,
+}
+
+impl Activations {
+    /// Buffers for `mlp`.
+    pub fn new(mlp: &Mlp) -> Self {
+        Self { acts: mlp.widths().iter().map(|&w| vec![[0.0; LANES]; w]).collect() }
+    }
+    /// The input rows, to be filled by the encoder.
+    pub fn input_mut(&mut self) -> &mut [Lane] {
+        &mut self.acts[0]
+    }
+    /// The output rows after [`Mlp::forward`].
+    pub fn output(&self) -> &[Lane] {
+        self.acts.last().expect("invariant: at least input and output")
+    }
+}
+
+/// Inputs per chunk of the weight-gradient product: one zmm (or two ymm) of f32. The rows of
+/// [`MlpGrads`]' weight gradients and of the transposed input are padded to a multiple of it.
+const WGRAD_CHUNK: usize = 16;
+
+/// `n_in` rounded up to whole [`WGRAD_CHUNK`]s: the row stride of a layer's weight gradient.
+fn wgrad_stride(n_in: usize) -> usize {
+    n_in.div_ceil(WGRAD_CHUNK) * WGRAD_CHUNK
+}
+
+/// Gradient accumulators of an MLP over a minibatch: weight gradients summed over each block's
+/// lanes by [`Mlp::backward`]; bias gradients kept per lane and summed by
+/// [`MlpGrads::reduce_into`].
+#[derive(Clone, Debug)]
+pub struct MlpGrads {
+    /// Per layer, d loss / d weight, [n_out][wgrad_stride(n_in)] (the padding columns stay 0:
+    /// the transposed input's padding is zero).
+    weight: Vec<Vec<f32>>,
+    /// Per layer, its n_in.
+    n_in: Vec<usize>,
+    /// Per layer, [n_out] lanes of d loss / d bias.
+    bias: Vec<Vec<Lane>>,
+    /// Scratch: d loss / d activation rows per layer.
+    delta: Vec<Vec<Lane>>,
+    /// Scratch: one layer's input transposed, [LANES][wgrad_stride(n_in)] (padding zeroed).
+    xt: Vec<f32>,
+}
+
+impl MlpGrads {
+    /// Zero accumulators for `mlp`.
+    pub fn new(mlp: &Mlp) -> Self {
+        let widest = mlp.layers.iter().map(|l| wgrad_stride(l.n_in)).max().unwrap_or(0);
+        Self {
+            weight: mlp.layers.iter().map(|l| vec![0.0; l.n_out * wgrad_stride(l.n_in)]).collect(),
+            n_in: mlp.layers.iter().map(|l| l.n_in).collect(),
+            bias: mlp.layers.iter().map(|l| vec![[0.0; LANES]; l.n_out]).collect(),
+            delta: mlp.widths().iter().map(|&w| vec![[0.0; LANES]; w]).collect(),
+            xt: vec![0.0; LANES * widest],
+        }
+    }
+
+    /// Zeroes the accumulators.
+    pub fn clear(&mut self) {
+        self.weight.iter_mut().flatten().for_each(|v| *v = 0.0);
+        self.bias.iter_mut().flatten().for_each(|v| *v = [0.0; LANES]);
+    }
+
+    /// d loss / d output rows: the caller writes them before [`Mlp::backward`].
+    pub fn output_grad_mut(&mut self) -> &mut [Lane] {
+        self.delta.last_mut().expect("invariant: at least one layer")
+    }
+
+    /// d loss / d input rows after [`Mlp::backward`] (for the feature planes).
+    pub fn input_grad(&self) -> &[Lane] {
+        &self.delta[0]
+    }
+
+    /// Sums the per-lane accumulators into flat (weight, bias) gradients per layer, added to
+    /// `out` (shaped like the MLP's parameters, layer by layer: weights then biases).
+    pub fn reduce_into(&self, out: &mut [f32]) {
+        let mut o = 0;
+        for ((w, b), &n_in) in self.weight.iter().zip(&self.bias).zip(&self.n_in) {
+            for row in w.chunks_exact(wgrad_stride(n_in)) {
+                for v in &row[..n_in] {
+                    out[o] += v;
+                    o += 1;
+                }
+            }
+            for lane in b {
+                out[o] += lane.iter().sum::<f32>();
+                o += 1;
+            }
+        }
+    }
+}
+
+/// Writes `x`'s first `n_in` rows transposed into `xt`, [LANES][wgrad_stride(n_in)], and zeroes
+/// the padding columns (the scratch is shared by layers of different widths).
+fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
+    let stride = wgrad_stride(n_in);
+    for (l, out) in xt[..LANES * stride].chunks_exact_mut(stride).enumerate() {
+        for (o, row) in out.iter_mut().zip(&x[..n_in]) {
+            *o = row[l];
+        }
+        out[n_in..].fill(0.0);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+mod baseline;
+
+impl Mlp {
+    /// Forward pass over one block: reads `a.acts[0]`, fills every later row.
+    ///
+    /// # Panics
+    /// If `kernel` is a variant this CPU lacks (take it from [`Kernel::detect`]).
+    #[inline]
+    pub fn forward(&self, kernel: Kernel, a: &mut Activations) {
+        assert!(kernel.is_supported(), "MLP kernel {kernel:?} needs instructions this CPU lacks");
+        match kernel {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the assertion above checked that this CPU has AVX-512F and FMA.
+            Kernel::Avx512 => unsafe { avx512::forward(self, a) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the assertion above checked that this CPU has AVX2 and FMA.
+            Kernel::Avx2Fma => unsafe { avx2::forward(self, a) },
+            _ => baseline::forward::<false>(self, a),
+        }
+    }
+
+    /// Backward pass over one block after [`Mlp::forward`]: reads d loss / d output from
+    /// `g.output_grad_mut()` (as written by the caller), accumulates parameter gradients and
+    /// leaves d loss / d input in `g.input_grad()`.
+    ///
+    /// # Panics
+    /// If `kernel` is a variant this CPU lacks (take it from [`Kernel::detect`]).
+    #[inline]
+    pub fn backward(&self, kernel: Kernel, a: &Activations, g: &mut MlpGrads) {
+        assert!(kernel.is_supported(), "MLP kernel {kernel:?} needs instructions this CPU lacks");
+        match kernel {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the assertion above checked that this CPU has AVX-512F and FMA.
+            Kernel::Avx512 => unsafe { avx512::backward(self, a, g) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the assertion above checked that this CPU has AVX2 and FMA.
+            Kernel::Avx2Fma => unsafe { avx2::backward(self, a, g) },
+            _ => baseline::backward::<false>(self, a, g),
+        }
+    }
+
+    /// Flat parameters (per layer: weights then biases), the order of [`MlpGrads::reduce_into`].
+    pub fn params(&self) -> Vec<f32> {
+        self.layers.iter().flat_map(|l| l.weight.iter().chain(&l.bias).copied()).collect()
+    }
+
+    /// Sets the parameters from the flat order of [`Mlp::params`].
+    pub fn set_params(&mut self, p: &[f32]) {
+        let mut o = 0;
+        for l in &mut self.layers {
+            let nw = l.weight.len();
+            l.weight.copy_from_slice(&p[o..o + nw]);
+            o += nw;
+            let nb = l.bias.len();
+            l.bias.copy_from_slice(&p[o..o + nb]);
+            o += nb;
+        }
+    }
+
+    /// One query through the MLP, scalar (the reference for tests and the GPU twin).
+    pub fn eval_one(&self, input: &[f32]) -> Vec<f32> {
+        let mut x = input.to_vec();
+        for (k, l) in self.layers.iter().enumerate() {
+            let mut y = l.bias.clone();
+            for (j, yj) in y.iter_mut().enumerate() {
+                for (i, xi) in x.iter().enumerate() {
+                    *yj += l.weight[j * l.n_in + i] * xi;
+                }
+                if self.relu_after(k) {
+                    *yj = yj.max(0.0);
+                }
+            }
+            x = y;
+        }
+        x
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Agreement of the blocked kernels with the scalar reference, absolute, for outputs of
+    /// order 1 through 4 layers of width 32: FMA versus separate rounding, ~1e-6 relative per
+    /// layer.
+    const KERNEL_TOLERANCE: f32 = 1e-4;
+
+    /// Agreement of each kernel's gradients with the Baseline's, relative to
+    /// max(1, |Baseline value|): both sum the same products in the same order, FMA versus
+    /// separate rounding, ~1e-6 relative per layer over 4 layers and 3 accumulated blocks.
+    const GRAD_TOLERANCE: f32 = 1e-4;
+
+    /// Widths that exercise every blocking: the default model, then widths that leave tails
+    /// after the 16-, 8-, 4- and 2-neuron blocks, and a single-neuron layer.
+    const WIDTH_CASES: [&[usize]; 3] = [&[24, 32, 32, 32, 3], &[13, 31, 17, 7, 5], &[9, 1, 22, 3]];
+
+    /// Every kernel variant this CPU runs, Baseline first.
+    fn kernels() -> Vec<Kernel> {
+        let all = [Kernel::Baseline, Kernel::Avx512, Kernel::Avx2Fma];
+        all.into_iter().filter(|k| k.is_supported()).collect()
+    }
+
+    /// Seeded inputs, one Vec per lane.
+    fn lane_inputs(n_in: usize, seed: u64) -> Vec<Vec<f32>> {
+        let mut rng = Rng::new(seed);
+        (0..LANES).map(|_| (0..n_in).map(|_| rng.normal()).collect()).collect()
+    }
+
+    fn fill_input(a: &mut Activations, inputs: &[Vec<f32>]) {
+        for (i, row) in a.input_mut().iter_mut().enumerate() {
+            for l in 0..LANES {
+                row[l] = inputs[l][i];
+            }
+        }
+    }
+
+    #[test]
+    fn blocked_matches_scalar_on_every_kernel() {
+        for (case, widths) in WIDTH_CASES.iter().enumerate() {
+            for output_relu in [true, false] {
+                let n_out = widths[widths.len() - 1];
+                let mlp = Mlp::new(widths, output_relu, &[0.3, 0.2, 0.1], 5 + case as u64).unwrap();
+                let inputs = lane_inputs(widths[0], 1 + case as u64);
+                for k in kernels() {
+                    let mut a = Activations::new(&mlp);
+                    fill_input(&mut a, &inputs);
+                    mlp.forward(k, &mut a);
+                    for l in 0..LANES {
+                        let want = mlp.eval_one(&inputs[l]);
+                        for c in 0..n_out {
+                            let got = a.output()[c][l];
+                            assert!(
+                                (got - want[c]).abs() < KERNEL_TOLERANCE,
+                                "{k:?} widths {widths:?} relu {output_relu} lane {l} ch {c}: {got} vs {} (tolerance {KERNEL_TOLERANCE})",
+                                want[c]
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn backward_matches_baseline_on_every_kernel() {
+        /// Blocks accumulated into the same gradients, so accumulation is checked too.
+        const BLOCKS: u64 = 3;
+        for (case, widths) in WIDTH_CASES.iter().enumerate() {
+            for output_relu in [true, false] {
+                let mlp = Mlp::new(widths, output_relu, &[0.3, 0.2, 0.1], 11 + case as u64).unwrap();
+                let run = |k: Kernel| {
+                    let mut a = Activations::new(&mlp);
+                    let mut g = MlpGrads::new(&mlp);
+                    let mut input_grads = Vec::new();
+                    for b in 0..BLOCKS {
+                        fill_input(&mut a, &lane_inputs(widths[0], 100 * case as u64 + b));
+                        mlp.forward(k, &mut a);
+                        let mut rng = Rng::new(1000 + b);
+                        g.output_grad_mut().iter_mut().flatten().for_each(|v| *v = rng.normal());
+                        mlp.backward(k, &a, &mut g);
+                        input_grads.push(g.input_grad().to_vec());
+                    }
+                    // ReLU masks must have zeroed some activations, or the test would not cover them.
+                    let masked = a.acts[1..a.acts.len() - 1].iter().flatten().flatten().any(|&v| v == 0.0);
+                    let mut flat = vec![0.0; mlp.param_count()];
+                    g.reduce_into(&mut flat);
+                    (g.weight, g.bias, input_grads, flat, masked)
+                };
+                let (want_w, want_b, want_in, want_flat, masked) = run(Kernel::Baseline);
+                assert!(masked || widths.len() == 2, "no masked activation in {widths:?}");
+                for k in kernels().into_iter().skip(1) {
+                    let (got_w, got_b, got_in, got_flat, _) = run(k);
+                    let groups = [
+                        ("weight gradients", got_w.concat(), want_w.concat()),
+                        ("bias lanes", got_b.concat().concat(), want_b.concat().concat()),
+                        ("input grad lanes", got_in.concat().concat(), want_in.concat().concat()),
+                        ("reduced", got_flat, want_flat.clone()),
+                    ];
+                    for (what, got, want) in groups {
+                        assert_eq!(got.len(), want.len(), "{k:?} {what}");
+                        for (n, (g, w)) in got.iter().zip(&want).enumerate() {
+                            let tol = GRAD_TOLERANCE * w.abs().max(1.0);
+                            assert!(
+                                (g - w).abs() <= tol,
+                                "{k:?} widths {widths:?} relu {output_relu} {what}[{n}]: {g} vs Baseline {w} (tolerance {tol})"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn rejects_bad_widths() {
+        assert!(Mlp::new(&[3], true, &[], 0).is_err());
+        assert!(Mlp::new(&[3, 0, 3], true, &[], 0).is_err());
+        let mut m = Mlp::new(&[3, 4, 3], true, &[], 0).unwrap();
+        m.layers[1].n_in = 5;
+        assert!(m.validate().is_err());
+    }
+}

@@ -1,0 +1,306 @@
+//! The training half of the neural models: training samples at texel centres with precomputed
+//! direction codes, their encoding, and the forward and backward pass over one block (the
+//! hand-written backward pass, checked against finite differences below). The optimiser,
+//! schedule and checkpoints that drive it are in [`crate::model::train`].
+
+#![allow(
+    clippy::needless_range_loop,
+    reason = "explicit lane indices keep the kernels in the shape LLVM vectorises, and comparable to the forward pass"
+)]
+
+use glam::{Vec2, Vec3};
+
+use super::{BlockTaps, DirectionCode, NeuralModel, PARALLAX_MAX_HEIGHT, parallax_shift};
+use crate::model::mlp::{Activations, Kernel, LANES, MlpGrads};
+use crate::model::plane::Addressing;
+
+impl NeuralModel {
+    /// Every parameter group's length, in the flat order used by training:
+    /// f_U, f_H, f_D (when present), then the MLP (per layer: weights, biases).
+    pub fn param_groups(&self) -> Vec<(&'static str, usize)> {
+        let mut g = vec![("plane_u", self.plane_u.data().len())];
+        if let (Some(h), Some(d)) = (&self.plane_h, &self.plane_d) {
+            g.push(("plane_h", h.data().len()));
+            g.push(("plane_d", d.data().len()));
+        }
+        g.push(("mlp", self.mlp.param_count()));
+        g
+    }
+
+    /// Fills the input rows from training-style samples (texel-centre positions, precomputed
+    /// direction codes); short blocks repeat their last sample.
+    fn encode_samples(&self, samples: &[TrainSample], acts: &mut Activations, taps: &mut BlockTaps) {
+        let cu = self.config.u_channels;
+        let mut f = [0.0f32; crate::model::plane::MAX_CHANNELS];
+        for l in 0..LANES {
+            let s = &samples[l.min(samples.len() - 1)];
+            taps.u[l] = self.plane_u.taps(s.uv, Addressing::Wrap);
+            if self.config.parallax {
+                taps.z[l] = taps.u[l];
+                let z = self.plane_u.fetch_channel(&taps.z[l], 0);
+                // Where the height is clamped it does not move the fetch: no gradient.
+                taps.slope[l] = if z.abs() <= PARALLAX_MAX_HEIGHT { s.slope } else { Vec2::ZERO };
+                taps.u[l] = self.plane_u.taps(s.uv + parallax_shift(z, s.slope, &self.plane_u), Addressing::Wrap);
+            }
+            self.plane_u.fetch(&taps.u[l], &mut f);
+            let input = acts.input_mut();
+            for c in 0..cu {
+                input[c][l] = f[c];
+            }
+            self.encode_directions(l, s.code, acts, taps);
+        }
+    }
+
+    /// Forward pass over one block of training-style samples (validation).
+    pub(crate) fn eval_samples(
+        &self,
+        kernel: Kernel,
+        block: &[TrainSample],
+        acts: &mut Activations,
+        taps: &mut BlockTaps,
+    ) -> Vec<Vec3> {
+        self.encode_samples(block, acts, taps);
+        self.mlp.forward(kernel, acts);
+        let o = acts.output();
+        (0..block.len()).map(|l| Vec3::new(o[0][l], o[1][l], o[2][l])).collect()
+    }
+
+    /// Forward and backward over one block of training samples at texel centres with precomputed
+    /// direction codes. Returns the sum of |error| over the block's valid lanes; accumulates
+    /// parameter gradients (scaled by `grad_scale`, e.g. 1 / batch size, for the L1 mean) into
+    /// `plane_grads` (f_U, f_H, f_D data-shaped buffers) and `mlp_grads`.
+    #[allow(clippy::too_many_arguments, reason = "the hot training kernel takes its buffers explicitly")]
+    pub(crate) fn train_block(
+        &self,
+        kernel: Kernel,
+        loss_fn: crate::model::train::Loss,
+        samples: &[TrainSample],
+        grad_scale: f32,
+        acts: &mut Activations,
+        taps: &mut BlockTaps,
+        mlp_grads: &mut MlpGrads,
+        plane_grads: &mut [Vec<f32>; 3],
+    ) -> f64 {
+        let n = samples.len();
+        let cu = self.config.u_channels;
+        self.encode_samples(samples, acts, taps);
+        self.mlp.forward(kernel, acts);
+        let mut loss = 0.0f64;
+        {
+            let out = acts.output();
+            let g = mlp_grads.output_grad_mut();
+            for c in 0..3 {
+                for l in 0..LANES {
+                    if l < n {
+                        let (v, d) = loss_fn.of(out[c][l] - samples[l].target[c]);
+                        loss += v as f64;
+                        g[c][l] = d * grad_scale;
+                    } else {
+                        g[c][l] = 0.0;
+                    }
+                }
+            }
+        }
+        if self.mlp.output_relu {
+            // Recoverable output ReLU: where an output is clamped to 0 but the target lies above
+            // it, let the gradient through (as if the unit were linear there). The forward pass
+            // keeps the seed's ReLU; without this, a channel whose pre-activation turns negative
+            // everywhere early in training (dark materials: mean values ~0.01) never recovers.
+            // The output rows are read by the backward pass only for this mask.
+            let g = mlp_grads.output_grad_mut();
+            let out = acts.acts.last_mut().expect("invariant: an output layer");
+            for c in 0..3 {
+                for l in 0..LANES {
+                    if out[c][l] <= 0.0 && g[c][l] < 0.0 {
+                        out[c][l] = f32::MIN_POSITIVE;
+                    }
+                }
+            }
+        }
+        self.mlp.backward(kernel, acts, mlp_grads);
+        let gin = mlp_grads.input_grad();
+        let mut gf = [0.0f32; crate::model::plane::MAX_CHANNELS];
+        for l in 0..n {
+            for c in 0..cu {
+                gf[c] = gin[c][l];
+            }
+            if self.config.parallax {
+                // The height moves the fetch: d loss / d height = grad . (d f_U / d position)
+                // along the slope, scattered into channel 0 where the height was read.
+                let dz = self.plane_u.directional_grad(&taps.u[l], &gf[..cu], taps.slope[l]);
+                self.plane_u.scatter_channel_grad(&taps.z[l], 0, dz, &mut plane_grads[0]);
+            }
+            self.plane_u.scatter_grad(&taps.u[l], &gf[..cu], &mut plane_grads[0]);
+            if let (Some(ph), Some(pd)) = (&self.plane_h, &self.plane_d) {
+                let cd = self.config.dir_channels;
+                for c in 0..cd {
+                    gf[c] = gin[cu + c][l];
+                }
+                ph.scatter_grad(&taps.h[l], &gf[..cd], &mut plane_grads[1]);
+                for c in 0..cd {
+                    gf[c] = gin[cu + cd + c][l];
+                }
+                pd.scatter_grad(&taps.d[l], &gf[..cd], &mut plane_grads[2]);
+            }
+        }
+        loss
+    }
+}
+
+/// A training sample: texel-centre position, precomputed direction code, measured value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrainSample {
+    /// Position in [0, 1)^2.
+    pub uv: Vec2,
+    /// Direction code of the measured (view, light) pair.
+    pub code: DirectionCode,
+    /// [`parallax_slope`] of the pair's view (used when the model has a parallax offset).
+    pub slope: Vec2,
+    /// The measured RGB.
+    pub target: Vec3,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Repr;
+    use crate::model::neural::{NeuralConfig, PARALLAX_HEIGHT_SCALE, parallax_slope};
+    use crate::model::plane::FeaturePlane;
+
+    #[test]
+    fn gradient_check_every_group_l1() {
+        gradient_check(crate::model::train::Loss::L1, false);
+    }
+
+    #[test]
+    fn gradient_check_every_group_l2() {
+        gradient_check(crate::model::train::Loss::L2, false);
+    }
+
+    /// The parallax height's gradient goes through the bilinear slope of f_U at the moved
+    /// position (and f_U's through both fetches).
+    #[test]
+    fn gradient_check_every_group_with_parallax() {
+        gradient_check(crate::model::train::Loss::L2, true);
+    }
+
+    /// Finite differences of the loss agree with the hand-written backward pass, for every
+    /// parameter group (f_U, f_H, f_D, every MLP layer). Targets lie far below the outputs, so
+    /// the L1 loss has no sign kink near the probe; a parameter whose +-step crosses a hidden
+    /// ReLU kink has a one-sided derivative, so a small fraction `FD_KINK_FRACTION` may disagree.
+    fn gradient_check(loss_fn: crate::model::train::Loss, parallax: bool) {
+        const FD_STEP: f32 = 1e-3;
+        /// Absolute + relative agreement: outputs carry f32 rounding ~1e-7 absolute, which over
+        /// 2 * step is ~1e-4 at worst; 1% covers the rest.
+        const FD_ABS: f32 = 2e-4;
+        const FD_REL: f32 = 1e-2;
+        const FD_KINK_FRACTION: f64 = 0.03;
+        let cfg = NeuralConfig {
+            u_channels: 2,
+            dir_channels: 2,
+            dir_resolution: 4,
+            hidden: vec![8, 8],
+            output_relu: false,
+            repr: Repr::TriplePlane,
+            parallax,
+        };
+        let mut model = NeuralModel::new(cfg, 4, 4, Vec3::splat(0.2), 9).unwrap();
+        // Larger plane values so the planes matter.
+        let mut rng = crate::rng::Rng::new(77);
+        for p in model.planes_mut() {
+            p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
+        }
+        if parallax {
+            // Heights of about a texel (a step of FD_STEP then moves the fetch a few hundredths
+            // of a texel, so few probes cross a bilinear cell edge, where the slope jumps).
+            let c = model.config.u_channels;
+            model.plane_u.data_mut().iter_mut().step_by(c).for_each(|v| *v /= PARALLAX_HEIGHT_SCALE);
+        }
+        let target_offset = if loss_fn == crate::model::train::Loss::L1 { 20.0 } else { 0.5 };
+        let samples: Vec<TrainSample> = (0..LANES)
+            .map(|_| {
+                let v = crate::Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.0).unwrap();
+                let l = crate::Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.0).unwrap();
+                TrainSample {
+                    uv: Vec2::new(rng.f32(), rng.f32()),
+                    code: model.direction_code(v, l),
+                    slope: parallax_slope(v),
+                    // L1: far below the outputs (no sign kink); L2 is smooth, so targets near the
+                    // outputs keep its gradients as large as L1's (ReLU kinks then matter alike).
+                    target: Vec3::new(rng.f32(), rng.f32(), rng.f32()) - target_offset,
+                }
+            })
+            .collect();
+        let scale = 1.0 / (3 * LANES) as f32;
+        let kernel = Kernel::detect();
+        let loss = |m: &NeuralModel| -> f64 {
+            let mut a = Activations::new(&m.mlp);
+            let mut t = BlockTaps::default();
+            let out = m.eval_samples(kernel, &samples, &mut a, &mut t);
+            let e = out.iter().zip(&samples).flat_map(|(o, s)| (*o - s.target).to_array());
+            // In f64: e^2 of errors ~20 in f32 would round by more than the step's change.
+            let of = |e: f64| if loss_fn == crate::model::train::Loss::L1 { e.abs() } else { e * e };
+            e.map(|e| of(e as f64)).sum::<f64>() * scale as f64
+        };
+        // Analytic gradients (train_block scales by grad_scale per output component).
+        let mut a = Activations::new(&model.mlp);
+        let mut t = BlockTaps::default();
+        let mut mg = MlpGrads::new(&model.mlp);
+        let sizes = [
+            model.plane_u.data().len(),
+            model.plane_h.as_ref().unwrap().data().len(),
+            model.plane_d.as_ref().unwrap().data().len(),
+        ];
+        let mut pg = [vec![0.0; sizes[0]], vec![0.0; sizes[1]], vec![0.0; sizes[2]]];
+        model.train_block(kernel, loss_fn, &samples, scale, &mut a, &mut t, &mut mg, &mut pg);
+        let mut mlp_grad = vec![0.0; model.mlp.param_count()];
+        mg.reduce_into(&mut mlp_grad);
+
+        let mut checked = 0usize;
+        let mut bad = 0usize;
+        let mut check = |group: &str, i: usize, analytic: f32, plus: f64, minus: f64| {
+            let fd = ((plus - minus) / (2.0 * FD_STEP as f64)) as f32;
+            checked += 1;
+            if (fd - analytic).abs() > FD_ABS + FD_REL * analytic.abs().max(fd.abs()) {
+                bad += 1;
+                eprintln!("{group}[{i}]: analytic {analytic}, finite difference {fd}");
+            }
+        };
+        for g in 0..3 {
+            for i in 0..sizes[g] {
+                let mut m = model.clone();
+                fn plane(m: &mut NeuralModel, g: usize) -> &mut FeaturePlane {
+                    match g {
+                        0 => &mut m.plane_u,
+                        1 => m.plane_h.as_mut().unwrap(),
+                        _ => m.plane_d.as_mut().unwrap(),
+                    }
+                }
+                plane(&mut m, g).data_mut()[i] += FD_STEP;
+                let plus = loss(&m);
+                plane(&mut m, g).data_mut()[i] -= 2.0 * FD_STEP;
+                let minus = loss(&m);
+                check(["plane_u", "plane_h", "plane_d"][g], i, pg[g][i], plus, minus);
+            }
+        }
+        let base = model.mlp.params();
+        for i in 0..base.len() {
+            let mut m = model.clone();
+            let mut p = base.clone();
+            p[i] += FD_STEP;
+            m.mlp.set_params(&p);
+            let plus = loss(&m);
+            p[i] -= 2.0 * FD_STEP;
+            m.mlp.set_params(&p);
+            let minus = loss(&m);
+            check("mlp", i, mlp_grad[i], plus, minus);
+        }
+        let frac = bad as f64 / checked as f64;
+        println!("gradient check ({loss_fn:?}): {checked} parameters, {bad} disagree (kinks)");
+        assert!(frac <= FD_KINK_FRACTION, "{bad} of {checked} gradients disagree with finite differences");
+        // Every group must actually receive gradient.
+        for (g, name) in ["plane_u", "plane_h", "plane_d"].iter().enumerate() {
+            assert!(pg[g].iter().any(|v| *v != 0.0), "{name} received no gradient");
+        }
+    }
+}
