@@ -100,23 +100,23 @@ impl Backend for Cpu<'_> {
     }
     fn plane_fetch(&self, probes: &[FetchProbe]) -> Vec<f32> {
         let m = self.0;
-        let cu = m.plane_u.channels();
-        let cd = m.plane_h.as_ref().map_or(0, |p| p.channels());
+        let cu = m.plane_u().channels();
+        let cd = m.plane_h().map_or(0, |p| p.channels());
         let mut out = Vec::new();
         let mut f = vec![0.0f32; 2 * cu + 2 * cd];
         for p in probes {
-            TiledPlane(&m.plane_u).fetch(p.pos, 0.0, &mut f[..cu]);
-            if let (Some(ph), Some(pd)) = (&m.plane_h, &m.plane_d) {
+            TiledPlane(m.plane_u()).fetch(p.pos, 0.0, &mut f[..cu]);
+            if let (Some(ph), Some(pd)) = (&m.plane_h(), &m.plane_d()) {
                 ph.fetch(&ph.taps(p.uv_h, Addressing::Clamp), &mut f[cu..cu + cd]);
                 pd.fetch(&pd.taps(p.uv_d, Addressing::Clamp), &mut f[cu + cd..cu + 2 * cd]);
             }
-            m.plane_u.fetch(&m.plane_u.taps(p.uv_wrap, Addressing::Wrap), &mut f[cu + 2 * cd..]);
+            m.plane_u().fetch(&m.plane_u().taps(p.uv_wrap, Addressing::Wrap), &mut f[cu + 2 * cd..]);
             out.extend_from_slice(&f);
         }
         out
     }
     fn mlp(&self, inputs: &[f32]) -> Vec<f32> {
-        inputs.chunks(self.0.mlp.n_in()).flat_map(|x| self.0.mlp.eval_one(x)).collect()
+        inputs.chunks(self.0.mlp().n_in()).flat_map(|x| self.0.mlp().eval_one(x)).collect()
     }
     fn eval(&self, queries: &[Query]) -> Vec<Vec3> {
         queries.iter().map(|q| self.0.eval_one(q)).collect()

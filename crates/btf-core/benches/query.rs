@@ -77,7 +77,7 @@ fn full_query(c: &mut Criterion) {
     let mut g = c.benchmark_group("query");
     g.throughput(Throughput::Elements(N as u64));
     g.bench_function("triple_plane_tiled_all_threads", |b| b.iter(|| model.eval_batch(black_box(&qs), &mut out)));
-    let synth = Synthesizer::new(model.plane_u.clone(), SynthOptions::new(SynthMethod::Histogram)).expect("synth");
+    let synth = Synthesizer::new(model.plane_u().clone(), SynthOptions::new(SynthMethod::Histogram)).expect("synth");
     g.bench_function("triple_plane_histogram_all_threads", |b| {
         b.iter(|| model.eval_batch_with(&synth, black_box(&qs), &mut out))
     });

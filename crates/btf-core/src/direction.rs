@@ -154,6 +154,42 @@ pub struct DirectionSet {
 /// Names accepted by [`DirectionSet::by_name`].
 pub const DIRECTION_SET_NAMES: [&str; 2] = ["ubo151", "ubo81"];
 
+/// A built-in dome of measured directions (views and lights alike).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Dome {
+    /// UBO2014's 151 directions (up to 75 degrees from the normal).
+    #[cfg_attr(feature = "clap", value(alias = "ubo2014"))]
+    Ubo151,
+    /// UBO2003's 81 directions (up to 75 degrees from the normal).
+    #[cfg_attr(feature = "clap", value(alias = "ubo2003"))]
+    Ubo81,
+}
+
+impl Dome {
+    /// The name (`ubo151`, `ubo81`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Dome::Ubo151 => "ubo151",
+            Dome::Ubo81 => "ubo81",
+        }
+    }
+
+    /// The dome called `name` (`ubo151` / `ubo2014`, `ubo81` / `ubo2003`).
+    pub fn by_name(name: &str) -> Result<Dome> {
+        match name.trim() {
+            "ubo151" | "ubo2014" => Ok(Dome::Ubo151),
+            "ubo81" | "ubo2003" => Ok(Dome::Ubo81),
+            _ => Err(Error::UnknownName {
+                kind: "direction set",
+                name: name.to_string(),
+                known: DIRECTION_SET_NAMES.join(", "),
+            }),
+        }
+    }
+}
+
 impl DirectionSet {
     fn from_rings(name: &str, rings: &[Ring]) -> Self {
         let mut angles = Vec::new();
@@ -178,14 +214,14 @@ impl DirectionSet {
 
     /// A built-in set by name: `ubo151` or `ubo81`.
     pub fn by_name(name: &str) -> Result<Self> {
-        match name {
-            "ubo151" | "ubo2014" => Ok(Self::ubo2014()),
-            "ubo81" | "ubo2003" => Ok(Self::ubo2003()),
-            _ => Err(Error::UnknownName {
-                kind: "direction set",
-                name: name.to_string(),
-                known: DIRECTION_SET_NAMES.join(", "),
-            }),
+        Ok(Self::dome(Dome::by_name(name)?))
+    }
+
+    /// A built-in dome.
+    pub fn dome(dome: Dome) -> Self {
+        match dome {
+            Dome::Ubo151 => Self::ubo2014(),
+            Dome::Ubo81 => Self::ubo2003(),
         }
     }
 

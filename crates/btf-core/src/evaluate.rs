@@ -120,6 +120,89 @@ pub fn slice_pair(model: &dyn BtfModel, src: &dyn SampleSource, view: usize, lig
     Ok((reference, Image::from_pixels(w, h, o)?))
 }
 
+/// Errors when an output of `what` (a model) is NaN or infinite: a model with absurd (finite)
+/// weights can overflow, and its numbers would be nonsense.
+pub fn check_finite_outputs(out: &[Vec3], what: &str) -> Result<()> {
+    match out.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(Error::NonFinite {
+            what: format!("{what} gives a non-finite output at query {i} ({}): its parameters overflow", out[i]),
+            value: out[i].to_array().into_iter().find(|x| !x.is_finite()).unwrap_or(f32::NAN),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// [`evaluate`] of a model file's model on `src`: checks that `src` is the data the file
+/// records (its shape), and judges the held-out pairs the file records (files without a
+/// record: the library's default split). `what` and `data` name the model and the data in
+/// messages.
+pub fn evaluate_model(
+    model: &crate::model::file::AnyModel,
+    info: &crate::model::file::ModelInfo,
+    src: &dyn SampleSource,
+    what: &str,
+    data: &str,
+    opts: &EvalOptions,
+) -> Result<Accuracy> {
+    if let Some(s) = &info.source {
+        s.check_matches(src, what, data)?;
+    }
+    let n_pairs = src.views().len() * src.lights().len();
+    let heldout = if info.training.heldout_pairs.is_empty() {
+        let d = crate::model::train::TrainConfig::default();
+        crate::model::train::heldout_split(n_pairs, d.holdout_fraction, d.seed).1
+    } else {
+        info.training.heldout_pairs.clone()
+    };
+    if let Some(&bad) = heldout.iter().find(|&&p| p as usize >= n_pairs) {
+        return Err(Error::InvalidArgument(format!(
+            "{what}'s held-out pair {bad} does not exist in {data} ({n_pairs} pairs): is it the data it was trained on?"
+        )));
+    }
+    evaluate(model.as_model(), src, &heldout, opts)
+}
+
+impl std::fmt::Display for Accuracy {
+    /// What `btf eval` prints: the figures, then the worst held-out pairs.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
+        writeln!(f, "{} on {} held-out pairs ({} samples):", self.repr, self.heldout_pairs, self.samples)?;
+        writeln!(
+            f,
+            "  L1 {:.5}  PSNR {:.2} dB  DSSIM {}  FLIP {} ({} slices)",
+            self.l1,
+            self.psnr_db,
+            opt(self.dssim),
+            opt(self.flip),
+            self.slices
+        )?;
+        writeln!(
+            f,
+            "  {:.1} KiB, {} MACs/query, {:.1} ns/query on {} CPU threads",
+            self.model_bytes as f64 / 1024.0,
+            self.macs_per_query,
+            self.cpu_ns_per_query,
+            self.cpu_threads
+        )?;
+        writeln!(f, "  worst held-out pairs (view theta/phi -> light theta/phi, degrees):")?;
+        for p in &self.worst_pairs {
+            writeln!(
+                f,
+                "    pair {:>5}: {:>4.0}/{:<4.0}-> {:>4.0}/{:<4.0} theta_h {:>5.1}  PSNR {:>6.2} dB  {:>5.1} % of the squared error",
+                p.pair,
+                p.view_deg[0],
+                p.view_deg[1],
+                p.light_deg[0],
+                p.light_deg[1],
+                p.theta_h_deg,
+                p.psnr_db,
+                100.0 * p.se_share,
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// Accuracy of `model` against `src` on `heldout` pairs (pair = view * lights + light).
 ///
 /// Errors: no held-out pairs, a pair outside `src`, `timing_repeats` of 0.
@@ -161,6 +244,7 @@ pub fn evaluate(model: &dyn BtfModel, src: &dyn SampleSource, heldout: &[u32], o
         model.eval_batch(&queries, &mut out);
         secs = secs.min(t0.elapsed().as_secs_f64());
     }
+    check_finite_outputs(&out, &format!("the {} model", model.repr().name()))?;
     let (mut l1, mut se) = (0.0f64, 0.0f64);
     // Per held-out pair: (summed squared error, samples).
     let mut per_pair = vec![(0.0f64, 0u64); heldout.len()];
@@ -229,7 +313,7 @@ fn worst_pairs(src: &dyn SampleSource, heldout: &[u32], per_pair: &[(f64, u64)],
 }
 
 /// Statistics of a synthesized window against its example (see [`stats`]).
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SynthStatistics {
     /// Window side in example widths (rendered at one pixel per example texel).
     pub examples: u32,

@@ -40,6 +40,17 @@ impl Default for Tonemap {
     }
 }
 
+impl Tonemap {
+    /// A tonemap of `exposure`: finite and above 0 (a NaN or zero exposure would write a black
+    /// image without a word).
+    pub fn new(exposure: f32) -> Result<Self> {
+        if !(exposure.is_finite() && exposure > 0.0) {
+            return Err(Error::InvalidArgument(format!("exposure {exposure}: must be finite and above 0")));
+        }
+        Ok(Self { exposure })
+    }
+}
+
 /// The sRGB transfer function (linear [0, 1] -> encoded [0, 1]).
 #[inline]
 pub fn linear_to_srgb(x: f32) -> f32 {

@@ -26,7 +26,9 @@
 //! # Ok::<(), btf_core::Error>(())
 //! ```
 
+pub mod bench;
 pub mod concentric;
+pub mod demo;
 pub mod direction;
 pub mod error;
 pub mod evaluate;
@@ -44,10 +46,15 @@ pub mod render;
 pub mod rng;
 pub mod rusinkiewicz;
 pub mod samples;
+pub mod source;
+pub mod sweep;
 pub mod synth;
 pub mod visualize;
 
-pub use direction::{Direction, DirectionSet};
+/// The vector types of the API (re-exported so a dependent crate uses the same glam).
+pub use glam;
+
+pub use direction::{Direction, DirectionSet, Dome};
 pub use error::{Error, Result};
 pub use samples::{BtfMeta, BtfSamples, Precision, Quantity, SampleIndex, SampleSource};
 

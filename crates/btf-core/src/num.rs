@@ -27,6 +27,11 @@ pub(crate) fn floor2(v: Vec2) -> Vec2 {
     Vec2::new(floor(v.x), floor(v.y))
 }
 
+/// The first value of `v` that is NaN or infinite, with its index.
+pub(crate) fn first_non_finite(v: impl IntoIterator<Item = f32>) -> Option<(usize, f32)> {
+    v.into_iter().enumerate().find(|(_, x)| !x.is_finite())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -37,6 +37,7 @@ pub enum Quantity {
 /// Scalar storage of a dense container.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Precision {
     /// IEEE half: 2 bytes a value, 11-bit mantissa (relative error <= 2^-11).
     F16,
@@ -157,7 +158,13 @@ pub fn mean_rgb(src: &dyn SampleSource) -> Vec3 {
     v.iter().copied().sum::<Vec3>() / v.len() as f32
 }
 
-/// Checks a dense shape and returns the number of scalars (views * lights * h * w * 3).
+/// Bytes of a dense container of that shape and precision ([`checked_scalar_count`]'s checks).
+pub fn checked_byte_len(views: usize, lights: usize, width: u32, height: u32, precision: Precision) -> Result<u64> {
+    Ok(checked_scalar_count(views, lights, width, height, precision)? as u64 * precision.bytes())
+}
+
+/// Scalars of a dense container of that shape, checked: nothing empty, sides at most
+/// [`MAX_SIDE`], at most [`MAX_DENSE_BYTES`] bytes in `precision`.
 pub fn checked_scalar_count(
     views: usize,
     lights: usize,

@@ -33,8 +33,8 @@ pub(crate) fn run(out: &Path, width: u32, height: u32) -> Result<Report, Box<dyn
     let gpu = Gpu::new(AdapterChoice::Software)?;
     let mut model = NeuralModel::new(NeuralConfig::triple_plane(), 32, 32, Vec3::new(0.4, 0.3, 0.25), 7)?;
     // N(0, 1) positional features, so that the synthesis is visible.
-    model.plane_u.data_mut().iter_mut().for_each(|v| *v *= 10.0);
-    let synth = Synthesizer::new(model.plane_u.clone(), SynthOptions::new(SynthMethod::Histogram))?;
+    model.plane_u_values_mut().iter_mut().for_each(|v| *v *= 10.0);
+    let synth = Synthesizer::new(model.plane_u().clone(), SynthOptions::new(SynthMethod::Histogram))?;
     let mut renderer = Renderer::new(&gpu, &model)?;
     renderer.set_synthesis(Some(&synth))?;
     renderer.set_mesh(&Mesh::cloth(2.0, 64))?;

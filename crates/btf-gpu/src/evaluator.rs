@@ -444,11 +444,11 @@ impl Evaluator {
                 )));
             }
             Some(synth) => {
-                if synth.channels() != model.config.u_channels {
+                if synth.channels() != model.config().u_channels() {
                     return Err(GpuError::Unsupported(format!(
                         "a {}-channel synthesis example for a model with {} positional channels",
                         synth.channels(),
-                        model.config.u_channels
+                        model.config().u_channels()
                     )));
                 }
                 match positional_source(synth.method()) {

@@ -78,11 +78,14 @@
 
 use std::sync::{Arc, Mutex};
 
+pub mod bench;
+pub mod demo;
 mod evaluator;
 pub mod renderer;
 pub mod shaders;
 #[cfg(feature = "stage-debug")]
 pub mod stages;
+pub mod timing;
 
 pub use evaluator::{EvalOptions, Evaluator, Timed, hardware_texture_format};
 pub use renderer::{Frame, Renderer};

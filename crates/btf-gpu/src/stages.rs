@@ -103,10 +103,10 @@ impl StageRunner {
             eval,
             layout,
             pipelines,
-            n_in: model.mlp.n_in(),
-            n_out: model.mlp.n_out(),
-            u_channels: model.plane_u.channels(),
-            dir_channels: model.plane_h.as_ref().map_or(0, |p| p.channels()),
+            n_in: model.mlp().n_in(),
+            n_out: model.mlp().n_out(),
+            u_channels: model.plane_u().channels(),
+            dir_channels: model.plane_h().map_or(0, |p| p.channels()),
         })
     }
 

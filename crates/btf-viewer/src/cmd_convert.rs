@@ -7,48 +7,22 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use btf_core::formats::convert::{Crop, to_dense};
-use btf_core::formats::dfmf::{ColourModel, DfmfFile, DfmfHeader, FactorizeOptions, write_dfmf};
+use btf_core::formats::dfmf::{ColourModel, DfmfHeader, FactorizeOptions, write_dfmf};
 use btf_core::formats::ubo2003::{JpegTransfer, Ubo2003Archive, Ubo2003Options};
 use btf_core::formats::{FileKind, samples_file, sniff};
+use btf_core::source::DataSpec;
 use btf_core::{Precision, SampleSource};
-use clap::{Args, ValueEnum};
+use clap::Args;
 
 use crate::progress;
-
-/// Colour model of a written DFMF file.
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub(crate) enum ColourArg {
-    /// Model 11: log(Y), U/Y, V/Y (what Bonn's files use; compresses best).
-    Ylog,
-    /// Model 0: plain RGB.
-    Rgb,
-}
-
-/// Scalar storage of the output.
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub(crate) enum ScalarArg {
-    /// IEEE half (2 bytes).
-    F16,
-    /// IEEE single (4 bytes).
-    F32,
-}
-
-/// How 8-bit JPEG values of UBO2003 archives become linear values.
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub(crate) enum TransferArg {
-    /// The sRGB decoding curve.
-    Srgb,
-    /// byte / 255.
-    Linear,
-}
 
 /// Arguments of `btf convert`.
 #[derive(Args)]
 pub(crate) struct ConvertArgs {
     /// Input: a DFMF `.btf`, a UBO2003/ATRIUM `.zip`, a samples `.safetensors`, or
-    /// procedural:MATERIAL[:SIZE[:DIRS[:SEED]]].
+    /// procedural:MATERIAL[:SIZE[:DOME[:SEED]]].
     input: String,
     /// Output: `.btf` (DFMF) or `.safetensors` (dense samples).
     output: PathBuf,
@@ -59,20 +33,20 @@ pub(crate) struct ConvertArgs {
     #[arg(long, value_parser = parse_crop)]
     crop: Option<[u32; 4]>,
     /// Scalar storage of the output.
-    #[arg(long, value_enum, default_value_t = ScalarArg::F16)]
-    scalar: ScalarArg,
+    #[arg(long, value_enum, default_value_t = Precision::F16)]
+    scalar: Precision,
     /// Colour model of a DFMF output.
-    #[arg(long, value_enum, default_value_t = ColourArg::Ylog)]
-    colour_model: ColourArg,
+    #[arg(long, value_enum, default_value_t = ColourModel::YlogUvOverY)]
+    colour_model: ColourModel,
     /// Store DFMF values divided by cos(theta_light) (cosine flag 0) instead of including it.
     #[arg(long)]
     exclude_cosine: bool,
-    /// Power iterations of the randomized SVD (more: closer to the optimal truncation).
-    #[arg(long, default_value_t = 2)]
+    /// Power iterations of the randomized SVD (more: closer to the optimal truncation), 0..=32.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(0..=32))]
     power_iterations: u32,
     /// JPEG transfer of UBO2003 inputs.
-    #[arg(long, value_enum, default_value_t = TransferArg::Srgb)]
-    jpeg_transfer: TransferArg,
+    #[arg(long, value_enum, default_value_t = JpegTransfer::Srgb)]
+    jpeg_transfer: JpegTransfer,
 }
 
 /// Parses "X,Y,W,H".
@@ -89,30 +63,26 @@ fn parse_crop(s: &str) -> Result<[u32; 4], String> {
 }
 
 /// Opens any input `btf convert` accepts.
-fn open(spec: &str, transfer: TransferArg) -> Result<Box<dyn SampleSource>> {
-    let path = Path::new(spec);
-    if !spec.starts_with("procedural:") {
-        match sniff(path)? {
-            FileKind::Dfmf => return Ok(Box::new(DfmfFile::open(path)?)),
-            FileKind::Zip => {
-                let jpeg_transfer = match transfer {
-                    TransferArg::Srgb => JpegTransfer::Srgb,
-                    TransferArg::Linear => JpegTransfer::Linear,
-                };
-                let opts = Ubo2003Options { jpeg_transfer, ..Default::default() };
-                return Ok(Box::new(Ubo2003Archive::open_with(path, opts)?));
-            }
-            FileKind::Safetensors => return Ok(Box::new(samples_file::load_samples(path)?)),
-            FileKind::Unknown => {}
-        }
+fn open(spec: &DataSpec, jpeg_transfer: JpegTransfer) -> Result<Box<dyn SampleSource>> {
+    if let DataSpec::File(path) = spec
+        && sniff(path)? == FileKind::Zip
+    {
+        let opts = Ubo2003Options { jpeg_transfer, ..Default::default() };
+        return Ok(Box::new(Ubo2003Archive::open_with(path, opts)?));
     }
-    crate::source::open(spec)
+    Ok(spec.open()?)
 }
 
 /// Runs `btf convert`.
 pub(crate) fn run(a: ConvertArgs) -> Result<()> {
     let start = Instant::now();
-    let src = open(&a.input, a.jpeg_transfer).with_context(|| format!("opening {}", a.input))?;
+    let spec = DataSpec::parse(&a.input)?;
+    let inputs: Vec<&Path> = match &spec {
+        DataSpec::File(p) => vec![p.as_path()],
+        DataSpec::Procedural { .. } => vec![],
+    };
+    btf_core::fs::check_output(&a.output, &inputs, btf_core::fs::OutputKind::BtfOrSamples)?;
+    let src = open(&spec, a.jpeg_transfer)?;
     let cropped;
     let src: &dyn SampleSource = match a.crop {
         Some([x, y, w, h]) => {
@@ -121,10 +91,7 @@ pub(crate) fn run(a: ConvertArgs) -> Result<()> {
         }
         None => &*src,
     };
-    let precision = match a.scalar {
-        ScalarArg::F16 => Precision::F16,
-        ScalarArg::F32 => Precision::F32,
-    };
+    let precision = a.scalar;
     let ext = a.output.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
     eprintln!(
         "{}: {} x {} texels, {} views x {} lights",
@@ -138,10 +105,7 @@ pub(crate) fn run(a: ConvertArgs) -> Result<()> {
         Some("btf") => {
             let opts = FactorizeOptions {
                 components: a.components,
-                colour_model: match a.colour_model {
-                    ColourArg::Ylog => ColourModel::YlogUvOverY,
-                    ColourArg::Rgb => ColourModel::Rgb,
-                },
+                colour_model: a.colour_model,
                 scalar: precision,
                 cosine_flag: !a.exclude_cosine,
                 header: DfmfHeader {

@@ -28,6 +28,7 @@ pub(crate) struct QueryArgs {
 }
 
 pub(crate) fn run(a: QueryArgs) -> Result<()> {
+    btf_core::fs::check_output(&a.output, &[&a.model, &a.input], btf_core::fs::OutputKind::Npy)?;
     let (model, _) = load_any(&a.model)?;
     let q = read_npy(&a.input)?;
     if q.cols != 8 {
@@ -50,6 +51,7 @@ pub(crate) fn run(a: QueryArgs) -> Result<()> {
         .collect::<Result<_>>()?;
     let mut out = vec![Vec3::ZERO; queries.len()];
     model.as_model().eval_batch(&queries, &mut out);
+    btf_core::evaluate::check_finite_outputs(&out, &a.model.display().to_string())?;
     write_npy(&a.output, &Array2 { rows: out.len(), cols: 3, data: out.iter().flat_map(|v| v.to_array()).collect() })?;
     eprintln!("[cpu] {} queries -> {}", out.len(), a.output.display());
     Ok(())

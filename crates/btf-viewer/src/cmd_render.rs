@@ -5,50 +5,20 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
+use btf_core::fs::{OutputKind, check_output};
 use btf_core::image::Tonemap;
 use btf_core::model::file::{AnyModel, load_any};
-use btf_core::render::{self, Camera, Light, Mesh, RenderSettings};
-use btf_core::synth::{Filter, Placement, SynthMethod, SynthOptions, Synthesizer};
+use btf_core::render::scene::{PLANE_SIZE, Scene};
+use btf_core::render::{self, Camera, Light, RenderSettings};
 use clap::Args;
 use glam::Vec3;
 
-use crate::cmd_synth::parse_size;
-
-/// Side of the built-in plane and cloth, radius of the sphere (scene units).
-const PLANE_SIZE: f32 = 2.0;
-const SPHERE_RADIUS: f32 = 1.0;
-
-/// Which mesh.
-#[derive(Clone, Debug, PartialEq)]
-pub(crate) enum Scene {
-    Plane,
-    Sphere,
-    Cloth,
-    File(PathBuf),
-}
+use crate::args::{MethodOrNone, parse_size};
+use crate::cmd_synth::MethodArgs;
 
 fn parse_scene(s: &str) -> Result<Scene, String> {
-    match s {
-        "plane" => Ok(Scene::Plane),
-        "sphere" => Ok(Scene::Sphere),
-        "cloth" => Ok(Scene::Cloth),
-        _ => {
-            let p = PathBuf::from(s);
-            match p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
-                Some("gltf" | "glb") => Ok(Scene::File(p)),
-                _ => Err(format!("'{s}': expected plane, sphere, cloth or a .gltf / .glb file")),
-            }
-        }
-    }
-}
-
-/// `--method`: none (the model's f_U tiled) or a synthesis method.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) struct MethodArg(Option<SynthMethod>);
-
-fn parse_method(s: &str) -> Result<MethodArg, String> {
-    if s == "none" { Ok(MethodArg(None)) } else { crate::cmd_synth::parse_method(s).map(|m| MethodArg(Some(m))) }
+    Scene::parse(s).map_err(|e| e.to_string())
 }
 
 fn parse_floats(s: &str, n: std::ops::RangeInclusive<usize>, what: &str) -> Result<Vec<f32>, String> {
@@ -101,19 +71,18 @@ The BTF position of a surface point is uv * --uv-scale example widths; view and 
 taken in the tangent frame of the surface. Pixels whose view or light is below the shading \
 normal's horizon are black (BTFs are measured on the upper hemisphere only), as are pixels \
 that see no surface. Output: .exr is linear radiance (BTF x cos theta_light x irradiance), \
-.png the sRGB tonemap (exposure, clamp, sRGB curve).
-
-Methods: none (the model's positional plane tiled, no synthesis), tiling, linear, histogram, \
-hex, quilt (see `btf synth --help`).")]
+.png the sRGB tonemap (exposure, clamp, sRGB curve).")]
 pub(crate) struct RenderArgs {
     /// Model file (Triple Plane or NeuMIP-like).
     model: PathBuf,
     /// plane, sphere, cloth, or FILE.gltf / FILE.glb.
     #[arg(long, default_value = "plane", value_parser = parse_scene)]
     scene: Scene,
-    /// Synthesis method of the positional plane: none, tiling, linear, histogram, hex or quilt.
-    #[arg(long, default_value = "histogram", value_parser = parse_method)]
-    method: MethodArg,
+    /// Synthesis method of the positional plane.
+    #[arg(long, value_enum, default_value = "histogram")]
+    method: MethodOrNone,
+    #[command(flatten)]
+    method_args: MethodArgs,
     /// Example widths per unit of the mesh's uv (built-in meshes: uv spans [0, 1]).
     #[arg(long, default_value_t = 4.0)]
     uv_scale: f32,
@@ -135,18 +104,9 @@ pub(crate) struct RenderArgs {
     /// Image size WxH in pixels.
     #[arg(long, default_value = "512x512", value_parser = parse_size)]
     size: (u32, u32),
-    /// Linear exposure applied before the sRGB tonemap of a PNG.
+    /// Linear exposure applied before the sRGB tonemap of a PNG, > 0.
     #[arg(long, default_value_t = 1.0)]
     exposure: f32,
-    /// Seed of the synthesis method's random patch placements.
-    #[arg(long, default_value_t = 1)]
-    seed: u32,
-    /// Patch placement of the blending methods: inside or wrap (see `btf synth --help`).
-    #[arg(long, default_value = "inside", value_parser = ["inside", "wrap"])]
-    placement: String,
-    /// Plane sampling: linear (trilinear) or nearest.
-    #[arg(long, default_value = "linear", value_parser = ["linear", "nearest"])]
-    filter: String,
     /// Render on the CPU reference instead of the GPU: one ray per pixel (the plane scene as the
     /// exact plane, other scenes against their triangles), the GPU's G-buffer and shading rules.
     #[arg(long)]
@@ -159,36 +119,21 @@ pub(crate) struct RenderArgs {
     output: PathBuf,
 }
 
-fn mesh_of(scene: &Scene) -> Result<Mesh> {
-    Ok(match scene {
-        Scene::Plane => Mesh::plane(PLANE_SIZE),
-        Scene::Sphere => Mesh::sphere(SPHERE_RADIUS, 96, 48),
-        Scene::Cloth => Mesh::cloth(PLANE_SIZE, 128),
-        Scene::File(p) => render::load_gltf(p).with_context(|| format!("loading the scene {}", p.display()))?,
-    })
-}
-
 pub(crate) fn run(a: RenderArgs) -> Result<()> {
-    match a.output.extension().and_then(|e| e.to_str()) {
-        Some("png" | "exr") => {}
-        _ => bail!("{}: the output must be a .png or .exr file", a.output.display()),
+    let mut inputs: Vec<&Path> = vec![&a.model];
+    if let Scene::File(p) = &a.scene {
+        inputs.push(p);
     }
-    let (model, _) = load_any(&a.model).with_context(|| format!("reading {}", a.model.display()))?;
+    check_output(&a.output, &inputs, OutputKind::Image)?;
+    let tonemap = Tonemap::new(a.exposure)?;
+    let (model, _) = load_any(&a.model)?;
     let model = match model {
         AnyModel::Neural(m) => m,
         _ => bail!("{}: rendering needs a neural model (Triple Plane or NeuMIP-like)", a.model.display()),
     };
-    let mesh = mesh_of(&a.scene)?;
-    let (lo, hi) = mesh.bounds();
-    let (centre, radius) = match a.scene {
-        Scene::File(_) => (0.5 * (lo + hi), (0.5 * (hi - lo).length()).max(1e-6)),
-        _ => (Vec3::ZERO, 1.0),
-    };
+    let mesh = a.scene.mesh()?;
+    let (centre, default_distance) = a.scene.framing(&mesh);
     let (azimuth, elevation, distance) = a.camera;
-    let distance = distance.unwrap_or(match a.scene {
-        Scene::File(_) => 2.5 * radius,
-        _ => 3.0,
-    });
     let color = Vec3::splat(a.intensity);
     let light = match a.light {
         LightArg::Directional { azimuth, elevation } => Light::from_angles_deg(azimuth, elevation, color),
@@ -197,23 +142,14 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
     let settings = RenderSettings {
         width: a.size.0,
         height: a.size.1,
-        camera: Camera::orbit(centre, distance, azimuth, elevation, a.fov),
+        camera: Camera::orbit(centre, distance.unwrap_or(default_distance), azimuth, elevation, a.fov),
         light,
         uv_scale: a.uv_scale,
-        exposure: a.exposure,
+        exposure: tonemap.exposure,
     };
     settings.validate()?;
     let synth = match a.method.0 {
-        Some(method) => {
-            let mut o = SynthOptions::new(method);
-            o.seed = a.seed;
-            o.placement = if a.placement == "wrap" { Placement::Wrap } else { Placement::Inside };
-            o.filter = if a.filter == "nearest" { Filter::Nearest } else { Filter::Linear };
-            let t0 = Instant::now();
-            let s = Synthesizer::new(model.plane_u.clone(), o)?;
-            eprintln!("[cpu] {} (derived in {:.2} s)", s.describe(), t0.elapsed().as_secs_f64());
-            Some(s)
-        }
+        Some(method) => Some(a.method_args.synthesizer(method, model.plane_u().clone())?),
         None => None,
     };
     eprintln!(
@@ -235,8 +171,7 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
             _ => render::reference::render_mesh(&model, source, &mesh, &settings)?,
         };
         eprintln!("[cpu] reference renderer: {}x{} in {:.2} s", a.size.0, a.size.1, t0.elapsed().as_secs_f64());
-        img.save(&a.output, Tonemap { exposure: a.exposure })
-            .with_context(|| format!("writing {}", a.output.display()))?;
+        img.save(&a.output, tonemap)?;
     } else {
         let choice =
             if a.software { btf_gpu::AdapterChoice::Software } else { btf_gpu::AdapterChoice::HighPerformance };
@@ -258,18 +193,12 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
             t0.elapsed().as_secs_f64(),
             frame.gpu_seconds.map_or(String::new(), |s| format!(", {:.2} ms by device timestamps", s * 1e3))
         );
-        write_frame(&a.output, &frame)?;
+        if a.output.extension().and_then(|e| e.to_str()) == Some("exr") {
+            frame.hdr.save_exr(&a.output)?;
+        } else {
+            render::save_srgb8_png(&a.output, frame.width, frame.height, &frame.srgb8)?;
+        }
     }
     println!("{}", a.output.display());
     Ok(())
-}
-
-/// PNG: the GPU's own tonemapped bytes; EXR: the linear radiance.
-fn write_frame(path: &Path, frame: &btf_gpu::Frame) -> Result<()> {
-    let r = if path.extension().and_then(|e| e.to_str()) == Some("exr") {
-        frame.hdr.save_exr(path)
-    } else {
-        render::save_srgb8_png(path, frame.width, frame.height, &frame.srgb8)
-    };
-    r.with_context(|| format!("writing {}", path.display()))
 }

@@ -1,25 +1,29 @@
-//! `btf slice`: one (view, light) image of a BTF file, at measured or interpolated directions.
+//! `btf slice`: one (view, light) image of a BTF file, at measured or interpolated directions
+//! (`btf_core::visualize::reference_slice`).
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
-use btf_core::formats::samples_file::load_samples;
-use btf_core::image::{Image, Tonemap};
-use btf_core::{Direction, SampleSource, lookup};
+use anyhow::Result;
+use btf_core::Direction;
+use btf_core::image::Tonemap;
+use btf_core::source::open_file;
+use btf_core::visualize::reference_slice;
 use clap::Args;
+
+use crate::args::parse_angles;
 
 /// Arguments of `btf slice`.
 #[derive(Args)]
 pub(crate) struct SliceArgs {
-    /// A samples file (.safetensors).
+    /// A BTF file: samples (.safetensors), UBO2014 .btf or UBO2003 .zip.
     file: PathBuf,
     /// View direction THETA,PHI in degrees (interpolated between measured directions).
-    #[arg(long, value_parser = crate::parse_angles, default_value = "0,0")]
+    #[arg(long, value_parser = parse_angles, default_value = "0,0")]
     view: Direction,
     /// Light direction THETA,PHI in degrees.
-    #[arg(long, value_parser = crate::parse_angles, default_value = "45,0")]
+    #[arg(long, value_parser = parse_angles, default_value = "45,0")]
     light: Direction,
-    /// Linear exposure applied before the sRGB tonemap of a PNG.
+    /// Linear exposure applied before the sRGB tonemap of a PNG, > 0.
     #[arg(long, default_value_t = 1.0)]
     exposure: f32,
     /// Output image (.exr: linear float; .png: tonemapped sRGB).
@@ -28,16 +32,11 @@ pub(crate) struct SliceArgs {
 }
 
 pub(crate) fn run(a: SliceArgs) -> Result<()> {
-    let btf = load_samples(&a.file)?;
-    let (w, h) = (btf.width(), btf.height());
-    let mut img = Image::new(w, h)?;
-    for y in 0..h {
-        for x in 0..w {
-            let uv = btf_core::model::plane::texel_centre(x, y, w, h);
-            img.set(x, y, lookup::reference(&btf, uv, a.view, a.light));
-        }
-    }
-    img.save(&a.output, Tonemap { exposure: a.exposure }).with_context(|| format!("writing {}", a.output.display()))?;
+    let tonemap = Tonemap::new(a.exposure)?;
+    btf_core::fs::check_output(&a.output, &[&a.file], btf_core::fs::OutputKind::Image)?;
+    let src = open_file(&a.file)?;
+    let img = reference_slice(src.as_ref(), a.view, a.light)?;
+    img.save(&a.output, tonemap)?;
     println!("{}", a.output.display());
     Ok(())
 }

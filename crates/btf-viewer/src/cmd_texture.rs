@@ -4,16 +4,12 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use btf_core::image::{Image, Tonemap};
-use btf_core::synth::{SynthMethod, image_from_plane, plane_from_image};
+use btf_core::synth::{image_from_plane, plane_from_image};
 use clap::Args;
 
-use crate::cmd_synth::SynthesisArgs;
-
-fn method_help() -> String {
-    SynthMethod::ALL.iter().map(|m| format!("{} ({})", m.name(), m.description())).collect::<Vec<_>>().join("; ")
-}
+use crate::cmd_synth::{SynthesisArgs, method_help};
 
 /// Arguments of `btf texture`.
 #[derive(Args)]
@@ -26,7 +22,7 @@ pub(crate) struct TextureArgs {
     input: PathBuf,
     #[command(flatten)]
     synthesis: SynthesisArgs,
-    /// Linear exposure applied before the sRGB tonemap of a PNG.
+    /// Linear exposure applied before the sRGB tonemap of a PNG, > 0.
     #[arg(long, default_value_t = 1.0)]
     exposure: f32,
     /// Output image (.png or .exr).
@@ -35,15 +31,15 @@ pub(crate) struct TextureArgs {
 }
 
 pub(crate) fn run(a: TextureArgs) -> Result<()> {
-    let example = Image::load(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
+    let tonemap = Tonemap::new(a.exposure)?;
+    btf_core::fs::check_output(&a.output, &[&a.input], btf_core::fs::OutputKind::Image)?;
     let window = a.synthesis.window()?;
+    let example = Image::load(&a.input)?;
     let synth = a.synthesis.synthesizer(plane_from_image(&example)?)?;
     let t0 = Instant::now();
     let out = synth.render(&window)?;
     eprintln!("[cpu] {}x{} pixels in {:.2} s", window.width, window.height, t0.elapsed().as_secs_f64());
-    image_from_plane(&out)?
-        .save(&a.output, Tonemap { exposure: a.exposure })
-        .with_context(|| format!("writing {}", a.output.display()))?;
+    image_from_plane(&out)?.save(&a.output, tonemap)?;
     println!("{}", a.output.display());
     Ok(())
 }

@@ -1,15 +1,21 @@
 //! `btf`: the command line of dynamic by-example BTF synthesis.
 //!
-//! Each subcommand is a thin wrapper over btf-core / btf-gpu; no algorithm lives here.
+//! Each subcommand parses its arguments, calls btf-core / btf-gpu and prints; no algorithm or
+//! protocol lives here (the sweep, the demo's steps, benchmarks and training jobs are library
+//! functions). What this crate owns is presentation: progress bars, the charts' drawing, the
+//! demo's HTML page, and the egui viewer.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod args;
+mod chart_draw;
 mod cmd_bench;
 mod cmd_chart;
 mod cmd_convert;
+mod cmd_demo;
 mod cmd_eval;
 mod cmd_generate;
 mod cmd_info;
@@ -21,7 +27,6 @@ mod cmd_texture;
 mod cmd_train;
 mod progress;
 mod report;
-mod source;
 mod view;
 
 /// Dynamic by-example BTF synthesis: generate, inspect and synthesise measured materials.
@@ -41,7 +46,7 @@ enum Command {
     /// Convert between DFMF .btf, UBO2003 .zip and samples .safetensors (--components, --crop).
     Convert(cmd_convert::ConvertArgs),
     /// Run the main job on the built-in procedural material and write images and a report.
-    Demo(cmd_generate::DemoArgs),
+    Demo(cmd_demo::DemoArgs),
     /// Generate a procedural measured-like BTF (virtual gonioreflectometer) into a samples file.
     Generate(cmd_generate::GenerateArgs),
     /// Accuracy of a model on held-out (view, light) pairs of measured data: L1, PSNR, DSSIM, FLIP, speed,
@@ -105,7 +110,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => cmd_bench::run(a),
         Command::Chart(a) => cmd_chart::run(a),
         Command::Convert(a) => cmd_convert::run(a),
-        Command::Demo(a) => cmd_generate::demo(a),
+        Command::Demo(a) => cmd_demo::run(a),
         Command::Generate(a) => cmd_generate::run(a),
         Command::Eval(a) => cmd_eval::run(a),
         Command::Info(a) => cmd_info::run(a),
@@ -124,17 +129,6 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
-}
-
-/// Parses "THETA,PHI" in degrees.
-fn parse_angles(s: &str) -> Result<btf_core::Direction, String> {
-    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-    if parts.len() != 2 {
-        return Err(format!("'{s}': expected THETA,PHI in degrees, e.g. 30,90"));
-    }
-    let t: f32 = parts[0].parse().map_err(|_| format!("'{}' is not a number", parts[0]))?;
-    let p: f32 = parts[1].parse().map_err(|_| format!("'{}' is not a number", parts[1]))?;
-    btf_core::Direction::from_spherical_deg(t, p).map_err(|e| e.to_string())
 }
 
 /// The default output folder of commands that write several files.

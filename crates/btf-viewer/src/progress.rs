@@ -21,3 +21,12 @@ pub(crate) fn callback(pb: &ProgressBar) -> impl Fn(u64, u64) + Sync + '_ {
         pb.set_position(done);
     }
 }
+
+/// A sweep-style progress closure (steps done, steps in all, what runs now) that moves `pb`.
+pub(crate) fn steps(pb: &ProgressBar) -> impl FnMut(u64, u64, &str) + '_ {
+    move |done, total, what| {
+        pb.set_length(total);
+        pb.set_position(done);
+        pb.set_message(what.to_string());
+    }
+}

@@ -10,7 +10,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::Result;
-use serde_json::Value;
+use btf_core::bench::Machine;
+use btf_core::sweep::{ChartReport, PointKind};
 
 /// One step of the demo: what, on which device, how long, what it wrote.
 pub(crate) struct Step {
@@ -42,9 +43,7 @@ pub(crate) struct AccuracyRow {
 pub(crate) struct Report {
     pub(crate) title: String,
     pub(crate) intro: String,
-    pub(crate) cpu: String,
-    pub(crate) threads: usize,
-    pub(crate) kernel: String,
+    pub(crate) machine: Machine,
     /// The GPU adapter used, or why none was.
     pub(crate) adapter: String,
     pub(crate) steps: Vec<Step>,
@@ -54,8 +53,8 @@ pub(crate) struct Report {
     pub(crate) render_note: String,
     pub(crate) accuracy: Vec<AccuracyRow>,
     pub(crate) accuracy_note: String,
-    /// chart.json of the sweep, and the folder of its files relative to the report.
-    pub(crate) chart: Option<(Value, String)>,
+    /// The sweep's report, and the folder of its files relative to the report.
+    pub(crate) chart: Option<(ChartReport, String)>,
     /// Why there is no chart, if there is none.
     pub(crate) chart_note: String,
 }
@@ -126,9 +125,9 @@ pub(crate) fn write(report: &Report, path: &Path) -> Result<()> {
     let _ = write!(
         h,
         "<h2>Machine</h2>\n<table><tr><th class=\"l\">CPU</th><td class=\"l\">{}</td></tr><tr><th class=\"l\">threads</th><td class=\"l\">{}</td></tr><tr><th class=\"l\">MLP kernel</th><td class=\"l\">{}</td></tr><tr><th class=\"l\">GPU adapter</th><td class=\"l\">{}</td></tr></table>\n",
-        esc(&report.cpu),
-        report.threads,
-        esc(&report.kernel),
+        esc(&report.machine.cpu),
+        report.machine.threads,
+        esc(&report.machine.kernel),
         esc(&report.adapter)
     );
     h.push_str("<h2>Steps and devices</h2>\n<table id=\"steps\"><tr><th class=\"l\">step</th><th class=\"l\">device</th><th>seconds</th><th class=\"l\">wrote</th></tr>\n");
@@ -181,107 +180,98 @@ pub(crate) fn write(report: &Report, path: &Path) -> Result<()> {
     Ok(())
 }
 
-fn sweep_section(h: &mut String, chart: &Value, dir: &str, note: &str) {
-    let d = &chart["data"];
+fn sweep_section(h: &mut String, chart: &ChartReport, dir: &str, note: &str) {
+    let d = &chart.data;
     let _ = writeln!(
         h,
-        "<p>Sweep ({} mode): {} {}x{} texels on the UBO2003 dome ({} x {} directions, {}), {} held-out (view, light) pairs shared by every representation; neural models trained {} steps of {} samples. GPU: {}.</p>",
-        esc(chart["mode"].as_str().unwrap_or("?")),
-        esc(d["material"].as_str().unwrap_or("?")),
-        d["size"],
-        d["size"],
-        d["views"],
-        d["lights"],
-        esc(d["precision"].as_str().unwrap_or("?")),
-        d["heldout_pairs"],
-        chart["training"]["steps"],
-        chart["training"]["batch"],
-        esc(chart["gpu"]["reason"].as_str().or(chart["gpu"]["adapter"].as_str()).unwrap_or("?"))
+        "<p>Sweep ({:?} mode): {} {}x{} texels on the UBO2003 dome ({} x {} directions, {}), {} held-out (view, light) pairs shared by every representation; neural models trained {} steps of {} samples. GPU: {}.</p>",
+        chart.mode,
+        esc(&d.material),
+        d.size,
+        d.size,
+        d.views,
+        d.lights,
+        esc(&d.precision),
+        d.heldout_pairs,
+        chart.training.steps,
+        chart.training.batch,
+        esc(chart.gpu.reason.as_deref().or(chart.gpu.adapter.as_deref()).unwrap_or("?"))
     );
     if !note.is_empty() {
         let _ = writeln!(h, "<p class=\"note\">{}</p>", esc(note));
     }
-    for n in chart["notes"].as_array().into_iter().flatten().filter_map(Value::as_str) {
+    for n in &chart.notes {
         let _ = writeln!(h, "<p class=\"note\">{}</p>", esc(n));
     }
-    if let Some(e) = chart["png_error"].as_str() {
+    if let Some(e) = &chart.png_error {
         let _ = writeln!(h, "<p class=\"note\">Charts not drawn: {}</p>", esc(e));
     }
-    if let Some(charts) = chart["charts"].as_object() {
-        // The accuracy charts first, in the order `btf chart` draws them (JSON objects are sorted).
-        let mut names: Vec<&String> = charts.keys().collect();
-        names.sort_by_key(|n| {
-            (crate::cmd_chart::CHART_NAMES.iter().position(|c| c == n).unwrap_or(usize::MAX), n.as_str())
-        });
-        for name in names {
-            let files = &charts[name];
-            let svg = format!("{dir}/{}", files["svg"].as_str().unwrap_or(""));
-            let png = files["png"].as_str().map(|p| format!("{dir}/{p}"));
-            let _ = writeln!(
-                h,
-                "<figure class=\"chart\"><img src=\"{}\" alt=\"{}\"><figcaption>{} (<a href=\"{}\">SVG</a>{})</figcaption></figure>",
-                esc(&svg),
-                esc(name),
-                esc(name),
-                esc(&svg),
-                png.map_or(String::new(), |p| format!(", <a href=\"{0}\">PNG</a>", esc(&p)))
-            );
-        }
+    // The accuracy charts first, in the order they are drawn (the map is sorted by name).
+    let mut names: Vec<&String> = chart.charts.keys().collect();
+    names.sort_by_key(|n| {
+        (crate::chart_draw::CHART_NAMES.iter().position(|c| c == n).unwrap_or(usize::MAX), n.as_str())
+    });
+    for name in names {
+        let files = &chart.charts[name];
+        let (svg, png) = (format!("{dir}/{}", files.svg), format!("{dir}/{}", files.png));
+        let _ = writeln!(
+            h,
+            "<figure class=\"chart\"><img src=\"{}\" alt=\"{}\"><figcaption>{} (<a href=\"{}\">SVG</a>, <a href=\"{}\">PNG</a>)</figcaption></figure>",
+            esc(&svg),
+            esc(name),
+            esc(name),
+            esc(&svg),
+            esc(&png)
+        );
     }
-    let front = |key: &str| -> Vec<String> {
-        chart["pareto"][key].as_array().into_iter().flatten().filter_map(|v| v.as_str().map(String::from)).collect()
-    };
-    let (f_ns, f_bytes) = (front("psnr_vs_ns"), front("psnr_vs_bytes"));
-    let points: Vec<&Value> = chart["points"].as_array().map(|a| a.iter().collect()).unwrap_or_default();
+    let (f_ns, f_bytes) = (&chart.pareto.psnr_vs_ns, &chart.pareto.psnr_vs_bytes);
     h.push_str("<h3>Representations</h3>\n<p class=\"note\">Shaded rows are on a Pareto front (ns: front of PSNR vs CPU ns/query; bytes: of PSNR vs model bytes).</p>\n<table id=\"sweep\"><tr><th class=\"l\">id</th><th class=\"l\">representation</th><th>PSNR (dB)</th><th>L1</th><th>DSSIM</th><th>FLIP</th><th>CPU ns/query</th><th>threads</th><th>GPU ms / 1080p</th><th>KiB</th><th>train s</th><th class=\"l\">front</th></tr>\n");
-    for p in points.iter().filter(|p| p["kind"] == "representation") {
-        let id = p["id"].as_str().unwrap_or("?");
-        let on: Vec<&str> = [("ns", &f_ns), ("bytes", &f_bytes)]
-            .iter()
-            .filter(|(_, f)| f.iter().any(|x| x == id))
-            .map(|(n, _)| *n)
-            .collect();
-        let (a, c) = (&p["accuracy"], &p["cost"]);
-        let gpu = c["gpu_ms_1080p"].as_f64().map_or_else(
-            || format!("<span title=\"{}\">absent</span>", esc(c["gpu_absent"].as_str().unwrap_or(""))),
+    for p in chart.points_of(PointKind::Representation) {
+        let on: Vec<&str> =
+            [("ns", f_ns), ("bytes", f_bytes)].iter().filter(|(_, f)| f.contains(&p.id)).map(|(n, _)| *n).collect();
+        let c = &p.cost;
+        let a = p.accuracy.as_ref();
+        let gpu = c.gpu_ms_1080p.map_or_else(
+            || format!("<span title=\"{}\">absent</span>", esc(c.gpu_absent.as_deref().unwrap_or(""))),
             |v| format!("{v:.3}"),
         );
         let _ = writeln!(
             h,
             "<tr{}><td class=\"l\">{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"l\">{}</td></tr>",
             if on.is_empty() { "" } else { " class=\"front\"" },
-            esc(id),
-            esc(p["label"].as_str().unwrap_or("")),
-            num(a["psnr_db"].as_f64(), 2),
-            num(a["l1"].as_f64(), 4),
-            num(a["dssim"].as_f64(), 4),
-            num(a["flip"].as_f64(), 4),
-            num(c["cpu_ns_per_query"].as_f64(), 1),
-            c["cpu_threads"],
+            esc(&p.id),
+            esc(&p.label),
+            num(a.map(|a| a.psnr_db), 2),
+            num(a.map(|a| a.l1), 4),
+            num(a.and_then(|a| a.dssim), 4),
+            num(a.and_then(|a| a.flip), 4),
+            num(Some(c.cpu_ns_per_query), 1),
+            c.cpu_threads,
             gpu,
-            kib(c["model_bytes"].as_f64()),
-            num(c["train_s"].as_f64(), 1),
+            kib(Some(c.model_bytes as f64)),
+            num(c.train_s, 1),
             on.join(", ")
         );
     }
     h.push_str("</table>\n");
     h.push_str("<h3>Synthesis statistics per method</h3>\n<p class=\"note\">On the sweep's baseline Triple Plane f_U, 3 x 3 example widths at one pixel per texel. W1 in example standard deviations (0 = the example's histogram); autocorrelation at the example's period (1 = exact repetition); rendered: RGB through the model at view 0, light 50 deg, against the model's own rendering of the example at that pair (what synthesis changes); W1 to the reference slice in linear units beside it. Synthesized positions have no reference, hence no PSNR.</p>\n<table id=\"synthesis\"><tr><th class=\"l\">method</th><th>f_U W1/std</th><th>f_U sliced W1</th><th>f_U autocorr. at period</th><th>f_U gradient energy ratio</th><th>f_U std ratio</th><th>rendered W1/std</th><th>rendered autocorr.</th><th>rendered W1 to reference</th><th>CPU ns/query</th><th>precomputed KiB</th></tr>\n");
-    for p in points.iter().filter(|p| p["kind"] == "synthesis") {
-        let (s, r, c) = (&p["synthesis"]["plane"], &p["synthesis"]["rendered"], &p["cost"]);
+    for p in chart.points_of(PointKind::Synthesis) {
+        let Some(syn) = &p.synthesis else { continue };
+        let (s, r, c) = (&syn.plane, &syn.rendered, &p.cost);
         let _ = writeln!(
             h,
             "<tr><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            esc(p["synthesis"]["method"].as_str().unwrap_or("?")),
-            num(s["w1_std"].as_f64(), 3),
-            num(s["sliced_w1"].as_f64(), 3),
-            num(s["autocorrelation_at_period"].as_f64(), 3),
-            num(s["gradient_energy_ratio"].as_f64(), 3),
-            num(s["std_ratio"].as_f64(), 3),
-            num(r["w1_std"].as_f64(), 3),
-            num(r["autocorrelation_at_period"].as_f64(), 3),
-            num(p["synthesis"]["rendered_w1_vs_reference"].as_f64(), 4),
-            num(c["cpu_ns_per_query"].as_f64(), 1),
-            kib(c["precomputed_bytes"].as_f64())
+            esc(&syn.method),
+            num(Some(s.w1_std), 3),
+            num(Some(s.sliced_w1), 3),
+            num(Some(s.autocorrelation_at_period), 3),
+            num(Some(s.gradient_energy_ratio), 3),
+            num(Some(s.std_ratio), 3),
+            num(Some(r.w1_std), 3),
+            num(Some(r.autocorrelation_at_period), 3),
+            num(Some(syn.rendered_w1_vs_reference), 4),
+            num(Some(c.cpu_ns_per_query), 1),
+            kib(Some(c.precomputed_bytes as f64))
         );
     }
     h.push_str("</table>\n");

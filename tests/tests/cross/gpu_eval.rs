@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 use btf_core::Direction;
+use btf_core::model::mlp::{Layer, Mlp};
 use btf_core::model::neural::{NeuralConfig, NeuralModel};
 use btf_core::model::{Query, Repr};
 use btf_core::position::PlanePoint;
@@ -103,12 +104,11 @@ fn triple_plane_timing_on_the_software_adapter() {
 #[test]
 fn bad_models_and_lost_devices_are_errors() {
     let Some(gpu) = btf_tests::software_gpu() else { return };
-    let mut m = NeuralModel::new(NeuralConfig::neumip(), 4, 4, Vec3::splat(0.3), 3).unwrap();
-    m.config.repr = Repr::Pca;
-    assert!(matches!(Evaluator::new(&gpu, &m), Err(GpuError::Model(_))), "a PCA config is not a neural model");
-    m.config.repr = Repr::NeuMip;
-    m.mlp.layers[1].bias.pop();
-    assert!(matches!(Evaluator::new(&gpu, &m), Err(GpuError::Model(_))), "inconsistent MLP");
+    // Inconsistent models cannot be built at all: the constructors check what packing relied on.
+    assert!(NeuralConfig::neumip().to_builder().repr(Repr::Pca).build().is_err(), "a PCA config");
+    assert!(Layer::new(4, 2, vec![0.0; 8], vec![0.0]).is_err(), "a bias one short");
+    let l = |i, o| Layer::new(i, o, vec![0.1; i * o], vec![0.0; o]).unwrap();
+    assert!(Mlp::from_layers(vec![l(4, 3), l(2, 3)], true).is_err(), "a broken layer chain");
 
     let m = NeuralModel::new(NeuralConfig::neumip(), 4, 4, Vec3::splat(0.3), 3).unwrap();
     let e = Evaluator::new(&gpu, &m).unwrap();

@@ -5,7 +5,7 @@
 //! and values f16 cannot hold. The figures printed here are the ones docs/BENCHMARKS.md
 //! reports.
 
-use btf_core::model::neural::{NeuralConfig, NeuralModel};
+use btf_core::model::neural::{NeuralConfig, NeuralConfigBuilder, NeuralModel};
 use btf_core::model::plane::FeaturePlane;
 use btf_core::model::{Query, Repr};
 use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer};
@@ -39,9 +39,9 @@ fn queries(n: usize, seed: u64) -> Vec<Query> {
     btf_tests::spread_queries(n, seed, &[0.0, 0.01, 0.05, 0.3])
 }
 
-/// `plane` with every value rounded to binary16 and back.
-fn round_f16(plane: &mut FeaturePlane) {
-    plane.data_mut().iter_mut().for_each(|v| *v = half::f16::from_f32(*v).to_f32());
+/// `values` rounded to binary16 and back.
+fn round_f16(values: &mut [f32]) {
+    values.iter_mut().for_each(|v| *v = half::f16::from_f32(*v).to_f32());
 }
 
 /// The f16 path reads the right half of the right word: it equals its CPU twin (the model's
@@ -51,16 +51,18 @@ fn round_f16(plane: &mut FeaturePlane) {
 #[test]
 fn f16_planes_match_their_cpu_twin() {
     let Some(gpu) = btf_tests::software_gpu() else { return };
-    let cfg = NeuralConfig { repr: Repr::NeuMip, u_channels: 3, ..NeuralConfig::neumip() };
+    let cfg = NeuralConfigBuilder { repr: Repr::NeuMip, u_channels: 3, ..NeuralConfig::neumip().to_builder() }
+        .build()
+        .unwrap();
     let mut model = NeuralModel::new(cfg, 7, 5, Vec3::splat(0.3), 11).unwrap();
     // N(0, 1)-sized features, so that f16 rounding (2^-11 relative) is far above f32's.
-    model.plane_u.data_mut().iter_mut().for_each(|v| *v *= 10.0);
+    model.plane_u_values_mut().iter_mut().for_each(|v| *v *= 10.0);
     let e = Evaluator::with_options(&gpu, &model, None, EvalOptions::with_precision(PlanePrecision::F16)).unwrap();
     assert_eq!(e.shader_options().precision, PlanePrecision::F16);
     let qs = queries(4096, 5);
     let gpu_rgb = e.eval(&qs).unwrap();
     let mut twin = model.clone();
-    round_f16(&mut twin.plane_u);
+    round_f16(twin.plane_u_values_mut());
     let cpu_twin: Vec<Vec3> = qs.iter().map(|q| twin.eval_one(q)).collect();
     let cpu_exact: Vec<Vec3> = qs.iter().map(|q| model.eval_one(q)).collect();
     let unrounded = compare_rgb("f16_vs_unrounded_cpu", &cpu_exact, &gpu_rgb);
@@ -78,8 +80,8 @@ fn f16_planes_match_their_cpu_twin() {
 /// order: |relu(a) - relu(b)| <= |a - b| elementwise and biases cancel in a difference.
 fn mlp_output_bound(model: &NeuralModel, delta: &[f32]) -> f32 {
     let mut v = delta.to_vec();
-    for l in &model.mlp.layers {
-        v = l.weight.chunks(l.n_in).map(|row| row.iter().zip(&v).map(|(w, d)| w.abs() * d).sum()).collect();
+    for l in model.mlp().layers() {
+        v = l.weight().chunks(l.n_in()).map(|row| row.iter().zip(&v).map(|(w, d)| w.abs() * d).sum()).collect();
     }
     v.into_iter().fold(0.0, f32::max)
 }
@@ -89,12 +91,12 @@ fn tiled_inputs(model: &NeuralModel, q: &Query) -> Vec<f32> {
     use btf_core::model::PositionalFeatures;
     use btf_core::model::neural::TiledPlane;
     use btf_core::model::plane::Addressing;
-    let cu = model.config.u_channels;
-    let cd = model.config.dir_channels;
-    let mut input = vec![0.0f32; model.config.mlp_inputs()];
-    TiledPlane(&model.plane_u).fetch(q.pos, q.footprint, &mut input[..cu]);
+    let cu = model.config().u_channels();
+    let cd = model.config().dir_channels();
+    let mut input = vec![0.0f32; model.config().mlp_inputs()];
+    TiledPlane(model.plane_u()).fetch(q.pos, q.footprint, &mut input[..cu]);
     let code = model.direction_code(q.view, q.light);
-    let (ph, pd) = (model.plane_h.as_ref().unwrap(), model.plane_d.as_ref().unwrap());
+    let (ph, pd) = (model.plane_h().unwrap(), model.plane_d().unwrap());
     ph.fetch(&ph.taps(code.a, Addressing::Clamp), &mut input[cu..cu + cd]);
     pd.fetch(&pd.taps(code.b, Addressing::Clamp), &mut input[cu + cd..cu + 2 * cd]);
     input
@@ -107,12 +109,12 @@ fn tiled_inputs(model: &NeuralModel, q: &Query) -> Vec<f32> {
 /// are far from switching.
 fn query_bound(model: &NeuralModel, x: &[f32], delta: &[f32]) -> f32 {
     let (mut x, mut d) = (x.to_vec(), delta.to_vec());
-    let n = model.mlp.layers.len();
-    for (k, l) in model.mlp.layers.iter().enumerate() {
-        let relu = k + 1 < n || model.mlp.output_relu;
-        let (mut nx, mut nd) = (Vec::with_capacity(l.n_out), Vec::with_capacity(l.n_out));
-        for (j, row) in l.weight.chunks(l.n_in).enumerate() {
-            let a = l.bias[j] + row.iter().zip(&x).map(|(w, v)| w * v).sum::<f32>();
+    let n = model.mlp().layers().len();
+    for (k, l) in model.mlp().layers().iter().enumerate() {
+        let relu = k + 1 < n || model.mlp().output_relu();
+        let (mut nx, mut nd) = (Vec::with_capacity(l.n_out()), Vec::with_capacity(l.n_out()));
+        for (j, row) in l.weight().chunks(l.n_in()).enumerate() {
+            let a = l.bias()[j] + row.iter().zip(&x).map(|(w, v)| w * v).sum::<f32>();
             let da = row.iter().zip(&d).map(|(w, e)| w.abs() * e).sum::<f32>();
             let off = relu && a + da + ACTIVATION_MARGIN <= 0.0;
             nx.push(if relu { a.max(0.0) } else { a });
@@ -151,14 +153,14 @@ fn f16_accuracy_cost_on_a_trained_model() {
     let model = btf_tests::trained_leather_model();
     let qs = queries(1 << 16, 9);
     // Inputs: f_U's channels, then f_H's and f_D's.
-    let delta: Vec<f32> = [Some(&model.plane_u), model.plane_h.as_ref(), model.plane_d.as_ref()]
+    let delta: Vec<f32> = [Some(model.plane_u()), model.plane_h(), model.plane_d()]
         .into_iter()
         .flatten()
         .flat_map(channel_max)
         .map(|m| F16_UNIT_ROUNDOFF * m + F16_SUBNORMAL_ERROR)
         .collect();
     let bound = mlp_output_bound(&model, &delta) + F32_ROUNDING_SLACK;
-    let example = model.plane_u.clone();
+    let example = model.plane_u().clone();
     let mut rows = Vec::new();
     let methods: [Option<SynthMethod>; 6] = [
         None,
@@ -197,8 +199,8 @@ fn f16_accuracy_cost_on_a_trained_model() {
             // at most 2^-11 sum_k w_k |x_ik| + 2^-25 (the bilinear blend of the stored values'
             // rounding errors), the fetch of |planes| at the same taps.
             let mut abs = model.clone();
-            for p in abs.planes_mut() {
-                p.data_mut().iter_mut().for_each(|v| *v = v.abs());
+            for p in abs.plane_values_mut() {
+                p.iter_mut().for_each(|v| *v = v.abs());
             }
             let mut ratios = Vec::with_capacity(qs.len());
             for (i, q) in qs.iter().enumerate() {
@@ -244,10 +246,10 @@ fn renderer_f16_path_stays_within_the_bound() {
     r.set_source(None, EvalOptions::with_precision(PlanePrecision::F16)).unwrap();
     assert_eq!(r.shader_options().precision, PlanePrecision::F16);
     let fast = r.render(&settings).unwrap();
-    let synth = Synthesizer::new(model.plane_u.clone(), SynthOptions::new(SynthMethod::Histogram)).unwrap();
+    let synth = Synthesizer::new(model.plane_u().clone(), SynthOptions::new(SynthMethod::Histogram)).unwrap();
     r.set_synthesis(Some(&synth)).unwrap();
     assert_eq!(r.shader_options().precision, PlanePrecision::F16, "set_synthesis keeps the precision");
-    let delta: Vec<f32> = [Some(&model.plane_u), model.plane_h.as_ref(), model.plane_d.as_ref()]
+    let delta: Vec<f32> = [Some(model.plane_u()), model.plane_h(), model.plane_d()]
         .into_iter()
         .flatten()
         .flat_map(channel_max)
@@ -274,7 +276,7 @@ fn renderer_f16_path_stays_within_the_bound() {
 fn features_beyond_f16_range_are_errors() {
     let Some(gpu) = btf_tests::software_gpu() else { return };
     let mut model = NeuralModel::new(NeuralConfig::neumip(), 4, 4, Vec3::splat(0.3), 2).unwrap();
-    model.plane_u.data_mut()[5] = 1e5;
+    model.plane_u_values_mut()[5] = 1e5;
     let f16 = EvalOptions::with_precision(PlanePrecision::F16);
     let e = Evaluator::with_options(&gpu, &model, None, f16).err().expect("1e5 does not fit in f16");
     let msg = e.to_string();

@@ -5,7 +5,7 @@
 //! the sub-texel weight quantization), a NeuMIP-like model with a padded last texture layer, and
 //! the combinations it rejects. The figures printed here are the ones docs/BENCHMARKS.md reports.
 
-use btf_core::model::neural::{NeuralConfig, NeuralModel};
+use btf_core::model::neural::{NeuralConfig, NeuralConfigBuilder, NeuralModel};
 use btf_core::model::plane::FeaturePlane;
 use btf_core::model::{Query, Repr};
 use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer};
@@ -239,7 +239,7 @@ fn channel_max(plane: &FeaturePlane) -> Vec<f32> {
 /// binary16's rounding of the stored values (convex weights keep it below 2^-11 M + 2^-25, M
 /// the channel's largest |value|).
 fn input_deltas(model: &NeuralModel, weight_error: f32, f16_textures: bool) -> Vec<f32> {
-    [Some(&model.plane_u), model.plane_h.as_ref(), model.plane_d.as_ref()]
+    [Some(model.plane_u()), model.plane_h(), model.plane_d()]
         .into_iter()
         .flatten()
         .flat_map(|p| {
@@ -256,9 +256,9 @@ fn input_deltas(model: &NeuralModel, weight_error: f32, f16_textures: bool) -> V
 /// models' direction inputs are the same on both paths: their deltas are 0.
 fn mlp_output_bound(model: &NeuralModel, delta: &[f32]) -> f32 {
     let mut v = delta.to_vec();
-    v.resize(model.mlp.layers[0].n_in, 0.0);
-    for l in &model.mlp.layers {
-        v = l.weight.chunks(l.n_in).map(|row| row.iter().zip(&v).map(|(w, d)| w.abs() * d).sum()).collect();
+    v.resize(model.mlp().layers()[0].n_in(), 0.0);
+    for l in model.mlp().layers() {
+        v = l.weight().chunks(l.n_in()).map(|row| row.iter().zip(&v).map(|(w, d)| w.abs() * d).sum()).collect();
     }
     v.into_iter().fold(0.0, f32::max)
 }
@@ -268,7 +268,7 @@ fn mlp_output_bound(model: &NeuralModel, delta: &[f32]) -> f32 {
 /// (weights off by the error [`filter_precision`] measured, times 2 since sampling may miss
 /// the worst fraction, plus [`F32_COORDINATE_ROUNDING`]).
 fn bounds(gpu: &btf_gpu::Gpu, model: &NeuralModel, format: wgpu::TextureFormat) -> (f32, f32) {
-    for p in [Some(&model.plane_u), model.plane_h.as_ref(), model.plane_d.as_ref()].into_iter().flatten() {
+    for p in [Some(model.plane_u()), model.plane_h(), model.plane_d()].into_iter().flatten() {
         assert!(p.width().max(p.height()) <= MAX_PLANE_SIDE, "a plane wider than F32_COORDINATE_ROUNDING assumes");
     }
     let f16_textures = format == wgpu::TextureFormat::Rgba16Float;
@@ -330,9 +330,11 @@ fn hardware_filter_accuracy_cost_on_a_trained_model() {
 #[test]
 fn neumip_with_a_padded_layer_stays_within_the_bound() {
     let Some(gpu) = btf_tests::software_gpu() else { return };
-    let cfg = NeuralConfig { repr: Repr::NeuMip, u_channels: 6, ..NeuralConfig::neumip() };
+    let cfg = NeuralConfigBuilder { repr: Repr::NeuMip, u_channels: 6, ..NeuralConfig::neumip().to_builder() }
+        .build()
+        .unwrap();
     let mut model = NeuralModel::new(cfg, 7, 5, Vec3::splat(0.3), 11).unwrap();
-    model.plane_u.data_mut().iter_mut().for_each(|v| *v *= 10.0);
+    model.plane_u_values_mut().iter_mut().for_each(|v| *v *= 10.0);
     let qs = queries(8192, 5);
     let exact = Evaluator::new(&gpu, &model).unwrap().eval(&qs).unwrap();
     let default = Evaluator::with_options(&gpu, &model, None, EvalOptions::default()).unwrap();
@@ -352,7 +354,7 @@ fn neumip_with_a_padded_layer_stays_within_the_bound() {
     // What reading the padding instead of the second layer (channels 4, 5 as 0) would give:
     // the comparison must be able to see it.
     let mut wrong = model.clone();
-    wrong.plane_u.data_mut().iter_mut().enumerate().filter(|(i, _)| i % 6 >= 4).for_each(|(_, v)| *v = 0.0);
+    wrong.plane_u_values_mut().iter_mut().enumerate().filter(|(i, _)| i % 6 >= 4).for_each(|(_, v)| *v = 0.0);
     let wrong_rgb = Evaluator::new(&gpu, &wrong).unwrap().eval(&qs).unwrap();
     let (wrong_max, _, _) = error_stats(&exact, &wrong_rgb);
     println!("  a lost second layer would differ by {wrong_max:.2e}");
@@ -367,7 +369,7 @@ fn unsupported_combinations_are_clear_errors() {
     let model = NeuralModel::new(NeuralConfig::triple_plane(), 16, 16, Vec3::splat(0.3), 2).unwrap();
     let hw = EvalOptions::new(PlanePrecision::F32, FetchPath::Hardware);
     for method in SynthMethod::ALL {
-        let synth = Synthesizer::new(model.plane_u.clone(), SynthOptions::new(method)).unwrap();
+        let synth = Synthesizer::new(model.plane_u().clone(), SynthOptions::new(method)).unwrap();
         let err =
             Evaluator::with_options(&gpu, &model, Some(&synth), hw).err().expect("synthesis has no hardware path");
         let msg = err.to_string();

@@ -13,7 +13,7 @@ use std::f32::consts::{FRAC_PI_2, PI};
 
 use btf_core::Direction;
 use btf_core::model::Query;
-use btf_core::model::neural::{DirectionCode, NeuralConfig, NeuralModel, TiledPlane};
+use btf_core::model::neural::{DirectionCode, NeuralConfigBuilder, NeuralModel, TiledPlane};
 use btf_core::model::plane::Addressing;
 use btf_core::model::{BtfModel, Repr};
 use btf_core::position::PlanePoint;
@@ -135,7 +135,7 @@ fn cpu_and_gpu(model: &NeuralModel) -> Option<(Cpu<'_>, Gpu)> {
 /// A model with N(0, 1) planes: positional plane `u` = (width, height, channels), direction
 /// planes `dirs` = (side, channels) (ignored by NeuMIP-like), the given hidden widths.
 fn model(repr: Repr, u: (u32, u32, usize), dirs: (u32, usize), hidden: Vec<usize>, output_relu: bool) -> NeuralModel {
-    let cfg = NeuralConfig {
+    let cfg = NeuralConfigBuilder {
         repr,
         u_channels: u.2,
         dir_channels: dirs.1,
@@ -143,11 +143,13 @@ fn model(repr: Repr, u: (u32, u32, usize), dirs: (u32, usize), hidden: Vec<usize
         hidden,
         output_relu,
         parallax: false,
-    };
+    }
+    .build()
+    .unwrap();
     let mut m = NeuralModel::new(cfg, u.0, u.1, Vec3::new(0.3, 0.2, 0.1), 17).unwrap();
     let mut rng = Rng::new(5);
-    for p in m.planes_mut() {
-        p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
+    for p in m.plane_values_mut() {
+        p.iter_mut().for_each(|v| *v = rng.normal());
     }
     m
 }
@@ -328,9 +330,9 @@ fn mlp_every_width_shape() {
     for (k, m) in cases.iter().enumerate() {
         let (cpu, gpu) = (Cpu(m), Gpu::new(&device, m));
         let mut rng = Rng::new(65 + k as u64);
-        let n_in = m.mlp.n_in();
+        let n_in = m.mlp().n_in();
         let inputs: Vec<f32> = (0..1000 * n_in).map(|_| rng.normal()).collect();
-        let labels: Vec<String> = (0..1000).map(|i| format!("widths {:?} input {i}", m.mlp.widths())).collect();
+        let labels: Vec<String> = (0..1000).map(|i| format!("widths {:?} input {i}", m.mlp().widths())).collect();
         let body = |b: &dyn Backend| b.mlp(&inputs);
         compare(&format!("mlp_{k}"), 3, &body(&cpu), &body(&gpu)).assert_within(MLP_TOLERANCE, &labels);
     }
@@ -362,13 +364,13 @@ fn query_image(width: u32, height: u32, seed: u64) -> Vec<Query> {
 /// `NeuralModel::eval_one` of a Triple Plane model at a given direction code, from btf-core's
 /// public pieces (checked to equal `eval_one` at the query's own code).
 fn eval_with_code(m: &NeuralModel, q: &Query, code: DirectionCode) -> Vec3 {
-    let (cu, cd) = (m.config.u_channels, m.config.dir_channels);
-    let (ph, pd) = (m.plane_h.as_ref().unwrap(), m.plane_d.as_ref().unwrap());
-    let mut input = vec![0.0; m.config.mlp_inputs()];
-    m.positional_features(&TiledPlane(&m.plane_u), q, &mut input[..cu]);
+    let (cu, cd) = (m.config().u_channels(), m.config().dir_channels());
+    let (ph, pd) = (m.plane_h().unwrap(), m.plane_d().unwrap());
+    let mut input = vec![0.0; m.config().mlp_inputs()];
+    m.positional_features(&TiledPlane(m.plane_u()), q, &mut input[..cu]);
     ph.fetch(&ph.taps(code.a, Addressing::Clamp), &mut input[cu..cu + cd]);
     pd.fetch(&pd.taps(code.b, Addressing::Clamp), &mut input[cu + cd..]);
-    let o = m.mlp.eval_one(&input);
+    let o = m.mlp().eval_one(&input);
     Vec3::new(o[0], o[1], o[2])
 }
 
@@ -411,7 +413,7 @@ fn check_query_parity(stage: &str, m: &NeuralModel) {
     let body = |b: &dyn Backend| b.eval(&queries);
     let (c, g) = (body(&cpu), body(&gpu));
     assert!(c.iter().any(|v| v.max_element() > 0.0), "{stage}: a fixture whose outputs are all zero tests nothing");
-    let allowance = match m.config.repr {
+    let allowance = match m.config().repr() {
         Repr::TriplePlane => coordinate_allowance(m, &queries),
         _ => vec![0.0; 3 * queries.len()],
     };
@@ -434,10 +436,12 @@ fn query_triple_plane() {
 /// heights of N(0, 4) texels moved up to 4x by grazing views, across far cells.
 #[test]
 fn query_triple_plane_with_parallax() {
-    let mut m = model(Repr::TriplePlane, (48, 40, 8), (32, 8), vec![32, 32, 32], true);
-    m.config.parallax = true;
+    let m = model(Repr::TriplePlane, (48, 40, 8), (32, 8), vec![32, 32, 32], true);
+    let config = m.config().to_builder().parallax(true).build().unwrap();
+    let (u, h, d) = (m.plane_u().clone(), m.plane_h().cloned(), m.plane_d().cloned());
+    let mut m = NeuralModel::from_parts(config, u, h, d, m.mlp().clone()).unwrap();
     // Channel 0 is the height: N(0, 1) / 8 units are N(0, 4) texels.
-    m.plane_u.data_mut().iter_mut().step_by(8).for_each(|v| *v /= 8.0);
+    m.plane_u_values_mut().iter_mut().step_by(8).for_each(|v| *v /= 8.0);
     check_query_parity("query_triple_plane_with_parallax", &m);
 }
 

@@ -106,7 +106,7 @@ fn queries(pca: &PcaModel, bands: &[Band], heldout: &[u32], seed: u64) -> Vec<Qu
     let mut rng = Rng::new(seed);
     let far = 1 << 30;
     let cells = [IVec2::ZERO, IVec2::new(far, -far), IVec2::new(-far, far), IVec2::new(12345, -678)];
-    let (views, lights) = (pca.views.directions(), pca.lights.directions());
+    let (views, lights) = (pca.views().directions(), pca.lights().directions());
     let nl = lights.len() as u32;
     let fitted: Vec<u32> = (0..views.len() as u32 * nl).filter(|p| !heldout.contains(p)).collect();
     let mut q = Vec::new();
@@ -155,7 +155,7 @@ fn check(gpu: &btf_gpu::Gpu, stage: &str, src: &BtfSamples, k: usize, heldout: &
     let spread = cpu.iter().map(|v| v.x).fold(f32::NEG_INFINITY, f32::max)
         - cpu.iter().map(|v| v.x).fold(f32::INFINITY, f32::min);
     assert!(spread > 0.1, "{stage}: the fixture's values barely vary ({spread})");
-    let ties: Vec<bool> = q.iter().map(|q| near_tie(&pca.views, q.view) || near_tie(&pca.lights, q.light)).collect();
+    let ties: Vec<bool> = q.iter().map(|q| near_tie(pca.views(), q.view) || near_tie(pca.lights(), q.light)).collect();
     let excused = ties.iter().filter(|&&t| t).count();
     println!("{stage}: {excused} of {} queries within {TIE_MARGIN} rad of a neighbour tie (excused)", q.len());
     assert!(excused <= MAX_TIES, "{stage}: {excused} queries near ties; the fixture should avoid them");
@@ -192,8 +192,19 @@ fn bad_pca_models_are_errors() {
     let mut rng = Rng::new(8);
     let views = random_set("views", 5, &mut rng);
     let src = btf(views.clone(), views, 3, 3, 9);
-    let mut pca = PcaModel::fit(&src, 2, 1).unwrap();
-    pca.basis.pop();
-    let e = Evaluator::with_pca(&gpu, &pca).err().expect("a basis one value short");
+    let pca = PcaModel::fit(&src, 2, 1).unwrap();
+    let mut basis = pca.basis().to_vec();
+    basis.pop();
+    let e = PcaModel::from_parts(
+        pca.k(),
+        pca.coeffs().clone(),
+        pca.mean().to_vec(),
+        basis,
+        pca.fitted().to_vec(),
+        pca.views().clone(),
+        pca.lights().clone(),
+    )
+    .expect_err("a basis one value short");
     assert!(e.to_string().contains("basis"), "{e}");
+    assert!(Evaluator::with_pca(&gpu, &pca).is_ok());
 }

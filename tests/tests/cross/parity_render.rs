@@ -21,7 +21,7 @@
 use std::path::Path;
 
 use btf_core::image::{Image, Tonemap};
-use btf_core::model::neural::{NeuralConfig, NeuralModel};
+use btf_core::model::neural::{NeuralConfig, NeuralConfigBuilder, NeuralModel};
 use btf_core::render::gltf::{GltfWriteOptions, NodeTransform, write_gltf};
 use btf_core::render::{self, Camera, GBufferTexel, Light, Mesh, RenderSettings, load_gltf, reference};
 use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer};
@@ -73,7 +73,7 @@ fn model() -> NeuralModel {
     let mut m = NeuralModel::new(NeuralConfig::triple_plane(), 16, 16, Vec3::new(0.35, 0.3, 0.25), 5).unwrap();
     // N(0, 1) positional features (the initialisation's N(0, 0.1^2) barely varies), so that a
     // wrong position would show.
-    for v in m.plane_u.data_mut() {
+    for v in m.plane_u_values_mut() {
         *v *= 10.0;
     }
     m
@@ -122,7 +122,7 @@ fn shading_the_gbuffer_matches_the_cpu_for_every_method() {
         let synth = method.map(|mt| {
             let mut o = SynthOptions::new(mt);
             o.quilt.size = 2.0;
-            Synthesizer::new(m.plane_u.clone(), o).unwrap()
+            Synthesizer::new(m.plane_u().clone(), o).unwrap()
         });
         let name = method.map_or("tiled".to_string(), |mt| mt.name().to_string());
         match r.set_synthesis(synth.as_ref()) {
@@ -177,15 +177,17 @@ fn shading_the_gbuffer_matches_the_cpu_for_every_method() {
 #[test]
 fn neumip_models_shade_like_the_cpu() {
     let Some(gpu) = btf_tests::software_gpu() else { return };
-    let cfg = NeuralConfig { u_channels: 6, hidden: vec![24, 16], ..NeuralConfig::neumip() };
+    let cfg = NeuralConfigBuilder { u_channels: 6, hidden: vec![24, 16], ..NeuralConfig::neumip().to_builder() }
+        .build()
+        .unwrap();
     let mut m = NeuralModel::new(cfg, 12, 10, Vec3::new(0.3, 0.25, 0.2), 9).unwrap();
-    m.plane_u.data_mut().iter_mut().for_each(|v| *v *= 10.0);
+    m.plane_u_values_mut().iter_mut().for_each(|v| *v *= 10.0);
     let mut r = Renderer::new(&gpu, &m).unwrap();
     r.set_mesh(&Mesh::cloth(2.0, 24)).unwrap();
     let s = settings(Camera::orbit(Vec3::ZERO, 2.5, -30.0, 45.0, 45.0), sun(), 3.0);
     let mut last = None;
     for method in [None, Some(SynthMethod::Histogram)] {
-        let synth = method.map(|mt| Synthesizer::new(m.plane_u.clone(), SynthOptions::new(mt)).unwrap());
+        let synth = method.map(|mt| Synthesizer::new(m.plane_u().clone(), SynthOptions::new(mt)).unwrap());
         r.set_synthesis(synth.as_ref()).unwrap();
         let frame = r.render(&s).unwrap();
         let texels = r.read_gbuffer().unwrap();

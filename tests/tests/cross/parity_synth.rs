@@ -13,7 +13,7 @@
 
 use btf_core::Direction;
 use btf_core::model::Query;
-use btf_core::model::neural::{NeuralConfig, NeuralModel, PARALLAX_HEIGHT_SCALE};
+use btf_core::model::neural::{NeuralConfigBuilder, NeuralModel, PARALLAX_HEIGHT_SCALE};
 use btf_core::model::plane::FeaturePlane;
 use btf_core::model::{BtfModel, Repr};
 use btf_core::position::PlanePoint;
@@ -82,7 +82,7 @@ const HEIGHT: u32 = 42;
 const FOOTPRINTS: [f32; 7] = [0.0, 1e-3, 1.0 / 23.0, 0.13, 0.4, 0.9, 1e6];
 
 fn neumip(u: (u32, u32, usize)) -> NeuralModel {
-    let cfg = NeuralConfig {
+    let cfg = NeuralConfigBuilder {
         repr: Repr::NeuMip,
         u_channels: u.2,
         dir_channels: 1,
@@ -90,7 +90,9 @@ fn neumip(u: (u32, u32, usize)) -> NeuralModel {
         hidden: vec![32, 16],
         output_relu: false,
         parallax: false,
-    };
+    }
+    .build()
+    .unwrap();
     NeuralModel::new(cfg, u.0, u.1, Vec3::new(0.3, 0.2, 0.1), 19).unwrap()
 }
 
@@ -133,8 +135,9 @@ fn check(gpu: &btf_gpu::Gpu, stage: &str, options: SynthOptions, tolerance: Tole
 /// through the synthesizer too, at the position the synthesized height (channel 0) moves.
 fn check_with(gpu: &btf_gpu::Gpu, stage: &str, options: SynthOptions, tolerance: Tolerance, parallax: bool) {
     let c = 8;
-    let mut m = neumip((5, 4, c));
-    m.config.parallax = parallax;
+    let m = neumip((5, 4, c));
+    let config = m.config().to_builder().parallax(parallax).build().unwrap();
+    let m = NeuralModel::from_parts(config, m.plane_u().clone(), None, None, m.mlp().clone()).unwrap();
     let q = queries(71);
     let mut ex = example(23, 17, c, 72);
     if parallax {

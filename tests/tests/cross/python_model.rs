@@ -6,7 +6,7 @@ use std::process::Command;
 use btf_core::Direction;
 use btf_core::model::Query;
 use btf_core::model::file::{ModelInfo, save_model};
-use btf_core::model::neural::{NeuralConfig, NeuralModel};
+use btf_core::model::neural::{NeuralConfig, NeuralConfigBuilder, NeuralModel};
 use btf_core::position::PlanePoint;
 use btf_core::rng::Rng;
 use glam::{Vec2, Vec3};
@@ -23,7 +23,10 @@ fn python_rebuilds_the_model_from_the_docs() {
 /// The parallax offset as documented: heights of a few texels moved along grazing views.
 #[test]
 fn python_rebuilds_a_parallax_model_from_the_docs() {
-    check_python_rebuild("python_model_parallax", NeuralConfig { parallax: true, ..NeuralConfig::triple_plane() });
+    check_python_rebuild(
+        "python_model_parallax",
+        NeuralConfigBuilder { parallax: true, ..NeuralConfig::triple_plane().to_builder() }.build().unwrap(),
+    );
 }
 
 fn check_python_rebuild(name: &str, config: NeuralConfig) {
@@ -32,13 +35,13 @@ fn check_python_rebuild(name: &str, config: NeuralConfig) {
     let mut model = NeuralModel::new(config, 12, 10, Vec3::splat(0.4), 5).unwrap();
     // Make the planes matter (fresh planes are small noise).
     let mut rng = Rng::new(8);
-    for p in model.planes_mut() {
-        p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
+    for p in model.plane_values_mut() {
+        p.iter_mut().for_each(|v| *v = rng.normal());
     }
-    if model.config.parallax {
+    if model.config().parallax() {
         // Channel 0 is the height: N(0, 1) / 8 units are N(0, 4) texels.
-        let c = model.config.u_channels;
-        model.plane_u.data_mut().iter_mut().step_by(c).for_each(|v| *v /= 8.0);
+        let c = model.config().u_channels();
+        model.plane_u_values_mut().iter_mut().step_by(c).for_each(|v| *v /= 8.0);
     }
     let path = dir.join("model.safetensors");
     save_model(&model, &ModelInfo::default(), &path).unwrap();

@@ -6,6 +6,7 @@
 //! The layouts are documented for Python users in `docs/FORMATS.md`.
 
 pub mod convert;
+pub mod describe;
 pub mod dfmf;
 pub mod npy;
 pub mod samples_file;

@@ -121,6 +121,7 @@ mod tests {
     #[test]
     fn round_trip_and_errors() {
         let dir = std::env::temp_dir().join(format!("btf-npy-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("a.npy");
         let a = Array2 { rows: 2, cols: 3, data: vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.5] };
         write_npy(&p, &a).unwrap();

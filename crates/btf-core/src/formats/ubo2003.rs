@@ -58,6 +58,7 @@ pub enum ImageKind {
 /// How 8-bit JPEG values become linear sample values.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum JpegTransfer {
     /// The sRGB decoding curve (IEC 61966-2-1).
     Srgb,

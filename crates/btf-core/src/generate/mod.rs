@@ -96,6 +96,7 @@ pub const GRID_MAX_THETA_DEG: f32 = 80.0;
 
 /// A procedural material class, in the spirit of UBO2014's classes (plus bricks).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Material {
     /// Bumpy grain cells between creases; dark, moderately glossy.
     Leather,

@@ -84,7 +84,7 @@ impl GpuNeuralData {
     /// or a buffer would not be addressable with u32 element indices.
     pub fn from_model(model: &NeuralModel) -> Result<Self> {
         model.validate()?;
-        let repr = match model.config.repr {
+        let repr = match model.config.repr() {
             Repr::TriplePlane => REPR_TRIPLE_PLANE,
             Repr::NeuMip => REPR_NEUMIP,
             other => return Err(Error::InvalidArgument(format!("{} has no GPU evaluator", other.name()))),
@@ -116,7 +116,7 @@ impl GpuNeuralData {
             repr,
             n_layers: model.mlp.layers.len() as u32,
             output_relu: model.mlp.output_relu as u32,
-            parallax: model.config.parallax as u32,
+            parallax: model.config.parallax() as u32,
             plane_u,
             plane_h,
             plane_d,

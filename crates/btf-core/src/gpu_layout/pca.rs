@@ -2,7 +2,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::model::pca::PcaModel;
 
 use super::{GpuPlane, push_plane, push_values};
@@ -67,27 +67,11 @@ pub struct GpuPcaData {
 }
 
 impl GpuPcaData {
-    /// Packs `model`. Errors when its parts disagree in size (its fields are public, so a
-    /// hand-built model is checked here) or the buffer would not be u32-addressable.
+    /// Packs `model`. Errors when the buffer would not be u32-addressable.
     pub fn from_model(model: &PcaModel) -> Result<Self> {
+        model.validate()?;
         let k = model.k;
         let (nv, nl) = (model.views.len(), model.lights.len());
-        let pairs = nv * nl;
-        let mismatch = |what: &str, got: usize, want: usize| {
-            Err(Error::ShapeMismatch(format!("PCA model: {what} has {got} values, {want} expected")))
-        };
-        if k == 0 || model.coeffs.channels() != 3 * k {
-            return mismatch("the coefficient plane's channels", model.coeffs.channels(), 3 * k.max(1));
-        }
-        if model.mean.len() != pairs {
-            return mismatch("the mean ABRDF", model.mean.len(), pairs);
-        }
-        if model.basis.len() != pairs * 3 * k {
-            return mismatch("the basis", model.basis.len(), pairs * 3 * k);
-        }
-        if model.fitted.len() != pairs {
-            return mismatch("the fitted flags", model.fitted.len(), pairs);
-        }
         let mut planes = Vec::new();
         let coeffs = push_plane(&mut planes, &model.coeffs)?;
         let flat_mean: Vec<f32> = model.mean.iter().flatten().copied().collect();

@@ -13,9 +13,11 @@ use std::path::Path;
 use super::mlp::{Layer, Mlp};
 use super::neural::{NeuralConfig, NeuralModel};
 use super::plane::FeaturePlane;
+use super::train::TrainStatus;
 use super::train::{Adam, OptimizerState, TrainConfig};
 use crate::error::{Error, Result};
 use crate::formats::tensors::{TensorFile, TensorWriter};
+use crate::source::SourceInfo;
 
 /// The `format` metadata value of a model file.
 pub const MODEL_FORMAT: &str = "btf-synth.model";
@@ -32,19 +34,75 @@ pub fn conventions() -> serde_json::Value {
         "texel_centres": "(i + 0.5) / size",
         "addressing": { "plane_u": "wrap", "plane_h": "clamp", "plane_d": "clamp" },
         "input_order": "f_U, f_H, f_D (triple-plane) or f_U, view.x, view.y, light.x, light.y (neumip)",
-        "activation": "ReLU after every hidden layer; after the output when config.output_relu",
+        "activation": "ReLU after every hidden layer; after the output when config.output_relu()",
         "quantity": "reflectance-cosine (BTF x cos theta_light)",
         "rows": "y = 0 is the top row",
     })
 }
 
-/// Descriptive metadata stored with a model.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// What a model file records besides its parameters: its data (metadata `source`) and its
+/// training (metadata `training`).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct ModelInfo {
-    /// JSON describing the training data.
-    pub source: serde_json::Value,
-    /// JSON summary of training.
-    pub training: serde_json::Value,
+    /// The data it was trained on (absent in files written by other tools).
+    pub source: Option<SourceInfo>,
+    /// How it was trained.
+    pub training: TrainingRecord,
+}
+
+/// A model file's metadata `training`.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct TrainingRecord {
+    /// The (view, light) pairs held out of training (pair = view * lights + light): what
+    /// `btf eval` judges the model on.
+    pub heldout_pairs: Vec<u32>,
+    /// The training configuration (neural models).
+    pub config: Option<TrainConfig>,
+    /// The final status (neural models; absent in checkpoints, which are mid-run).
+    #[serde(deserialize_with = "lenient")]
+    pub status: Option<TrainStatus>,
+    /// How a PCA-K model was fitted.
+    pub pca: Option<PcaRecord>,
+}
+
+/// How a PCA-K model was fitted.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PcaRecord {
+    /// Components per colour channel.
+    pub k: usize,
+    /// Seed of the randomized SVD and the held-out split.
+    pub seed: u64,
+    /// Seconds of the fit.
+    pub elapsed_s: f64,
+}
+
+/// A status that does not parse (files of earlier builds wrote a partial one) reads as none:
+/// it is a description, nothing depends on it.
+fn lenient<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Option<TrainStatus>, D::Error> {
+    let v = <serde_json::Value as serde::Deserialize>::deserialize(d)?;
+    Ok(serde_json::from_value(v).ok())
+}
+
+/// Reads metadata `key` as JSON of `T`: absent is `T::default()`, unparsable is an error naming
+/// the key.
+fn meta_json<T: serde::de::DeserializeOwned + Default>(f: &TensorFile, key: &str) -> Result<T> {
+    match f.metadata().get(key) {
+        None => Ok(T::default()),
+        Some(s) if s == "null" => Ok(T::default()),
+        Some(s) => {
+            serde_json::from_str(s).map_err(|e| Error::format(f.path(), format!("metadata '{key}' is not valid: {e}")))
+        }
+    }
+}
+
+fn read_info(f: &TensorFile) -> Result<ModelInfo> {
+    Ok(ModelInfo { source: meta_json(f, "source")?, training: meta_json(f, "training")? })
+}
+
+fn info_json(info: &ModelInfo) -> (String, String) {
+    let j = |v: Result<String, serde_json::Error>| v.expect("invariant: model records serialise");
+    (j(serde_json::to_string(&info.source)), j(serde_json::to_string(&info.training)))
 }
 
 fn plane_shape(p: &FeaturePlane) -> [usize; 3] {
@@ -53,12 +111,13 @@ fn plane_shape(p: &FeaturePlane) -> [usize; 3] {
 
 fn writer(model: &NeuralModel, info: &ModelInfo) -> TensorWriter {
     let mut w = TensorWriter::new();
+    let (source, training) = info_json(info);
     w.meta("format", MODEL_FORMAT)
         .meta("format_version", MODEL_FORMAT_VERSION)
         .meta("config", serde_json::to_string(&model.config).expect("invariant: config serialises"))
         .meta("conventions", conventions().to_string())
-        .meta("source", info.source.to_string())
-        .meta("training", info.training.to_string())
+        .meta("source", source)
+        .meta("training", training)
         .f32("plane_u", &plane_shape(&model.plane_u), model.plane_u.data());
     if let (Some(h), Some(d)) = (&model.plane_h, &model.plane_d) {
         w.f32("plane_h", &plane_shape(h), h.data()).f32("plane_d", &plane_shape(d), d.data());
@@ -109,7 +168,8 @@ fn read_plane(f: &TensorFile, name: &str) -> Result<FeaturePlane> {
     FeaturePlane::from_data(w, h, shape[2], data).map_err(|e| Error::format(f.path(), format!("tensor '{name}': {e}")))
 }
 
-fn read_model(f: &TensorFile) -> Result<(NeuralModel, ModelInfo)> {
+/// Checks `format` and `format_version`.
+fn check_format(f: &TensorFile) -> Result<()> {
     let path = f.path();
     let format = f.require_meta("format")?;
     if format != MODEL_FORMAT {
@@ -123,11 +183,16 @@ fn read_model(f: &TensorFile) -> Result<(NeuralModel, ModelInfo)> {
             supported: MODEL_FORMAT_VERSION.into(),
         });
     }
+    Ok(())
+}
+
+fn read_model(f: &TensorFile) -> Result<(NeuralModel, ModelInfo)> {
+    let path = f.path();
+    check_format(f)?;
     let config: NeuralConfig = serde_json::from_str(f.require_meta("config")?)
         .map_err(|e| Error::format(path, format!("metadata 'config' is not valid: {e}")))?;
-    config.validate().map_err(|e| Error::format(path, format!("metadata 'config': {e}")))?;
     let plane_u = read_plane(f, "plane_u")?;
-    let (plane_h, plane_d) = if config.repr == super::Repr::TriplePlane {
+    let (plane_h, plane_d) = if config.repr() == super::Repr::TriplePlane {
         (Some(read_plane(f, "plane_h")?), Some(read_plane(f, "plane_d")?))
     } else {
         (None, None)
@@ -138,13 +203,20 @@ fn read_model(f: &TensorFile) -> Result<(NeuralModel, ModelInfo)> {
         let (n_in, n_out) = (widths[k], widths[k + 1]);
         let (_, weight) = f.f32(&format!("mlp.{k}.weight"), Some(&[n_out, n_in]))?;
         let (_, bias) = f.f32(&format!("mlp.{k}.bias"), Some(&[n_out]))?;
-        layers.push(Layer { n_in, n_out, weight, bias });
+        layers.push(Layer::new(n_in, n_out, weight, bias).map_err(|e| Error::format(path, e.to_string()))?);
     }
-    let model = NeuralModel { mlp: Mlp { layers, output_relu: config.output_relu }, config, plane_u, plane_h, plane_d };
-    model.validate().map_err(|e| Error::format(path, e.to_string()))?;
-    let json =
-        |k: &str| f.metadata().get(k).and_then(|s| serde_json::from_str(s).ok()).unwrap_or(serde_json::Value::Null);
-    Ok((model, ModelInfo { source: json("source"), training: json("training") }))
+    let extra = format!("mlp.{}.weight", widths.len() - 1);
+    if f.names()?.contains(&extra) {
+        return Err(Error::format(
+            path,
+            format!("tensor '{extra}': a layer beyond the {} the configuration has", widths.len() - 1),
+        ));
+    }
+    let output_relu = config.output_relu();
+    let mlp = Mlp::from_layers(layers, output_relu).map_err(|e| Error::format(path, e.to_string()))?;
+    let model = NeuralModel::from_parts(config, plane_u, plane_h, plane_d, mlp)
+        .map_err(|e| Error::format(path, e.to_string()))?;
+    Ok((model, read_info(f)?))
 }
 
 /// Reads a model file (or the model part of a checkpoint).
@@ -199,12 +271,13 @@ pub fn save_pca(model: &super::pca::PcaModel, info: &ModelInfo, path: &Path) -> 
     let mean: Vec<f32> = model.mean.iter().flatten().copied().collect();
     let fitted: Vec<f32> = model.fitted.iter().map(|&f| if f { 1.0 } else { 0.0 }).collect();
     let mut w = TensorWriter::new();
+    let (source, training) = info_json(info);
     w.meta("format", MODEL_FORMAT)
         .meta("format_version", MODEL_FORMAT_VERSION)
         .meta("config", serde_json::json!({ "repr": "pca", "k": model.k }).to_string())
         .meta("conventions", conventions().to_string())
-        .meta("source", info.source.to_string())
-        .meta("training", info.training.to_string())
+        .meta("source", source)
+        .meta("training", training)
         .meta("view_set", model.views.name())
         .meta("light_set", model.lights.name())
         .f32("pca.coeffs", &plane_shape(&model.coeffs), model.coeffs.data())
@@ -218,12 +291,12 @@ pub fn save_pca(model: &super::pca::PcaModel, info: &ModelInfo, path: &Path) -> 
 
 fn read_pca(f: &TensorFile) -> Result<super::pca::PcaModel> {
     let path = f.path();
-    let config: serde_json::Value = serde_json::from_str(f.require_meta("config")?)
+    let config: PcaConfig = serde_json::from_str(f.require_meta("config")?)
         .map_err(|e| Error::format(path, format!("metadata 'config' is not valid: {e}")))?;
-    let k = config["k"]
-        .as_u64()
-        .filter(|k| (1..=64).contains(k))
-        .ok_or_else(|| Error::format(path, "config.k must be 1..=64"))? as usize;
+    let k = config.k;
+    if !(1..=64).contains(&k) {
+        return Err(Error::format(path, format!("config.k is {k}; it must be 1..=64")));
+    }
     let dirs = |name: &str, key: &str| -> Result<crate::DirectionSet> {
         let (shape, a) = f.f32(name, None)?;
         if shape.len() != 2 || shape[1] != 2 {
@@ -246,31 +319,47 @@ fn read_pca(f: &TensorFile) -> Result<super::pca::PcaModel> {
     let (_, mean) = f.f32("pca.mean", Some(&[pairs, 3]))?;
     let (_, basis) = f.f32("pca.basis", Some(&[pairs, 3, k]))?;
     let (_, fitted) = f.f32("pca.fitted", Some(&[pairs]))?;
-    Ok(super::pca::PcaModel {
+    let fitted = fitted
+        .iter()
+        .map(|&v| match v {
+            0.0 => Ok(false),
+            1.0 => Ok(true),
+            v => Err(Error::format(path, format!("tensor 'pca.fitted' holds {v}; each flag is 0 or 1"))),
+        })
+        .collect::<Result<_>>()?;
+    super::pca::PcaModel::from_parts(
         k,
         coeffs,
-        mean: mean.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        mean.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
         basis,
-        fitted: fitted.iter().map(|&v| v > 0.5).collect(),
+        fitted,
         views,
         lights,
-    })
+    )
+    .map_err(|e| Error::format(path, e.to_string()))
+}
+
+/// The part of metadata `config` that says which representation a file holds.
+#[derive(serde::Deserialize)]
+struct ReprOf {
+    repr: super::Repr,
+}
+
+/// Metadata `config` of a PCA model.
+#[derive(serde::Deserialize)]
+struct PcaConfig {
+    /// Components per colour channel.
+    k: usize,
 }
 
 /// Reads any model file (Triple Plane, NeuMIP-like or PCA).
 pub fn load_any(path: &Path) -> Result<(AnyModel, ModelInfo)> {
     let f = TensorFile::open(path)?;
-    let config: serde_json::Value = serde_json::from_str(f.require_meta("config")?)
+    let config: ReprOf = serde_json::from_str(f.require_meta("config")?)
         .map_err(|e| Error::format(path, format!("metadata 'config' is not valid: {e}")))?;
-    if config["repr"] == "pca" {
-        let format = f.require_meta("format")?;
-        if format != MODEL_FORMAT {
-            return Err(Error::format(path, format!("format is '{format}', expected '{MODEL_FORMAT}'")));
-        }
-        let json =
-            |k: &str| f.metadata().get(k).and_then(|s| serde_json::from_str(s).ok()).unwrap_or(serde_json::Value::Null);
-        let info = ModelInfo { source: json("source"), training: json("training") };
-        return Ok((AnyModel::Pca(read_pca(&f)?), info));
+    if config.repr == super::Repr::Pca {
+        check_format(&f)?;
+        return Ok((AnyModel::Pca(read_pca(&f)?), read_info(&f)?));
     }
     let (m, info) = read_model(&f)?;
     Ok((AnyModel::Neural(m), info))

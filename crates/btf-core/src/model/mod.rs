@@ -12,6 +12,7 @@
 //! may come from a synthesis method through [`PositionalFeatures`] without changing the model.
 
 pub mod file;
+pub mod job;
 pub mod mlp;
 pub mod neural;
 pub mod pca;
@@ -55,14 +56,16 @@ pub trait PositionalFeatures: Sync {
 
 /// Which representation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Repr {
-    /// f_U, f_H, f_D and an MLP (the seed's).
+    /// f_U, f_H, f_D and an MLP (the paper's).
     TriplePlane,
     /// f_U and an MLP fed raw view and light (x, y).
     #[serde(rename = "neumip")]
+    #[cfg_attr(feature = "clap", value(name = "neumip"))]
     NeuMip,
-    /// Per-texel ABRDF PCA.
+    /// Per-texel ABRDF PCA (`--components` per channel).
     Pca,
 }
 

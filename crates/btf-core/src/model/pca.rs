@@ -36,20 +36,20 @@ const POWER_ITERATIONS: usize = 2;
 #[derive(Clone, Debug, PartialEq)]
 pub struct PcaModel {
     /// Components per channel.
-    pub k: usize,
+    pub(crate) k: usize,
     /// Coefficients: width x height x (3 K), channel-major (c * K + k).
-    pub coeffs: FeaturePlane,
+    pub(crate) coeffs: FeaturePlane,
     /// Mean ABRDF, [pairs][3].
-    pub mean: Vec<[f32; 3]>,
+    pub(crate) mean: Vec<[f32; 3]>,
     /// Basis ABRDFs, [pairs][3][K] flattened.
-    pub basis: Vec<f32>,
+    pub(crate) basis: Vec<f32>,
     /// Pairs the basis was fitted on (false: held out; such a pair's basis row is unused and a
     /// query there is interpolated from measured neighbours).
-    pub fitted: Vec<bool>,
+    pub(crate) fitted: Vec<bool>,
     /// View directions of the pairs.
-    pub views: DirectionSet,
+    pub(crate) views: DirectionSet,
     /// Light directions of the pairs.
-    pub lights: DirectionSet,
+    pub(crate) lights: DirectionSet,
 }
 
 fn matmul_xt_y(x: &[f64], y: &[f64], n: usize, m: usize, p: usize) -> Vec<f64> {
@@ -87,6 +87,83 @@ fn matmul_x_y(x: &[f64], y: &[f64], n: usize, m: usize, p: usize) -> Vec<f64> {
 }
 
 impl PcaModel {
+    /// A model from its parts, checked for consistent sizes (what a file or a hand-built model
+    /// gives): `coeffs` has 3 K channels, `mean` and `fitted` one entry per (view, light) pair,
+    /// `basis` 3 K per pair, every value finite.
+    pub fn from_parts(
+        k: usize,
+        coeffs: FeaturePlane,
+        mean: Vec<[f32; 3]>,
+        basis: Vec<f32>,
+        fitted: Vec<bool>,
+        views: DirectionSet,
+        lights: DirectionSet,
+    ) -> Result<Self> {
+        let m = Self { k, coeffs, mean, basis, fitted, views, lights };
+        m.validate()?;
+        Ok(m)
+    }
+
+    /// Checks that the parts agree in size and hold finite values.
+    pub fn validate(&self) -> Result<()> {
+        let k = self.k;
+        let pairs = self.views.len() * self.lights.len();
+        let mismatch = |what: &str, got: usize, want: usize| {
+            Err(Error::ShapeMismatch(format!("PCA model: {what} has {got} values, {want} expected")))
+        };
+        if !(1..=64).contains(&k) {
+            return Err(Error::InvalidArgument(format!("PCA model: {k} components per channel, 1..=64 allowed")));
+        }
+        if self.coeffs.channels() != 3 * k {
+            return mismatch("the coefficient plane's channels", self.coeffs.channels(), 3 * k);
+        }
+        if self.mean.len() != pairs {
+            return mismatch("the mean ABRDF", self.mean.len(), pairs);
+        }
+        if self.basis.len() != pairs * 3 * k {
+            return mismatch("the basis", self.basis.len(), pairs * 3 * k);
+        }
+        if self.fitted.len() != pairs {
+            return mismatch("the fitted flags", self.fitted.len(), pairs);
+        }
+        let finite = |name: &str, v: &mut dyn Iterator<Item = f32>| match crate::num::first_non_finite(v) {
+            Some((i, x)) => Err(Error::NonFinite { what: format!("PCA model: {name}[{i}]"), value: x }),
+            None => Ok(()),
+        };
+        finite("coefficients", &mut self.coeffs.data().iter().copied())?;
+        finite("mean", &mut self.mean.iter().flatten().copied())?;
+        finite("basis", &mut self.basis.iter().copied())
+    }
+
+    /// Components per channel.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+    /// Coefficients: width x height x (3 K), channel-major (c * K + k).
+    pub fn coeffs(&self) -> &FeaturePlane {
+        &self.coeffs
+    }
+    /// Mean ABRDF, [pairs][3].
+    pub fn mean(&self) -> &[[f32; 3]] {
+        &self.mean
+    }
+    /// Basis ABRDFs, [pairs][3][K] flattened.
+    pub fn basis(&self) -> &[f32] {
+        &self.basis
+    }
+    /// Pairs the basis was fitted on (false: held out).
+    pub fn fitted(&self) -> &[bool] {
+        &self.fitted
+    }
+    /// View directions of the pairs.
+    pub fn views(&self) -> &DirectionSet {
+        &self.views
+    }
+    /// Light directions of the pairs.
+    pub fn lights(&self) -> &DirectionSet {
+        &self.lights
+    }
+
     /// Fits K components per channel to every texel and measured pair of `src`.
     pub fn fit(src: &dyn SampleSource, k: usize, seed: u64) -> Result<Self> {
         Self::fit_excluding(src, k, seed, &[])

@@ -31,6 +31,7 @@ use crate::samples::{SampleIndex, SampleSource};
 /// The training loss on each RGB component's error e = model - target.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Loss {
     /// |e|: the seed's loss (robust to outliers; the default).
     #[default]
@@ -40,6 +41,14 @@ pub enum Loss {
 }
 
 impl Loss {
+    /// The command-line name (`l1`, `l2`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Loss::L1 => "l1",
+            Loss::L2 => "l2",
+        }
+    }
+
     /// The loss of one error and its derivative d loss / d e.
     #[inline]
     pub fn of(self, e: f32) -> (f32, f32) {
@@ -377,7 +386,7 @@ impl<'a> Trainer<'a> {
     /// The blur of the direction planes for positional blur `sigma`: the direction planes are
     /// small, so they are blurred in proportion to their size.
     fn direction_blur(&self, sigma: f32) -> f32 {
-        sigma * self.model.config.dir_resolution as f32 / self.model.plane_u.width().max(1) as f32
+        sigma * self.model.config.dir_resolution() as f32 / self.model.plane_u.width().max(1) as f32
     }
 
     /// The learning-rate factor at the current step.
@@ -503,7 +512,7 @@ impl<'a> Trainer<'a> {
         }
         let mut params = self.model.mlp.params();
         self.state.adam[g].update(&mut params, &mg, lr_m, t);
-        self.model.mlp.set_params(&params);
+        self.model.mlp.set_params(&params)?;
         self.state.step = t;
         if pg[0].len() == sizes[0] && pg[1].len() == sizes[1] && pg[2].len() == sizes[2] {
             buffers[0].pg = pg;
@@ -599,7 +608,7 @@ impl<'a> Trainer<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::neural::NeuralConfig;
+    use crate::model::neural::{NeuralConfig, NeuralConfigBuilder};
     use crate::samples::{BtfMeta, BtfSamples, Precision};
 
     fn data() -> BtfSamples {
@@ -624,7 +633,8 @@ mod tests {
 
     fn train_blur(seed: u64, chunks: usize, steps: u64, blur_start: f32) -> (NeuralModel, f64) {
         let src = data();
-        let cfg = NeuralConfig { hidden: vec![16, 16], ..NeuralConfig::triple_plane() };
+        let cfg =
+            NeuralConfigBuilder { hidden: vec![16, 16], ..NeuralConfig::triple_plane().to_builder() }.build().unwrap();
         let model = NeuralModel::new(cfg, 8, 8, Vec3::splat(0.2), seed).unwrap();
         let tc =
             TrainConfig { steps, batch: 4096, chunks, seed, validate_every: 0, blur_start, ..TrainConfig::default() };
@@ -662,7 +672,8 @@ mod tests {
         assert!(psnr > no_blur, "the coarse-to-fine blur should help here: {psnr} vs {no_blur} dB");
         // Resuming from the optimiser state continues exactly where a single run would be.
         let src = data();
-        let cfg = NeuralConfig { hidden: vec![16, 16], ..NeuralConfig::triple_plane() };
+        let cfg =
+            NeuralConfigBuilder { hidden: vec![16, 16], ..NeuralConfig::triple_plane().to_builder() }.build().unwrap();
         let fresh = || NeuralModel::new(cfg.clone(), 8, 8, Vec3::splat(0.2), 5).unwrap();
         let tc =
             |steps| TrainConfig { steps, batch: 4096, chunks: 2, seed: 5, validate_every: 0, ..TrainConfig::default() };

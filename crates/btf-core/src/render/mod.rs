@@ -48,6 +48,7 @@ pub mod gbuffer;
 pub mod gltf;
 pub mod mesh;
 pub mod reference;
+pub mod scene;
 pub mod shade;
 pub mod tonemap;
 

@@ -44,11 +44,11 @@ pub fn shade_batch(
 
 /// Errors when `source`'s channel count differs from `model`'s f_U.
 pub fn check_source(model: &NeuralModel, source: &dyn PositionalFeatures) -> Result<()> {
-    if source.channels() != model.config.u_channels {
+    if source.channels() != model.config.u_channels() {
         return Err(Error::ShapeMismatch(format!(
             "a {}-channel positional source for a model with {} positional channels",
             source.channels(),
-            model.config.u_channels
+            model.config.u_channels()
         )));
     }
     Ok(())

@@ -79,19 +79,21 @@ pub mod quilt;
 pub mod stats;
 pub mod tiling;
 pub mod triangle_grid;
+mod window;
 
 use std::fmt;
 
-use glam::{IVec2, Vec2, Vec3};
+use glam::{IVec2, Vec2};
 use rayon::prelude::*;
 
 pub use hex_tile::HexOptions;
 pub use patch::Placement;
 pub use pyramid::Filter;
 pub use quilt::QuiltOptions;
+pub use window::{Window, image_from_plane, plane_from_image, render_window};
 
 use crate::error::{Error, Result};
-use crate::image::{Image, MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE};
+use crate::image::Image;
 use crate::model::PositionalFeatures;
 use crate::model::plane::FeaturePlane;
 use crate::position::PlanePoint;
@@ -102,6 +104,7 @@ use quilt::Quilt;
 
 /// A synthesis method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum SynthMethod {
     /// Plain periodic repetition (the baseline).
     Tiling,
@@ -432,69 +435,10 @@ impl PositionalFeatures for Synthesizer {
     }
 }
 
-/// A flat, axis-aligned window of the infinite plane, sampled at pixel centres: pixel (x, y)
-/// (rows top to bottom) is at `at + ((x + 0.5), (y + 0.5)) * uv_scale / width` example widths.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Window {
-    /// The top-left corner, example widths.
-    pub at: PlanePoint,
-    /// How many example widths the window's width spans (pixels are square).
-    pub uv_scale: f32,
-    /// Width in pixels.
-    pub width: u32,
-    /// Height in pixels.
-    pub height: u32,
-}
-
-impl Window {
-    /// A validated window: finite uv_scale in (0, 1e9], sides 1..=32768, at most 2^27 pixels.
-    pub fn new(at: PlanePoint, uv_scale: f32, width: u32, height: u32) -> Result<Self> {
-        if !(uv_scale.is_finite() && uv_scale > 0.0 && uv_scale <= 1e9) {
-            return Err(Error::InvalidArgument(format!("uv scale {uv_scale} outside (0, 1e9]")));
-        }
-        if width == 0
-            || height == 0
-            || width > MAX_IMAGE_SIDE
-            || height > MAX_IMAGE_SIDE
-            || width as u64 * height as u64 > MAX_IMAGE_PIXELS
-        {
-            return Err(Error::InvalidSize(format!("window {width}x{height} (sides 1..={MAX_IMAGE_SIDE})")));
-        }
-        Ok(Self { at, uv_scale, width, height })
-    }
-
-    /// The pixel size (the footprint of each query), example widths.
-    pub fn pixel_size(&self) -> f32 {
-        self.uv_scale / self.width as f32
-    }
-
-    /// The position of pixel (x, y)'s centre.
-    #[inline]
-    pub fn position(&self, x: u32, y: u32) -> PlanePoint {
-        let px = self.pixel_size();
-        self.at.offset(Vec2::new((x as f32 + 0.5) * px, (y as f32 + 0.5) * px))
-    }
-}
-
-/// An RGB image as a 3-channel plane (linear values, rows top to bottom).
-pub fn plane_from_image(image: &Image) -> Result<FeaturePlane> {
-    let data = image.pixels().iter().flat_map(|p| p.to_array()).collect();
-    FeaturePlane::from_data(image.width(), image.height(), 3, data)
-}
-
-/// A plane as an image: 3 channels as RGB, 1 channel as grey. Errors on other channel counts.
-pub fn image_from_plane(plane: &FeaturePlane) -> Result<Image> {
-    let px: Vec<Vec3> = match plane.channels() {
-        3 => plane.data().chunks_exact(3).map(|t| Vec3::new(t[0], t[1], t[2])).collect(),
-        1 => plane.data().iter().map(|&v| Vec3::splat(v)).collect(),
-        c => return Err(Error::ShapeMismatch(format!("a {c}-channel plane is not an image (1 or 3 channels)"))),
-    };
-    Image::from_pixels(plane.width(), plane.height(), px)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::Vec3;
 
     fn example() -> FeaturePlane {
         let mut r = crate::rng::Rng::new(11);

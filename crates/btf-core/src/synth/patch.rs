@@ -41,6 +41,7 @@ pub use super::triangle_grid::TILE_RADIUS;
 
 /// How patches are placed in the example.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Placement {
     /// Each patch lies wholly inside the example (no seams on non-tileable examples).
     #[default]

@@ -45,6 +45,7 @@ pub fn level_count(width: u32, height: u32) -> u32 {
 
 /// How a [`Pyramid`] is sampled.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Filter {
     /// Bilinear within a level, linear between levels (trilinear).
     #[default]

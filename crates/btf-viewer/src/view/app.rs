@@ -18,7 +18,7 @@ use btf_core::visualize;
 use egui::{Color32, Rect, Sense, Vec2};
 use glam::Vec3;
 
-use super::model::{DemoJob, DemoSpec, Loaded, Reference, TrainProgress};
+use super::model::{DemoJob, Loaded, Reference, TrainProgress};
 use super::scene::SceneGpu;
 use super::script::{Command, Script};
 use super::state::{self, SceneKind, ViewMode, ViewState};
@@ -50,7 +50,7 @@ pub(crate) struct ViewOptions {
     /// A model file, or None for the demo material.
     pub(crate) model: Option<PathBuf>,
     /// The demo material's parameters.
-    pub(crate) demo: DemoSpec,
+    pub(crate) demo: btf_core::demo::DemoConfig,
     /// The cache folder of the demo (None: the default).
     pub(crate) cache_dir: Option<PathBuf>,
     /// A script to run.
@@ -176,7 +176,7 @@ fn chain(e: &anyhow::Error) -> String {
 
 /// The demo's model, named as such.
 fn demo_named(mut l: Loaded) -> Loaded {
-    l.name = format!("demo {} ({})", super::model::DEMO_MATERIAL, l.name);
+    l.name = format!("demo {} ({})", btf_core::demo::DemoConfig::default().material.name(), l.name);
     l
 }
 
@@ -267,7 +267,7 @@ impl ViewerApp {
     /// Opens the cached demo model, or starts training it.
     fn open_demo(&mut self) {
         let path = match super::model::cache_dir(self.options.cache_dir.as_deref()) {
-            Ok(d) => d.join(self.options.demo.file_name()),
+            Ok(d) => d.join(self.options.demo.cache_file_name()),
             Err(e) => return self.set_model(Err(chain(&e))),
         };
         if path.exists() {
@@ -304,7 +304,7 @@ impl ViewerApp {
     /// The synthesizer of `method` on the current model's f_U (built on first use).
     fn synth(&mut self, method: SynthMethod) -> Result<Arc<Synthesizer>, String> {
         let plane = match &self.model {
-            ModelSlot::Ready(l) => l.model.plane_u.clone(),
+            ModelSlot::Ready(l) => l.model.plane_u().clone(),
             _ => return Err("no model".into()),
         };
         self.synths

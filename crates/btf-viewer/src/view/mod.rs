@@ -107,7 +107,7 @@ pub(crate) fn run(a: ViewArgs) -> Result<()> {
     let outcome = Arc::new(Mutex::new(None));
     let options = app::ViewOptions {
         model: a.model.clone(),
-        demo: model::DemoSpec { size: a.demo_size, steps: a.demo_steps },
+        demo: btf_core::demo::DemoConfig { size: a.demo_size, steps: a.demo_steps, ..Default::default() },
         cache_dir: a.cache_dir.clone(),
         script,
         out_dir: a.out_dir.clone(),

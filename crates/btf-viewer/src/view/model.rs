@@ -12,47 +12,14 @@
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use btf_core::SampleSource;
+use btf_core::demo::DemoConfig;
 use btf_core::model::BtfModel;
-use btf_core::model::file::{AnyModel, ModelInfo, load_any, save_model};
-use btf_core::model::neural::{NeuralConfig, NeuralModel};
-use btf_core::model::train::{TrainConfig, Trainer};
-
-/// The demo material.
-pub(crate) const DEMO_MATERIAL: &str = "leather";
-/// Its dome (the smaller one: training data for the demo is drawn on demand).
-const DEMO_DIRS: &str = "ubo81";
-/// Seed of the material, the initialisation and the sampling.
-const DEMO_SEED: u64 = 1;
-/// Samples per training step of the demo (the command line's `btf demo` uses the same).
-const DEMO_BATCH: usize = 1 << 14;
-
-/// What to train for the demo.
-#[derive(Clone, Debug, PartialEq)]
-pub(crate) struct DemoSpec {
-    /// Side of the example, texels.
-    pub(crate) size: u32,
-    /// Training steps.
-    pub(crate) steps: u64,
-}
-
-impl DemoSpec {
-    /// The data spec the trainer and the reference read (`procedural:...`).
-    pub(crate) fn source_spec(&self) -> String {
-        format!("procedural:{DEMO_MATERIAL}:{}:{DEMO_DIRS}:{DEMO_SEED}", self.size)
-    }
-
-    /// The cache file name.
-    pub(crate) fn file_name(&self) -> String {
-        format!(
-            "demo-{DEMO_MATERIAL}-{}px-{}steps-seed{DEMO_SEED}-v{}.safetensors",
-            self.size,
-            self.steps,
-            btf_core::model::file::MODEL_FORMAT_VERSION
-        )
-    }
-}
+use btf_core::model::file::{AnyModel, load_any};
+use btf_core::model::job::{JobEvent, ModelChoice, TrainJob, TrainOverrides};
+use btf_core::model::neural::NeuralModel;
+use btf_core::source::DataSpec;
 
 /// The cache folder: `override_dir`, else `$XDG_CACHE_HOME/btf`, else `$HOME/.cache/btf`.
 pub(crate) fn cache_dir(override_dir: Option<&Path>) -> Result<PathBuf> {
@@ -89,7 +56,7 @@ pub(crate) struct DemoJob {
 
 impl DemoJob {
     /// Trains `spec` into `path` in a new thread (terminal progress bar included).
-    pub(crate) fn start(spec: DemoSpec, path: PathBuf) -> DemoJob {
+    pub(crate) fn start(spec: DemoConfig, path: PathBuf) -> DemoJob {
         let progress = Arc::new(Mutex::new(TrainProgress { step: 0, total: spec.steps, loss: f64::NAN }));
         let shared = progress.clone();
         let handle = std::thread::spawn(move || train_demo(&spec, &path, &shared).map(|()| path));
@@ -106,44 +73,39 @@ impl DemoJob {
     }
 }
 
-fn train_demo(spec: &DemoSpec, path: &Path, shared: &Mutex<TrainProgress>) -> Result<()> {
-    let source_spec = spec.source_spec();
-    let src = crate::source::open(&source_spec)?;
-    let model = NeuralModel::new(
-        NeuralConfig::triple_plane(),
-        src.width(),
-        src.height(),
-        btf_core::samples::mean_rgb(src.as_ref()),
-        DEMO_SEED,
-    )?;
-    let config = TrainConfig { steps: spec.steps, batch: DEMO_BATCH, seed: DEMO_SEED, ..TrainConfig::default() };
-    let mut trainer = Trainer::new(src.as_ref(), model, config.clone(), None)?;
+fn train_demo(spec: &DemoConfig, path: &Path, shared: &Mutex<TrainProgress>) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        btf_core::fs::create_output_dir(dir)?;
+    }
+    let t = spec.training();
+    let job = TrainJob {
+        data: spec.data(),
+        output: path.to_path_buf(),
+        model: ModelChoice::Neural(Default::default()),
+        train: TrainOverrides { steps: Some(t.steps), batch: Some(t.batch), seed: Some(t.seed), ..Default::default() },
+        checkpoint_every: 0,
+        resume: false,
+    };
     eprintln!(
-        "[cpu] btf view: training the demo material ({source_spec}, {} steps) into {}",
+        "[cpu] btf view: training the demo material ({}, {} steps) into {}",
+        job.data,
         spec.steps,
         path.display()
     );
     let pb = crate::progress::bar(spec.steps, "train demo");
-    let status = trainer.run(
-        &mut |s| {
+    let outcome = btf_core::model::job::run(&job, &mut |e| {
+        if let JobEvent::Step(s) = e {
             pb.set_position(s.step);
             if let Ok(mut p) = shared.lock() {
                 *p = TrainProgress { step: s.step, total: s.total_steps, loss: s.loss };
             }
-        },
-        &mut |_| Ok(()),
-    );
+        }
+    });
     pb.finish_and_clear();
-    let status = status?;
-    let info = ModelInfo {
-        source: crate::source::describe(&source_spec, src.as_ref()),
-        training: serde_json::json!({ "config": config, "status": status, "heldout_pairs": trainer.heldout_pairs() }),
-    };
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating the cache folder {}", dir.display()))?;
-    }
-    save_model(&trainer.model, &info, path).with_context(|| format!("writing {}", path.display()))?;
-    eprintln!("[cpu] btf view: demo trained in {:.1} s, cached at {}", status.elapsed_s, path.display());
+    let outcome = outcome?;
+    // The cache keeps the model, not the checkpoint of a finished run.
+    let _ = std::fs::remove_file(btf_core::model::job::checkpoint_path(path));
+    eprintln!("[cpu] btf view: demo trained in {:.1} s, cached at {}", outcome.elapsed_s, path.display());
     Ok(())
 }
 
@@ -179,7 +141,7 @@ impl Loaded {
                 p.repr().name()
             ),
         };
-        let source_spec = info.source["spec"].as_str().map(str::to_string);
+        let source_spec = info.source.and_then(|s| s.spec);
         let name = path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned());
         Ok(Loaded { name, model: Arc::new(model), source_spec, reference: None })
     }
@@ -190,12 +152,19 @@ impl Loaded {
         if self.reference.is_none() {
             let r = match &self.source_spec {
                 None => Reference::Missing("the model file does not say what it was trained on".into()),
-                Some(spec) if !spec.starts_with("procedural:") && !Path::new(spec).exists() => {
-                    Reference::Missing(format!("its training data '{spec}' is not available on this machine"))
-                }
-                Some(spec) => match crate::source::open(spec) {
+                Some(spec) => match DataSpec::parse(spec).and_then(|d| {
+                    if let DataSpec::File(p) = &d
+                        && !p.exists()
+                    {
+                        return Err(btf_core::Error::InvalidArgument(format!(
+                            "its training data '{spec}' is not available on this machine"
+                        )));
+                    }
+                    d.open()
+                }) {
                     Ok(src)
-                        if (src.width(), src.height()) == (self.model.plane_u.width(), self.model.plane_u.height()) =>
+                        if (src.width(), src.height())
+                            == (self.model.plane_u().width(), self.model.plane_u().height()) =>
                     {
                         Reference::Available(src)
                     }
@@ -203,10 +172,11 @@ impl Loaded {
                         "its training data '{spec}' is {}x{} texels, the model's plane {}x{}",
                         src.width(),
                         src.height(),
-                        self.model.plane_u.width(),
-                        self.model.plane_u.height()
+                        self.model.plane_u().width(),
+                        self.model.plane_u().height()
                     )),
-                    Err(e) => Reference::Missing(format!("its training data '{spec}' could not be opened: {e:#}")),
+                    Err(btf_core::Error::InvalidArgument(why)) => Reference::Missing(why),
+                    Err(e) => Reference::Missing(format!("its training data '{spec}' could not be opened: {e}")),
                 },
             };
             self.reference = Some(r);
@@ -218,17 +188,6 @@ impl Loaded {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn demo_names_carry_every_parameter() {
-        let a = DemoSpec { size: 64, steps: 2000 };
-        let b = DemoSpec { size: 16, steps: 2000 };
-        let c = DemoSpec { size: 64, steps: 50 };
-        assert_ne!(a.file_name(), b.file_name());
-        assert_ne!(a.file_name(), c.file_name());
-        assert_eq!(a.source_spec(), "procedural:leather:64:ubo81:1");
-        assert!(a.file_name().ends_with(".safetensors"));
-    }
 
     #[test]
     fn cache_dir_override_wins() {

@@ -49,16 +49,17 @@ fn train_checkpoint_and_resume() {
     ok(&a);
     assert!(m.exists() && d.join("model.safetensors.ckpt").exists());
     let (model, info) = btf_core::model::file::load_model(&m).unwrap();
-    assert_eq!(model.plane_u.width(), 16);
-    assert_eq!(info.training["status"]["step"], 20);
-    assert_eq!(info.training["config"]["loss"], "l2", "{}", info.training);
+    assert_eq!(model.plane_u().width(), 16);
+    assert_eq!(info.training.status.as_ref().map(|s| s.step), Some(20));
+    let loss = |i: &btf_core::model::file::ModelInfo| i.training.config.as_ref().map(|c| c.loss);
+    assert_eq!(loss(&info), Some(btf_core::model::train::Loss::L2), "{info:?}");
     // Resume to 30 steps.
     let mut a = vec!["train", "procedural:leather:16", "-o", s(&m), "--steps", "30", "--resume"];
     a.extend(common);
     ok(&a);
     let (_, info) = btf_core::model::file::load_model(&m).unwrap();
-    assert_eq!(info.training["status"]["step"], 30);
-    assert_eq!(info.training["config"]["loss"], "l2", "the resumed run's loss");
+    assert_eq!(info.training.status.as_ref().map(|s| s.step), Some(30));
+    assert_eq!(loss(&info), Some(btf_core::model::train::Loss::L2), "the resumed run's loss");
 }
 
 #[test]
@@ -66,11 +67,12 @@ fn bad_input_is_a_clear_error() {
     let d = dir("bad");
     let junk = d.join("junk.safetensors");
     std::fs::write(&junk, b"not a file we know").unwrap();
-    fails(&["info", s(&junk)], "not a BTF file");
+    fails(&["info", s(&junk)], "not a file this build knows");
     fails(&["info", s(&d.join("missing.safetensors"))], "No such file");
-    fails(&["generate", "--material", "velvet", "-o", s(&d.join("x"))], "unknown material 'velvet'");
-    fails(&["generate", "--size", "0", "-o", s(&d.join("x"))], "size");
-    fails(&["generate", "--dirs", "ubo7", "-o", s(&d.join("x"))], "unknown direction set");
+    fails(&["generate", "--material", "velvet", "-o", s(&d.join("x.safetensors"))], "possible values: leather");
+    fails(&["generate", "--size", "0", "-o", s(&d.join("x.safetensors"))], "size");
+    fails(&["generate", "-o", s(&d.join("x"))], "must end in .safetensors");
+    fails(&["generate", "--dirs", "ubo7", "-o", s(&d.join("x.safetensors"))], "possible values: ubo151, ubo81");
     fails(&["slice", s(&junk), "--view", "100,0", "-o", s(&d.join("x.png"))], "theta must lie in [0, pi/2]");
     fails(&["slice", s(&junk), "--light", "nan,0", "-o", s(&d.join("x.png"))], "not finite");
     fails(&["train", "procedural:leather:16", "-o", s(&d.join("m")), "--resume"], "no checkpoint");
@@ -137,7 +139,7 @@ fn eval_query_and_pca() {
     let rgb = read_npy(&out).unwrap();
     assert_eq!((rgb.rows, rgb.cols), (3, 3));
     let (model, _) = btf_core::model::file::load_model(&m).unwrap();
-    assert!(model.config.parallax, "--parallax is stored in the model file");
+    assert!(model.config().parallax(), "--parallax is stored in the model file");
     for (i, r) in rows.iter().enumerate() {
         let v = btf_core::Direction::try_new(glam::Vec3::new(r[2], r[3], r[4])).unwrap();
         let l = btf_core::Direction::try_new(glam::Vec3::new(r[5], r[6], r[7])).unwrap();

@@ -1,12 +1,12 @@
 //! `btf bench --gpu --software` end to end at a tiny size: every method's evaluator row (f32 and
 //! f16), the tiled plane's hardware-filtered rows and PCA, every renderer row, finite positive times, the software flag and its label, the
-//! JSON schema of the module docs of `cmd_bench.rs`; and a bad `--size`.
+//! JSON schema (`btf_core::bench::BenchReport`); and a bad `--size`.
 //!
 //! The GPU case needs the software Vulkan driver (`mesa-vulkan-drivers libvulkan1`);
 //! `BTF_SKIP_GPU=1` skips it explicitly.
 
 use crate::common::{fails, ok};
-use serde_json::Value;
+use btf_core::bench::{BenchReport, EvalRow, RowTimes};
 
 /// The positional sources the GPU evaluator and renderer support.
 const METHODS: [&str; 6] = ["tiled", "tiling", "linear", "histogram", "hex", "quilt"];
@@ -31,36 +31,36 @@ const HW_VS_EXACT_MAX: f64 = 1e-2;
 /// The plane scene fills the frame: every pixel but a few at the far corners sees the lit plane.
 const MIN_COVERED_FRACTION: f64 = 0.9;
 
-fn positive(row: &Value, key: &str) -> f64 {
-    let v = row[key].as_f64().unwrap_or_else(|| panic!("{key} missing in {row}"));
-    assert!(v.is_finite() && v > 0.0, "{key} = {v} in {row}");
+fn positive(v: f64, what: &str) -> f64 {
+    assert!(v.is_finite() && v > 0.0, "{what} = {v}");
     v
 }
 
 /// Checks one timed row: times finite and positive, min <= median, the 1920x1080 scaling.
-fn check_times(row: &Value, queries: f64) {
-    for prefix in ["ms", "wall_ms", "ms_per_1920x1080"] {
-        let (median, min) = (positive(row, &format!("{prefix}_median")), positive(row, &format!("{prefix}_min")));
-        assert!(min <= median, "{prefix}: min {min} > median {median} in {row}");
+fn check_times(t: &RowTimes, queries: f64) {
+    for (what, median, min) in [
+        ("ms", t.ms_median, t.ms_min),
+        ("wall_ms", t.wall_ms_median, t.wall_ms_min),
+        ("ms_per_1920x1080", t.ms_per_1920x1080_median, t.ms_per_1920x1080_min),
+    ] {
+        let (median, min) = (positive(median, what), positive(min, what));
+        assert!(min <= median, "{what}: min {min} > median {median} in {t:?}");
     }
-    let scaled = positive(row, "ms_per_1920x1080_median") / positive(row, "ms_median");
+    let scaled = t.ms_per_1920x1080_median / t.ms_median;
     let want = 1920.0 * 1080.0 / queries;
     assert!((scaled / want - 1.0).abs() < 1e-9, "scaled by {scaled}, want {want}");
 }
 
-fn find<'a>(rows: &'a Value, method: &str, precision: &str) -> &'a Value {
+/// The exact eval row of `method` and `precision`.
+fn find<'a>(rows: &'a [EvalRow], method: &str, precision: &str) -> &'a EvalRow {
     find_fetch(rows, method, precision, "exact")
 }
 
-/// The eval row of `method`, `precision` and `fetch` (render rows have no `fetch`: exact).
-fn find_fetch<'a>(rows: &'a Value, method: &str, precision: &str, fetch: &str) -> &'a Value {
-    rows.as_array()
-        .unwrap()
-        .iter()
-        .find(|r| {
-            r["method"] == method && r["precision"] == precision && r["fetch"].as_str().unwrap_or("exact") == fetch
-        })
-        .unwrap_or_else(|| panic!("no {method} {precision} {fetch} row in {rows}"))
+/// The eval row of `method`, `precision` and `fetch`.
+fn find_fetch<'a>(rows: &'a [EvalRow], method: &str, precision: &str, fetch: &str) -> &'a EvalRow {
+    rows.iter()
+        .find(|r| r.method == method && r.precision == precision && r.fetch == fetch)
+        .unwrap_or_else(|| panic!("no {method} {precision} {fetch} row in {rows:?}"))
 }
 
 #[test]
@@ -85,68 +85,65 @@ fn bench_gpu_software_reports_every_method() {
         "--size",
         &size,
     ]);
-    let r: Value = serde_json::from_str(&out).unwrap();
-    let g = &r["gpu"];
-    assert_eq!(g["schema"], "btf.bench.gpu/1");
-    assert_eq!(g["software"], true);
-    assert_eq!(g["device_type"], "Cpu");
-    assert!(!g["adapter_name"].as_str().unwrap().is_empty());
-    assert!(g["note"].as_str().unwrap().contains("never GPU performance"), "{}", g["note"]);
-    assert!(["device_timestamps", "wall_clock"].contains(&g["timing"].as_str().unwrap()));
-    assert_eq!((g["width"].as_u64(), g["height"].as_u64()), (Some(w as u64), Some(h as u64)));
+    let r: BenchReport = serde_json::from_str(&out).unwrap();
+    let g = r.gpu.expect("a gpu section with --gpu");
+    assert_eq!(g.schema, "btf.bench.gpu/1");
+    assert!(g.software);
+    assert_eq!(g.device_type, "Cpu");
+    assert!(!g.adapter_name.is_empty());
+    assert!(g.note.contains("never GPU performance"), "{}", g.note);
+    assert_eq!((g.width, g.height), (w, h));
     let queries = (w * h) as f64;
-    assert_eq!(g["queries"].as_f64(), Some(queries));
-    let diff = g["max_abs_diff_vs_cpu"].as_f64().unwrap();
+    assert_eq!(g.queries as f64, queries);
+    let diff = g.max_abs_diff_vs_cpu.unwrap() as f64;
     assert!(diff < GPU_CPU_MAX_DIFF, "GPU differs from CPU by {diff}");
 
-    let eval = &g["eval"];
+    let eval = &g.eval;
     // f32 and f16 per method, the tiled plane's two hardware rows, PCA.
-    assert_eq!(eval.as_array().unwrap().len(), 2 * METHODS.len() + 2 + 1, "{eval}");
+    assert_eq!(eval.len(), 2 * METHODS.len() + 2 + 1, "{eval:?}");
     for m in METHODS {
-        check_times(find(eval, m, "f32"), queries);
+        check_times(&find(eval, m, "f32").times, queries);
         let f16 = find(eval, m, "f16");
-        check_times(f16, queries);
-        let d = positive(f16, "max_abs_diff_vs_f32");
+        check_times(&f16.times, queries);
+        let d = positive(f16.max_abs_diff_vs_f32.unwrap() as f64, "max_abs_diff_vs_f32");
         assert!(d < F16_VS_F32_MAX, "{m}: f16 differs from f32 by {d}");
-        assert!(find(eval, m, "f32")["max_abs_diff_vs_f32"].is_null());
-        assert_eq!(find(eval, m, "f32")["dispatches"], 1);
+        assert!(find(eval, m, "f32").max_abs_diff_vs_f32.is_none());
+        assert_eq!(find(eval, m, "f32").dispatches, 1);
     }
-    check_times(find(eval, "pca", "f32"), queries);
-    for row in eval.as_array().unwrap() {
-        let fetch = row["fetch"].as_str().unwrap_or_else(|| panic!("no fetch in {row}"));
-        assert!(fetch == "exact" || (fetch == "hardware" && row["method"] == "tiled"), "{row}");
-        assert_eq!(row["texture_format"].is_null(), fetch == "exact", "{row}");
+    check_times(&find(eval, "pca", "f32").times, queries);
+    for row in eval {
+        assert!(row.fetch == "exact" || (row.fetch == "hardware" && row.method == "tiled"), "{row:?}");
+        assert_eq!(row.texture_format.is_none(), row.fetch == "exact", "{row:?}");
     }
     for p in ["f32", "f16"] {
         let hw = find_fetch(eval, "tiled", p, "hardware");
-        check_times(hw, queries);
-        let format = hw["texture_format"].as_str().unwrap();
-        assert!(["Rgba32Float", "Rgba16Float"].contains(&format), "{hw}");
+        check_times(&hw.times, queries);
+        let format = hw.texture_format.as_deref().unwrap();
+        assert!(["Rgba32Float", "Rgba16Float"].contains(&format), "{hw:?}");
         if p == "f16" {
-            assert_eq!(format, "Rgba16Float", "{hw}");
+            assert_eq!(format, "Rgba16Float", "{hw:?}");
         }
-        let d = hw["max_abs_diff_vs_f32"].as_f64().unwrap_or_else(|| panic!("no diff in {hw}"));
+        let d = hw.max_abs_diff_vs_f32.unwrap_or_else(|| panic!("no diff in {hw:?}")) as f64;
         assert!(d.is_finite() && d < HW_VS_EXACT_MAX, "hardware {p} differs from exact f32 by {d}");
     }
 
-    assert!(g["render_error"].is_null(), "{}", g["render_error"]);
-    let render = &g["render"];
-    assert_eq!(render.as_array().unwrap().len(), 2 * METHODS.len(), "{render}");
+    assert!(g.render_error.is_none(), "{:?}", g.render_error);
+    assert_eq!(g.render.len(), 2 * METHODS.len(), "{:?}", g.render);
     for m in METHODS {
         for p in ["f32", "f16"] {
-            let row = find(render, m, p);
-            check_times(row, queries);
-            assert_eq!(row["scene"], "plane");
-            let covered = positive(row, "covered_fraction");
+            let row = g.render.iter().find(|r| r.method == m && r.precision == p).unwrap();
+            check_times(&row.times, queries);
+            assert_eq!(row.scene, "plane");
+            let covered = positive(row.covered_fraction, "covered_fraction");
             assert!((MIN_COVERED_FRACTION..=1.0).contains(&covered), "{m} {p}: covered {covered}");
         }
     }
-    assert!(g["target"]["met"].is_null(), "a software adapter never judges the GPU target: {}", g["target"]);
-    assert!(g["target"]["ms_per_1920x1080"].is_null());
+    assert!(g.target.met.is_none(), "a software adapter never judges the GPU target: {:?}", g.target);
+    assert!(g.target.ms_per_1920x1080.is_none());
 }
 
 #[test]
 fn bench_rejects_a_bad_size() {
-    fails(&["bench", "--gpu", "--size", "0x5"], "expected WxH");
+    fails(&["bench", "--gpu", "--size", "0x5"], "each side must be 1..=");
     fails(&["bench", "--gpu", "--size", "1920"], "expected WxH");
 }

@@ -2,6 +2,7 @@
 //! fronts are non-empty and really non-dominated, and the SVG and PNG charts are valid files.
 
 use crate::common::{dir, ok, s};
+use btf_core::sweep::{ChartPoint, ChartReport, PointKind, SweepMode};
 use serde_json::Value;
 
 /// The representations the sweep promises (Triple Plane variants, NeuMIP-like, PCA-K).
@@ -17,8 +18,7 @@ const CHARTS: [&str; 3] = ["psnr-vs-ns", "psnr-vs-bytes", "synthesis-repetition-
 /// the procedural leather (peak 1; measured above 20 dB even after 30 steps).
 const MIN_PSNR_DB: f64 = 10.0;
 
-fn f(v: &Value, what: &str) -> f64 {
-    let x = v.as_f64().unwrap_or_else(|| panic!("{what} is not a number: {v}"));
+fn f(x: f64, what: &str) -> f64 {
     assert!(x.is_finite(), "{what} = {x} is not finite");
     x
 }
@@ -37,36 +37,34 @@ fn all_numbers_finite(v: &Value, path: &str) {
 /// Checks that `front` (ids) is non-empty, non-dominated among `points` by (cost, quality), and
 /// that every point off the front is dominated by a point on it.
 fn check_front(
-    points: &[&Value],
-    front: &Value,
-    cost: &dyn Fn(&Value) -> f64,
-    quality: &dyn Fn(&Value) -> f64,
+    points: &[&ChartPoint],
+    ids: &[String],
+    cost: &dyn Fn(&ChartPoint) -> f64,
+    quality: &dyn Fn(&ChartPoint) -> f64,
     name: &str,
 ) {
-    let ids: Vec<&str> = front
-        .as_array()
-        .unwrap_or_else(|| panic!("{name} is not a list"))
-        .iter()
-        .map(|v| v.as_str().unwrap())
-        .collect();
     assert!(!ids.is_empty(), "{name}: empty Pareto front");
-    let dominates = |a: &Value, b: &Value| {
+    let dominates = |a: &ChartPoint, b: &ChartPoint| {
         let (ca, qa, cb, qb) = (cost(a), quality(a), cost(b), quality(b));
         ca <= cb && qa >= qb && (ca < cb || qa > qb)
     };
-    let by_id = |id: &str| *points.iter().find(|p| p["id"] == id).unwrap_or_else(|| panic!("{name}: unknown id {id}"));
-    for id in &ids {
+    let by_id = |id: &str| *points.iter().find(|p| p.id == id).unwrap_or_else(|| panic!("{name}: unknown id {id}"));
+    for id in ids {
         let p = by_id(id);
         for q in points {
-            assert!(!dominates(q, p), "{name}: {} dominates front point {id}", q["id"]);
+            assert!(!dominates(q, p), "{name}: {} dominates front point {id}", q.id);
         }
     }
     for q in points {
-        let id = q["id"].as_str().unwrap();
-        if !ids.contains(&id) {
-            assert!(ids.iter().any(|f| dominates(by_id(f), q)), "{name}: {id} is off the front but not dominated");
+        if !ids.contains(&q.id) {
+            assert!(ids.iter().any(|f| dominates(by_id(f), q)), "{name}: {} is off the front but not dominated", q.id);
         }
     }
+}
+
+fn read_report(path: &std::path::Path) -> (ChartReport, Value) {
+    let text = std::fs::read_to_string(path).unwrap();
+    (ChartReport::from_json(&text, "chart.json").unwrap(), serde_json::from_str(&text).unwrap())
 }
 
 #[test]
@@ -74,81 +72,63 @@ fn quick_chart_has_every_point_a_real_front_and_valid_images() {
     let d = dir("cli_chart", "quick");
     let out = ok(&["chart", "--quick", "-o", s(&d)]);
     assert!(out.contains("chart.json"), "btf chart prints what it wrote:\n{out}");
-    let json: Value = serde_json::from_str(&std::fs::read_to_string(d.join("chart.json")).unwrap()).unwrap();
-    assert_eq!(json["schema"], "btf-chart/1");
-    assert_eq!(json["mode"], "quick");
+    let (r, json) = read_report(&d.join("chart.json"));
+    assert_eq!(r.mode, SweepMode::Quick);
     all_numbers_finite(&json, "chart");
-    assert!(json["machine"]["threads"].as_u64().unwrap() >= 1);
-    assert!(json["png_error"].is_null(), "charts not drawn: {}", json["png_error"]);
-    let points: Vec<&Value> = json["points"].as_array().unwrap().iter().collect();
-    let ids: Vec<&str> = points.iter().map(|p| p["id"].as_str().unwrap()).collect();
+    assert!(r.machine.threads >= 1);
+    assert!(r.png_error.is_none(), "charts not drawn: {:?}", r.png_error);
+    let ids: Vec<&str> = r.points.iter().map(|p| p.id.as_str()).collect();
     for id in REPRESENTATIONS.iter().chain(&SYNTHESIS) {
         assert!(ids.contains(id), "point {id} missing from {ids:?}");
     }
-    assert_eq!(points.len(), REPRESENTATIONS.len() + SYNTHESIS.len(), "{ids:?}");
-    let heldout = json["data"]["heldout_pairs"].as_u64().unwrap();
-    for p in &points {
-        let id = p["id"].as_str().unwrap();
-        assert_eq!(p["path"], "f32", "{id}");
-        let c = &p["cost"];
-        assert!(f(&c["cpu_ns_per_query"], "ns") > 0.0, "{id}");
-        assert!(f(&c["cpu_threads"], "threads") >= 1.0, "{id}");
-        assert!(f(&c["model_bytes"], "bytes") > 0.0, "{id}");
+    assert_eq!(r.points.len(), REPRESENTATIONS.len() + SYNTHESIS.len(), "{ids:?}");
+    for p in &r.points {
+        let (id, c) = (&p.id, &p.cost);
+        assert_eq!(p.path, "f32", "{id}");
+        assert!(f(c.cpu_ns_per_query, "ns") > 0.0, "{id}");
+        assert!(c.cpu_threads >= 1 && c.model_bytes > 0, "{id}");
         // A GPU figure is there or its absence is explained, never both.
-        for (ms, why) in [("gpu_ms_1080p", "gpu_absent"), ("gpu_ms_1080p_f16", "gpu_f16_absent")] {
-            assert_ne!(c[ms].is_null(), c[why].is_null(), "{id}: {c}");
-            if json["gpu"]["hardware"] == false {
-                assert!(c[ms].is_null(), "{id}: a GPU figure ({ms}) without a hardware adapter");
+        for (ms, why) in [(c.gpu_ms_1080p, &c.gpu_absent), (c.gpu_ms_1080p_f16, &c.gpu_f16_absent)] {
+            assert_ne!(ms.is_none(), why.is_none(), "{id}: {c:?}");
+            if !r.gpu.hardware {
+                assert!(ms.is_none(), "{id}: a GPU figure without a hardware adapter");
             }
         }
-        if p["kind"] == "representation" {
-            let a = &p["accuracy"];
-            assert!(f(&a["psnr_db"], "psnr") > MIN_PSNR_DB, "{id}: {a}");
-            assert!(f(&a["dssim"], "dssim") >= 0.0 && f(&a["flip"], "flip") >= 0.0, "{id}: {a}");
-            assert_eq!(a["heldout_pairs"].as_u64(), Some(heldout), "{id}: every representation on the same pairs");
-        } else {
-            assert!(p["accuracy"].is_null() && p["accuracy_absent"].is_string(), "{id}");
-            for part in ["plane", "rendered"] {
-                let st = &p["synthesis"][part];
-                assert!(f(&st["w1_std"], "w1") >= 0.0, "{id} {part}");
-                let rho = f(&st["autocorrelation_at_period"], "autocorrelation");
-                assert!((-1.0..=1.0 + 1e-9).contains(&rho), "{id} {part}: {rho}");
+        match p.kind {
+            PointKind::Representation => {
+                let a = p.accuracy.as_ref().unwrap();
+                assert!(f(a.psnr_db, "psnr") > MIN_PSNR_DB, "{id}: {a:?}");
+                assert!(a.dssim.unwrap() >= 0.0 && a.flip.unwrap() >= 0.0, "{id}: {a:?}");
+                assert_eq!(a.heldout_pairs, r.data.heldout_pairs, "{id}: every representation on the same pairs");
+            }
+            PointKind::Synthesis => {
+                assert!(p.accuracy.is_none() && p.accuracy_absent.is_some(), "{id}");
+                let syn = p.synthesis.as_ref().unwrap();
+                for (part, st) in [("plane", &syn.plane), ("rendered", &syn.rendered)] {
+                    assert!(f(st.w1_std, "w1") >= 0.0, "{id} {part}");
+                    let rho = f(st.autocorrelation_at_period, "autocorrelation");
+                    assert!((-1.0..=1.0 + 1e-9).contains(&rho), "{id} {part}: {rho}");
+                }
             }
         }
     }
     // Tiling repeats exactly at the period on f_U (the synth_repetition test's bound).
-    let tiling = points.iter().find(|p| p["id"] == "synth-tiling").unwrap();
-    assert!(f(&tiling["synthesis"]["plane"]["autocorrelation_at_period"], "rho") > 0.99, "{tiling}");
+    let tiling = r.point("synth-tiling").unwrap();
+    let rho = |p: &ChartPoint| p.synthesis.as_ref().unwrap().plane.autocorrelation_at_period;
+    assert!(rho(tiling) > 0.99, "{tiling:?}");
 
-    let reprs: Vec<&Value> = points.iter().copied().filter(|p| p["kind"] == "representation").collect();
-    let synth: Vec<&Value> = points.iter().copied().filter(|p| p["kind"] == "synthesis").collect();
-    let psnr = |p: &Value| f(&p["accuracy"]["psnr_db"], "psnr");
-    check_front(
-        &reprs,
-        &json["pareto"]["psnr_vs_ns"],
-        &|p| f(&p["cost"]["cpu_ns_per_query"], "ns"),
-        &psnr,
-        "psnr_vs_ns",
-    );
-    check_front(
-        &reprs,
-        &json["pareto"]["psnr_vs_bytes"],
-        &|p| f(&p["cost"]["model_bytes"], "bytes"),
-        &psnr,
-        "psnr_vs_bytes",
-    );
-    check_front(
-        &synth,
-        &json["pareto"]["synthesis_repetition_vs_ns"],
-        &|p| f(&p["cost"]["cpu_ns_per_query"], "ns"),
-        &|p| -f(&p["synthesis"]["plane"]["autocorrelation_at_period"], "rho"),
-        "synthesis_repetition_vs_ns",
-    );
+    let reprs: Vec<&ChartPoint> = r.points_of(PointKind::Representation).collect();
+    let synth: Vec<&ChartPoint> = r.points_of(PointKind::Synthesis).collect();
+    let psnr = |p: &ChartPoint| p.accuracy.as_ref().unwrap().psnr_db;
+    let ns = |p: &ChartPoint| p.cost.cpu_ns_per_query;
+    check_front(&reprs, &r.pareto.psnr_vs_ns, &ns, &psnr, "psnr_vs_ns");
+    check_front(&reprs, &r.pareto.psnr_vs_bytes, &|p| p.cost.model_bytes as f64, &psnr, "psnr_vs_bytes");
+    check_front(&synth, &r.pareto.synthesis_repetition_vs_ns, &ns, &|p| -rho(p), "synthesis_repetition_vs_ns");
 
     for name in CHARTS {
-        let files = &json["charts"][name];
-        assert_eq!(files["svg"], format!("{name}.svg"));
-        assert_eq!(files["png"], format!("{name}.png"));
+        let files = &r.charts[name];
+        assert_eq!(files.svg, format!("{name}.svg"));
+        assert_eq!(files.png, format!("{name}.png"));
         let svg = std::fs::read_to_string(d.join(format!("{name}.svg"))).unwrap();
         assert!(svg.trim_start().starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "{name}.svg");
         assert!(svg.contains("Pareto front") && svg.contains("log scale"), "{name}.svg lacks its legend or axis label");
@@ -162,8 +142,8 @@ fn quick_chart_has_every_point_a_real_front_and_valid_images() {
     // --redraw draws the same charts from the JSON alone, and refuses what is not a chart.
     let again = dir("cli_chart", "redraw");
     ok(&["chart", "--redraw", s(&d.join("chart.json")), "-o", s(&again)]);
-    let json2: Value = serde_json::from_str(&std::fs::read_to_string(again.join("chart.json")).unwrap()).unwrap();
-    assert_eq!(json2["points"], json["points"]);
+    let (r2, _) = read_report(&again.join("chart.json"));
+    assert_eq!(r2.points, r.points);
     for name in CHARTS {
         assert_eq!(
             std::fs::read_to_string(again.join(format!("{name}.svg"))).unwrap(),
@@ -171,7 +151,10 @@ fn quick_chart_has_every_point_a_real_front_and_valid_images() {
             "{name}.svg differs when redrawn"
         );
     }
-    crate::common::fails(&["chart", "--redraw", s(&again.join("psnr-vs-ns.svg")), "-o", s(&again)], "not JSON");
+    crate::common::fails(
+        &["chart", "--redraw", s(&again.join("psnr-vs-ns.svg")), "-o", s(&again)],
+        "not a chart report",
+    );
 }
 
 /// Without a usable font the charts cannot be drawn: a clear error naming what to do, and
@@ -188,9 +171,9 @@ fn missing_font_is_a_clear_error_and_keeps_the_json() {
     assert!(!o.status.success(), "btf chart without a font should fail");
     assert!(err.contains("BTF_FONT") && err.contains("cannot be read"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
-    let json: Value = serde_json::from_str(&std::fs::read_to_string(d.join("chart.json")).unwrap()).unwrap();
-    assert!(json["png_error"].as_str().is_some_and(|e| e.contains("no-such-font.ttf")), "{}", json["png_error"]);
-    assert_eq!(json["gpu"]["reason"], "not probed (--no-gpu)");
+    let (r, _) = read_report(&d.join("chart.json"));
+    assert!(r.png_error.as_deref().is_some_and(|e| e.contains("no-such-font.ttf")), "{:?}", r.png_error);
+    assert_eq!(r.gpu.reason.as_deref(), Some("not probed (--no-gpu)"));
     assert!(!d.join("psnr-vs-ns.svg").exists() && !d.join("psnr-vs-ns.png").exists());
     crate::common::fails(&["chart", "--quick", "--size", "5", "-o", s(&d)], "--size must be 11..=256");
     crate::common::fails(&["chart", "--quick", "--steps", "0", "-o", s(&d)], "--steps must be at least 1");

@@ -158,7 +158,10 @@ fn bad_synthesis_arguments_are_clear_errors() {
     let png = d.join("t.png");
     btf_core::image::Image::new(4, 4).unwrap().save_png(&png, Default::default()).unwrap();
     let o = d.join("o.png");
-    fails(&["texture", s(&png), "--method", "wang", "-o", s(&o)], "unknown synthesis method 'wang'");
+    fails(
+        &["texture", s(&png), "--method", "wang", "-o", s(&o)],
+        "possible values: tiling, linear, histogram, hex, quilt",
+    );
     fails(&["texture", s(&png), "--size", "0x5", "-o", s(&o)], "1..=");
     fails(&["texture", s(&png), "--size", "12", "-o", s(&o)], "expected WxH");
     fails(&["texture", s(&png), "--at", "1e12,0", "-o", s(&o)], "2^30");

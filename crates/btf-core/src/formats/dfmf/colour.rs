@@ -20,10 +20,13 @@ pub const YUV_TO_RGB: [[f32; 3]; 3] = [[1.0, 0.0, 1.13983], [1.0, -0.39465, -0.5
 #[non_exhaustive]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ColourModel {
     /// Code 0: the channels are R, G, B.
     Rgb,
-    /// Code 11: the channels are log(Y + eps), U/(Y + eps), V/(Y + eps).
+    /// Code 11: the channels are log(Y + eps), U/(Y + eps), V/(Y + eps) (what Bonn's files use;
+    /// compresses best).
+    #[cfg_attr(feature = "clap", value(name = "ylog"))]
     YlogUvOverY,
 }
 

@@ -48,13 +48,57 @@ pub const MAX_WIDTH: usize = 256;
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layer {
     /// Inputs.
-    pub n_in: usize,
+    pub(crate) n_in: usize,
     /// Outputs.
-    pub n_out: usize,
+    pub(crate) n_out: usize,
     /// Weights, [n_out][n_in].
-    pub weight: Vec<f32>,
+    pub(crate) weight: Vec<f32>,
     /// Biases, [n_out].
-    pub bias: Vec<f32>,
+    pub(crate) bias: Vec<f32>,
+}
+
+impl Layer {
+    /// A layer of `n_in` -> `n_out` (1..=[`MAX_WIDTH`] each) with `weight` [n_out][n_in] and
+    /// `bias` [n_out], all finite.
+    pub fn new(n_in: usize, n_out: usize, weight: Vec<f32>, bias: Vec<f32>) -> Result<Self> {
+        let l = Self { n_in, n_out, weight, bias };
+        l.validate(0)?;
+        Ok(l)
+    }
+
+    fn validate(&self, k: usize) -> Result<()> {
+        let l = self;
+        if l.n_in == 0 || l.n_out == 0 || l.n_in > MAX_WIDTH || l.n_out > MAX_WIDTH {
+            return Err(Error::InvalidArgument(format!(
+                "MLP layer {k}: {} -> {} outside 1..={MAX_WIDTH}",
+                l.n_in, l.n_out
+            )));
+        }
+        if l.weight.len() != l.n_in * l.n_out || l.bias.len() != l.n_out {
+            return Err(Error::ShapeMismatch(format!("MLP layer {k}: inconsistent weight or bias sizes")));
+        }
+        if let Some((i, v)) = crate::num::first_non_finite(l.weight.iter().chain(&l.bias).copied()) {
+            return Err(Error::NonFinite { what: format!("MLP layer {k}: parameter {i}"), value: v });
+        }
+        Ok(())
+    }
+
+    /// Inputs.
+    pub fn n_in(&self) -> usize {
+        self.n_in
+    }
+    /// Outputs.
+    pub fn n_out(&self) -> usize {
+        self.n_out
+    }
+    /// Weights, [n_out][n_in] row-major.
+    pub fn weight(&self) -> &[f32] {
+        &self.weight
+    }
+    /// Biases, [n_out].
+    pub fn bias(&self) -> &[f32] {
+        &self.bias
+    }
 }
 
 /// A ReLU MLP: ReLU after every hidden layer, and after the output layer when `output_relu`
@@ -62,9 +106,9 @@ pub struct Layer {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp {
     /// The layers, input first.
-    pub layers: Vec<Layer>,
+    pub(crate) layers: Vec<Layer>,
     /// ReLU on the output layer.
-    pub output_relu: bool,
+    pub(crate) output_relu: bool,
 }
 
 /// Which compiled variant of the kernels runs.
@@ -135,18 +179,20 @@ impl Mlp {
         Ok(Self { layers, output_relu })
     }
 
-    /// Checks the layer chain (used after loading).
+    /// An MLP from its layers (input first), checked: a chain of valid layers.
+    pub fn from_layers(layers: Vec<Layer>, output_relu: bool) -> Result<Self> {
+        let m = Self { layers, output_relu };
+        m.validate()?;
+        Ok(m)
+    }
+
+    /// Checks the layer chain.
     pub fn validate(&self) -> Result<()> {
         if self.layers.is_empty() {
             return Err(Error::InvalidArgument("an MLP needs at least one layer".into()));
         }
         for (k, l) in self.layers.iter().enumerate() {
-            if l.weight.len() != l.n_in * l.n_out || l.bias.len() != l.n_out || l.n_in == 0 || l.n_out == 0 {
-                return Err(Error::ShapeMismatch(format!("MLP layer {k}: inconsistent weight or bias sizes")));
-            }
-            if l.n_in > MAX_WIDTH || l.n_out > MAX_WIDTH {
-                return Err(Error::InvalidArgument(format!("MLP layer {k} wider than {MAX_WIDTH}")));
-            }
+            l.validate(k)?;
             if k > 0 && self.layers[k - 1].n_out != l.n_in {
                 return Err(Error::ShapeMismatch(format!(
                     "MLP layer {k} takes {} inputs, previous gives {}",
@@ -156,6 +202,16 @@ impl Mlp {
             }
         }
         Ok(())
+    }
+
+    /// The layers, input first.
+    pub fn layers(&self) -> &[Layer] {
+        &self.layers
+    }
+
+    /// ReLU on the output layer.
+    pub fn output_relu(&self) -> bool {
+        self.output_relu
     }
 
     /// Inputs.
@@ -345,8 +401,16 @@ impl Mlp {
         self.layers.iter().flat_map(|l| l.weight.iter().chain(&l.bias).copied()).collect()
     }
 
-    /// Sets the parameters from the flat order of [`Mlp::params`].
-    pub fn set_params(&mut self, p: &[f32]) {
+    /// Sets the parameters from the flat order of [`Mlp::params`]. Errors when `p` is not
+    /// [`Mlp::param_count`] long.
+    pub fn set_params(&mut self, p: &[f32]) -> Result<()> {
+        if p.len() != self.param_count() {
+            return Err(Error::ShapeMismatch(format!(
+                "{} MLP parameters given, the MLP has {}",
+                p.len(),
+                self.param_count()
+            )));
+        }
         let mut o = 0;
         for l in &mut self.layers {
             let nw = l.weight.len();
@@ -356,6 +420,7 @@ impl Mlp {
             l.bias.copy_from_slice(&p[o..o + nb]);
             o += nb;
         }
+        Ok(())
     }
 
     /// One query through the MLP, scalar (the reference for tests and the GPU twin).

@@ -164,7 +164,7 @@ pub struct TrainSample {
 mod tests {
     use super::*;
     use crate::model::Repr;
-    use crate::model::neural::{NeuralConfig, PARALLAX_HEIGHT_SCALE, parallax_slope};
+    use crate::model::neural::{NeuralConfigBuilder, PARALLAX_HEIGHT_SCALE, parallax_slope};
     use crate::model::plane::FeaturePlane;
 
     #[test]
@@ -195,7 +195,7 @@ mod tests {
         const FD_ABS: f32 = 2e-4;
         const FD_REL: f32 = 1e-2;
         const FD_KINK_FRACTION: f64 = 0.03;
-        let cfg = NeuralConfig {
+        let cfg = NeuralConfigBuilder {
             u_channels: 2,
             dir_channels: 2,
             dir_resolution: 4,
@@ -203,12 +203,14 @@ mod tests {
             output_relu: false,
             repr: Repr::TriplePlane,
             parallax,
-        };
+        }
+        .build()
+        .unwrap();
         let mut model = NeuralModel::new(cfg, 4, 4, Vec3::splat(0.2), 9).unwrap();
         // Larger plane values so the planes matter.
         let mut rng = crate::rng::Rng::new(77);
-        for p in model.planes_mut() {
-            p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
+        for p in model.plane_values_mut() {
+            p.iter_mut().for_each(|v| *v = rng.normal());
         }
         if parallax {
             // Heights of about a texel (a step of FD_STEP then moves the fetch a few hundredths
@@ -288,10 +290,10 @@ mod tests {
             let mut m = model.clone();
             let mut p = base.clone();
             p[i] += FD_STEP;
-            m.mlp.set_params(&p);
+            m.mlp.set_params(&p).unwrap();
             let plus = loss(&m);
             p[i] -= 2.0 * FD_STEP;
-            m.mlp.set_params(&p);
+            m.mlp.set_params(&p).unwrap();
             let minus = loss(&m);
             check("mlp", i, mlp_grad[i], plus, minus);
         }

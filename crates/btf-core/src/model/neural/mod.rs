@@ -65,22 +65,45 @@ fn parallax_shift(height: f32, slope: Vec2, plane: &FeaturePlane) -> Vec2 {
         / Vec2::new(plane.width() as f32, plane.height() as f32)
 }
 
-/// Configuration of a neural representation (stored in the model file).
+/// Configuration of a neural representation (stored in the model file). Always valid: it is
+/// built through [`NeuralConfigBuilder::build`] (or read from a file, which validates it the
+/// same way), so no value that would be rejected later can be held.
+///
+/// ```
+/// use btf_core::model::neural::NeuralConfig;
+/// let wide = NeuralConfig::triple_plane().to_builder().hidden(&[128, 128, 128]).u_channels(16).build()?;
+/// assert_eq!(wide.widths(), vec![32, 128, 128, 128, 3]);
+/// assert!(NeuralConfig::triple_plane().to_builder().u_channels(0).build().is_err());
+/// # Ok::<(), btf_core::Error>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "NeuralConfigBuilder", into = "NeuralConfigBuilder")]
 pub struct NeuralConfig {
+    repr: Repr,
+    u_channels: usize,
+    dir_channels: usize,
+    dir_resolution: u32,
+    hidden: Vec<usize>,
+    output_relu: bool,
+    parallax: bool,
+}
+
+/// The fields of a [`NeuralConfig`] before validation (and its layout in model files).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NeuralConfigBuilder {
     /// `triple-plane` or `neumip`.
     pub repr: Repr,
-    /// Channels of the positional plane (seed: 8).
+    /// Channels of the positional plane (the paper: 8), 1..=64.
     pub u_channels: usize,
-    /// Channels of each direction plane (seed: 8; unused by NeuMIP-like).
+    /// Channels of each direction plane (the paper: 8; unused by NeuMIP-like), 1..=64.
     pub dir_channels: usize,
-    /// Side of the direction planes in texels (default 32).
+    /// Side of the direction planes in texels (default 32), 2..=1024.
     pub dir_resolution: u32,
-    /// Hidden layer widths (seed: [32, 32, 32]).
+    /// Hidden layer widths (the paper: [32, 32, 32]), 1 to 16 layers of 1..=256.
     pub hidden: Vec<usize>,
-    /// ReLU on the output layer (seed: yes).
+    /// ReLU on the output layer (the paper: yes).
     pub output_relu: bool,
-    /// Parallax offset (beyond the seed, off by default): channel 0 of f_U is a learned height
+    /// Parallax offset (beyond the paper, off by default): channel 0 of f_U is a learned height
     /// ([`PARALLAX_HEIGHT_SCALE`] texels per unit), and the positional features are fetched a
     /// second time at the position moved by that height along the view ([`parallax_slope`]).
     /// Files without the field have none.
@@ -88,8 +111,100 @@ pub struct NeuralConfig {
     pub parallax: bool,
 }
 
+impl NeuralConfigBuilder {
+    /// Sets the representation.
+    pub fn repr(mut self, v: Repr) -> Self {
+        self.repr = v;
+        self
+    }
+    /// Sets the positional channels.
+    pub fn u_channels(mut self, v: usize) -> Self {
+        self.u_channels = v;
+        self
+    }
+    /// Sets the direction channels.
+    pub fn dir_channels(mut self, v: usize) -> Self {
+        self.dir_channels = v;
+        self
+    }
+    /// Sets the direction planes' side.
+    pub fn dir_resolution(mut self, v: u32) -> Self {
+        self.dir_resolution = v;
+        self
+    }
+    /// Sets the hidden widths.
+    pub fn hidden(mut self, v: &[usize]) -> Self {
+        self.hidden = v.to_vec();
+        self
+    }
+    /// Sets the output ReLU.
+    pub fn output_relu(mut self, v: bool) -> Self {
+        self.output_relu = v;
+        self
+    }
+    /// Sets the parallax offset.
+    pub fn parallax(mut self, v: bool) -> Self {
+        self.parallax = v;
+        self
+    }
+
+    /// The validated configuration; errors name the field and its range.
+    pub fn build(self) -> Result<NeuralConfig> {
+        if !matches!(self.repr, Repr::TriplePlane | Repr::NeuMip) {
+            return Err(Error::InvalidArgument(format!("{} is not a neural representation", self.repr.name())));
+        }
+        let max = super::plane::MAX_CHANNELS;
+        if self.u_channels == 0 || self.u_channels > max {
+            return Err(Error::InvalidArgument(format!("u_channels {} outside 1..={max}", self.u_channels)));
+        }
+        if self.repr == Repr::TriplePlane {
+            if self.dir_channels == 0 || self.dir_channels > max {
+                return Err(Error::InvalidArgument(format!("dir_channels {} outside 1..={max}", self.dir_channels)));
+            }
+            if !(2..=1024).contains(&self.dir_resolution) {
+                return Err(Error::InvalidArgument(format!("dir_resolution {} outside 2..=1024", self.dir_resolution)));
+            }
+        }
+        if self.hidden.is_empty() || self.hidden.len() > 16 {
+            return Err(Error::InvalidArgument(format!("{} hidden layers: 1 to 16 are allowed", self.hidden.len())));
+        }
+        if let Some(w) = self.hidden.iter().find(|&&w| w == 0 || w > super::mlp::MAX_WIDTH) {
+            return Err(Error::InvalidArgument(format!("hidden width {w} outside 1..={}", super::mlp::MAX_WIDTH)));
+        }
+        let c = NeuralConfig {
+            repr: self.repr,
+            u_channels: self.u_channels,
+            dir_channels: self.dir_channels,
+            dir_resolution: self.dir_resolution,
+            hidden: self.hidden,
+            output_relu: self.output_relu,
+            parallax: self.parallax,
+        };
+        if let Some(w) = c.widths().iter().find(|&&w| w > super::mlp::MAX_WIDTH) {
+            return Err(Error::InvalidArgument(format!(
+                "the MLP's input takes {w} features, more than {}",
+                super::mlp::MAX_WIDTH
+            )));
+        }
+        Ok(c)
+    }
+}
+
+impl TryFrom<NeuralConfigBuilder> for NeuralConfig {
+    type Error = Error;
+    fn try_from(b: NeuralConfigBuilder) -> Result<Self> {
+        b.build()
+    }
+}
+
+impl From<NeuralConfig> for NeuralConfigBuilder {
+    fn from(c: NeuralConfig) -> Self {
+        c.to_builder()
+    }
+}
+
 impl NeuralConfig {
-    /// The seed's Triple Plane: 8 + 8 + 8 -> 32 -> 32 -> 32 -> 3, direction planes 32 x 32.
+    /// The paper's Triple Plane: 8 + 8 + 8 -> 32 -> 32 -> 32 -> 3, direction planes 32 x 32.
     pub fn triple_plane() -> Self {
         Self {
             repr: Repr::TriplePlane,
@@ -107,6 +222,49 @@ impl NeuralConfig {
         Self { repr: Repr::NeuMip, ..Self::triple_plane() }
     }
 
+    /// This configuration's fields, to change some and [`build`](NeuralConfigBuilder::build)
+    /// again.
+    pub fn to_builder(&self) -> NeuralConfigBuilder {
+        NeuralConfigBuilder {
+            repr: self.repr,
+            u_channels: self.u_channels,
+            dir_channels: self.dir_channels,
+            dir_resolution: self.dir_resolution,
+            hidden: self.hidden.clone(),
+            output_relu: self.output_relu,
+            parallax: self.parallax,
+        }
+    }
+
+    /// `triple-plane` or `neumip`.
+    pub fn repr(&self) -> Repr {
+        self.repr
+    }
+    /// Channels of the positional plane.
+    pub fn u_channels(&self) -> usize {
+        self.u_channels
+    }
+    /// Channels of each direction plane.
+    pub fn dir_channels(&self) -> usize {
+        self.dir_channels
+    }
+    /// Side of the direction planes, texels.
+    pub fn dir_resolution(&self) -> u32 {
+        self.dir_resolution
+    }
+    /// Hidden layer widths.
+    pub fn hidden(&self) -> &[usize] {
+        &self.hidden
+    }
+    /// ReLU on the output layer.
+    pub fn output_relu(&self) -> bool {
+        self.output_relu
+    }
+    /// Whether f_U's channel 0 is a parallax height ([`NeuralConfigBuilder::parallax`]).
+    pub fn parallax(&self) -> bool {
+        self.parallax
+    }
+
     /// MLP input width.
     pub fn mlp_inputs(&self) -> usize {
         match self.repr {
@@ -122,43 +280,21 @@ impl NeuralConfig {
         w.push(3);
         w
     }
-
-    /// Checks ranges.
-    pub fn validate(&self) -> Result<()> {
-        if !matches!(self.repr, Repr::TriplePlane | Repr::NeuMip) {
-            return Err(Error::InvalidArgument(format!("{} is not a neural representation", self.repr.name())));
-        }
-        if self.u_channels == 0 || self.u_channels > super::plane::MAX_CHANNELS {
-            return Err(Error::InvalidArgument(format!("u_channels {} outside 1..=64", self.u_channels)));
-        }
-        if self.repr == Repr::TriplePlane {
-            if self.dir_channels == 0 || self.dir_channels > super::plane::MAX_CHANNELS {
-                return Err(Error::InvalidArgument(format!("dir_channels {} outside 1..=64", self.dir_channels)));
-            }
-            if !(2..=1024).contains(&self.dir_resolution) {
-                return Err(Error::InvalidArgument(format!("dir_resolution {} outside 2..=1024", self.dir_resolution)));
-            }
-        }
-        if self.hidden.is_empty() || self.hidden.len() > 16 {
-            return Err(Error::InvalidArgument("1 to 16 hidden layers".into()));
-        }
-        Ok(())
-    }
 }
 
 /// A trained (or training) neural BTF.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NeuralModel {
     /// The configuration.
-    pub config: NeuralConfig,
+    pub(crate) config: NeuralConfig,
     /// f_U: example width x height x u_channels.
-    pub plane_u: FeaturePlane,
+    pub(crate) plane_u: FeaturePlane,
     /// f_H (Triple Plane only).
-    pub plane_h: Option<FeaturePlane>,
+    pub(crate) plane_h: Option<FeaturePlane>,
     /// f_D (Triple Plane only).
-    pub plane_d: Option<FeaturePlane>,
+    pub(crate) plane_d: Option<FeaturePlane>,
     /// The MLP.
-    pub mlp: Mlp,
+    pub(crate) mlp: Mlp,
 }
 
 /// Plane coordinates (or raw inputs) of a (view, light) pair, precomputable per measured pair.
@@ -204,15 +340,63 @@ impl Default for BlockTaps {
 }
 
 impl NeuralModel {
-    /// The model's feature planes: f_U, then f_H and f_D where the representation has them.
-    pub fn planes_mut(&mut self) -> impl Iterator<Item = &mut FeaturePlane> {
-        [Some(&mut self.plane_u), self.plane_h.as_mut(), self.plane_d.as_mut()].into_iter().flatten()
+    /// A model from its parts (what a file holds), checked against `config`
+    /// ([`validate`](Self::validate)).
+    pub fn from_parts(
+        config: NeuralConfig,
+        plane_u: FeaturePlane,
+        plane_h: Option<FeaturePlane>,
+        plane_d: Option<FeaturePlane>,
+        mlp: Mlp,
+    ) -> Result<Self> {
+        let m = Self { config, plane_u, plane_h, plane_d, mlp };
+        m.validate()?;
+        Ok(m)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &NeuralConfig {
+        &self.config
+    }
+    /// f_U: example width x height x u_channels.
+    pub fn plane_u(&self) -> &FeaturePlane {
+        &self.plane_u
+    }
+    /// f_H (Triple Plane only).
+    pub fn plane_h(&self) -> Option<&FeaturePlane> {
+        self.plane_h.as_ref()
+    }
+    /// f_D (Triple Plane only).
+    pub fn plane_d(&self) -> Option<&FeaturePlane> {
+        self.plane_d.as_ref()
+    }
+    /// The MLP.
+    pub fn mlp(&self) -> &Mlp {
+        &self.mlp
+    }
+
+    /// The values of the model's feature planes (f_U, then f_H and f_D where the representation
+    /// has them), to change in place; their shapes stay.
+    pub fn plane_values_mut(&mut self) -> impl Iterator<Item = &mut [f32]> {
+        [Some(&mut self.plane_u), self.plane_h.as_mut(), self.plane_d.as_mut()]
+            .into_iter()
+            .flatten()
+            .map(FeaturePlane::data_mut)
+    }
+
+    /// The values of f_U, to change in place.
+    pub fn plane_u_values_mut(&mut self) -> &mut [f32] {
+        self.plane_u.data_mut()
+    }
+
+    /// Sets the MLP's parameters (the flat order of [`Mlp::params`]). Errors on a wrong length.
+    pub fn set_mlp_params(&mut self, p: &[f32]) -> Result<()> {
+        self.mlp.set_params(p)
     }
 
     /// A freshly initialised model for an example of `width` x `height` texels: planes with
     /// small seeded noise (N(0, 0.1^2)), He-uniform MLP, output biases at `mean_rgb`.
     pub fn new(config: NeuralConfig, width: u32, height: u32, mean_rgb: Vec3, seed: u64) -> Result<Self> {
-        config.validate()?;
         let mut rng = crate::rng::Rng::new(seed ^ 0xB7F);
         let mut noise_plane = |w: u32, h: u32, c: usize| -> Result<FeaturePlane> {
             let mut p = FeaturePlane::zeros(w, h, c)?;
@@ -230,9 +414,8 @@ impl NeuralModel {
         Ok(Self { config, plane_u, plane_h, plane_d, mlp })
     }
 
-    /// Checks that planes and MLP agree with the configuration (after loading).
+    /// Checks that planes and MLP agree with the configuration and hold finite values.
     pub fn validate(&self) -> Result<()> {
-        self.config.validate()?;
         self.mlp.validate()?;
         if self.mlp.widths() != self.config.widths() {
             return Err(Error::ShapeMismatch(format!(
@@ -253,6 +436,12 @@ impl NeuralModel {
                 {
                     return Err(Error::ShapeMismatch(format!("{name} shape differs from the configuration")));
                 }
+            }
+        }
+        for (name, p) in [("f_U", Some(&self.plane_u)), ("f_H", self.plane_h.as_ref()), ("f_D", self.plane_d.as_ref())]
+        {
+            if let Some((i, v)) = p.and_then(|p| crate::num::first_non_finite(p.data().iter().copied())) {
+                return Err(Error::NonFinite { what: format!("{name} value {i}"), value: v });
             }
         }
         Ok(())
@@ -450,8 +639,8 @@ mod tests {
         let mut np = NeuralModel::new(NeuralConfig::neumip(), 8, 8, Vec3::splat(0.3), 4).unwrap();
         let mut rng = crate::rng::Rng::new(3);
         for m in [&mut tp, &mut np] {
-            for p in m.planes_mut() {
-                p.data_mut().iter_mut().for_each(|v| *v = rng.normal());
+            for p in m.plane_values_mut() {
+                p.iter_mut().for_each(|v| *v = rng.normal());
             }
         }
         let (tp_spread, np_spread) = (spread(&eval(&tp)), spread(&eval(&np)));
@@ -476,7 +665,7 @@ mod tests {
                 out[0] = self.0;
             }
         }
-        let cfg = NeuralConfig { parallax: true, ..NeuralConfig::triple_plane() };
+        let cfg = NeuralConfigBuilder { parallax: true, ..NeuralConfig::triple_plane().to_builder() }.build().unwrap();
         let m = NeuralModel::new(cfg, 8, 8, Vec3::splat(0.3), 4).unwrap();
         let view = Direction::from_spherical(1.5, 0.4).unwrap();
         let light = Direction::from_spherical(0.2, 2.0).unwrap();

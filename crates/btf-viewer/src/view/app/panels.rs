@@ -41,10 +41,10 @@ impl ViewerApp {
                 let m = &l.model;
                 ui.label(format!(
                     "{}, f_U {}x{}x{}",
-                    m.config.repr.name(),
-                    m.plane_u.width(),
-                    m.plane_u.height(),
-                    m.plane_u.channels()
+                    m.config().repr().name(),
+                    m.plane_u().width(),
+                    m.plane_u().height(),
+                    m.plane_u().channels()
                 ));
             }
             ModelSlot::Training { job, path } => {

@@ -1,0 +1,412 @@
+//! What `btf bench` measures: the machine, the query sets and models it times, the CPU
+//! inference and training throughput, and the schema of its JSON ([`BenchReport`]; the GPU half
+//! is filled by btf-gpu's bench, [`GpuBench`]).
+//!
+//! # The CPU figures
+//!
+//! - **Inference**: [`BtfModel::eval_batch`] of `queries` random queries (uniform positions,
+//!   views and lights up to 74.5 degrees, seed 5) through the paper's Triple Plane
+//!   (8 + 8 + 8 -> 32 -> 32 -> 32 -> 3 on a 64 x 64 positional plane, randomly initialised:
+//!   the cost depends on the shape, not the weights), fastest of `repeat`.
+//! - **Training**: one Adam step (sample, forward, loss, backward, plane scatter, update; no
+//!   blur) of `batch` samples of the procedural leather on the UBO2003 dome, after one warm-up
+//!   step, fastest of `repeat`.
+//!
+//! # The GPU figures
+//!
+//! A frame's worth of queries ([`frame_queries`], default 1920 x 1080 = 2,073,600) laid out as an
+//! image of the plane: pixel (x, y) looks at plane position ((x + 0.5) / H, (y + 0.5) / H) x 8
+//! example widths with a one-pixel footprint (8 / H), the view tilting from 20 to 49 degrees
+//! down the frame and turning +-8.6 degrees across it, one fixed light: neighbouring queries
+//! are neighbours on the plane, as in a rendered frame. PCA-15 ([`random_pca`]) is random on
+//! the UBO2003 dome (81 x 81 directions: each query searches both sets).
+//!
+//! Timings share the machine with whatever else runs on it; every report names the machine
+//! ([`Machine`]) and the thread count.
+
+use std::time::Instant;
+
+use glam::{Vec2, Vec3};
+use serde::{Deserialize, Serialize};
+
+use crate::direction::{Direction, DirectionSet};
+use crate::error::Result;
+use crate::model::mlp::Kernel;
+use crate::model::neural::{NeuralConfig, NeuralModel};
+use crate::model::pca::PcaModel;
+use crate::model::plane::FeaturePlane;
+use crate::model::train::{TrainConfig, Trainer};
+use crate::model::{BtfModel, Query};
+use crate::position::PlanePoint;
+use crate::rng::Rng;
+
+/// The machine a figure was measured on.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Machine {
+    /// The CPU's name (`/proc/cpuinfo`'s model name).
+    pub cpu: String,
+    /// Threads of the pool the CPU figures ran on.
+    pub threads: usize,
+    /// The MLP kernel this CPU runs ([`Kernel::detect`]).
+    pub kernel: String,
+}
+
+impl Machine {
+    /// This machine, now.
+    pub fn detect() -> Self {
+        Self { cpu: cpu_name(), threads: rayon::current_num_threads(), kernel: format!("{:?}", Kernel::detect()) }
+    }
+}
+
+/// The CPU's name as `/proc/cpuinfo` gives it, or "unknown CPU".
+pub fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// Side of the benchmark models' positional plane, texels.
+pub const BENCH_PLANE_SIZE: u32 = 64;
+
+/// Example widths across the height of the frame-like batch.
+pub const BENCH_UV_SCALE: f32 = 8.0;
+
+/// Queries of one 1920 x 1080 frame: what `ms_per_1920x1080` figures scale to.
+pub const FRAME_QUERIES: f64 = 1920.0 * 1080.0;
+
+/// The model every bench times: the paper's Triple Plane shape (with the parallax offset when
+/// `parallax`), randomly initialised with seed 1.
+pub fn bench_model(parallax: bool) -> Result<NeuralModel> {
+    let config = NeuralConfig::triple_plane().to_builder().parallax(parallax).build()?;
+    NeuralModel::new(config, BENCH_PLANE_SIZE, BENCH_PLANE_SIZE, Vec3::splat(0.2), 1)
+}
+
+/// `n` random queries: uniform positions in the example, views and lights with polar angles
+/// uniform in [0, 1.3) rad and any azimuth (seeded).
+pub fn random_queries(n: usize, seed: u64) -> Vec<Query> {
+    let mut rng = Rng::new(seed);
+    let dir = |rng: &mut Rng| {
+        Direction::from_spherical(rng.f32() * 1.3, rng.f32() * std::f32::consts::TAU)
+            .expect("invariant: angles below 1.3 rad are on the hemisphere")
+    };
+    (0..n)
+        .map(|_| {
+            let (v, l) = (dir(&mut rng), dir(&mut rng));
+            Query::new(PlanePoint::from_uv(Vec2::new(rng.f32(), rng.f32())), v, l)
+        })
+        .collect()
+}
+
+/// The frame-like batch of the module docs: pixel (x, y) of a `w` x `h` image.
+pub fn frame_queries(w: u32, h: u32) -> Result<Vec<Query>> {
+    let light = Direction::from_spherical(0.8, 2.0)?;
+    let mut out = Vec::with_capacity(w as usize * h as usize);
+    for y in 0..h {
+        for x in 0..w {
+            let (fx, fy) = ((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32);
+            let view = Direction::from_spherical(0.35 + 0.5 * fy, 0.3 * (fx - 0.5))?;
+            let uv = Vec2::new(x as f32 + 0.5, y as f32 + 0.5) / h as f32 * BENCH_UV_SCALE;
+            let mut q = Query::new(PlanePoint::new(uv.floor().as_ivec2(), uv - uv.floor()), view, light);
+            q.footprint = BENCH_UV_SCALE / h as f32;
+            out.push(q);
+        }
+    }
+    Ok(out)
+}
+
+/// A random PCA-15 (K = 5) on the UBO2003 dome with a `size` x `size` coefficient plane: the
+/// shape of the accuracy tables' PCA baseline (timing does not depend on the values).
+pub fn random_pca(size: u32, seed: u64) -> Result<PcaModel> {
+    let k = 5;
+    let dome = DirectionSet::ubo2003();
+    let pairs = dome.len() * dome.len();
+    let mut rng = Rng::new(seed);
+    let mut r = || rng.f32() - 0.5;
+    let coeffs =
+        FeaturePlane::from_data(size, size, 3 * k, (0..size as usize * size as usize * 3 * k).map(|_| r()).collect())?;
+    let mean = (0..pairs).map(|_| [r(), r(), r()]).collect();
+    let basis = (0..pairs * 3 * k).map(|_| r()).collect();
+    PcaModel::from_parts(k, coeffs, mean, basis, vec![true; pairs], dome.clone(), dome)
+}
+
+/// What the CPU bench runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CpuBenchConfig {
+    /// Queries per inference batch.
+    pub queries: usize,
+    /// Samples per training step.
+    pub batch: usize,
+    /// Repetitions of each measurement (the best counts).
+    pub repeat: usize,
+    /// The model with the parallax offset.
+    pub parallax: bool,
+}
+
+/// `btf bench --json`: the CPU figures, and the GPU's when asked for.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BenchReport {
+    /// The GPU bench (`btf bench --gpu`), else `None`.
+    pub gpu: Option<GpuBench>,
+    /// The machine.
+    pub machine: Machine,
+    /// CPU inference.
+    pub inference: InferenceBench,
+    /// CPU training.
+    pub training: TrainingBench,
+}
+
+/// CPU inference throughput.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InferenceBench {
+    /// What was timed.
+    pub what: String,
+    /// With the parallax offset.
+    pub parallax: bool,
+    /// Queries per batch.
+    pub queries: usize,
+    /// Seconds of the fastest batch.
+    pub seconds: f64,
+    /// Queries per second.
+    pub queries_per_s: f64,
+    /// MLP GFLOP/s (2 per multiply-add).
+    pub mlp_gflops: f64,
+}
+
+/// CPU training throughput.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainingBench {
+    /// What was timed.
+    pub what: String,
+    /// Samples per step.
+    pub batch: usize,
+    /// Seconds of the fastest step.
+    pub seconds_per_step: f64,
+    /// Samples per second.
+    pub samples_per_s: f64,
+    /// MLP GFLOP/s of forward + backward (3 x the forward's).
+    pub mlp_gflops_fwd_bwd: f64,
+}
+
+/// The CPU half of [`BenchReport`].
+pub fn cpu_bench(cfg: &CpuBenchConfig) -> Result<(InferenceBench, TrainingBench)> {
+    let model = bench_model(cfg.parallax)?;
+    let with = if cfg.parallax { " with the parallax offset (2 positional fetches)" } else { "" };
+    let macs = model.mlp().macs() as f64;
+    let repeat = cfg.repeat.max(1);
+    let queries = random_queries(cfg.queries, 5);
+    let mut out = vec![Vec3::ZERO; queries.len()];
+    let mut best_inf = f64::MAX;
+    for _ in 0..repeat {
+        let t = Instant::now();
+        model.eval_batch(&queries, &mut out);
+        best_inf = best_inf.min(t.elapsed().as_secs_f64());
+    }
+    let qps = cfg.queries as f64 / best_inf;
+
+    let src = crate::generate::ProceduralBtf::new(
+        crate::generate::Material::Leather,
+        BENCH_PLANE_SIZE,
+        DirectionSet::ubo2003(),
+        DirectionSet::ubo2003(),
+        1,
+    )?;
+    let dense = crate::generate::generate(&src, crate::Precision::F16, &crate::no_progress)?;
+    let train_cfg =
+        TrainConfig { steps: 1 << 30, batch: cfg.batch, blur_start: 0.0, validate_every: 0, ..TrainConfig::default() };
+    let mut trainer = Trainer::new(&dense, model, train_cfg, None)?;
+    trainer.train_step()?; // warm-up
+    let mut best_train = f64::MAX;
+    for _ in 0..repeat {
+        let t = Instant::now();
+        trainer.train_step()?;
+        best_train = best_train.min(t.elapsed().as_secs_f64());
+    }
+    let sps = cfg.batch as f64 / best_train;
+    Ok((
+        InferenceBench {
+            what: format!(
+                "Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3{with}, full query (Rusinkiewicz, plane fetches, MLP)"
+            ),
+            parallax: cfg.parallax,
+            queries: cfg.queries,
+            seconds: best_inf,
+            queries_per_s: qps,
+            mlp_gflops: qps * macs * 2.0 / 1e9,
+        },
+        TrainingBench {
+            what: "one Adam step: sample, forward, L1, backward, plane scatter, update (no blur)".into(),
+            batch: cfg.batch,
+            seconds_per_step: best_train,
+            samples_per_s: sps,
+            mlp_gflops_fwd_bwd: sps * macs * 6.0 / 1e9,
+        },
+    ))
+}
+
+/// `btf bench --gpu`: the schema `btf.bench.gpu/1`, filled by btf-gpu.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GpuBench {
+    /// `btf.bench.gpu/1`.
+    pub schema: String,
+    /// "NAME (BACKEND, TYPE)".
+    pub adapter: String,
+    /// The adapter's name.
+    pub adapter_name: String,
+    /// `DiscreteGpu`, `Cpu`, ...
+    pub device_type: String,
+    /// A software adapter: every figure is CPU time of a driver, not GPU performance.
+    pub software: bool,
+    /// What the figures are (software and wall-clock caveats).
+    pub note: String,
+    /// How `ms` was measured.
+    pub timing: Timing,
+    /// Batch width (queries laid out as an image).
+    pub width: u32,
+    /// Batch height.
+    pub height: u32,
+    /// Queries per batch.
+    pub queries: usize,
+    /// Timed repeats after one warm-up.
+    pub repeats: usize,
+    /// The model and that it is untrained.
+    pub model: String,
+    /// The tiled f32 path against the CPU reference on the same queries.
+    pub max_abs_diff_vs_cpu: Option<f32>,
+    /// Evaluator rows.
+    pub eval: Vec<EvalRow>,
+    /// Renderer rows.
+    pub render: Vec<RenderRow>,
+    /// Why the renderer could not run on this device.
+    pub render_error: Option<String>,
+    /// The target and whether it was met (not judged on a software adapter or without
+    /// timestamps).
+    pub target: BenchTarget,
+}
+
+/// How GPU milliseconds were measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Timing {
+    /// Device timestamps around the passes.
+    DeviceTimestamps,
+    /// Wall clock (the adapter has no timestamp queries).
+    WallClock,
+}
+
+/// Median and min of one row, in the timing's milliseconds and wall milliseconds.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RowTimes {
+    /// Median ms by `timing`.
+    pub ms_median: f64,
+    /// Min ms by `timing`.
+    pub ms_min: f64,
+    /// Median wall ms.
+    pub wall_ms_median: f64,
+    /// Min wall ms.
+    pub wall_ms_min: f64,
+    /// Median scaled to 1920 x 1080 queries.
+    pub ms_per_1920x1080_median: f64,
+    /// Min scaled to 1920 x 1080 queries.
+    pub ms_per_1920x1080_min: f64,
+}
+
+impl RowTimes {
+    /// The row of `device` and `wall` seconds per repeat (not empty) of `queries` queries.
+    pub fn from_seconds(device: &mut [f64], wall: &mut [f64], queries: usize) -> Self {
+        let scale = FRAME_QUERIES / queries as f64;
+        let median_min = |v: &mut [f64]| {
+            v.sort_by(f64::total_cmp);
+            (v[v.len() / 2], v[0])
+        };
+        let (dm, dn) = median_min(device);
+        let (wm, wn) = median_min(wall);
+        Self {
+            ms_median: dm * 1e3,
+            ms_min: dn * 1e3,
+            wall_ms_median: wm * 1e3,
+            wall_ms_min: wn * 1e3,
+            ms_per_1920x1080_median: dm * 1e3 * scale,
+            ms_per_1920x1080_min: dn * 1e3 * scale,
+        }
+    }
+}
+
+/// One evaluator row.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalRow {
+    /// `tiled`, a synthesis method's name, or `pca`.
+    pub method: String,
+    /// `f32` or `f16` planes.
+    pub precision: String,
+    /// `exact` (4-tap fetch weighted in f32) or `hardware` (texture sampler; `tiled` only).
+    pub fetch: String,
+    /// The texture format of a hardware row.
+    pub texture_format: Option<String>,
+    /// The times.
+    #[serde(flatten)]
+    pub times: RowTimes,
+    /// Dispatches per batch.
+    pub dispatches: usize,
+    /// f16 and hardware rows: against the same method's exact f32 row.
+    pub max_abs_diff_vs_f32: Option<f32>,
+}
+
+/// One renderer row (the plane scene).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RenderRow {
+    /// The positional source.
+    pub method: String,
+    /// `f32` or `f16` planes.
+    pub precision: String,
+    /// The scene.
+    pub scene: String,
+    /// The times of the three passes.
+    #[serde(flatten)]
+    pub times: RowTimes,
+    /// Pixels with non-zero radiance.
+    pub covered_fraction: f64,
+}
+
+/// A bench's target.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BenchTarget {
+    /// The target in words.
+    pub what: String,
+    /// The measured figure (absent when not judged).
+    pub ms_per_1920x1080: Option<f64>,
+    /// Whether it was met (absent when not judged).
+    pub met: Option<bool>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_queries_are_neighbours_on_the_plane() {
+        let q = frame_queries(4, 2).unwrap();
+        assert_eq!(q.len(), 8);
+        let d = q[1].pos.to_f64() - q[0].pos.to_f64();
+        assert!((d.x - (BENCH_UV_SCALE / 2.0) as f64).abs() < 1e-6 && d.y.abs() < 1e-9, "{d}");
+        assert!((q[0].footprint - BENCH_UV_SCALE / 2.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn row_times_scale_to_a_frame() {
+        let t = RowTimes::from_seconds(&mut [0.003, 0.001, 0.002], &mut [0.01, 0.01, 0.01], 1920 * 540);
+        assert_eq!((t.ms_median, t.ms_min), (2.0, 1.0));
+        assert!((t.ms_per_1920x1080_median - 4.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn random_pca_is_a_valid_model() {
+        let p = random_pca(4, 3).unwrap();
+        assert_eq!(p.k(), 5);
+        assert!(random_queries(3, 1).iter().all(|q| q.view.vec().z >= 0.0));
+    }
+}

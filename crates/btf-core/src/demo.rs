@@ -1,0 +1,267 @@
+//! The steps of `btf demo` (the README's main job) that run on the CPU, one function each, so
+//! that a test or a library user can run any of them alone: the procedural material's maps
+//! and reference slices, the demo's training preset, the held-out comparison of model and
+//! reference, and the synthesis sheet. The GPU steps are in btf-gpu's `demo` module; the
+//! command line writes the files and the report.
+
+use glam::Vec3;
+
+use crate::direction::{Direction, DirectionSet, Dome};
+use crate::error::Result;
+use crate::evaluate::slice_pair;
+use crate::generate::{Material, ProceduralBtf};
+use crate::image::{Image, Tonemap};
+use crate::metrics::{self, Metrics};
+use crate::model::Query;
+use crate::model::neural::{NeuralConfig, NeuralModel};
+use crate::model::plane::texel_centre;
+use crate::model::train::TrainConfig;
+use crate::position::PlanePoint;
+use crate::samples::SampleSource;
+use crate::source::DataSpec;
+use crate::synth::{SynthMethod, SynthOptions, Synthesizer, Window, render_window};
+
+/// What the demo trains and shows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemoConfig {
+    /// The built-in material.
+    pub material: Material,
+    /// Side of the example, texels.
+    pub size: u32,
+    /// Training steps of the Triple Plane.
+    pub steps: u64,
+    /// Seed of the material, the initialisation, the sampling and the held-out split.
+    pub seed: u64,
+}
+
+/// Samples per training step of the demo's model (`btf demo` and the viewer's demo material).
+pub const DEMO_BATCH: usize = 1 << 14;
+
+/// The dome of the demo's material (the smaller one: training data is drawn on demand).
+pub const DEMO_DOME: Dome = Dome::Ubo81;
+
+/// The largest demo material side, texels.
+pub const DEMO_MAX_SIZE: u32 = 1024;
+
+impl Default for DemoConfig {
+    /// The procedural leather, 64 texels, 2,000 steps, seed 1.
+    fn default() -> Self {
+        Self { material: Material::Leather, size: 64, steps: 2000, seed: 1 }
+    }
+}
+
+impl DemoConfig {
+    /// Checks the sizes the demo accepts.
+    pub fn validate(&self) -> Result<()> {
+        if self.size == 0 || self.size > DEMO_MAX_SIZE {
+            return Err(crate::Error::InvalidArgument(format!(
+                "--size must be 1..={DEMO_MAX_SIZE} texels for the demo, got {}",
+                self.size
+            )));
+        }
+        if self.steps == 0 {
+            return Err(crate::Error::InvalidArgument("--steps must be at least 1".into()));
+        }
+        Ok(())
+    }
+
+    /// The training data: the procedural material on [`DEMO_DOME`], evaluated on the fly.
+    pub fn data(&self) -> DataSpec {
+        DataSpec::Procedural { material: self.material, size: self.size, dome: DEMO_DOME, seed: self.seed }
+    }
+
+    /// The network: the paper's Triple Plane.
+    pub fn network(&self) -> NeuralConfig {
+        NeuralConfig::triple_plane()
+    }
+
+    /// The training preset: the library's defaults at [`DEMO_BATCH`] samples per step.
+    pub fn training(&self) -> TrainConfig {
+        TrainConfig { steps: self.steps, batch: DEMO_BATCH, seed: self.seed, ..TrainConfig::default() }
+    }
+
+    /// A file name that carries every parameter (the viewer's cache).
+    pub fn cache_file_name(&self) -> String {
+        format!(
+            "demo-{}-{}px-{}steps-seed{}-v{}.safetensors",
+            self.material.name(),
+            self.size,
+            self.steps,
+            self.seed,
+            crate::model::file::MODEL_FORMAT_VERSION
+        )
+    }
+}
+
+/// The material's maps and reference slices.
+pub struct MaterialSheets {
+    /// Height of the micro-geometry over the relief: 0 = base, 1 = peak.
+    pub height: Image,
+    /// Albedo.
+    pub albedo: Image,
+    /// Reference slices: rows [`SHEET_VIEWS`], columns [`SHEET_LIGHTS`] (nearest dome
+    /// directions).
+    pub slices: Image,
+}
+
+/// The views of [`MaterialSheets::slices`], (theta, phi) in degrees.
+pub const SHEET_VIEWS: [(f32, f32); 3] = [(0.0, 0.0), (45.0, 0.0), (75.0, 0.0)];
+/// The lights of [`MaterialSheets::slices`]: 60 degrees from four azimuths, and the normal.
+pub const SHEET_LIGHTS: [(f32, f32); 5] = [(60.0, 0.0), (60.0, 90.0), (60.0, 180.0), (60.0, 270.0), (0.0, 0.0)];
+
+/// The maps and slices of a procedural material (`progress` is called once per slice).
+pub fn material_sheets(src: &ProceduralBtf, progress: &mut dyn FnMut()) -> Result<MaterialSheets> {
+    let relief = src.relief().max(1e-6);
+    let mut height = src.height_map()?;
+    height.pixels_mut().iter_mut().for_each(|p| *p /= relief);
+    let (w, h) = (src.width(), src.height());
+    let mut sheet = Image::new(w * SHEET_LIGHTS.len() as u32, h * SHEET_VIEWS.len() as u32)?;
+    for (r, &(tv, pv)) in SHEET_VIEWS.iter().enumerate() {
+        let v = src.views().nearest(Direction::from_spherical_deg(tv, pv)?);
+        for (c, &(tl, pl)) in SHEET_LIGHTS.iter().enumerate() {
+            let l = src.lights().nearest(Direction::from_spherical_deg(tl, pl)?);
+            for y in 0..h {
+                for x in 0..w {
+                    sheet.set(c as u32 * w + x, r as u32 * h + y, src.sample(v, l, x, y));
+                }
+            }
+            progress();
+        }
+    }
+    Ok(MaterialSheets { height, albedo: src.albedo_map()?, slices: sheet })
+}
+
+/// One held-out slice of the comparison.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SliceAccuracy {
+    /// View (theta, phi), degrees.
+    pub view_deg: [f32; 2],
+    /// Light (theta, phi), degrees.
+    pub light_deg: [f32; 2],
+    /// The metrics of the model's slice against the reference (FLIP at exposure 1).
+    pub metrics: Metrics,
+}
+
+/// Held-out slices side by side: reference and model.
+pub struct HeldoutComparison {
+    /// Rows: one held-out pair each; columns: reference, model.
+    pub sheet: Image,
+    /// The metrics of each row.
+    pub slices: Vec<SliceAccuracy>,
+    /// Every texel query of the rows (what the GPU evaluator is checked on).
+    pub queries: Vec<Query>,
+}
+
+/// The first `n` pairs of `heldout` (pair = view * lights + light) as reference / model slices.
+pub fn heldout_comparison(
+    model: &NeuralModel,
+    src: &dyn SampleSource,
+    heldout: &[u32],
+    n: usize,
+) -> Result<HeldoutComparison> {
+    let nl = src.lights().len() as u32;
+    let (w, h) = (src.width(), src.height());
+    let mut rows: Vec<Image> = Vec::new();
+    let mut slices = Vec::new();
+    let mut queries = Vec::new();
+    for &p in heldout.iter().take(n) {
+        let (v, l) = ((p / nl) as usize, (p % nl) as usize);
+        let (vd, ld) = (src.views().directions()[v], src.lights().directions()[l]);
+        let (reference, predicted) = slice_pair(model, src, v, l)?;
+        for y in 0..h {
+            for x in 0..w {
+                queries.push(Query::new(PlanePoint::from_uv(texel_centre(x, y, w, h)), vd, ld));
+            }
+        }
+        let metrics = metrics::all(&reference, &predicted, 1.0, Tonemap { exposure: 1.0 })?;
+        let deg = |d: Direction| [d.theta().to_degrees(), d.phi().to_degrees()];
+        slices.push(SliceAccuracy { view_deg: deg(vd), light_deg: deg(ld), metrics });
+        rows.push(reference.hconcat(&predicted)?);
+    }
+    let sheet = match rows.split_first() {
+        Some((first, rest)) => rest.iter().try_fold(first.clone(), |s, r| s.vconcat(r))?,
+        None => Image::new(1, 1)?,
+    };
+    Ok(HeldoutComparison { sheet, slices, queries })
+}
+
+/// The synthesis sheet's methods (rows).
+pub const SHEET_METHODS: [SynthMethod; 3] = [SynthMethod::Tiling, SynthMethod::Hex, SynthMethod::Histogram];
+/// The synthesis sheet's UV scales (columns): example widths across a cell.
+pub const SHEET_SCALES: [f32; 3] = [1.0, 15.0, 45.0];
+/// Side of one cell of the synthesis sheet, pixels.
+pub const SHEET_CELL: u32 = 192;
+
+/// The model's f_U synthesized by each of [`SHEET_METHODS`] (rows) at each of [`SHEET_SCALES`]
+/// (columns), windows from the origin, under one view and light; `progress` once per cell.
+pub fn synthesis_sheet(
+    model: &NeuralModel,
+    view: Direction,
+    light: Direction,
+    progress: &mut dyn FnMut(),
+) -> Result<Image> {
+    let side = SHEET_CELL;
+    let mut sheet = Image::new(side * SHEET_SCALES.len() as u32, side * SHEET_METHODS.len() as u32)?;
+    for (r, &method) in SHEET_METHODS.iter().enumerate() {
+        let synth = Synthesizer::new(model.plane_u().clone(), SynthOptions::new(method))?;
+        for (c, &scale) in SHEET_SCALES.iter().enumerate() {
+            let window = Window::new(PlanePoint::ORIGIN, scale, side, side)?;
+            let img = render_window(model, &synth, &window, view, light)?;
+            for y in 0..side {
+                for x in 0..side {
+                    sheet.set(c as u32 * side + x, r as u32 * side + y, img.get(x, y));
+                }
+            }
+            progress();
+        }
+    }
+    Ok(sheet)
+}
+
+/// The dome directions nearest to (theta, phi) in degrees, for a step's view and light.
+pub fn nearest(set: &DirectionSet, theta_deg: f32, phi_deg: f32) -> Result<Direction> {
+    Ok(set.directions()[set.nearest(Direction::from_spherical_deg(theta_deg, phi_deg)?)])
+}
+
+/// Largest |a - b| over channels of two equally long RGB lists (the GPU check's figure).
+pub fn max_abs_diff(a: &[Vec3], b: &[Vec3]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (*x - *y).abs().max_element()).fold(0.0, f32::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cache_names_carry_every_parameter() {
+        let a = DemoConfig::default();
+        let b = DemoConfig { size: 16, ..a.clone() };
+        let c = DemoConfig { steps: 50, ..a.clone() };
+        let d = DemoConfig { material: Material::Stone, ..a.clone() };
+        let names = [&a, &b, &c, &d].map(|x| x.cache_file_name());
+        for i in 0..4 {
+            for j in i + 1..4 {
+                assert_ne!(names[i], names[j]);
+            }
+        }
+        assert_eq!(a.data().to_string(), "procedural:leather:64:ubo81:1");
+        assert!(DemoConfig { size: 0, ..a }.validate().is_err());
+    }
+
+    #[test]
+    fn sheets_have_their_documented_layout() {
+        let d = DirectionSet::ubo2003();
+        let src = ProceduralBtf::new(Material::Stone, 8, d.clone(), d, 2).unwrap();
+        let mut n = 0;
+        let s = material_sheets(&src, &mut || n += 1).unwrap();
+        assert_eq!((s.slices.width(), s.slices.height()), (8 * 5, 8 * 3));
+        assert_eq!(n, 15);
+        // Heights over the relief: within [0, 1] (the generator's relief bounds its heightfield).
+        let (lo, hi) = s
+            .height
+            .pixels()
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(a, b), p| (a.min(p.min_element()), b.max(p.max_element())));
+        assert!(lo >= 0.0 && hi <= 1.0 + 1e-6 && hi > lo, "heights span {lo}..{hi}");
+    }
+}

@@ -1,0 +1,350 @@
+//! A training job: a representation fitted to named data and written to a model file, with
+//! checkpoints beside it and `resume`. `btf train`, `btf demo` and the viewer's demo material
+//! all run this one function ([`run`]), so every model file records its data and training
+//! the same way ([`ModelInfo`]).
+//!
+//! A job's network and training settings are *overrides* ([`NeuralOverrides`],
+//! [`TrainOverrides`]): what the user asked for, on top of the library's defaults for a fresh
+//! run, or on top of the checkpoint's settings when resuming. Resuming with a setting that
+//! differs from the checkpoint's is an error naming it (it would silently train another model);
+//! only the step count and the time budget may change.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::Repr;
+use super::file::{ModelInfo, PcaRecord, TrainingRecord, load_checkpoint, save_checkpoint, save_model, save_pca};
+use super::neural::{NeuralConfig, NeuralModel};
+use super::pca::PcaModel;
+use super::train::{Loss, TrainConfig, TrainStatus, Trainer, heldout_split};
+use crate::error::{Error, Result};
+use crate::samples::SampleSource;
+use crate::source::{DataSpec, SourceInfo};
+
+/// The network a job asks for: unset fields take the base configuration's values (the
+/// representation's defaults, or the checkpoint's when resuming).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct NeuralOverrides {
+    /// Triple Plane or NeuMIP-like (default: Triple Plane).
+    pub repr: Option<Repr>,
+    /// Channels of f_U.
+    pub u_channels: Option<usize>,
+    /// Channels of f_H and f_D.
+    pub dir_channels: Option<usize>,
+    /// Side of f_H and f_D, texels.
+    pub dir_resolution: Option<u32>,
+    /// Hidden widths.
+    pub hidden: Option<Vec<usize>>,
+    /// The parallax offset.
+    pub parallax: Option<bool>,
+}
+
+impl NeuralOverrides {
+    /// The overrides applied to the defaults of their representation.
+    pub fn fresh(&self) -> Result<NeuralConfig> {
+        let base = match self.repr.unwrap_or(Repr::TriplePlane) {
+            Repr::TriplePlane => NeuralConfig::triple_plane(),
+            Repr::NeuMip => NeuralConfig::neumip(),
+            Repr::Pca => return Err(Error::InvalidArgument("PCA-K is not a neural representation".into())),
+        };
+        self.apply(&base)
+    }
+
+    /// The overrides applied to `base` (validated).
+    pub fn apply(&self, base: &NeuralConfig) -> Result<NeuralConfig> {
+        let mut b = base.to_builder();
+        if let Some(r) = self.repr {
+            b.repr = r;
+        }
+        if let Some(v) = self.u_channels {
+            b.u_channels = v;
+        }
+        if let Some(v) = self.dir_channels {
+            b.dir_channels = v;
+        }
+        if let Some(v) = self.dir_resolution {
+            b.dir_resolution = v;
+        }
+        if let Some(v) = &self.hidden {
+            b.hidden = v.clone();
+        }
+        if let Some(v) = self.parallax {
+            b.parallax = v;
+        }
+        b.build()
+    }
+
+    /// The settings that differ from `config`, as "name: asked X, checkpoint Y".
+    pub fn conflicts(&self, config: &NeuralConfig) -> Vec<String> {
+        let mut out = Vec::new();
+        let mut check = |name: &str, asked: Option<String>, has: String| {
+            if let Some(a) = asked
+                && a != has
+            {
+                out.push(format!("{name}: asked {a}, the checkpoint has {has}"));
+            }
+        };
+        check("--repr", self.repr.map(|r| r.name().to_string()), config.repr().name().to_string());
+        check("--u-channels", self.u_channels.map(|v| v.to_string()), config.u_channels().to_string());
+        check("--dir-channels", self.dir_channels.map(|v| v.to_string()), config.dir_channels().to_string());
+        check("--dir-resolution", self.dir_resolution.map(|v| v.to_string()), config.dir_resolution().to_string());
+        check("--hidden", self.hidden.as_ref().map(|v| format!("{v:?}")), format!("{:?}", config.hidden()));
+        check("--parallax", self.parallax.map(|v| v.to_string()), config.parallax().to_string());
+        out
+    }
+}
+
+/// The training settings a job asks for: unset fields take the library's defaults (fresh) or
+/// the checkpoint's (resume).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrainOverrides {
+    /// Optimiser steps (may grow on resume).
+    pub steps: Option<u64>,
+    /// Wall-clock budget, seconds (may change on resume).
+    pub time_budget_s: Option<f64>,
+    /// Samples per step.
+    pub batch: Option<usize>,
+    /// Seed of initialisation, sampling and the held-out split.
+    pub seed: Option<u64>,
+    /// Adam learning rate of the planes.
+    pub lr_planes: Option<f32>,
+    /// Adam learning rate of the MLP.
+    pub lr_mlp: Option<f32>,
+    /// Initial blur of the planes, texels.
+    pub blur_start: Option<f32>,
+    /// The loss.
+    pub loss: Option<Loss>,
+}
+
+impl TrainOverrides {
+    /// The overrides applied to `base` (validated).
+    pub fn apply(&self, base: &TrainConfig) -> Result<TrainConfig> {
+        let mut c = base.clone();
+        if let Some(v) = self.steps {
+            c.steps = v;
+        }
+        if self.time_budget_s.is_some() {
+            c.time_budget_s = self.time_budget_s;
+        }
+        if let Some(v) = self.batch {
+            c.batch = v;
+        }
+        if let Some(v) = self.seed {
+            c.seed = v;
+        }
+        if let Some(v) = self.lr_planes {
+            c.lr_planes = v;
+        }
+        if let Some(v) = self.lr_mlp {
+            c.lr_mlp = v;
+        }
+        if let Some(v) = self.blur_start {
+            c.blur_start = v;
+        }
+        if let Some(v) = self.loss {
+            c.loss = v;
+        }
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// The settings (other than steps and time) that differ from `config`.
+    pub fn conflicts(&self, config: &TrainConfig) -> Vec<String> {
+        let mut out = Vec::new();
+        let mut check = |name: &str, asked: Option<String>, has: String| {
+            if let Some(a) = asked
+                && a != has
+            {
+                out.push(format!("{name}: asked {a}, the checkpoint has {has}"));
+            }
+        };
+        check("--batch", self.batch.map(|v| v.to_string()), config.batch.to_string());
+        check("--seed", self.seed.map(|v| v.to_string()), config.seed.to_string());
+        check("--lr-planes", self.lr_planes.map(|v| v.to_string()), config.lr_planes.to_string());
+        check("--lr-mlp", self.lr_mlp.map(|v| v.to_string()), config.lr_mlp.to_string());
+        check("--blur", self.blur_start.map(|v| v.to_string()), config.blur_start.to_string());
+        check("--loss", self.loss.map(|v| v.name().to_string()), config.loss.name().to_string());
+        out
+    }
+}
+
+/// What a job fits.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ModelChoice {
+    /// A Triple Plane or NeuMIP-like network.
+    Neural(NeuralOverrides),
+    /// PCA-K with this many components per colour channel.
+    Pca {
+        /// Components per channel (5 = the paper's PCA-15).
+        components: usize,
+    },
+}
+
+/// A training job.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainJob {
+    /// The training data.
+    pub data: DataSpec,
+    /// The model file to write; the checkpoint goes beside it ([`checkpoint_path`]).
+    pub output: PathBuf,
+    /// What to fit.
+    pub model: ModelChoice,
+    /// How to train it.
+    pub train: TrainOverrides,
+    /// Write a checkpoint every this many steps (0 = only at the end).
+    pub checkpoint_every: u64,
+    /// Continue from the checkpoint beside `output`.
+    pub resume: bool,
+}
+
+/// What [`run`] reports as it goes.
+pub enum JobEvent<'a> {
+    /// Training starts: what, on which data, how many held-out pairs, from which step.
+    Started {
+        /// The representation's name.
+        repr: &'static str,
+        /// The data, opened.
+        source: &'a dyn SampleSource,
+        /// Held-out (view, light) pairs.
+        heldout_pairs: usize,
+        /// The step it starts from (0, or the checkpoint's).
+        from_step: u64,
+        /// Steps planned.
+        total_steps: u64,
+        /// Threads (= chunks per step).
+        threads: usize,
+    },
+    /// A step's status (neural models).
+    Step(&'a TrainStatus),
+}
+
+/// What a finished job did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JobOutcome {
+    /// The final status (neural models).
+    pub status: Option<TrainStatus>,
+    /// Seconds in all.
+    pub elapsed_s: f64,
+}
+
+/// The checkpoint path of a model path: `MODEL.ckpt`.
+pub fn checkpoint_path(model: &Path) -> PathBuf {
+    let mut s = model.as_os_str().to_owned();
+    s.push(".ckpt");
+    PathBuf::from(s)
+}
+
+/// Runs `job`: opens the data, trains (or fits), writes checkpoints and the model file
+/// atomically, reporting through `on`.
+pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcome> {
+    let t0 = Instant::now();
+    let src = job.data.open()?;
+    let source = SourceInfo::describe(&job.data, src.as_ref());
+    match &job.model {
+        ModelChoice::Pca { components } => {
+            if job.resume {
+                return Err(Error::InvalidArgument("--resume: PCA-K is fitted in one go, it has no checkpoint".into()));
+            }
+            let train = job.train.apply(&TrainConfig::default())?;
+            let n_pairs = src.views().len() * src.lights().len();
+            let (_, heldout) = heldout_split(n_pairs, train.holdout_fraction, train.seed);
+            on(JobEvent::Started {
+                repr: Repr::Pca.name(),
+                source: src.as_ref(),
+                heldout_pairs: heldout.len(),
+                from_step: 0,
+                total_steps: 1,
+                threads: rayon::current_num_threads(),
+            });
+            let pca = PcaModel::fit_excluding(src.as_ref(), *components, train.seed, &heldout)?;
+            let elapsed_s = t0.elapsed().as_secs_f64();
+            let training = TrainingRecord {
+                heldout_pairs: heldout,
+                pca: Some(PcaRecord { k: *components, seed: train.seed, elapsed_s }),
+                ..TrainingRecord::default()
+            };
+            save_pca(&pca, &ModelInfo { source: Some(source), training }, &job.output)?;
+            Ok(JobOutcome { status: None, elapsed_s })
+        }
+        ModelChoice::Neural(net) => {
+            let ckpt = checkpoint_path(&job.output);
+            let (model, config, state) = if job.resume {
+                if !ckpt.is_file() {
+                    return Err(Error::InvalidArgument(format!("--resume: no checkpoint at {}", ckpt.display())));
+                }
+                let (model, _info, state, base) = load_checkpoint(&ckpt)?;
+                let mut conflicts = net.conflicts(model.config());
+                conflicts.extend(job.train.conflicts(&base));
+                if !conflicts.is_empty() {
+                    return Err(Error::InvalidArgument(format!(
+                        "--resume: {} differs from the checkpoint {} ({}); drop the flag to continue, or train anew \
+                         without --resume",
+                        if conflicts.len() == 1 { "a setting" } else { "settings" },
+                        ckpt.display(),
+                        conflicts.join("; ")
+                    )));
+                }
+                let mut config = job.train.apply(&base)?;
+                config.steps = config.steps.max(base.steps);
+                (model, config, Some(state))
+            } else {
+                let config = job.train.apply(&TrainConfig::default())?;
+                let net = net.fresh()?;
+                let model = NeuralModel::new(
+                    net,
+                    src.width(),
+                    src.height(),
+                    crate::samples::mean_rgb(src.as_ref()),
+                    config.seed,
+                )?;
+                (model, config, None)
+            };
+            let mut trainer = Trainer::new(src.as_ref(), model, config.clone(), state)?;
+            trainer.checkpoint = Some((ckpt.clone(), job.checkpoint_every));
+            on(JobEvent::Started {
+                repr: trainer.model.config().repr().name(),
+                source: src.as_ref(),
+                heldout_pairs: trainer.heldout_pairs().len(),
+                from_step: trainer.step(),
+                total_steps: config.steps,
+                threads: config.chunks,
+            });
+            let heldout = trainer.heldout_pairs().to_vec();
+            let info_for = |status: Option<&TrainStatus>| ModelInfo {
+                source: Some(source.clone()),
+                training: TrainingRecord {
+                    heldout_pairs: heldout.clone(),
+                    config: Some(config.clone()),
+                    status: status.cloned(),
+                    pca: None,
+                },
+            };
+            let status = trainer.run(&mut |s| on(JobEvent::Step(s)), &mut |t| {
+                save_checkpoint(&t.model, &info_for(None), t.optimizer_state(), &t.config, &ckpt)
+            })?;
+            save_model(&trainer.model, &info_for(Some(&status)), &job.output)?;
+            Ok(JobOutcome { status: Some(status), elapsed_s: t0.elapsed().as_secs_f64() })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overrides_apply_and_name_their_conflicts() {
+        let o = NeuralOverrides { hidden: Some(vec![16, 16]), parallax: Some(true), ..Default::default() };
+        let c = o.fresh().unwrap();
+        assert_eq!((c.hidden(), c.parallax(), c.u_channels()), (&[16usize, 16][..], true, 8));
+        assert!(o.conflicts(&c).is_empty());
+        let e = o.conflicts(&NeuralConfig::triple_plane());
+        assert_eq!(e.len(), 2, "{e:?}");
+        assert!(e[0].contains("--hidden") && e[1].contains("--parallax"), "{e:?}");
+        let t = TrainOverrides { lr_mlp: Some(1e-3), steps: Some(5), ..Default::default() };
+        let base = TrainConfig::default();
+        assert_eq!(t.conflicts(&base).len(), 1);
+        assert_eq!(t.apply(&base).unwrap().steps, 5);
+        assert!(NeuralOverrides { u_channels: Some(0), ..Default::default() }.fresh().is_err());
+    }
+}
