@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The project's one test command (README, .ci/run): installs what the tests need when it is
-# missing, then runs rustfmt, clippy and every test of the workspace.
+# missing, then runs rustfmt, clippy, rustdoc (warnings denied: broken links fail) and every test of
+# the workspace.
 #
 # - System packages: mesa-vulkan-drivers + libvulkan1 (the software Vulkan adapter, lavapipe, for
 #   GPU tests), xvfb + xauth (a virtual X server for viewer tests), fonts-dejavu-core (the
@@ -43,4 +44,5 @@ export CARGO_TERM_COLOR="${CARGO_TERM_COLOR:-never}"
 
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --locked -- -D warnings
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
 cargo test --workspace --locked

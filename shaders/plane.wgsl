@@ -8,7 +8,7 @@
 // Texel (x, y) has its centre at ((x + 0.5) / width, (y + 0.5) / height). The positional plane
 // wraps, the direction planes clamp to the edge.
 
-// `Addressing::Wrap` and `Addressing::Clamp`.
+// `Addressing::Wrap` and `Addressing::Clamp` (`Addressing::gpu_code`).
 const ADDRESSING_WRAP: u32 = 0u;
 const ADDRESSING_CLAMP: u32 = 1u;
 

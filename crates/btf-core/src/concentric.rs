@@ -3,7 +3,7 @@
 //!
 //! The direction planes f_H and f_D are indexed by a unit vector on the upper hemisphere: its
 //! (x, y) lies on the unit disk, and the inverse concentric map takes the disk to [0, 1]^2 with
-//! even texel density over the hemisphere (as in the seed's runtime code). GPU twin:
+//! even texel density over the hemisphere (as in the paper's runtime code). GPU twin:
 //! `shaders/concentric.wgsl`.
 
 use glam::{Vec2, Vec3};

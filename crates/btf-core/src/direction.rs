@@ -116,7 +116,7 @@ struct Ring {
     phi_offset_deg: f32,
 }
 
-/// The UBO2014 dome (REFERENCE.md section 6): 151 directions in 10 rings.
+/// The UBO2014 dome: 151 directions in 10 rings.
 const UBO2014_RINGS: [Ring; 10] = [
     Ring { theta_deg: 0.0, count: 1, phi_offset_deg: 0.0 },
     Ring { theta_deg: 11.0, count: 6, phi_offset_deg: 15.0 },

@@ -7,12 +7,12 @@
 //!   C1 = (0.01 L)^2, C2 = (0.03 L)^2 with dynamic range L = peak, computed per channel on the
 //!   linear values over the "valid" region (windows fully inside the image, as in the authors'
 //!   MATLAB code), then averaged over pixels and channels.
-//! - DSSIM = (1 - SSIM) / 2, the seed paper's definition. (The `dssim` crate defines a different
+//! - DSSIM = (1 - SSIM) / 2, the paper's definition. (The `dssim` crate defines a different
 //!   quantity and is AGPL; it is not used.)
 //! - FLIP (Andersson et al. 2020): NVIDIA's LDR-FLIP through the `nv-flip` crate on the 8-bit sRGB
 //!   tonemap of both images ([`crate::image::Tonemap`]), at 67 pixels per degree; we report the
 //!   mean of the error map. HDR-FLIP is not wrapped by that crate; LDR on the documented tonemap
-//!   is what the seed's tables report too.
+//!   is what the paper's tables report too.
 
 use crate::error::{Error, Result};
 use crate::image::{Image, Tonemap};

@@ -1,5 +1,5 @@
 //! What the viewer shows besides the shaded BTF: the positional feature plane as its first three
-//! principal components in RGB (the seed's Fig. 2), flat slices of a model and of its measured
+//! principal components in RGB (the paper's Fig. 2), flat slices of a model and of its measured
 //! reference, and an error heat map between them with PSNR and DSSIM.
 //!
 //! Everything here is CPU code on plain [`Image`]s and [`FeaturePlane`]s so that the viewer
@@ -108,7 +108,7 @@ pub fn pca_rgb(basis: &Decorrelation, plane: &FeaturePlane) -> Result<Image> {
     Image::from_pixels(plane.width(), plane.height(), pixels)
 }
 
-/// [`pca_rgb`] of a plane in its own basis (the seed's Fig. 2 of a learned f_U).
+/// [`pca_rgb`] of a plane in its own basis (the paper's Fig. 2 of a learned f_U).
 pub fn plane_pca_image(plane: &FeaturePlane) -> Result<Image> {
     pca_rgb(&Decorrelation::new(plane), plane)
 }

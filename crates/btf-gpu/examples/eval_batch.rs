@@ -40,7 +40,7 @@ pub(crate) struct Report {
 /// Evaluates `n` seeded queries on the software adapter and on the CPU.
 pub(crate) fn run(n: usize) -> Result<Report, Box<dyn std::error::Error>> {
     let gpu = Gpu::new(AdapterChoice::Software)?;
-    // The seed's shape: 8 + 8 + 8 -> 32 -> 32 -> 32 -> 3, a 64 x 64 positional plane.
+    // The paper's shape: 8 + 8 + 8 -> 32 -> 32 -> 32 -> 3, a 64 x 64 positional plane.
     let model = NeuralModel::new(NeuralConfig::triple_plane(), 64, 64, Vec3::splat(0.3), 1)?;
     let evaluator = Evaluator::new(&gpu, &model)?;
 

@@ -61,6 +61,7 @@ use btf_core::model::{PositionalFeatures, Query};
 use btf_core::synth::{SynthMethod, Synthesizer};
 use glam::Vec3;
 
+use crate::resources::{Timestamps, buffer_entry, check_size, compute_pipeline, create_module, entry};
 use crate::shaders::{
     self, Composed, EVAL_WORKGROUP_SIZE, FetchPath, PlanePrecision, PositionalSource, ShaderOptions, binding,
 };
@@ -156,13 +157,6 @@ pub struct Timed {
     pub dispatches: usize,
 }
 
-pub(crate) struct Timestamps {
-    set: wgpu::QuerySet,
-    resolve: wgpu::Buffer,
-    readback: wgpu::Buffer,
-    period_ns: f32,
-}
-
 /// A model on the GPU (neural, optionally with synthesized f_U, or PCA-K), ready to answer
 /// batches of queries.
 pub struct Evaluator {
@@ -237,16 +231,6 @@ struct Upload<'a> {
     model: GpuNeural,
     synth: GpuSynth,
     pca: Option<GpuPca>,
-}
-
-/// A bind group layout entry of a compute-only buffer.
-fn buffer_entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None },
-        count: None,
-    }
 }
 
 /// The layout of group 0: the evaluator's bindings, plus the debug ones when `debug`.
@@ -348,53 +332,115 @@ fn hardware_layout_entries() -> Vec<wgpu::BindGroupLayoutEntry> {
     ]
 }
 
-/// A bind group entry of a whole buffer.
-pub(crate) fn entry(binding: u32, buffer: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
-    wgpu::BindGroupEntry { binding, resource: buffer.as_entire_binding() }
-}
-
-/// Creates the shader module of `composed` and reports its compilation errors with the file
-/// and line of `shaders/` they come from.
-pub(crate) fn create_module(
-    device: &wgpu::Device,
-    lost: &Mutex<Option<String>>,
-    composed: &Composed,
-) -> Result<wgpu::ShaderModule, GpuError> {
-    let mut messages = Vec::new();
-    let module = scoped(device, lost, composed.label, || {
-        let m = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(composed.label),
-            source: wgpu::ShaderSource::Wgsl(composed.source.as_str().into()),
-        });
-        messages = pollster::block_on(m.get_compilation_info()).messages;
-        m
-    });
-    let errors: Vec<String> = messages
-        .iter()
-        .filter(|m| m.message_type == wgpu::CompilationMessageType::Error)
-        .map(|m| match m.location.and_then(|l| composed.locate(l.line_number as usize)) {
-            Some((file, line)) => format!("{file}:{line}: {}", m.message),
-            None => m.message.clone(),
-        })
-        .collect();
-    if errors.is_empty() {
-        module
-    } else {
-        Err(GpuError::Operation { what: format!("compiling {}", composed.label), why: errors.join("\n") })
-    }
-}
-
-/// Checks a buffer size against the device's limits.
-pub(crate) fn check_size(device: &wgpu::Device, what: &str, bytes: u64, storage: bool) -> Result<(), GpuError> {
+/// Checks every buffer and texture of `up` against the device's limits.
+fn check_upload_sizes(device: &wgpu::Device, up: &Upload<'_>, planes_f16: &[u32]) -> Result<(), GpuError> {
+    let f32_bytes = |v: &[f32]| std::mem::size_of_val(v) as u64;
+    check_size(device, "the feature planes", f32_bytes(up.planes), true)?;
+    check_size(device, "the MLP parameters", f32_bytes(up.mlp_params), true)?;
+    check_size(device, "the f16 feature planes", std::mem::size_of_val(planes_f16) as u64, true)?;
+    let Some(t) = &up.textures else { return Ok(()) };
     let l = device.limits();
-    let too_large = |limit: u64, limit_name| GpuError::TooLarge { what: what.to_string(), bytes, limit, limit_name };
-    if bytes > l.max_buffer_size {
-        return Err(too_large(l.max_buffer_size, "max_buffer_size"));
-    }
-    if storage && bytes > l.max_storage_buffer_binding_size {
-        return Err(too_large(l.max_storage_buffer_binding_size, "max_storage_buffer_binding_size"));
+    for (p, name) in t.planes.iter().zip(["f_U", "f_H", "f_D"]) {
+        let side = p.width.max(p.height) as u64;
+        let too_large = |bytes, limit, limit_name| GpuError::TooLarge {
+            what: format!("the {name} texture of the hardware-filtered path"),
+            bytes,
+            limit,
+            limit_name,
+        };
+        if side > l.max_texture_dimension_2d as u64 {
+            return Err(too_large(side, l.max_texture_dimension_2d as u64, "max_texture_dimension_2d"));
+        }
+        if p.layers > l.max_texture_array_layers {
+            return Err(too_large(p.layers as u64, l.max_texture_array_layers as u64, "max_texture_array_layers"));
+        }
     }
     Ok(())
+}
+
+/// Queries per dispatch: [`MAX_CHUNK`], or fewer where the device's storage binding or
+/// workgroup count limits say so (at least one workgroup).
+fn chunk_len(device: &wgpu::Device) -> usize {
+    let l = device.limits();
+    MAX_CHUNK
+        .min(l.max_storage_buffer_binding_size as usize / size_of::<GpuQuery>())
+        .min(l.max_compute_workgroups_per_dimension as usize * EVAL_WORKGROUP_SIZE as usize)
+        .max(EVAL_WORKGROUP_SIZE as usize)
+}
+
+/// The evaluator's buffers.
+struct Buffers {
+    params: wgpu::Buffer,
+    queries: wgpu::Buffer,
+    planes: wgpu::Buffer,
+    mlp_layers: wgpu::Buffer,
+    mlp_params: wgpu::Buffer,
+    planes_f16: wgpu::Buffer,
+    out_rgb: wgpu::Buffer,
+    readback: wgpu::Buffer,
+}
+
+/// Creates and fills the buffers of `up` for dispatches of `chunk` queries. Call inside an
+/// error scope.
+fn create_buffers(device: &wgpu::Device, up: &Upload<'_>, planes_f16: &[u32], chunk: usize) -> Buffers {
+    use wgpu::util::DeviceExt;
+    use wgpu::{BufferUsages as U, util::BufferInitDescriptor};
+    let name = up.composed.label;
+    let init = |part: &str, contents: &[u8], usage| {
+        let label = format!("{name}.{part}");
+        device.create_buffer_init(&BufferInitDescriptor { label: Some(&label), contents, usage })
+    };
+    let empty = |part: &str, size: u64, usage| {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(&format!("{name}.{part}")),
+            size,
+            usage,
+            mapped_at_creation: false,
+        })
+    };
+    let params_bytes = if up.pca.is_some() { size_of::<GpuPcaParams>() } else { size_of::<GpuEvalParams>() } as u64;
+    let out_bytes = (chunk * 16) as u64;
+    Buffers {
+        params: empty("params", params_bytes, U::UNIFORM | U::COPY_DST),
+        queries: empty("queries", (chunk * size_of::<GpuQuery>()) as u64, U::STORAGE | U::COPY_DST),
+        planes: init("planes", bytemuck::cast_slice(up.planes), U::STORAGE),
+        mlp_layers: init("mlp_layers", bytemuck::bytes_of(&up.layers), U::UNIFORM),
+        mlp_params: init("mlp_params", bytemuck::cast_slice(up.mlp_params), U::STORAGE),
+        planes_f16: init("planes_f16", bytemuck::cast_slice(planes_f16), U::STORAGE),
+        out_rgb: empty("out_rgb", out_bytes, U::STORAGE | U::COPY_SRC),
+        readback: empty("readback", out_bytes, U::MAP_READ | U::COPY_DST),
+    }
+}
+
+/// The bind group of `b` (and of the hardware path's textures and samplers).
+fn bind_group(
+    device: &wgpu::Device,
+    name: &str,
+    layout: &wgpu::BindGroupLayout,
+    b: &Buffers,
+    hardware: Option<&HardwareBindings>,
+) -> wgpu::BindGroup {
+    let mut entries = vec![
+        entry(binding::PARAMS, &b.params),
+        entry(binding::QUERIES, &b.queries),
+        entry(binding::PLANES, &b.planes),
+        entry(binding::MLP_LAYERS, &b.mlp_layers),
+        entry(binding::MLP_PARAMS, &b.mlp_params),
+        entry(binding::OUT_RGB, &b.out_rgb),
+        entry(binding::PLANES_F16, &b.planes_f16),
+    ];
+    if let Some(h) = hardware {
+        let tex = |binding, view| wgpu::BindGroupEntry { binding, resource: wgpu::BindingResource::TextureView(view) };
+        let smp = |binding, s| wgpu::BindGroupEntry { binding, resource: wgpu::BindingResource::Sampler(s) };
+        entries.extend([
+            tex(binding::PLANE_TEX_U, &h.views[0]),
+            tex(binding::PLANE_TEX_H, &h.views[1]),
+            tex(binding::PLANE_TEX_D, &h.views[2]),
+            smp(binding::PLANE_SAMPLER_REPEAT, &h.repeat),
+            smp(binding::PLANE_SAMPLER_CLAMP, &h.clamp),
+        ]);
+    }
+    device.create_bind_group(&wgpu::BindGroupDescriptor { label: Some(name), layout, entries: &entries })
 }
 
 impl Evaluator {
@@ -544,70 +590,20 @@ impl Evaluator {
     }
 
     /// Uploads the buffers of `up` and builds its pipeline (every object labelled after the
-    /// composed shader).
+    /// composed shader): the sizes checked against the device, the chunk of queries per
+    /// dispatch chosen, the module compiled, then buffers, bind group and pipeline.
     fn create(gpu: &Gpu, up: Upload<'_>) -> Result<Self, GpuError> {
         let device = gpu.device.clone();
         let lost = gpu.lost.clone();
         let name = up.composed.label;
-        let f32_bytes = |v: &[f32]| std::mem::size_of_val(v) as u64;
-        check_size(&device, "the feature planes", f32_bytes(up.planes), true)?;
-        check_size(&device, "the MLP parameters", f32_bytes(up.mlp_params), true)?;
         // The exact path binds a placeholder (a storage binding cannot be empty).
         let planes_f16: &[u32] = up.planes_f16.as_deref().unwrap_or(&[0]);
-        check_size(&device, "the f16 feature planes", std::mem::size_of_val(planes_f16) as u64, true)?;
-        if let Some(t) = &up.textures {
-            let l = device.limits();
-            for (p, name) in t.planes.iter().zip(["f_U", "f_H", "f_D"]) {
-                let side = p.width.max(p.height) as u64;
-                let too_large = |bytes, limit, limit_name| GpuError::TooLarge {
-                    what: format!("the {name} texture of the hardware-filtered path"),
-                    bytes,
-                    limit,
-                    limit_name,
-                };
-                if side > l.max_texture_dimension_2d as u64 {
-                    return Err(too_large(side, l.max_texture_dimension_2d as u64, "max_texture_dimension_2d"));
-                }
-                if p.layers > l.max_texture_array_layers {
-                    return Err(too_large(
-                        p.layers as u64,
-                        l.max_texture_array_layers as u64,
-                        "max_texture_array_layers",
-                    ));
-                }
-            }
-        }
-        let chunk = MAX_CHUNK
-            .min(device.limits().max_storage_buffer_binding_size as usize / size_of::<GpuQuery>())
-            .min(device.limits().max_compute_workgroups_per_dimension as usize * EVAL_WORKGROUP_SIZE as usize)
-            .max(EVAL_WORKGROUP_SIZE as usize);
+        check_upload_sizes(&device, &up, planes_f16)?;
+        let chunk = chunk_len(&device);
         let module = create_module(&device, &lost, &up.composed)?;
         let what = format!("{name}: creating buffers and pipeline");
-        let params_bytes = if up.pca.is_some() { size_of::<GpuPcaParams>() } else { size_of::<GpuEvalParams>() } as u64;
         scoped(&device, &lost, &what, || {
-            use wgpu::util::DeviceExt;
-            use wgpu::{BufferUsages as U, util::BufferInitDescriptor};
-            let init = |part: &str, contents: &[u8], usage| {
-                let label = format!("{name}.{part}");
-                device.create_buffer_init(&BufferInitDescriptor { label: Some(&label), contents, usage })
-            };
-            let empty = |part: &str, size: u64, usage| {
-                device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(&format!("{name}.{part}")),
-                    size,
-                    usage,
-                    mapped_at_creation: false,
-                })
-            };
-            let params = empty("params", params_bytes, U::UNIFORM | U::COPY_DST);
-            let queries = empty("queries", (chunk * size_of::<GpuQuery>()) as u64, U::STORAGE | U::COPY_DST);
-            let planes = init("planes", bytemuck::cast_slice(up.planes), U::STORAGE);
-            let mlp_layers = init("mlp_layers", bytemuck::bytes_of(&up.layers), U::UNIFORM);
-            let mlp_params = init("mlp_params", bytemuck::cast_slice(up.mlp_params), U::STORAGE);
-            let planes_f16 = init("planes_f16", bytemuck::cast_slice(planes_f16), U::STORAGE);
-            let out_bytes = (chunk * 16) as u64;
-            let out_rgb = empty("out_rgb", out_bytes, U::STORAGE | U::COPY_SRC);
-            let readback = empty("readback", out_bytes, U::MAP_READ | U::COPY_DST);
+            let b = create_buffers(&device, &up, planes_f16, chunk);
             let hardware = up.textures.as_ref().map(|t| hardware_bindings(&device, &gpu.queue, name, t));
             let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                 label: Some(name),
@@ -618,57 +614,8 @@ impl Evaluator {
                 ]
                 .concat(),
             });
-            let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some(name),
-                bind_group_layouts: &[Some(&layout)],
-                immediate_size: 0,
-            });
-            let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(name),
-                layout: Some(&pipeline_layout),
-                module: &module,
-                entry_point: Some(up.entry_point),
-                compilation_options: Default::default(),
-                cache: None,
-            });
-            let mut entries = vec![
-                entry(binding::PARAMS, &params),
-                entry(binding::QUERIES, &queries),
-                entry(binding::PLANES, &planes),
-                entry(binding::MLP_LAYERS, &mlp_layers),
-                entry(binding::MLP_PARAMS, &mlp_params),
-                entry(binding::OUT_RGB, &out_rgb),
-                entry(binding::PLANES_F16, &planes_f16),
-            ];
-            if let Some(h) = &hardware {
-                let tex = |binding, view| wgpu::BindGroupEntry {
-                    binding,
-                    resource: wgpu::BindingResource::TextureView(view),
-                };
-                let smp = |binding, s| wgpu::BindGroupEntry { binding, resource: wgpu::BindingResource::Sampler(s) };
-                entries.extend([
-                    tex(binding::PLANE_TEX_U, &h.views[0]),
-                    tex(binding::PLANE_TEX_H, &h.views[1]),
-                    tex(binding::PLANE_TEX_D, &h.views[2]),
-                    smp(binding::PLANE_SAMPLER_REPEAT, &h.repeat),
-                    smp(binding::PLANE_SAMPLER_CLAMP, &h.clamp),
-                ]);
-            }
-            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some(name),
-                layout: &layout,
-                entries: &entries,
-            });
-            let timestamps = gpu.has_timestamps().then(|| Timestamps {
-                set: device.create_query_set(&wgpu::QuerySetDescriptor {
-                    label: Some(&format!("{name}.timestamps")),
-                    ty: wgpu::QueryType::Timestamp,
-                    count: 2,
-                }),
-                resolve: empty("timestamps.resolve", 16, U::QUERY_RESOLVE | U::COPY_SRC),
-                readback: empty("timestamps.readback", 16, U::MAP_READ | U::COPY_DST),
-                period_ns: gpu.queue.get_timestamp_period(),
-            });
+            let pipeline = compute_pipeline(&device, name, &layout, &module, up.entry_point);
+            let bind_group = bind_group(&device, name, &layout, &b, hardware.as_ref());
             Self {
                 label: name,
                 device: device.clone(),
@@ -678,18 +625,18 @@ impl Evaluator {
                 synth: up.synth,
                 pca: up.pca,
                 options: up.options,
-                params,
-                queries,
-                planes,
-                mlp_layers,
-                mlp_params,
-                planes_f16,
+                params: b.params,
+                queries: b.queries,
+                planes: b.planes,
+                mlp_layers: b.mlp_layers,
+                mlp_params: b.mlp_params,
+                planes_f16: b.planes_f16,
                 texture_format: up.textures.as_ref().map(|t| t.format),
-                out_rgb,
-                readback,
+                out_rgb: b.out_rgb,
+                readback: b.readback,
                 pipeline,
                 bind_group,
-                timestamps,
+                timestamps: Timestamps::new(gpu, name),
                 chunk,
                 busy: Mutex::new(()),
             }
@@ -751,7 +698,7 @@ impl Evaluator {
             let out: Vec<[f32; 4]> = bytemuck::pod_collect_to_vec(&bytes);
             rgb.extend(out.iter().map(|v| Vec3::new(v[0], v[1], v[2])));
         }
-        let gpu_seconds = timestamps.map(|t| ticks as f64 * t.period_ns as f64 * 1e-9);
+        let gpu_seconds = timestamps.map(|t| t.seconds(ticks));
         Ok(Timed { rgb, gpu_seconds, dispatches })
     }
 
@@ -840,8 +787,7 @@ impl Evaluator {
         let ticks = match timestamps {
             Some(t) => {
                 let raw = read(&t.readback, trx, 16)?;
-                let v: Vec<u64> = bytemuck::pod_collect_to_vec(&raw);
-                Some(v[1].saturating_sub(v[0]))
+                Some(Timestamps::ticks(&raw))
             }
             None => None,
         };

@@ -82,6 +82,7 @@ pub mod bench;
 pub mod demo;
 mod evaluator;
 pub mod renderer;
+mod resources;
 pub mod shaders;
 #[cfg(feature = "stage-debug")]
 pub mod stages;

@@ -63,7 +63,11 @@ use btf_core::render::{
 use btf_core::synth::Synthesizer;
 use glam::Vec3;
 
-use crate::evaluator::{EvalOptions, check_size, create_module, entry};
+use crate::evaluator::EvalOptions;
+use crate::resources::{
+    Timestamps, check_size, compute_pipeline, create_module, entry, map_read, storage_entry, storage_texture_entry,
+    texture_entry, uniform_entry,
+};
 use crate::shaders::{self, RENDER_WORKGROUP_SIDE, binding, render_binding};
 use crate::{Evaluator, Gpu, GpuError, scoped};
 
@@ -116,11 +120,8 @@ struct GpuMesh {
 /// Timestamps around the three passes. The readback buffer goes through: a copy recorded by
 /// `encode` (`copied`), a map requested once that encoder was submitted (`map`, set by the
 /// callback), the values read and the buffer unmapped (`read_timestamps`).
-struct Timestamps {
-    set: wgpu::QuerySet,
-    resolve: wgpu::Buffer,
-    readback: wgpu::Buffer,
-    period_ns: f32,
+struct FrameTimestamps {
+    ts: Timestamps,
     copied: bool,
     map: Option<Arc<Mutex<Option<bool>>>>,
 }
@@ -143,82 +144,8 @@ pub struct Renderer {
     tonemap_layout: wgpu::BindGroupLayout,
     tonemap_pipeline: wgpu::ComputePipeline,
     targets: Option<Targets>,
-    timestamps: Option<Timestamps>,
+    timestamps: Option<FrameTimestamps>,
     last_gpu_seconds: Option<f64>,
-}
-
-fn uniform_entry(binding: u32, visibility: wgpu::ShaderStages) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Uniform,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
-fn storage_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only: true },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
-fn texture_entry(binding: u32, sample_type: wgpu::TextureSampleType) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Texture {
-            sample_type,
-            view_dimension: wgpu::TextureViewDimension::D2,
-            multisampled: false,
-        },
-        count: None,
-    }
-}
-
-fn storage_texture_entry(binding: u32, format: wgpu::TextureFormat) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::StorageTexture {
-            access: wgpu::StorageTextureAccess::WriteOnly,
-            format,
-            view_dimension: wgpu::TextureViewDimension::D2,
-        },
-        count: None,
-    }
-}
-
-fn compute_pipeline(
-    device: &wgpu::Device,
-    label: &str,
-    layout: &wgpu::BindGroupLayout,
-    module: &wgpu::ShaderModule,
-    entry_point: &str,
-) -> wgpu::ComputePipeline {
-    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some(label),
-        bind_group_layouts: &[Some(layout)],
-        immediate_size: 0,
-    });
-    device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some(label),
-        layout: Some(&pipeline_layout),
-        module,
-        entry_point: Some(entry_point),
-        compilation_options: Default::default(),
-        cache: None,
-    })
 }
 
 impl Renderer {
@@ -279,28 +206,8 @@ impl Renderer {
             });
             let tonemap_pipeline =
                 compute_pipeline(device, "btf.tonemap", &tonemap_layout, &tonemap_module, "tonemap_main");
-            let timestamps = gpu.has_timestamps().then(|| Timestamps {
-                set: device.create_query_set(&wgpu::QuerySetDescriptor {
-                    label: Some("btf.render.timestamps"),
-                    ty: wgpu::QueryType::Timestamp,
-                    count: 2,
-                }),
-                resolve: device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some("btf.render.timestamps.resolve"),
-                    size: 16,
-                    usage: U::QUERY_RESOLVE | U::COPY_SRC,
-                    mapped_at_creation: false,
-                }),
-                readback: device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some("btf.render.timestamps.readback"),
-                    size: 16,
-                    usage: U::MAP_READ | U::COPY_DST,
-                    mapped_at_creation: false,
-                }),
-                period_ns: gpu.queue.get_timestamp_period(),
-                copied: false,
-                map: None,
-            });
+            let timestamps =
+                Timestamps::new(gpu, "btf.render").map(|ts| FrameTimestamps { ts, copied: false, map: None });
             Renderer {
                 gpu: gpu.clone(),
                 model: model.clone(),
@@ -391,112 +298,134 @@ impl Renderer {
     pub fn encode(&mut self, encoder: &mut wgpu::CommandEncoder, settings: &RenderSettings) -> Result<(), GpuError> {
         settings.validate()?;
         self.read_timestamps(false)?;
+        self.ensure_targets(settings.width, settings.height)?;
+        let g = &self.gpu;
+        scoped(&g.device, &g.lost, "btf.render: encoding", || {
+            self.write_uniforms(settings);
+            let t = self.targets.as_ref().expect("invariant: ensure_targets made them");
+            self.encode_gbuffer(encoder, t);
+            let groups =
+                (settings.width.div_ceil(RENDER_WORKGROUP_SIDE), settings.height.div_ceil(RENDER_WORKGROUP_SIDE));
+            self.encode_shade(encoder, t, groups);
+            self.encode_tonemap(encoder, t, groups);
+            if let Some(ft) = &self.timestamps {
+                encoder.resolve_query_set(&ft.ts.set, 0..2, &ft.ts.resolve, 0);
+            }
+        })?;
+        self.copy_timestamps(encoder)
+    }
+
+    /// (Re)creates the targets when the size changes; errors on a size over the device's
+    /// `max_texture_dimension_2d`.
+    fn ensure_targets(&mut self, width: u32, height: u32) -> Result<(), GpuError> {
         let max = self.gpu.device.limits().max_texture_dimension_2d;
-        if settings.width > max || settings.height > max {
+        if width > max || height > max {
             return Err(GpuError::TooLarge {
-                what: format!("a {}x{} render target", settings.width, settings.height),
-                bytes: settings.width.max(settings.height) as u64,
+                what: format!("a {width}x{height} render target"),
+                bytes: width.max(height) as u64,
                 limit: max as u64,
                 limit_name: "max_texture_dimension_2d",
             });
         }
-        if self.targets.as_ref().is_none_or(|t| (t.width, t.height) != (settings.width, settings.height)) {
-            self.targets = Some(self.create_targets(settings.width, settings.height)?);
+        if self.targets.as_ref().is_none_or(|t| (t.width, t.height) != (width, height)) {
+            self.targets = Some(self.create_targets(width, height)?);
         }
-        let t = self.targets.as_ref().expect("invariant: created above");
-        let g = &self.gpu;
-        scoped(&g.device, &g.lost, "btf.render: encoding", || {
-            g.queue.write_buffer(&self.gbuffer_params, 0, bytemuck::bytes_of(&GpuGBufferParams::new(settings)));
-            let eval = GpuEvalParams {
-                n_queries: settings.width * settings.height,
-                model: self.evaluator.model,
-                synth: self.evaluator.synth,
-                ..Default::default()
-            };
-            g.queue.write_buffer(&self.eval_params, 0, bytemuck::bytes_of(&eval));
-            g.queue.write_buffer(&self.shade_params, 0, bytemuck::bytes_of(&GpuShadeParams::new(settings)));
-            let clear = |v: f64| wgpu::Operations {
-                load: wgpu::LoadOp::Clear(wgpu::Color { r: 0.0, g: 0.0, b: 0.0, a: v }),
-                store: wgpu::StoreOp::Store,
-            };
-            let attachments: Vec<Option<wgpu::RenderPassColorAttachment<'_>>> = t
-                .gbuffer_views
-                .iter()
-                .enumerate()
-                .map(|(i, view)| {
-                    Some(wgpu::RenderPassColorAttachment {
-                        view,
-                        depth_slice: None,
-                        resolve_target: None,
-                        // Target 1's alpha is the footprint: -1 marks uncovered pixels.
-                        ops: clear(if i == 1 { -1.0 } else { 0.0 }),
-                    })
+        Ok(())
+    }
+
+    /// Queues the three passes' uniforms for `settings` (written at the next submit).
+    fn write_uniforms(&self, settings: &RenderSettings) {
+        let q = &self.gpu.queue;
+        q.write_buffer(&self.gbuffer_params, 0, bytemuck::bytes_of(&GpuGBufferParams::new(settings)));
+        let eval = GpuEvalParams {
+            n_queries: settings.width * settings.height,
+            model: self.evaluator.model,
+            synth: self.evaluator.synth,
+            ..Default::default()
+        };
+        q.write_buffer(&self.eval_params, 0, bytemuck::bytes_of(&eval));
+        q.write_buffer(&self.shade_params, 0, bytemuck::bytes_of(&GpuShadeParams::new(settings)));
+    }
+
+    /// Pass 1: the mesh rasterised into the G-buffer (the first timestamp at its start).
+    fn encode_gbuffer(&self, encoder: &mut wgpu::CommandEncoder, t: &Targets) {
+        let clear = |v: f64| wgpu::Operations {
+            load: wgpu::LoadOp::Clear(wgpu::Color { r: 0.0, g: 0.0, b: 0.0, a: v }),
+            store: wgpu::StoreOp::Store,
+        };
+        let attachments: Vec<Option<wgpu::RenderPassColorAttachment<'_>>> = t
+            .gbuffer_views
+            .iter()
+            .enumerate()
+            .map(|(i, view)| {
+                Some(wgpu::RenderPassColorAttachment {
+                    view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    // Target 1's alpha is the footprint: -1 marks uncovered pixels.
+                    ops: clear(if i == 1 { -1.0 } else { 0.0 }),
                 })
-                .collect();
-            {
-                let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                    label: Some("btf.gbuffer"),
-                    color_attachments: &attachments,
-                    depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                        view: &t.depth_view,
-                        depth_ops: Some(wgpu::Operations {
-                            load: wgpu::LoadOp::Clear(1.0),
-                            store: wgpu::StoreOp::Store,
-                        }),
-                        stencil_ops: None,
-                    }),
-                    timestamp_writes: self.timestamps.as_ref().map(|ts| wgpu::RenderPassTimestampWrites {
-                        query_set: &ts.set,
-                        beginning_of_pass_write_index: Some(0),
-                        end_of_pass_write_index: None,
-                    }),
-                    occlusion_query_set: None,
-                    multiview_mask: None,
-                });
-                pass.set_pipeline(&self.gbuffer_pipeline);
-                pass.set_bind_group(0, &self.gbuffer_bind_group, &[]);
-                pass.set_vertex_buffer(0, self.mesh.vertices.slice(..));
-                pass.set_index_buffer(self.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
-                pass.draw_indexed(0..self.mesh.index_count, 0, 0..1);
-            }
-            let groups =
-                (settings.width.div_ceil(RENDER_WORKGROUP_SIDE), settings.height.div_ceil(RENDER_WORKGROUP_SIDE));
-            {
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("btf.shade"),
-                    timestamp_writes: None,
-                });
-                pass.set_pipeline(&self.shade_pipeline);
-                pass.set_bind_group(0, &t.shade_bind_group, &[]);
-                pass.dispatch_workgroups(groups.0, groups.1, 1);
-            }
-            {
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("btf.tonemap"),
-                    timestamp_writes: self.timestamps.as_ref().map(|ts| wgpu::ComputePassTimestampWrites {
-                        query_set: &ts.set,
-                        beginning_of_pass_write_index: None,
-                        end_of_pass_write_index: Some(1),
-                    }),
-                });
-                pass.set_pipeline(&self.tonemap_pipeline);
-                pass.set_bind_group(0, &t.tonemap_bind_group, &[]);
-                pass.dispatch_workgroups(groups.0, groups.1, 1);
-            }
-            if let Some(ts) = &self.timestamps {
-                encoder.resolve_query_set(&ts.set, 0..2, &ts.resolve, 0);
-            }
-        })?;
-        // The readback buffer takes this frame's times unless an earlier frame's are still
-        // being mapped (then this frame's time is not read).
-        if let Some(ts) = self.timestamps.as_mut()
-            && ts.map.is_none()
-            && !ts.copied
+            })
+            .collect();
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("btf.gbuffer"),
+            color_attachments: &attachments,
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &t.depth_view,
+                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: self.timestamps.as_ref().map(|ft| wgpu::RenderPassTimestampWrites {
+                query_set: &ft.ts.set,
+                beginning_of_pass_write_index: Some(0),
+                end_of_pass_write_index: None,
+            }),
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        pass.set_pipeline(&self.gbuffer_pipeline);
+        pass.set_bind_group(0, &self.gbuffer_bind_group, &[]);
+        pass.set_vertex_buffer(0, self.mesh.vertices.slice(..));
+        pass.set_index_buffer(self.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
+        pass.draw_indexed(0..self.mesh.index_count, 0, 0..1);
+    }
+
+    /// Pass 2: every pixel's query through the model into the HDR target.
+    fn encode_shade(&self, encoder: &mut wgpu::CommandEncoder, t: &Targets, groups: (u32, u32)) {
+        let mut pass = encoder
+            .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("btf.shade"), timestamp_writes: None });
+        pass.set_pipeline(&self.shade_pipeline);
+        pass.set_bind_group(0, &t.shade_bind_group, &[]);
+        pass.dispatch_workgroups(groups.0, groups.1, 1);
+    }
+
+    /// Pass 3: HDR to 8-bit sRGB (the second timestamp at its end).
+    fn encode_tonemap(&self, encoder: &mut wgpu::CommandEncoder, t: &Targets, groups: (u32, u32)) {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("btf.tonemap"),
+            timestamp_writes: self.timestamps.as_ref().map(|ft| wgpu::ComputePassTimestampWrites {
+                query_set: &ft.ts.set,
+                beginning_of_pass_write_index: None,
+                end_of_pass_write_index: Some(1),
+            }),
+        });
+        pass.set_pipeline(&self.tonemap_pipeline);
+        pass.set_bind_group(0, &t.tonemap_bind_group, &[]);
+        pass.dispatch_workgroups(groups.0, groups.1, 1);
+    }
+
+    /// Records the copy of this frame's resolved timestamps into the readback buffer, unless an
+    /// earlier frame's are still being mapped (then this frame's time is not read).
+    fn copy_timestamps(&mut self, encoder: &mut wgpu::CommandEncoder) -> Result<(), GpuError> {
+        let g = &self.gpu;
+        if let Some(ft) = self.timestamps.as_mut()
+            && ft.map.is_none()
+            && !ft.copied
         {
             scoped(&g.device, &g.lost, "btf.render: timestamps", || {
-                encoder.copy_buffer_to_buffer(&ts.resolve, 0, &ts.readback, 0, 16)
+                encoder.copy_buffer_to_buffer(&ft.ts.resolve, 0, &ft.ts.readback, 0, 16)
             })?;
-            ts.copied = true;
+            ft.copied = true;
         }
         Ok(())
     }
@@ -506,9 +435,9 @@ impl Renderer {
     /// submitted). With `wait`, blocks until both are done.
     fn read_timestamps(&mut self, wait: bool) -> Result<(), GpuError> {
         let g = self.gpu.clone();
-        let Some(ts) = self.timestamps.as_mut() else { return Ok(()) };
+        let Some(ft) = self.timestamps.as_mut() else { return Ok(()) };
         for _ in 0..2 {
-            if let Some(flag) = ts.map.clone() {
+            if let Some(flag) = ft.map.clone() {
                 if wait {
                     g.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::Operation {
                         what: "btf.render: timestamps".into(),
@@ -519,36 +448,34 @@ impl Renderer {
                 match done {
                     None => return Ok(()),
                     Some(ok) => {
-                        ts.map = None;
+                        ft.map = None;
                         if ok {
                             let raw = scoped(&g.device, &g.lost, "btf.render: timestamps", || {
-                                let v = ts.readback.slice(..).get_mapped_range().map(|v| v.to_vec());
-                                ts.readback.unmap();
+                                let v = ft.ts.readback.slice(..).get_mapped_range().map(|v| v.to_vec());
+                                ft.ts.readback.unmap();
                                 v
                             })?;
                             if let Ok(raw) = raw {
-                                let v: Vec<u64> = bytemuck::pod_collect_to_vec(&raw);
-                                self.last_gpu_seconds =
-                                    Some(v[1].saturating_sub(v[0]) as f64 * ts.period_ns as f64 * 1e-9);
+                                self.last_gpu_seconds = Some(ft.ts.seconds(Timestamps::ticks(&raw)));
                             }
                         }
                     }
                 }
             }
-            if !ts.copied {
+            if !ft.copied {
                 return Ok(());
             }
             let flag = Arc::new(Mutex::new(None));
             let record = flag.clone();
             scoped(&g.device, &g.lost, "btf.render: timestamps", || {
-                ts.readback.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+                ft.ts.readback.slice(..).map_async(wgpu::MapMode::Read, move |r| {
                     if let Ok(mut f) = record.lock() {
                         *f = Some(r.is_ok());
                     }
                 })
             })?;
-            ts.copied = false;
-            ts.map = Some(flag);
+            ft.copied = false;
+            ft.map = Some(flag);
             if !wait {
                 return Ok(());
             }
@@ -848,28 +775,4 @@ impl TextureCopy {
         }
         Ok(out)
     }
-}
-
-/// Maps `bytes` of `buffer` (submitted work done), copies them out and unmaps.
-fn map_read(gpu: &Gpu, buffer: &wgpu::Buffer, bytes: u64, what: &str) -> Result<Vec<u8>, GpuError> {
-    let fail = |why: String| match crate::lost_reason(&gpu.lost) {
-        Some(lost) => GpuError::DeviceLost { what: what.to_string(), why: lost },
-        None => GpuError::Operation { what: what.to_string(), why },
-    };
-    let (tx, rx) = std::sync::mpsc::channel();
-    scoped(&gpu.device, &gpu.lost, what, || {
-        buffer.slice(..bytes).map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        })
-    })?;
-    gpu.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| fail(e.to_string()))?;
-    rx.recv()
-        .map_err(|_| fail("the map callback never ran".into()))?
-        .map_err(|e| fail(format!("mapping the readback buffer: {e}")))?;
-    let data = scoped(&gpu.device, &gpu.lost, what, || {
-        let data = buffer.slice(..bytes).get_mapped_range().map(|v| v.to_vec());
-        buffer.unmap();
-        data
-    })?;
-    data.map_err(|e| fail(format!("reading the readback buffer: {e}")))
 }

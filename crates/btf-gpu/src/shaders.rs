@@ -493,7 +493,7 @@ pub fn pca_shader(coefficients: u32) -> Result<Composed, GpuError> {
     Ok(c)
 }
 
-// ---- The renderer (issue 6): G-buffer, shading and tonemap passes. ----
+// ---- The renderer: G-buffer, shading and tonemap passes. ----
 
 /// `shaders/gbuffer.wgsl` (the renderer's raster pass).
 pub const GBUFFER: Source = source!("gbuffer.wgsl");

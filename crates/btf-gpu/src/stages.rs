@@ -10,7 +10,8 @@
 use btf_core::gpu_layout::GpuQuery;
 use btf_core::model::neural::NeuralModel;
 
-use crate::evaluator::{create_module, entry, layout_entries};
+use crate::evaluator::layout_entries;
+use crate::resources::{create_module, entry};
 use crate::shaders::{self, binding};
 use crate::{Evaluator, Gpu, GpuError, scoped};
 

@@ -22,7 +22,7 @@ use crate::progress;
 #[derive(Args)]
 pub(crate) struct ConvertArgs {
     /// Input: a DFMF `.btf`, a UBO2003/ATRIUM `.zip`, a samples `.safetensors`, or
-    /// procedural:MATERIAL[:SIZE[:DOME[:SEED]]].
+    /// `procedural:MATERIAL[:SIZE[:DOME[:SEED]]]`.
     input: String,
     /// Output: `.btf` (DFMF) or `.safetensors` (dense samples).
     output: PathBuf,

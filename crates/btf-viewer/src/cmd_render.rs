@@ -94,7 +94,7 @@ pub(crate) struct RenderArgs {
     /// intensity / r^2), the same for R, G and B.
     #[arg(long, default_value_t = 1.0)]
     intensity: f32,
-    /// Camera AZ,EL[,DIST] around the scene's centre (degrees, as --light; DIST in scene
+    /// Camera `AZ,EL[,DIST]` around the scene's centre (degrees, as --light; DIST in scene
     /// units, default 3 for the built-in scenes and 2.5 bounding radii for a file).
     #[arg(long, default_value = "30,35", value_parser = parse_camera, allow_hyphen_values = true)]
     camera: (f32, f32, Option<f32>),

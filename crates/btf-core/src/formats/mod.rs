@@ -1,7 +1,7 @@
 //! Files: our safetensors containers (samples now; models later) and format detection.
 //!
 //! Every reader treats its input as hostile: sizes in headers are checked against the file's
-//! length before anything is allocated, and every failure is an [`Error`](crate::Error) naming
+//! length before anything is allocated, and every failure is an [`Error`] naming
 //! the file and the problem. Every writer is atomic ([`crate::fs::write_atomic`]).
 //! The layouts are documented for Python users in `docs/FORMATS.md`.
 

@@ -18,7 +18,7 @@
 //! - **Values.** JPEG bytes are 8-bit sRGB-encoded; by default they are decoded to linear with
 //!   the sRGB curve ([`JpegTransfer::Srgb`]), or taken as `byte / 255` ([`JpegTransfer::Linear`]).
 //!   Measured images include the light's cosine, so samples are
-//!   [`Quantity::ReflectanceCosine`](crate::samples::Quantity::ReflectanceCosine) as they are.
+//!   [`Quantity::ReflectanceCosine`] as they are.
 //! - **Orientation.** Images are read top row first, as their codecs store them (btf-extractor
 //!   returns them the same way). ATRIUM's HDR files declare the Radiance orientation
 //!   `+X W -Y H`; like btf-extractor we read them as `-Y W +X H` rows and flip them vertically

@@ -1,11 +1,11 @@
 //! Model files and training checkpoints (safetensors; `docs/FORMATS.md`, "Model file").
 //!
 //! Tensors: `plane_u` [H, W, C_u], `plane_h` and `plane_d` [R, R, C_d] (Triple Plane only),
-//! `mlp.{k}.weight` [out, in] and `mlp.{k}.bias` [out] for every layer k (input first). A
+//! `mlp.{k}.weight` `[out, in]` and `mlp.{k}.bias` `[out]` for every layer k (input first). A
 //! checkpoint adds `adam.{group}.m` and `adam.{group}.v` (flat) for every parameter group.
 //! Metadata: `format` = `btf-synth.model`, `format_version` = `1`, `config` (JSON of
 //! [`NeuralConfig`]), `conventions` (JSON: frame, plane addressing, concentric map, quantity),
-//! `source` (JSON of the data's [`BtfMeta`] and shape), `training` (JSON summary), and for a
+//! `source` (JSON of [`SourceInfo`]: the data's name, metadata and shape), `training` (JSON summary), and for a
 //! checkpoint `checkpoint_step` and `train_config`.
 
 use std::path::Path;
@@ -263,7 +263,7 @@ impl AnyModel {
 }
 
 /// Writes a PCA model atomically: tensors `pca.coeffs` [H, W, 3K] (channel-major c * K + k),
-/// `pca.mean` [pairs, 3], `pca.basis` [pairs, 3, K], `pca.fitted` [pairs] (1 fitted, 0 held out),
+/// `pca.mean` `[pairs, 3]`, `pca.basis` `[pairs, 3, K]`, `pca.fitted` `[pairs]` (1 fitted, 0 held out),
 /// `view_angles` / `light_angles` [n, 2]; `config` = {"repr": "pca", "k": K}.
 pub fn save_pca(model: &super::pca::PcaModel, info: &ModelInfo, path: &Path) -> Result<()> {
     let pairs = model.mean.len();

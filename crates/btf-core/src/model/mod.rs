@@ -2,11 +2,11 @@
 //!
 //! - [`neural::NeuralModel`] with [`Repr::TriplePlane`]: positional plane f_U (wraps),
 //!   half-vector plane f_H and difference plane f_D (clamp), concatenated and recombined by an
-//!   MLP (24 -> 32 -> 32 -> 32 -> 3 by default). The seed paper's representation.
-//! - [`neural::NeuralModel`] with [`Repr::NeuMip`]: "NeuMIP-like", the seed's modified NeuMIP:
+//!   MLP (24 -> 32 -> 32 -> 32 -> 3 by default). The paper's representation.
+//! - [`neural::NeuralModel`] with [`Repr::NeuMip`]: "NeuMIP-like", the paper's modified NeuMIP:
 //!   positional plane only, the MLP fed the raw view and light (x, y).
 //! - [`pca::PcaModel`]: per-texel ABRDF PCA with K components per channel (PCA-15 = 5 per
-//!   channel in the seed's comparison).
+//!   channel in the paper's comparison).
 //!
 //! Every representation answers the same [`Query`] through [`BtfModel::eval_batch`]; positions
 //! may come from a synthesis method through [`PositionalFeatures`] without changing the model.

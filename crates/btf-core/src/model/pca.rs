@@ -1,4 +1,4 @@
-//! The PCA baseline: per-texel ABRDF PCA with K components per colour channel (the seed compares
+//! The PCA baseline: per-texel ABRDF PCA with K components per colour channel (the paper compares
 //! PCA-15 = 5 per channel).
 //!
 //! Each texel's apparent BRDF (its values over every measured (view, light) pair, one colour
@@ -143,11 +143,11 @@ impl PcaModel {
     pub fn coeffs(&self) -> &FeaturePlane {
         &self.coeffs
     }
-    /// Mean ABRDF, [pairs][3].
+    /// Mean ABRDF, `[pairs][3]`.
     pub fn mean(&self) -> &[[f32; 3]] {
         &self.mean
     }
-    /// Basis ABRDFs, [pairs][3][K] flattened.
+    /// Basis ABRDFs, `[pairs][3][K]` flattened.
     pub fn basis(&self) -> &[f32] {
         &self.basis
     }

@@ -25,6 +25,17 @@ pub enum Addressing {
     Clamp,
 }
 
+impl Addressing {
+    /// The code the WGSL fetch takes. Must match `ADDRESSING_WRAP` and `ADDRESSING_CLAMP` in
+    /// `shaders/plane.wgsl`.
+    pub const fn gpu_code(self) -> u32 {
+        match self {
+            Addressing::Wrap => 0,
+            Addressing::Clamp => 1,
+        }
+    }
+}
+
 /// The most features a plane texel may carry.
 pub const MAX_CHANNELS: usize = 64;
 

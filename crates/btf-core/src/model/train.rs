@@ -33,7 +33,7 @@ use crate::samples::{SampleIndex, SampleSource};
 #[serde(rename_all = "lowercase")]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Loss {
-    /// |e|: the seed's loss (robust to outliers; the default).
+    /// |e|: the paper's loss (robust to outliers; the default).
     #[default]
     L1,
     /// e^2: what PSNR measures (mean squared error).
@@ -700,7 +700,7 @@ mod tests {
     }
 
     /// A dark material (channel means 0.004 to 0.02, like the procedural leather) keeps every
-    /// output channel alive under the seed's output ReLU: the mean prediction of each channel is
+    /// output channel alive under the paper's output ReLU: the mean prediction of each channel is
     /// within 30 % of the mean target (a dead channel predicts exactly 0).
     #[test]
     fn dark_channels_stay_alive() {

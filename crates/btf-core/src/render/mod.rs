@@ -11,12 +11,12 @@
 //!      point a pixel sees (world position, interpolated normal and tangent, uv) and the
 //!      pixel's uv derivatives to the BTF query: the tangent frame (tangent made orthogonal to
 //!      the normal, bitangent `cross(n, t) * w`), the local view and light directions in it,
-//!      the position `uv * uv_scale` as a [`PlanePoint`] (integer cell + fraction), the
+//!      the position `uv * uv_scale` as a [`PlanePoint`](crate::position::PlanePoint) (integer cell + fraction), the
 //!      footprint (the longer of the two screen-axis derivatives of `uv * uv_scale`, example
 //!      widths per pixel) and the light's scale (1 for a directional light, 1 / r^2 for a
 //!      point light).
-//!   2. [`shade`] (`shaders/shade.wgsl`): radiance = BTF(query) * irradiance * scale, where the
-//!      BTF query goes through the model with any [`PositionalFeatures`] source (the tiled
+//!   2. [`shade()`] (`shaders/shade.wgsl`): radiance = BTF(query) * irradiance * scale, where the
+//!      BTF query goes through the model with any [`PositionalFeatures`](crate::model::PositionalFeatures) source (the tiled
 //!      plane, or a synthesis method, as in `NeuralModel::eval_batch_with`). The model's output
 //!      is the canonical BTF x cos(theta_light), so no cosine is applied here.
 //! - [`tonemap_srgb8`] (`shaders/tonemap.wgsl`): the twin of [`crate::image::Tonemap`].

@@ -1,6 +1,6 @@
 //! PCA decorrelation of the C channels of an example (colour or learned features).
 //!
-//! GPU twin: the projection in `shaders/histogram.wgsl` and `shaders/hex_tile.wgsl` (issue 6):
+//! GPU twin: the projection in `shaders/histogram.wgsl` and `shaders/hex_tile.wgsl`:
 //! a C x C matrix in a uniform buffer, applied in f32.
 //!
 //! Histogram-preserving blending transforms each channel on its own, which preserves the
@@ -20,7 +20,7 @@
 //! its components sum to a non-negative number (PC1 of a colour texture is then "brightness",
 //! not its negative), which also makes the basis deterministic. Per-axis minima and maxima of
 //! the projected example are kept (for the importance's normalisation and for any 8-bit
-//! storage); running maxima start at the most negative float (REFERENCE.md's pitfall: starting
+//! storage); running maxima start at the most negative float (a known pitfall: starting
 //! them at `f32::MIN_POSITIVE` breaks on all-negative axes, which PCA axes usually have).
 
 use crate::formats::dfmf::svd::symmetric_eigen;

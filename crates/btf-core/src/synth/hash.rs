@@ -1,6 +1,6 @@
 //! Integer hashes of integer vertex coordinates: the random choices of every synthesis method.
 //!
-//! GPU twin: `shaders/hash.wgsl` (issue 6), same names, same constants, u32 arithmetic only
+//! GPU twin: `shaders/hash.wgsl`, same names, same constants, u32 arithmetic only
 //! (wrapping multiplies, shifts, xors), so CPU and GPU draw bit-identical random numbers.
 //!
 //! # Why an integer hash

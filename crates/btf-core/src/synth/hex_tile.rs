@@ -1,8 +1,8 @@
 //! Hex-tiling (Mikkelsen 2022, JCGT 11(3)), on C-channel planes.
 //!
-//! GPU twin: `shaders/hex_tile.wgsl` (issue 6): same names, same step order.
+//! GPU twin: `shaders/hex_tile.wgsl`: same names, same step order.
 //!
-//! # Per query (REFERENCE.md section 5)
+//! # Per query
 //!
 //! 1. [`triangle_grid`] (Mikkelsen's branch-free form; his matrix is the correct, equilateral
 //!    one): vertices v_i and barycentric weights w_i.

@@ -1,8 +1,8 @@
 //! Histogram-preserving blending (Heitz and Neyret 2018), on C-channel planes.
 //!
-//! GPU twin: `shaders/histogram.wgsl` (issue 6): same names, same step order.
+//! GPU twin: `shaders/histogram.wgsl`: same names, same step order.
 //!
-//! # Per query (REFERENCE.md section 4)
+//! # Per query
 //!
 //! 1. [`triangle_grid`]: the triangle of the query, three vertices and barycentric weights w_i.
 //! 2. [`patch_uv`]: each vertex's patch position in the example; fetch the *Gaussianized*,

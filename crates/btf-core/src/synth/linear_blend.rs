@@ -1,7 +1,7 @@
 //! Naive linear blending of random patches: the baseline that histogram-preserving blending
 //! improves on.
 //!
-//! GPU twin: `shaders/linear_blend.wgsl` (issue 6).
+//! GPU twin: `shaders/linear_blend.wgsl`.
 //!
 //! Same triangle grid, same patches and offsets as [`super::histogram`], but the three fetched
 //! example values are blended with the barycentric weights directly: sum_i w_i x_i. Where the

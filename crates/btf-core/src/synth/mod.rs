@@ -1,5 +1,5 @@
 //! Dynamic by-example synthesis of feature planes and textures: the infinite, non-repeating
-//! positional plane of the seed paper, evaluated per query with nothing pre-generated.
+//! positional plane of the paper, evaluated per query with nothing pre-generated.
 //!
 //! One interface for every method and every kind of example: a [`Synthesizer`] owns an example
 //! (a C-channel [`FeaturePlane`]: the learned f_U of a model, or an RGB image as a 3-channel
@@ -139,7 +139,7 @@ impl SynthMethod {
         match self {
             SynthMethod::Tiling => "plain tiling, the baseline (repeats; shows the border of a non-tileable example)",
             SynthMethod::Linear => "random patches blended linearly (loses contrast; for comparison)",
-            SynthMethod::Histogram => "histogram-preserving blending (Heitz-Neyret 2018), the seed's choice",
+            SynthMethod::Histogram => "histogram-preserving blending (Heitz-Neyret 2018), the paper's choice",
             SynthMethod::Hex => "hex-tiling (Mikkelsen 2022): sharper transitions, importance from PC1",
             SynthMethod::Quilt => "image quilting (Efros-Freeman 2001): offline, finite, memory-hungry",
         }

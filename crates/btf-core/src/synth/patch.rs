@@ -1,6 +1,6 @@
 //! Where each vertex's patch reads the example: a random placement, optionally rotated.
 //!
-//! GPU twin: `shaders/patch.wgsl` (issue 6).
+//! GPU twin: `shaders/patch.wgsl`.
 //!
 //! Every blending method covers the plane with patches, one per vertex of the
 //! [triangle grid](super::triangle_grid): the query at offset `rel` from the vertex's tile centre
@@ -20,7 +20,7 @@
 //!   centre-weighted histogram (hex: W1 0.06 std against 0.04 with wrap on the test stone).
 //! - [`Placement::Wrap`]: Heitz and Neyret's and Mikkelsen's original, `uv + hash(vertex)` with
 //!   wrapping fetches: every offset of the example is used, but a patch that straddles the
-//!   example's border shows the border as a seam unless the example is tileable (the seed paper
+//!   example's border shows the border as a seam unless the example is tileable (the paper
 //!   pre-processed its examples to be tileable). Kept for tileable examples and for the seam
 //!   tests, which measure exactly this.
 //!

@@ -1,8 +1,9 @@
 //! Prefiltered levels of a plane (a mip pyramid) and trilinear fetches from it.
 //!
-//! GPU twin: `shaders/pyramid.wgsl` (issue 6); the levels upload as the mip chain of one texture
-//! (same sizes as a GPU's: side_r = max(1, side >> r)), fetched with four taps per level
-//! weighted in f32 like every plane fetch.
+//! GPU twin: `shaders/pyramid.wgsl`. The levels are appended to the evaluator's one `planes`
+//! storage buffer (located by `GpuPyramid`, with a GPU mip chain's sizes: side_r =
+//! max(1, side >> r)) and fetched with four taps per level weighted in f32 like every plane
+//! fetch, never through a sampler (a sampler's 8-bit weights would break exact parity).
 //!
 //! Level r groups level-0 texels by [`parent`]: texel x belongs to min(x >> r, side_r - 1), so
 //! every level-r texel is the *exact mean* of a 2^r x 2^r window of the example, the last
@@ -12,7 +13,7 @@
 //! grouping defines the window variances of the histogram method's prefiltered LUT rows, so the
 //! two agree at every level.
 //!
-//! Two filters, like a GPU sampler bound with the texture ([`Filter`]): trilinear (the default:
+//! Two filters ([`Filter`]), the two a texture sampler would offer: trilinear (the default:
 //! four taps per level, two levels) and nearest (one texel of the nearest level: exact example
 //! texels at any sub-texel position, for measurements of the methods without the variance that
 //! bilinear resampling of noisy data removes, and for pixel-art textures).

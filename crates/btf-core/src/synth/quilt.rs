@@ -22,11 +22,11 @@
 //!    bottom), dynamic programming finds the path of least squared difference across the strip;
 //!    a texel takes the new block's value only on the new side of every cut through it.
 //!
-//! # Memory: why the seed calls it impractical at scale
+//! # Memory: why the paper calls it impractical at scale
 //!
 //! The quilt is materialised: side^2 x C floats plus its pyramid (4/3) plus a 4-byte source
 //! index per texel (for diagnostics). [`Quilt::memory_for`] gives it for any size; a 15x quilt
-//! of a 400 x 400 x 8 example (6000^2, the seed's "6K") needs about 1.6 GB, and it is still
+//! of a 400 x 400 x 8 example (6000^2, the paper's "6K") needs about 1.6 GB, and it is still
 //! finite: beyond it the quilt repeats (with its own period, not the example's).
 //!
 //! Queries map the infinite plane onto the quilt exactly: the integer part of the texel

@@ -1,6 +1,6 @@
 //! Plain tiling: the example repeated periodically (the baseline every other method improves on).
 //!
-//! GPU twin: `shaders/tiling.wgsl` (issue 6); the positional plane's default fetch
+//! GPU twin: `shaders/tiling.wgsl`; the positional plane's default fetch
 //! ([`crate::model::neural::TiledPlane`]) is the same thing at level of detail 0.
 //!
 //! The query's fractional position is the example uv, exactly at any distance (the integer cell

@@ -1,6 +1,6 @@
 //! The equilateral triangle grid shared by histogram-preserving blending and hex-tiling.
 //!
-//! GPU twin: `shaders/triangle_grid.wgsl` (issue 6): same names, same step order.
+//! GPU twin: `shaders/triangle_grid.wgsl`: same names, same step order.
 //!
 //! # The grid
 //!
@@ -15,7 +15,7 @@
 //! f = fract(s), z = 1 - f.x - f.y, the query lies in the lower triangle (b, b+(0,1), b+(1,0))
 //! with weights (z, f.y, f.x) when z > 0, else in the upper one (b+(1,1), b+(1,0), b+(0,1))
 //! with weights (-z, 1-f.y, 1-f.x) (Heitz and Neyret 2018). [`triangle_grid`] computes the same
-//! thing in Mikkelsen's (2022) branch-free form (REFERENCE.md section 5). Each vertex's weight
+//! thing in Mikkelsen's (2022) branch-free form. Each vertex's weight
 //! is a hat function whose support is the hexagon of its six triangles: radius
 //! [`TILE_RADIUS`] = 1/(2 sqrt(3)) example widths, so a patch spans 0.58 x 0.5 examples.
 //!

@@ -1,5 +1,5 @@
 //! The structured material: running-bond bricks from the generator. Blending-based synthesis is
-//! known to lose such structure (the seed paper's own figures show it); this test measures how
+//! known to lose such structure (the paper's own figures show it); this test measures how
 //! much each method loses and documents the failure instead of hiding it.
 //!
 //! Structure is measured as the normalised autocorrelation at the bricks' layout period (one
@@ -16,7 +16,7 @@ use glam::{DVec2, IVec2};
 /// multiple of the 20-texel course period). Measured 0.92.
 const TILING_RETENTION_MIN: f64 = 0.75;
 /// Quilting copies whole blocks and cuts where they agree: it keeps more structure than the
-/// dynamic blending methods (measured 0.74, 2.6 x histogram blending's; the seed's Fig. 7 shows
+/// dynamic blending methods (measured 0.74, 2.6 x histogram blending's; the paper's Fig. 7 shows
 /// the same ranking).
 const QUILT_OVER_HISTOGRAM_MIN: f64 = 1.2;
 /// The documented failure: histogram blending and hex-tiling keep at most this fraction of the

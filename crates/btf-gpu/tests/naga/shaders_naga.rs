@@ -96,7 +96,7 @@ fn pca_host_layouts() -> Vec<HostLayout> {
         .collect()
 }
 
-/// Coefficient counts of the PCA shader: 3 K for K = 1, 5 (PCA-15, the seed's), 21 (the cap).
+/// Coefficient counts of the PCA shader: 3 K for K = 1, 5 (PCA-15, the paper's), 21 (the cap).
 const PCA_COEFFICIENTS: [u32; 3] = [3, 15, 63];
 
 #[test]
@@ -155,6 +155,33 @@ fn synthesis_constants_match_the_cpu_bits() {
         let gpu = f32_constant(&m, name);
         assert_eq!(gpu.to_bits(), cpu.to_bits(), "{name}: WGSL {gpu:e} vs CPU {cpu:e}");
     }
+}
+
+/// Every other constant a WGSL file says must match the CPU: the parallax offset's
+/// (`shaders/neural.wgsl`), the Rusinkiewicz pole rule's (`shaders/rusinkiewicz.wgsl`), the
+/// plane addressing codes (`shaders/plane.wgsl`) and the concentric map's angles, to the bit.
+#[test]
+fn must_match_constants_are_the_cpus() {
+    use btf_core::model::neural::{PARALLAX_HEIGHT_SCALE, PARALLAX_MAX_HEIGHT, PARALLAX_MIN_COS};
+    use btf_core::model::plane::Addressing;
+    use btf_core::rusinkiewicz::{DEGENERATE_HALF_LENGTH, POLE_SIN_THETA_H};
+    let m = validate(&shaders::eval_shader(ShaderOptions::for_width(32).unwrap()));
+    let bits = [
+        ("PARALLAX_MIN_COS", PARALLAX_MIN_COS),
+        ("PARALLAX_HEIGHT_SCALE", PARALLAX_HEIGHT_SCALE),
+        ("PARALLAX_MAX_HEIGHT", PARALLAX_MAX_HEIGHT),
+        ("POLE_SIN_THETA_H", POLE_SIN_THETA_H),
+        ("DEGENERATE_HALF_LENGTH", DEGENERATE_HALF_LENGTH),
+        ("FRAC_PI_4", std::f32::consts::FRAC_PI_4),
+        ("FRAC_PI_2", std::f32::consts::FRAC_PI_2),
+        ("PI", std::f32::consts::PI),
+    ];
+    for (name, cpu) in bits {
+        let gpu = f32_constant(&m, name);
+        assert_eq!(gpu.to_bits(), cpu.to_bits(), "{name}: WGSL {gpu:e} vs CPU {cpu:e}");
+    }
+    assert_eq!(u32_constant(&m, "ADDRESSING_WRAP"), Addressing::Wrap.gpu_code());
+    assert_eq!(u32_constant(&m, "ADDRESSING_CLAMP"), Addressing::Clamp.gpu_code());
 }
 
 #[test]

@@ -16,7 +16,7 @@ use crate::samples::{BtfMeta, MAX_SIDE, Precision, Quantity, try_zeroed};
 /// Where one integer header field lies in a file (for tools and the mutation tests).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct HeaderField {
-    /// What it is ("meta.version", "channel[1].rows", ...).
+    /// What it is (`meta.version`, `channel[1].rows`, ...).
     pub name: String,
     /// Byte offset from the start of the file.
     pub offset: u64,

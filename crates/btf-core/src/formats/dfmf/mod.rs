@@ -51,7 +51,7 @@
 //!   truncated by another process while it is open; [`DfmfFile::read`] reads it into memory
 //!   instead.
 //!
-//! Writing: [`write`] (truncated SVD of any [`SampleSource`], the way Bonn compresses).
+//! Writing: [`write`](mod@write) (truncated SVD of any [`SampleSource`], the way Bonn compresses).
 
 pub mod svd;
 pub mod write;
@@ -77,7 +77,7 @@ pub use write::{DfmfFactors, DfmfHeader, FactorChannel, FactorReport, FactorizeO
 /// The file signature. An `R` right after it says that rotation matrices are present.
 pub const SIGNATURE: &[u8; 9] = b"!DFMF08FC";
 
-/// Bytes of the fixed part of the meta block (size, version, three char[80], pixels per mm,
+/// Bytes of the fixed part of the meta block (size, version, three `char[80]`, pixels per mm,
 /// RGB scale).
 pub const META_FIXED_BYTES: u32 = 4 + 4 + 3 * 80 + 4 + 12;
 

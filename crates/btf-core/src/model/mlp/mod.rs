@@ -10,8 +10,8 @@
 //!   registers so one load of an input row feeds 16 FMAs, weights broadcast from memory.
 //!   Backward computes d loss / d input with 8 (AVX-512) or 4 (AVX2) input rows' sums in
 //!   registers while the output neurons stream past, then the weight gradient as a small matrix
-//!   product over the block's lanes, delta_out [n_out][LANES] x input^T [LANES][n_in], into a flat
-//!   [n_out][n_in] buffer (4 KB for a 32 x 32 layer: it stays in L1), 8 output neurons'
+//!   product over the block's lanes, `delta_out[n_out][LANES] x input^T[LANES][n_in]`, into a flat
+//!   `[n_out][n_in]` buffer (4 KB for a 32 x 32 layer: it stays in L1), 8 output neurons'
 //!   accumulators in registers and one input chunk loaded per 8 multiply-adds.
 //! - `Baseline` is the portable generic code (SSE2 on x86-64, no FMA): the fallback, and the
 //!   reference the SIMD kernels are tested against. Four output neurons share each input load.
@@ -44,7 +44,7 @@ pub type Lane = [f32; LANES];
 /// The widest layer accepted.
 pub const MAX_WIDTH: usize = 256;
 
-/// A dense layer: `weight` is [n_out][n_in] row-major.
+/// A dense layer: `weight` is `[n_out][n_in]` row-major.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layer {
     /// Inputs.
@@ -58,8 +58,8 @@ pub struct Layer {
 }
 
 impl Layer {
-    /// A layer of `n_in` -> `n_out` (1..=[`MAX_WIDTH`] each) with `weight` [n_out][n_in] and
-    /// `bias` [n_out], all finite.
+    /// A layer of `n_in` -> `n_out` (1..=[`MAX_WIDTH`] each) with `weight` `[n_out][n_in]` and
+    /// `bias` `[n_out]`, all finite.
     pub fn new(n_in: usize, n_out: usize, weight: Vec<f32>, bias: Vec<f32>) -> Result<Self> {
         let l = Self { n_in, n_out, weight, bias };
         l.validate(0)?;
@@ -91,18 +91,18 @@ impl Layer {
     pub fn n_out(&self) -> usize {
         self.n_out
     }
-    /// Weights, [n_out][n_in] row-major.
+    /// Weights, `[n_out][n_in]` row-major.
     pub fn weight(&self) -> &[f32] {
         &self.weight
     }
-    /// Biases, [n_out].
+    /// Biases, `[n_out]`.
     pub fn bias(&self) -> &[f32] {
         &self.bias
     }
 }
 
 /// A ReLU MLP: ReLU after every hidden layer, and after the output layer when `output_relu`
-/// (the seed's runtime applies it after every layer, which keeps outputs non-negative).
+/// (the paper's runtime applies it after every layer, which keeps outputs non-negative).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp {
     /// The layers, input first.

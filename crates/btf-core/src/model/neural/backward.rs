@@ -104,7 +104,7 @@ impl NeuralModel {
         if self.mlp.output_relu {
             // Recoverable output ReLU: where an output is clamped to 0 but the target lies above
             // it, let the gradient through (as if the unit were linear there). The forward pass
-            // keeps the seed's ReLU; without this, a channel whose pre-activation turns negative
+            // keeps the paper's ReLU; without this, a channel whose pre-activation turns negative
             // everywhere early in training (dark materials: mean values ~0.01) never recovers.
             // The output rows are read by the backward pass only for this mask.
             let g = mlp_grads.output_grad_mut();
@@ -154,7 +154,7 @@ pub struct TrainSample {
     pub uv: Vec2,
     /// Direction code of the measured (view, light) pair.
     pub code: DirectionCode,
-    /// [`parallax_slope`] of the pair's view (used when the model has a parallax offset).
+    /// [`parallax_slope`](super::parallax_slope) of the pair's view (used when the model has a parallax offset).
     pub slope: Vec2,
     /// The measured RGB.
     pub target: Vec3,

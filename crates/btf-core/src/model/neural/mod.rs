@@ -1,4 +1,4 @@
-//! The neural representations: Triple Plane (the seed's) and NeuMIP-like, sharing planes, MLP
+//! The neural representations: Triple Plane (the paper's) and NeuMIP-like, sharing planes, MLP
 //! and evaluation code.
 //!
 //! Encoding of one query (input rows of the MLP, in this order):
