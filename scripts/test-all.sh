@@ -45,4 +45,6 @@ export CARGO_TERM_COLOR="${CARGO_TERM_COLOR:-never}"
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --locked -- -D warnings
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
+# The cargo-fuzz targets (not workspace members: fuzzing needs nightly) must at least compile.
+cargo check --manifest-path fuzz/Cargo.toml --bins --locked --target-dir target/fuzz
 cargo test --workspace --locked

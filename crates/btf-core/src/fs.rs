@@ -74,6 +74,30 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic(path, |w| w.write_all(bytes))
 }
 
+/// Reads `path` whole if it is a regular file of at most `max` bytes (what it is for names it in
+/// the error: "a .npy file"); the buffer is reserved fallibly, so a file the memory cannot hold
+/// is an error, not an abort.
+pub fn read_limited(path: &Path, max: u64, what: &str) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if !meta.is_file() {
+        return Err(Error::InvalidArgument(format!("{} is not a regular file", path.display())));
+    }
+    if meta.len() > max {
+        return Err(Error::InvalidSize(format!(
+            "{}: {} bytes; {what} is read up to {max} bytes",
+            path.display(),
+            meta.len()
+        )));
+    }
+    let mut out = Vec::new();
+    out.try_reserve_exact(meta.len() as usize)
+        .map_err(|_| Error::InvalidSize(format!("{}: no memory for its {} bytes", path.display(), meta.len())))?;
+    // At most `max` (the file may grow while it is read).
+    std::fs::File::open(path).and_then(|f| f.take(max).read_to_end(&mut out)).map_err(|e| Error::io(path, e))?;
+    Ok(out)
+}
+
 /// Creates `dir` (and its parents): the folder a command's `-o DIR` names, which it fills.
 pub fn create_output_dir(dir: &Path) -> Result<()> {
     if dir.exists() && !dir.is_dir() {

@@ -219,40 +219,47 @@ impl Image {
 
     /// Reads a PNG (any bit depth; sRGB decoded to linear) or an EXR (RGB channels, linear).
     pub fn load(path: &Path) -> Result<Image> {
+        Self::load_limited(path, MAX_LOAD_PIXELS, "image files")
+    }
+
+    /// [`Image::load`] of at most `max_pixels` (and [`MAX_LOAD_PIXELS`]): a file that declares
+    /// more is an error before any pixel is decoded. `what` names the limit in the message
+    /// ("synthesis examples").
+    pub fn load_limited(path: &Path, max_pixels: u64, what: &str) -> Result<Image> {
+        let max = max_pixels.min(MAX_LOAD_PIXELS);
         match extension(path).as_deref() {
-            Some("exr") => Self::load_exr(path),
-            _ => Self::load_png(path),
+            Some("exr") => Self::load_exr(path, max, what),
+            _ => Self::load_png(path, max, what),
         }
     }
 
-    fn load_png(path: &Path) -> Result<Image> {
-        let img = image::ImageReader::open(path)
-            .map_err(|e| Error::io(path, e))?
-            .with_guessed_format()
-            .map_err(|e| Error::io(path, e))?;
-        let (w, h) = img.into_dimensions().map_err(|e| Error::Image { path: path.into(), why: e.to_string() })?;
-        Self::check_size(w, h).map_err(|e| Error::format(path, e.to_string()))?;
-        let img = image::ImageReader::open(path)
-            .map_err(|e| Error::io(path, e))?
-            .with_guessed_format()
-            .map_err(|e| Error::io(path, e))?
-            .decode()
-            .map_err(|e| Error::Image { path: path.into(), why: e.to_string() })?
-            .to_rgb32f();
+    fn load_png(path: &Path, max: u64, what: &str) -> Result<Image> {
+        let open = || -> Result<_> {
+            let mut r = image::ImageReader::open(path)
+                .map_err(|e| Error::io(path, e))?
+                .with_guessed_format()
+                .map_err(|e| Error::io(path, e))?;
+            r.limits(decode_limits());
+            Ok(r)
+        };
+        // The declared size first: a small file can declare a huge image.
+        let (w, h) = open()?.into_dimensions().map_err(|e| Error::Image { path: path.into(), why: e.to_string() })?;
+        check_load_size(path, w, h, max, what)?;
+        let img = open()?.decode().map_err(|e| Error::Image { path: path.into(), why: e.to_string() })?.to_rgb32f();
         let data =
             img.pixels().map(|p| Vec3::new(srgb_to_linear(p[0]), srgb_to_linear(p[1]), srgb_to_linear(p[2]))).collect();
         Image::from_pixels(w, h, data)
     }
 
-    fn load_exr(path: &Path) -> Result<Image> {
+    fn load_exr(path: &Path, max: u64, what: &str) -> Result<Image> {
         use exr::prelude::*;
         let img = read_first_rgba_layer_from_file(
             path,
-            |res, _| {
+            move |res, _| {
                 let (w, h) = (res.width(), res.height());
                 // Allocate only what the size check will accept; anything else fails below.
                 let n = w.saturating_mul(h);
-                let n = if n as u64 <= MAX_IMAGE_PIXELS { n } else { 0 };
+                let n = if n as u64 <= max { n } else { 0 };
                 (w, h, vec![Vec3::ZERO; n])
             },
             |(w, _h, data), pos, (r, g, b, _a): (f32, f32, f32, f32)| {
@@ -263,8 +270,32 @@ impl Image {
         )
         .map_err(|e| crate::error::Error::Exr { path: path.into(), why: e.to_string() })?;
         let (w, h, data) = img.layer_data.channel_data.pixels;
+        check_load_size(path, w as u32, h as u32, max, what)?;
         Self::from_pixels(w as u32, h as u32, data).map_err(|e| crate::error::Error::format(path, e.to_string()))
     }
+}
+
+/// The most pixels an image file may declare to be read: 2^25 (e.g. 8192 x 4096). Decoding
+/// holds the file's own pixels and their linear f32 copy (up to about 1 GiB at this size); a file
+/// that declares more is an error before any pixel is decoded.
+pub const MAX_LOAD_PIXELS: u64 = 1 << 25;
+
+fn check_load_size(path: &Path, w: u32, h: u32, max: u64, what: &str) -> Result<()> {
+    let n = w as u64 * h as u64;
+    if w == 0 || h == 0 || n > max {
+        return Err(Error::format(path, format!("declares {w}x{h} pixels; {what} are read up to {max} pixels")));
+    }
+    Ok(())
+}
+
+/// The image crate's decoder limits for [`MAX_LOAD_PIXELS`]: sides and allocation bounded, so a
+/// decoder never allocates what a header claims beyond them.
+fn decode_limits() -> image::Limits {
+    let mut l = image::Limits::default();
+    l.max_image_width = Some(MAX_IMAGE_SIDE);
+    l.max_image_height = Some(MAX_IMAGE_SIDE);
+    l.max_alloc = Some(MAX_LOAD_PIXELS * 16);
+    l
 }
 
 fn extension(path: &Path) -> Option<String> {

@@ -201,8 +201,13 @@ pub fn checked_scalar_count(
 /// Allocates `n` zeroed values, reporting failure instead of aborting.
 pub(crate) fn try_zeroed<T: Clone + Default>(n: usize) -> Result<Vec<T>> {
     let mut v = Vec::new();
-    v.try_reserve_exact(n)
-        .map_err(|e| Error::InvalidSize(format!("cannot allocate {n} values ({e}); the machine is out of memory")))?;
+    v.try_reserve_exact(n).map_err(|_| {
+        Error::InvalidSize(format!(
+            "cannot allocate {n} values ({} bytes): the allocation failed (the machine's memory or the \
+             process's address-space limit)",
+            n as u64 * size_of::<T>() as u64
+        ))
+    })?;
     v.resize(n, T::default());
     Ok(v)
 }

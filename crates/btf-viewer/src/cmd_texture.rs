@@ -34,7 +34,7 @@ pub(crate) fn run(a: TextureArgs) -> Result<()> {
     let tonemap = Tonemap::new(a.exposure)?;
     btf_core::fs::check_output(&a.output, &[&a.input], btf_core::fs::OutputKind::Image)?;
     let window = a.synthesis.window()?;
-    let example = Image::load(&a.input)?;
+    let example = Image::load_limited(&a.input, btf_core::synth::MAX_EXAMPLE_TEXELS, "synthesis examples")?;
     let synth = a.synthesis.synthesizer(plane_from_image(&example)?)?;
     let t0 = Instant::now();
     let out = synth.render(&window)?;

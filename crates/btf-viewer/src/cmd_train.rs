@@ -150,11 +150,11 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
     let outcome = outcome?;
     match &outcome.status {
         Some(status) => eprintln!(
-            "trained {} steps in {:.1} s ({:.2} M samples/s): final L1 {:.4}, held-out L1 {}, PSNR {}",
+            "trained {} steps in {:.1} s ({:.2} M samples/s): final L1 {}, held-out L1 {}, PSNR {}",
             status.step,
             status.elapsed_s,
             status.samples_per_s / 1e6,
-            status.loss,
+            if status.loss.is_finite() { format!("{:.4}", status.loss) } else { "-".into() },
             status.val_l1.map_or("-".into(), |v| format!("{v:.4}")),
             status.val_psnr.map_or("-".into(), |v| format!("{v:.2} dB")),
         ),

@@ -595,7 +595,7 @@ fn gltf_without_uvs_or_normals_or_with_short_buffers_is_a_clear_error() {
         (
             "garbage.glb",
             Box::new(move |p| std::fs::write(p, b"glTF\x02\0\0\0\xff\xff\xff\xffnot json").unwrap()),
-            &["garbage.glb", "glTF"],
+            &["garbage.glb", "GLB header"],
         ),
     ];
     for (name, write, needles) in cases {

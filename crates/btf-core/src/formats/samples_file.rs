@@ -43,8 +43,25 @@ fn directions(file: &TensorFile, tensor: &str, set_key: &str) -> Result<Directio
     }
     let (_, a) = file.f32(tensor, None)?;
     let name = file.metadata().get(set_key).cloned().unwrap_or_else(|| "custom".into());
-    DirectionSet::from_angles(&name, a.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
-        .map_err(|e| Error::format(file.path(), format!("tensor '{tensor}': {e}")))
+    let set = DirectionSet::from_angles(&name, a.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
+        .map_err(|e| Error::format(file.path(), format!("tensor '{tensor}': {e}")))?;
+    // A built-in dome's name promises its directions: a file that names one must hold it.
+    if let Ok(dome) = crate::direction::Dome::by_name(&name) {
+        let d = DirectionSet::dome(dome);
+        let same =
+            d.len() == set.len() && d.directions().iter().zip(set.directions()).all(|(a, b)| a.angle_to(*b) < 1e-4);
+        if !same {
+            return Err(Error::format(
+                file.path(),
+                format!(
+                    "metadata '{set_key}' says {name} ({} directions), but tensor '{tensor}' holds {} other ones",
+                    d.len(),
+                    set.len()
+                ),
+            ));
+        }
+    }
+    Ok(set)
 }
 
 /// Reads a samples file, checking format, version, shapes and values.

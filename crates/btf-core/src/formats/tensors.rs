@@ -12,6 +12,75 @@ use crate::error::{Error, Result};
 #[cfg(not(target_endian = "little"))]
 compile_error!("safetensors data is little-endian; this crate reinterprets it in place");
 
+/// The largest safetensors file read (the 64 GiB of a dense container plus its header): larger
+/// files are an error before anything is allocated; smaller ones are read with a fallible
+/// allocation.
+pub const MAX_TENSOR_FILE_BYTES: u64 = crate::samples::MAX_DENSE_BYTES + MAX_HEADER_BYTES;
+
+/// The longest header accepted (the safetensors crate's own limit is 100 MB; ours hold a few
+/// KB of JSON).
+pub const MAX_HEADER_BYTES: u64 = 1 << 24;
+
+/// Checks the header before the safetensors crate does, so that each problem is named with the
+/// tensor it belongs to: the header length against the file, the JSON, and for every tensor a
+/// known dtype, its shape's size against its byte range, and the range inside the data.
+fn check_header(path: &Path, b: &[u8]) -> Result<()> {
+    let bad = |why: String| Error::format(path, format!("not a valid safetensors file: {why}"));
+    let n = b.get(..8).map(|h| u64::from_le_bytes(h.try_into().expect("invariant: 8 bytes"))).ok_or_else(|| {
+        Error::Truncated { path: path.into(), why: format!("{} bytes, less than the 8-byte header length", b.len()) }
+    })?;
+    if n > MAX_HEADER_BYTES {
+        return Err(bad(format!("a header of {n} bytes (at most {MAX_HEADER_BYTES})")));
+    }
+    let header = b.get(8..8 + n as usize).ok_or_else(|| Error::Truncated {
+        path: path.into(),
+        why: format!("the header says {n} bytes, the file holds {} after the length", b.len() - 8),
+    })?;
+    let data_len = (b.len() - 8 - n as usize) as u64;
+    let json: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(header).map_err(|e| bad(format!("the header is not a JSON object: {e}")))?;
+    for (name, v) in &json {
+        if name == "__metadata__" {
+            continue;
+        }
+        let shown: String = name.chars().take(64).collect();
+        let t = |why: String| bad(format!("tensor '{shown}': {why}"));
+        let dtype = v.get("dtype").and_then(|d| d.as_str()).ok_or_else(|| t("no dtype".into()))?;
+        let size = match dtype {
+            "F64" | "I64" | "U64" => 8,
+            "F32" | "I32" | "U32" => 4,
+            "F16" | "BF16" | "I16" | "U16" => 2,
+            "I8" | "U8" | "BOOL" => 1,
+            d => {
+                return Err(t(format!(
+                    "dtype '{}' is not one this build reads",
+                    d.chars().take(16).collect::<String>()
+                )));
+            }
+        };
+        let dims = v.get("shape").and_then(|s| s.as_array()).ok_or_else(|| t("no shape".into()))?;
+        let elems = dims.iter().try_fold(1u64, |acc, d| d.as_u64().and_then(|d| acc.checked_mul(d)));
+        let elems = elems.ok_or_else(|| t("a shape that is not a list of sizes, or overflows".into()))?;
+        let offsets = v.get("data_offsets").and_then(|o| o.as_array()).ok_or_else(|| t("no data_offsets".into()))?;
+        let (Some(begin), Some(end)) =
+            (offsets.first().and_then(|o| o.as_u64()), offsets.get(1).and_then(|o| o.as_u64()))
+        else {
+            return Err(t("data_offsets are not two sizes".into()));
+        };
+        if begin > end || end > data_len {
+            return Err(t(format!("bytes {begin}..{end} outside the {data_len} bytes of data")));
+        }
+        if elems.checked_mul(size) != Some(end - begin) {
+            return Err(t(format!(
+                "shape {dims:?} of {dtype} needs {} bytes, its range holds {}",
+                elems.saturating_mul(size),
+                end - begin
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// A safetensors file read into memory, with its `__metadata__` map.
 pub struct TensorFile {
     path: PathBuf,
@@ -23,7 +92,8 @@ impl TensorFile {
     /// Reads and validates the header (the safetensors crate checks every tensor's offsets
     /// against the buffer's length).
     pub fn open(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = crate::fs::read_limited(path, MAX_TENSOR_FILE_BYTES, "a safetensors file")?;
+        check_header(path, &bytes)?;
         let metadata = {
             let (_, meta) = SafeTensors::read_metadata(&bytes)
                 .map_err(|e| Error::format(path, format!("not a valid safetensors file: {e}")))?;

@@ -261,7 +261,10 @@ enum Decoded {
     F32(u32, u32, Vec<f32>),
 }
 
-fn decode(data: &[u8], kind: ImageKind) -> std::result::Result<Decoded, String> {
+/// Decodes one image that must be `expect` (width, height): its declared size is read first, so
+/// an image that declares another size costs nothing to refuse, and the decoder may allocate
+/// only what the expected size needs.
+fn decode(data: &[u8], kind: ImageKind, expect: (u32, u32)) -> std::result::Result<Decoded, String> {
     let (data, flip) = match kind {
         ImageKind::Hdr => match atrium_fix(data) {
             Some(fixed) => (std::borrow::Cow::Owned(fixed), true),
@@ -273,8 +276,17 @@ fn decode(data: &[u8], kind: ImageKind) -> std::result::Result<Decoded, String> 
         ImageKind::Jpeg => image::ImageFormat::Jpeg,
         ImageKind::Hdr => image::ImageFormat::Hdr,
     };
+    let mut probe = image::ImageReader::with_format(Cursor::new(&*data), format);
+    probe.limits(limits());
+    let declared = probe.into_dimensions().map_err(|e| e.to_string())?;
+    if declared != expect {
+        return Err(format!("{} x {} texels, the first image {} x {}", declared.0, declared.1, expect.0, expect.1));
+    }
     let mut reader = image::ImageReader::with_format(Cursor::new(&*data), format);
-    reader.limits(limits());
+    let mut l = limits();
+    // RGB f32 of the expected size, twice (decoder buffer and conversion), and slack.
+    l.max_alloc = Some(expect.0 as u64 * expect.1 as u64 * 12 * 2 + (1 << 20));
+    reader.limits(l);
     let img = reader.decode().map_err(|e| e.to_string())?;
     let (w, h) = (img.width(), img.height());
     Ok(match kind {
@@ -455,7 +467,7 @@ impl Ubo2003Archive {
         };
         let decode_slot = |zip: &mut zip::ZipArchive<Cursor<&[u8]>>, s: usize| -> Result<(String, Decoded)> {
             let (name, data) = read_entry(zip, slot[s].expect("invariant: no gaps"), path)?;
-            let d = decode(&data, kind).map_err(|e| Error::format(path, format!("'{name}': {e}")))?;
+            let d = decode(&data, kind, (width, height)).map_err(|e| Error::format(path, format!("'{name}': {e}")))?;
             Ok((name, d))
         };
         let info = Ubo2003Info {

@@ -99,7 +99,7 @@ pub struct GpuPlane {
 /// Appends `values` to `planes`: where they start.
 pub(crate) fn push_values(planes: &mut Vec<f32>, values: &[f32]) -> Result<u32> {
     let offset = u32_index(planes.len(), "feature planes")?;
-    planes.try_reserve(values.len()).map_err(|_| Error::InvalidSize("feature planes: out of memory".into()))?;
+    planes.try_reserve(values.len()).map_err(|_| Error::InvalidSize("feature planes: the allocation failed".into()))?;
     planes.extend_from_slice(values);
     u32_index(planes.len(), "feature planes")?;
     Ok(offset)
@@ -108,7 +108,9 @@ pub(crate) fn push_values(planes: &mut Vec<f32>, values: &[f32]) -> Result<u32> 
 /// Appends `p`'s data to `planes`: where it starts.
 pub(crate) fn push_plane(planes: &mut Vec<f32>, p: &FeaturePlane) -> Result<GpuPlane> {
     let offset = u32_index(planes.len(), "feature planes")?;
-    planes.try_reserve(p.data().len()).map_err(|_| Error::InvalidSize("feature planes: out of memory".into()))?;
+    planes
+        .try_reserve(p.data().len())
+        .map_err(|_| Error::InvalidSize("feature planes: the allocation failed".into()))?;
     planes.extend_from_slice(p.data());
     u32_index(planes.len(), "feature planes")?;
     Ok(GpuPlane { width: p.width(), height: p.height(), channels: p.channels() as u32, offset })

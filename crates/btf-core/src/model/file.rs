@@ -234,10 +234,24 @@ pub fn load_checkpoint(path: &Path) -> Result<(NeuralModel, ModelInfo, Optimizer
         .map_err(|_| Error::format(path, "metadata 'checkpoint_step' is not a number"))?;
     let config: TrainConfig = serde_json::from_str(f.require_meta("train_config")?)
         .map_err(|e| Error::format(path, format!("metadata 'train_config' is not valid: {e}")))?;
+    config.validate().map_err(|e| Error::format(path, format!("metadata 'train_config': {e}")))?;
+    if step > config.steps {
+        return Err(Error::format(
+            path,
+            format!("checkpoint_step {step} is beyond the {} steps of its own training configuration", config.steps),
+        ));
+    }
     let mut adam = Vec::new();
     for (name, n) in model.param_groups() {
         let (_, m) = f.f32(&format!("adam.{name}.m"), Some(&[n]))?;
         let (_, v) = f.f32(&format!("adam.{name}.v"), Some(&[n]))?;
+        // Second moments are averages of squares: never negative (finiteness is checked on read).
+        if let Some(i) = v.iter().position(|x| *x < 0.0) {
+            return Err(Error::format(
+                path,
+                format!("tensor 'adam.{name}.v' element {i} is {} (a second moment is >= 0)", v[i]),
+            ));
+        }
         adam.push(Adam { m, v });
     }
     Ok((model, info, OptimizerState { step, adam }, config))

@@ -238,6 +238,21 @@ pub fn checkpoint_path(model: &Path) -> PathBuf {
 /// atomically, reporting through `on`.
 pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcome> {
     let t0 = Instant::now();
+    // The model, and the checkpoint beside it, must not be the data (nor each other's input).
+    let ckpt = checkpoint_path(&job.output);
+    let inputs: Vec<&Path> = match &job.data {
+        DataSpec::File(p) => vec![p.as_path()],
+        DataSpec::Procedural { .. } => vec![],
+    };
+    crate::fs::check_output(&job.output, &inputs, crate::fs::OutputKind::Safetensors)?;
+    if let Some(p) = inputs.iter().find(|p| crate::fs::same_file(&ckpt, p)) {
+        return Err(Error::InvalidArgument(format!(
+            "the checkpoint {} is the input {}: refusing to overwrite it",
+            ckpt.display(),
+            p.display()
+        )));
+    }
+    crate::fs::clean_stale_temps(&ckpt);
     let src = job.data.open()?;
     let source = SourceInfo::describe(&job.data, src.as_ref());
     match &job.model {
@@ -267,7 +282,6 @@ pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcom
             Ok(JobOutcome { status: None, elapsed_s })
         }
         ModelChoice::Neural(net) => {
-            let ckpt = checkpoint_path(&job.output);
             let (model, config, state) = if job.resume {
                 if !ckpt.is_file() {
                     return Err(Error::InvalidArgument(format!("--resume: no checkpoint at {}", ckpt.display())));

@@ -200,6 +200,9 @@ impl FeaturePlane {
     }
 }
 
+/// The widest blur kernel, taps either side of the centre.
+pub const MAX_KERNEL_RADIUS: u32 = 1 << 12;
+
 /// Separable Gaussian blur of a plane's data (standard deviation `sigma` texels, kernel radius
 /// ceil(3 sigma)), with the plane's addressing at the borders. The kernel is symmetric, so the
 /// same function blurs gradients (the adjoint of a symmetric blur is itself, for wrap; for clamp
@@ -225,8 +228,11 @@ pub fn blur_adjoint(grad: &[f32], plane: &FeaturePlane, sigma: f32, addressing: 
     pass(&tmp, plane.width, plane.height, plane.channels, &k, addressing, true, true)
 }
 
+/// The normalised kernel of `sigma`, radius ceil(3 sigma) but at most [`MAX_KERNEL_RADIUS`]
+/// (wider kernels only average the planes blurred with it, which are at most 2^14 texels a side,
+/// and would take memory and time without bound: a blur of 1e9 texels is a kernel of 6e9 taps).
 fn gaussian(sigma: f32) -> Vec<f32> {
-    let r = (3.0 * sigma).ceil() as i32;
+    let r = (3.0 * sigma).ceil().min(MAX_KERNEL_RADIUS as f32) as i32;
     let mut k: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
     let s: f32 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= s);

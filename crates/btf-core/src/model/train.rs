@@ -123,6 +123,12 @@ impl Default for TrainConfig {
     }
 }
 
+/// The longest wall-clock budget accepted, seconds (a year).
+pub const MAX_TIME_BUDGET_S: f64 = 365.0 * 24.0 * 3600.0;
+
+/// The largest initial blur accepted, texels of f_U (a blur wider than a plane only averages it).
+pub const MAX_BLUR_TEXELS: f32 = 64.0;
+
 impl TrainConfig {
     /// Checks ranges.
     pub fn validate(&self) -> Result<()> {
@@ -134,7 +140,21 @@ impl TrainConfig {
             return bad(format!("batch {} outside {LANES}..=16777216", self.batch));
         }
         if !(self.lr_planes > 0.0 && self.lr_mlp > 0.0 && self.lr_planes < 10.0 && self.lr_mlp < 10.0) {
-            return bad("learning rates must be in (0, 10)".into());
+            return bad(format!("learning rates {} and {} must be in (0, 10)", self.lr_planes, self.lr_mlp));
+        }
+        if let Some(t) = self.time_budget_s
+            && !(t > 0.0 && t <= MAX_TIME_BUDGET_S)
+        {
+            return bad(format!("time budget {t} s outside (0, {MAX_TIME_BUDGET_S}] (a year)"));
+        }
+        if !(0.0..=MAX_BLUR_TEXELS).contains(&self.blur_start) {
+            return bad(format!("blur {} texels outside 0..={MAX_BLUR_TEXELS}", self.blur_start));
+        }
+        if !(0.0..=1.0).contains(&self.blur_fraction) || !(0.0..=1.0).contains(&self.final_lr_ratio) {
+            return bad("blur fraction and final learning-rate ratio must be in [0, 1]".into());
+        }
+        if self.validation_samples > 1 << 24 {
+            return bad(format!("{} validation samples (at most 16777216)", self.validation_samples));
         }
         if !(0.0..1.0).contains(&self.holdout_fraction) {
             return bad("holdout fraction must be in [0, 1)".into());
@@ -383,10 +403,13 @@ impl<'a> Trainer<'a> {
         }
     }
 
-    /// The blur of the direction planes for positional blur `sigma`: the direction planes are
-    /// small, so they are blurred in proportion to their size.
+    /// The blur of the direction planes for positional blur `sigma`: direction planes smaller
+    /// than f_U are blurred in proportion to their size, larger ones by `sigma` at most (the
+    /// blur's cost grows with its width: 512-texel direction planes under a 64-texel f_U would
+    /// otherwise take an 8x wider kernel every step, whatever the batch).
     fn direction_blur(&self, sigma: f32) -> f32 {
-        sigma * self.model.config.dir_resolution() as f32 / self.model.plane_u.width().max(1) as f32
+        let ratio = self.model.config.dir_resolution() as f32 / self.model.plane_u.width().max(1) as f32;
+        sigma * ratio.min(1.0)
     }
 
     /// The learning-rate factor at the current step.
@@ -559,7 +582,7 @@ impl<'a> Trainer<'a> {
         on_checkpoint: &mut dyn FnMut(&Trainer<'_>) -> Result<()>,
     ) -> Result<TrainStatus> {
         let start = Instant::now();
-        let budget = self.config.time_budget_s.map(Duration::from_secs_f64);
+        let budget = self.config.time_budget_s.and_then(|t| Duration::try_from_secs_f64(t).ok());
         let total = self.config.steps;
         let mut status = TrainStatus {
             step: self.state.step,

@@ -61,21 +61,33 @@ pub fn load_gltf(path: &Path) -> Result<Mesh> {
     if len > MAX_GLTF_BYTES {
         return Err(fail(format!("{len} bytes; glTF files are read up to {MAX_GLTF_BYTES}")));
     }
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::fs::read_limited(path, MAX_GLTF_BYTES, "a glTF file")?;
+    check_glb_header(path, &bytes)?;
     let gltf = ::gltf::Gltf::from_slice(&bytes).map_err(|e| fail(format!("not a valid glTF 2.0 file: {e}")))?;
-    let base = path.parent().unwrap_or(Path::new("."));
+    let version = &gltf.document.as_json().asset.version;
+    if !version.starts_with("2.") {
+        return Err(fail(format!("asset.version is \"{version}\"; this reader reads glTF 2.x")));
+    }
+    let base = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let mut buffers = Vec::new();
     for b in gltf.document.buffers() {
+        if b.length() < MIN_BUFFER_BYTES {
+            return Err(fail(format!(
+                "buffers[{}]: byteLength {} (a buffer holds at least {MIN_BUFFER_BYTES} bytes)",
+                b.index(),
+                b.length()
+            )));
+        }
         let data = match b.source() {
             ::gltf::buffer::Source::Bin => gltf
                 .blob
                 .clone()
-                .ok_or_else(|| fail(format!("buffer {} refers to a missing GLB BIN chunk", b.index())))?,
-            ::gltf::buffer::Source::Uri(uri) => read_uri(path, base, uri)?,
+                .ok_or_else(|| fail(format!("buffers[{}] refers to a missing GLB BIN chunk", b.index())))?,
+            ::gltf::buffer::Source::Uri(uri) => read_uri(path, base, uri, b.index(), b.length() as u64)?,
         };
         if data.len() < b.length() {
             return Err(fail(format!(
-                "buffer {} holds {} bytes, less than its byteLength {}",
+                "buffers[{}] holds {} bytes, less than its byteLength {}",
                 b.index(),
                 data.len(),
                 b.length()
@@ -105,8 +117,34 @@ pub fn load_gltf(path: &Path) -> Result<Mesh> {
     Ok(mesh)
 }
 
-fn read_uri(path: &Path, base: &Path, uri: &str) -> Result<Vec<u8>> {
-    let fail = |why: String| Error::format(path, why);
+/// The smallest `byteLength` a buffer may declare: one triangle's three u8 indices would fit,
+/// nothing smaller holds a mesh.
+pub const MIN_BUFFER_BYTES: usize = 3;
+
+/// Checks a GLB's 12-byte header: magic, version 2, and a total length that is the file's.
+fn check_glb_header(path: &Path, bytes: &[u8]) -> Result<()> {
+    if !bytes.starts_with(b"glTF") {
+        return Ok(());
+    }
+    let word = |i: usize| bytes.get(i..i + 4).map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]));
+    let (Some(version), Some(length)) = (word(4), word(8)) else {
+        return Err(Error::Truncated { path: path.into(), why: "the 12-byte GLB header".into() });
+    };
+    if version != 2 {
+        return Err(Error::format(path, format!("GLB version {version}; this reader reads version 2")));
+    }
+    if length as usize != bytes.len() {
+        return Err(Error::format(path, format!("the GLB header says {length} bytes, the file has {}", bytes.len())));
+    }
+    Ok(())
+}
+
+/// A buffer's bytes from its URI: a base64 data URI, or a relative path to a regular file inside
+/// the glTF file's folder (percent escapes decoded first; absolute paths, `..`, links out of the
+/// folder, devices, FIFOs and other schemes are refused). At most `length` bytes are read (the
+/// buffer's byteLength).
+fn read_uri(path: &Path, base: &Path, uri: &str, index: usize, length: u64) -> Result<Vec<u8>> {
+    let fail = |why: String| Error::format(path, format!("buffers[{index}]: {why}"));
     if let Some(rest) = uri.strip_prefix("data:") {
         let (_, payload) =
             rest.split_once(";base64,").ok_or_else(|| fail("a data URI that is not base64".to_string()))?;
@@ -117,16 +155,37 @@ fn read_uri(path: &Path, base: &Path, uri: &str) -> Result<Vec<u8>> {
             .decode(payload)
             .map_err(|e| fail(format!("a base64 buffer does not decode: {e}")));
     }
-    if uri.contains("://") {
-        return Err(fail(format!("buffer URI '{uri}': only relative file paths and data URIs are read")));
-    }
     let decoded = percent_decode(uri);
-    let file = base.join(&decoded);
-    let len = std::fs::metadata(&file).map_err(|e| Error::io(&file, e))?.len();
-    if len > MAX_GLTF_BYTES {
-        return Err(fail(format!("buffer '{decoded}' has {len} bytes; at most {MAX_GLTF_BYTES} are read")));
+    let shown: String = decoded.chars().take(80).collect();
+    let relative = Path::new(&decoded);
+    let escapes =
+        relative.components().any(|c| !matches!(c, std::path::Component::Normal(_) | std::path::Component::CurDir));
+    if uri.contains(':') || decoded.contains('\\') || decoded.is_empty() || escapes {
+        return Err(fail(format!(
+            "URI '{shown}': only data URIs and relative paths inside the glTF file's folder are read"
+        )));
     }
-    std::fs::read(&file).map_err(|e| Error::io(&file, e))
+    let file = base.join(relative);
+    // Symbolic links may point anywhere: the resolved file must still be inside the folder.
+    let (Ok(real_base), Ok(real_file)) = (base.canonicalize(), file.canonicalize()) else {
+        return Err(fail(format!("URI '{shown}': no such file beside {}", path.display())));
+    };
+    if !real_file.starts_with(&real_base) {
+        return Err(fail(format!("URI '{shown}' leads out of the glTF file's folder")));
+    }
+    let meta = std::fs::metadata(&real_file).map_err(|e| Error::io(&file, e))?;
+    if !meta.is_file() {
+        return Err(fail(format!("URI '{shown}' is not a regular file")));
+    }
+    if meta.len() > MAX_GLTF_BYTES {
+        return Err(fail(format!("'{shown}' has {} bytes; at most {MAX_GLTF_BYTES} are read", meta.len())));
+    }
+    use std::io::Read;
+    let mut out = Vec::new();
+    std::fs::File::open(&real_file)
+        .and_then(|f| f.take(length).read_to_end(&mut out))
+        .map_err(|e| Error::io(&file, e))?;
+    Ok(out)
 }
 
 /// %XX escapes of a URI reference (glTF URIs are RFC 3986).

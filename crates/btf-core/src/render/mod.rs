@@ -120,6 +120,15 @@ impl Light {
     }
 }
 
+/// The most pixels a frame may have: 2^25 (8192 x 4096). Every pixel holds a G-buffer texel
+/// and its radiance ([`GBUFFER_BUDGET_BYTES_PER_PIXEL`] bytes on the CPU reference, 48 + 16 + 4
+/// on the GPU), so a frame of this size stays within about 2 GiB; a larger request is an error
+/// before anything is allocated.
+pub const MAX_RENDER_PIXELS: u64 = 1 << 25;
+
+/// Bytes per pixel the CPU reference renderer holds (G-buffer texel, radiance, 8-bit output).
+pub const GBUFFER_BUDGET_BYTES_PER_PIXEL: u64 = 64;
+
 /// Everything one frame depends on besides the mesh, the model and the synthesis method.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RenderSettings {
@@ -144,6 +153,14 @@ impl RenderSettings {
         if self.width == 0 || self.height == 0 || self.width > MAX_IMAGE_SIDE || self.height > MAX_IMAGE_SIDE {
             return Err(Error::InvalidSize(format!(
                 "render size {}x{} (each side 1..={MAX_IMAGE_SIDE})",
+                self.width, self.height
+            )));
+        }
+        let pixels = self.width as u64 * self.height as u64;
+        if pixels > MAX_RENDER_PIXELS {
+            return Err(Error::InvalidSize(format!(
+                "render size {}x{} is {pixels} pixels; a frame has at most {MAX_RENDER_PIXELS} (its G-buffer \
+                 takes {GBUFFER_BUDGET_BYTES_PER_PIXEL} bytes a pixel)",
                 self.width, self.height
             )));
         }

@@ -65,6 +65,11 @@ pub const GAUSS_STD: f32 = 1.0 / 6.0;
 /// Default number of LUT entries per channel and row.
 pub const DEFAULT_LUT_WIDTH: u32 = 512;
 
+/// The fewest LUT entries per channel accepted.
+pub const MIN_LUT_WIDTH: u32 = 16;
+/// The most LUT entries per channel accepted.
+pub const MAX_LUT_WIDTH: u32 = 65536;
+
 /// Everything histogram-preserving blending needs, derived from the example.
 #[derive(Clone, Debug, PartialEq)]
 pub struct HistogramData {
@@ -84,8 +89,10 @@ impl HistogramData {
     /// Precomputes the PCA basis, the Gaussianized example and its LUTs.
     /// Errors on a LUT width outside 16..=65536.
     pub fn new(example: &FeaturePlane, lut_width: u32, placement: Placement) -> Result<Self> {
-        if !(16..=65536).contains(&lut_width) {
-            return Err(Error::InvalidArgument(format!("LUT width {lut_width} outside 16..=65536")));
+        if !(MIN_LUT_WIDTH..=MAX_LUT_WIDTH).contains(&lut_width) {
+            return Err(Error::InvalidArgument(format!(
+                "LUT width {lut_width} outside {MIN_LUT_WIDTH}..={MAX_LUT_WIDTH}"
+            )));
         }
         let decorrelation = Decorrelation::new(example);
         let projected = decorrelation.project_plane(example)?;

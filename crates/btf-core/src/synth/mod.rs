@@ -187,7 +187,31 @@ pub struct SynthOptions {
     pub quilt: QuiltOptions,
 }
 
+/// The most texels an example may have for synthesis: 2^24 (4096 x 4096; measured examples are
+/// 400 x 400). What a method derives (pyramids, a Gaussianized copy, LUT rows) is a few times the
+/// example, and histogram blending sorts every channel.
+pub const MAX_EXAMPLE_TEXELS: u64 = 1 << 24;
+
+/// The most bytes of example values (f32) for synthesis: 512 MiB.
+pub const MAX_EXAMPLE_BYTES: u64 = 1 << 29;
+
 impl SynthOptions {
+    /// Checks every option, whichever method uses it (a value out of range is a mistake even
+    /// where this method ignores it).
+    pub fn validate(&self) -> Result<()> {
+        self.hex.validate()?;
+        self.quilt.validate()?;
+        if !(histogram::MIN_LUT_WIDTH..=histogram::MAX_LUT_WIDTH).contains(&self.lut_width) {
+            return Err(Error::InvalidArgument(format!(
+                "LUT width {} outside {}..={}",
+                self.lut_width,
+                histogram::MIN_LUT_WIDTH,
+                histogram::MAX_LUT_WIDTH
+            )));
+        }
+        Ok(())
+    }
+
     /// The defaults for `method`.
     pub fn new(method: SynthMethod) -> Self {
         Self {
@@ -240,6 +264,19 @@ impl Synthesizer {
     /// Binds `options.method` to `example` and derives its data (see the method's module for
     /// what and how long). Errors on options out of range.
     pub fn new(example: FeaturePlane, options: SynthOptions) -> Result<Self> {
+        options.validate()?;
+        let texels = example.width() as u64 * example.height() as u64;
+        let bytes = texels * example.channels() as u64 * 4;
+        if texels > MAX_EXAMPLE_TEXELS || bytes > MAX_EXAMPLE_BYTES {
+            return Err(Error::InvalidSize(format!(
+                "an example of {}x{} texels x {} channels ({bytes} bytes) is larger than synthesis takes \
+                 ({MAX_EXAMPLE_TEXELS} texels, {MAX_EXAMPLE_BYTES} bytes: what a method derives is a few \
+                 times the example)",
+                example.width(),
+                example.height(),
+                example.channels()
+            )));
+        }
         let side = example.width().max(example.height()) as f32;
         let f = options.filter;
         let pyramid = || Pyramid::new(example.clone()).map(|p| p.with_filter(f));
@@ -249,10 +286,7 @@ impl Synthesizer {
             SynthMethod::Histogram => Prepared::Histogram(Box::new(
                 HistogramData::new(&example, options.lut_width, options.placement)?.with_filter(f),
             )),
-            SynthMethod::Hex => {
-                options.hex.validate()?;
-                Prepared::Hex(pyramid()?, Decorrelation::new(&example))
-            }
+            SynthMethod::Hex => Prepared::Hex(pyramid()?, Decorrelation::new(&example)),
             SynthMethod::Quilt => {
                 Prepared::Quilt(Box::new(Quilt::build(&example, &options.quilt, options.seed)?.with_filter(f)))
             }

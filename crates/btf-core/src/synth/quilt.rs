@@ -64,6 +64,24 @@ impl Default for QuiltOptions {
     }
 }
 
+/// The most memory a quilt may take ([`Quilt::memory_for`]): 1 GiB. A quilt is materialised, so
+/// its memory grows with the square of its size; a larger one is an error before it is built.
+pub const MAX_QUILT_BYTES: u64 = 1 << 30;
+
+impl QuiltOptions {
+    /// Checks the ranges that do not depend on the example (the block against the example's
+    /// side is checked when the quilt is built).
+    pub fn validate(&self) -> Result<()> {
+        if !(self.size.is_finite() && self.size > 0.0 && self.size <= 1024.0) {
+            return Err(Error::InvalidArgument(format!("quilt size {} outside (0, 1024] example widths", self.size)));
+        }
+        if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
+            return Err(Error::InvalidArgument(format!("quilt tolerance {} must be >= 0", self.tolerance)));
+        }
+        Ok(())
+    }
+}
+
 /// A quilted plane and where each of its texels came from.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Quilt {
@@ -92,23 +110,16 @@ impl Quilt {
         if overlap == 0 || overlap * 2 > block {
             return Err(Error::InvalidArgument(format!("quilt overlap {overlap} outside 1..={}", block / 2)));
         }
-        if !(options.size.is_finite() && options.size > 0.0 && options.size <= 1024.0) {
-            return Err(Error::InvalidArgument(format!(
-                "quilt size {} outside (0, 1024] example widths",
-                options.size
-            )));
-        }
-        if !(options.tolerance.is_finite() && options.tolerance >= 0.0) {
-            return Err(Error::InvalidArgument(format!("quilt tolerance {} must be >= 0", options.tolerance)));
-        }
+        options.validate()?;
         let step = block - overlap;
         let count = |side: u32| ((options.size as f64 * side as f64 / step as f64).ceil() as u64).max(2);
         let (nx, ny) = (count(w), count(h));
         let (qw, qh) = (nx * step as u64, ny * step as u64);
-        if qw > 1 << 14 || qh > 1 << 14 {
+        let memory = Self::memory_for(qw.min(u32::MAX as u64) as u32, qh.min(u32::MAX as u64) as u32, c);
+        if qw > 1 << 14 || qh > 1 << 14 || memory > MAX_QUILT_BYTES {
             return Err(Error::InvalidSize(format!(
-                "quilt of {qw} x {qh} texels (at most 16384 a side; {} bytes)",
-                Self::memory_for(qw as u32, qh as u32, c)
+                "a quilt of {qw} x {qh} texels would take {memory} bytes (at most 16384 a side and \
+                 {MAX_QUILT_BYTES} bytes): ask for a smaller quilt size"
             )));
         }
         let (nx, ny, qw, qh) = (nx as u32, ny as u32, qw as u32, qh as u32);

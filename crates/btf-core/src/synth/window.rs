@@ -86,9 +86,9 @@ pub fn render_window(
 ) -> Result<Image> {
     let w = window.width as usize;
     let mut pixels = Vec::new();
-    pixels
-        .try_reserve_exact(w * window.height as usize)
-        .map_err(|_| Error::InvalidSize(format!("a {}x{} image: out of memory", window.width, window.height)))?;
+    pixels.try_reserve_exact(w * window.height as usize).map_err(|_| {
+        Error::InvalidSize(format!("a {}x{} image: the allocation failed", window.width, window.height))
+    })?;
     pixels.resize(w * window.height as usize, Vec3::ZERO);
     let rows = ((1usize << 20) / w).max(1);
     for (chunk, out) in pixels.chunks_mut(rows * w).enumerate() {

@@ -227,3 +227,27 @@ fn header_field_edits_never_panic() {
     println!("header edits: {fields_edited} fields, {counts:?}");
     assert!(fields_edited > 60);
 }
+
+/// Values no valid file holds, each an error naming the field: a cosine flag other than 0 or 1,
+/// a non-finite colour transform, a non-finite singular value.
+#[test]
+fn invalid_field_values_are_named() {
+    let base = fixture(4, Precision::F32, ColourModel::Rgb, false, 3);
+    let f = DfmfFile::from_bytes(base.clone(), "ok.btf").unwrap();
+    let at = |name: &str| f.header_fields().iter().find(|h| h.name == name).unwrap().offset as usize;
+    let open_err = |b: Vec<u8>| DfmfFile::from_bytes(b, "bad.btf").unwrap_err().to_string();
+    let mut b = base.clone();
+    b[at("meta.cosine_flag")..][..4].copy_from_slice(&2u32.to_le_bytes());
+    assert!(open_err(b).contains("the cosine flag is 2"));
+    // colour_model (4 bytes), the colour mean (3 f32), then the transform (9 f32).
+    let mut b = base.clone();
+    let transform = at("colour_model") + 4 + 12;
+    b[transform..][..4].copy_from_slice(&f32::NAN.to_le_bytes());
+    assert!(open_err(b).contains("colour mean or transform holds NaN"));
+    // Channel 0's singular values follow its four header fields.
+    let mut b = base;
+    let singular = at("channel[0].cols") + 4;
+    b[singular..][..4].copy_from_slice(&f32::INFINITY.to_le_bytes());
+    let e = open_err(b);
+    assert!(e.contains("singular values") && e.contains("inf"), "{e}");
+}

@@ -171,7 +171,24 @@ fn mismatched_image_sizes_are_errors() {
         .unwrap();
     e.push(("2 tl030 pl000 tv000 pv000.jpg".into(), other));
     let msg = open_err(zip_bytes(&e, false).unwrap());
-    assert!(msg.contains("is 3 x 2, the first image 2 x 2"), "{msg}");
+    assert!(msg.contains("3 x 2 texels, the first image 2 x 2"), "{msg}");
+}
+
+/// An image that declares a huge size is refused from its header, before it is decoded (the
+/// reader once decoded it first: 1.15 GB for a 20000 x 20000 JPEG of a few hundred bytes).
+#[test]
+fn declared_sizes_are_checked_before_decoding() {
+    let mut e = entries(&["1 tl000 pl000 tv000 pv000.jpg"]);
+    let mut jpeg = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
+        .encode(&[128u8; 2 * 2 * 3], 2, 2, image::ExtendedColorType::Rgb8)
+        .unwrap();
+    let sof = jpeg.windows(2).position(|w| w == [0xFF, 0xC0]).expect("a baseline SOF0 marker");
+    jpeg[sof + 5..sof + 7].copy_from_slice(&20000u16.to_be_bytes());
+    jpeg[sof + 7..sof + 9].copy_from_slice(&20000u16.to_be_bytes());
+    e.push(("2 tl030 pl000 tv000 pv000.jpg".into(), jpeg));
+    let msg = open_err(zip_bytes(&e, false).unwrap());
+    assert!(msg.contains("20000 x 20000 texels, the first image 2 x 2"), "{msg}");
 }
 
 #[test]

@@ -158,20 +158,8 @@ fn color_image_to_linear(img: &egui::ColorImage) -> Result<Image> {
     Ok(Image::from_pixels(img.size[0] as u32, img.size[1] as u32, px)?)
 }
 
-/// An error and its causes, each once (btf-core's messages already name their cause, so
-/// anyhow's `{:#}` would repeat it).
 fn chain(e: &anyhow::Error) -> String {
-    let mut out = String::new();
-    for cause in e.chain() {
-        let c = cause.to_string();
-        if !out.contains(&c) {
-            if !out.is_empty() {
-                out.push_str(": ");
-            }
-            out.push_str(&c);
-        }
-    }
-    out
+    crate::error_chain(e)
 }
 
 /// The demo's model, named as such.

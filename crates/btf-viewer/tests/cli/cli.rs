@@ -75,7 +75,7 @@ fn bad_input_is_a_clear_error() {
     fails(&["generate", "--dirs", "ubo7", "-o", s(&d.join("x.safetensors"))], "possible values: ubo151, ubo81");
     fails(&["slice", s(&junk), "--view", "100,0", "-o", s(&d.join("x.png"))], "theta must lie in [0, pi/2]");
     fails(&["slice", s(&junk), "--light", "nan,0", "-o", s(&d.join("x.png"))], "not finite");
-    fails(&["train", "procedural:leather:16", "-o", s(&d.join("m")), "--resume"], "no checkpoint");
+    fails(&["train", "procedural:leather:16", "-o", s(&d.join("m.safetensors")), "--resume"], "no checkpoint");
     fails(&["train", "procedural:leather:16", "-o", s(&d.join("m")), "--time", "0s"], "must be positive");
     fails(&["train", "procedural:leather:16", "-o", s(&d.join("m")), "--loss", "huber"], "possible values: l1, l2");
 }

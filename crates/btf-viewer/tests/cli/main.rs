@@ -8,6 +8,8 @@ mod cli_chart;
 mod cli_render;
 mod cli_synth;
 mod common;
+mod hostile;
+mod mutations;
 mod view_common;
 mod view_offscreen;
 mod view_window;

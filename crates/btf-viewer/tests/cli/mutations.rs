@@ -95,7 +95,8 @@ fn run_case(what: &str, args: &[&str], file: &Path) {
     assert!(!err.contains("memory allocation of"), "{what}: an allocation abort: btf {args:?}\n{err}");
     assert!(matches!(code, Some(0 | 1)), "{what}: exit {code:?}: btf {args:?}\n{err}");
     if code == Some(1) {
-        let msg = err.lines().find(|l| l.starts_with("error: ")).unwrap_or_else(|| panic!("{what}: no error line:\n{err}"));
+        let msg =
+            err.lines().find(|l| l.starts_with("error: ")).unwrap_or_else(|| panic!("{what}: no error line:\n{err}"));
         assert!(msg.len() <= MAX_MESSAGE_BYTES, "{what}: a {}-byte message: {}", msg.len(), &msg[..200]);
         let name = file.file_name().unwrap().to_string_lossy();
         assert!(err.contains(name.as_ref()), "{what}: the message does not name {name}:\n{err}");
@@ -183,7 +184,17 @@ fn every_parser_survives_its_mutants() {
     for (name, bytes, seed) in [("m-quad.gltf", read(&gltf), 8), ("m-quad.glb", read(&glb), 9)] {
         n += campaign(&d, name, &bytes, seed, &|p| {
             let scene = p.to_string();
-            vec!["render".into(), m.clone(), "--scene".into(), scene, "--cpu".into(), "--size".into(), "8x8".into(), "-o".into(), out("r.png")]
+            vec![
+                "render".into(),
+                m.clone(),
+                "--scene".into(),
+                scene,
+                "--cpu".into(),
+                "--size".into(),
+                "8x8".into(),
+                "-o".into(),
+                out("r.png"),
+            ]
         });
     }
     println!("{n} mutated files, every one an error naming the file or a success");

@@ -362,7 +362,15 @@ fn read_meta(r: &mut Reader<'_>) -> Result<MetaBlock> {
     let light_source = c_string(r.take(80, &|| "light source".into())?);
     let pixels_per_mm = r.f32("pixels per mm")?;
     let rgb_scale = r.f32s::<3>("rgb scale")?;
-    let cosine_flag = if version > 1 { Some(r.u32("meta.cosine_flag")? != 0) } else { None };
+    let cosine_flag = if version > 1 {
+        match r.u32("meta.cosine_flag")? {
+            0 => Some(false),
+            1 => Some(true),
+            f => return Err(r.format(format!("the cosine flag is {f}; it is 0 (values exclude cos theta) or 1"))),
+        }
+    } else {
+        None
+    };
     let xml = if version > 2 {
         let n = r.u32("meta.xml_length")?;
         Some(String::from_utf8_lossy(r.take(n as usize, &|| format!("XML text of {n} bytes"))?).into_owned())
@@ -502,6 +510,9 @@ fn read_factor_layout(r: &mut Reader<'_>, rows: u64, width: u32, height: u32) ->
     })?;
     let colour_mean = r.f32s::<3>("colour mean")?;
     let colour_transform = r.f32s::<9>("colour transform")?;
+    if let Some(v) = colour_mean.iter().chain(&colour_transform).find(|v| !v.is_finite()) {
+        return Err(r.format(format!("the colour mean or transform holds {v}; every entry must be finite")));
+    }
     let cols = width as u64 * height as u64;
     let mut layout = Vec::with_capacity(3);
     for c in 0..3 {
@@ -554,6 +565,8 @@ fn decode_channels(b: &[u8], path: &Path, layout: &[ChannelLayout], cols: usize)
     for (c, l) in layout.iter().enumerate() {
         let u_bytes = &b[l.u..l.sxv];
         let sxv_len = cols * l.k * l.scalar.bytes() as usize;
+        let singular_bytes = &b[l.singular..l.u];
+        check_factors(path, c, "singular values", singular_bytes, l.scalar, l.k)?;
         check_factors(path, c, "U", u_bytes, l.scalar, l.k)?;
         check_factors(path, c, "SxV", &b[l.sxv..l.sxv + sxv_len], l.scalar, l.k)?;
         let mut u = try_zeroed::<f32>(u_bytes.len() / l.scalar.bytes() as usize)?;

@@ -505,6 +505,9 @@ fn col_pass<S: SampleSource + ?Sized>(
     Ok(z)
 }
 
+/// The most power iterations of the randomized SVD.
+pub const MAX_POWER_ITERATIONS: u32 = 32;
+
 /// Factorises `src` (truncated SVD per channel, module docs). Deterministic for a given seed.
 pub fn factorize<S: SampleSource + ?Sized>(
     src: &S,
@@ -519,6 +522,13 @@ pub fn factorize<S: SampleSource + ?Sized>(
     }
     if opts.components > MAX_COMPONENTS as usize {
         return Err(invalid(format!("{} components exceeds the DFMF limit {MAX_COMPONENTS}", opts.components)));
+    }
+    if opts.power_iterations > MAX_POWER_ITERATIONS {
+        return Err(invalid(format!(
+            "{} power iterations (at most {MAX_POWER_ITERATIONS}: each is two passes over the data, and more than a \
+             few do not change the truncation)",
+            opts.power_iterations
+        )));
     }
     let k = opts.components.min(rows).min(cols);
     let p = (k + opts.oversampling).min(rows).min(cols);
