@@ -47,6 +47,7 @@ pub mod rng;
 pub mod rusinkiewicz;
 pub mod samples;
 pub mod source;
+pub mod split;
 pub mod sweep;
 pub mod synth;
 pub mod visualize;

@@ -40,7 +40,7 @@ use crate::image::Tonemap;
 use crate::model::file::AnyModel;
 use crate::model::neural::{NeuralConfig, NeuralModel};
 use crate::model::pca::PcaModel;
-use crate::model::train::{TrainConfig, TrainStatus, Trainer, heldout_split};
+use crate::model::train::{TrainConfig, TrainStatus, Trainer};
 use crate::model::{BtfModel, Query, Repr};
 use crate::position::PlanePoint;
 use crate::rng::Rng;
@@ -269,7 +269,8 @@ pub struct ChartData {
     pub precision: String,
     /// Seed of the material, training and split.
     pub seed: u64,
-    /// Held-out (view, light) pairs the accuracy is measured on.
+    /// Test (view, light) pairs the accuracy is measured on (choices were made on as many
+    /// validation pairs; neither set is trained on).
     pub heldout_pairs: usize,
 }
 
@@ -545,7 +546,9 @@ pub fn run(cfg: &SweepConfig, gpu: &GpuProbe<'_>, progress: SweepProgress<'_>) -
     let n_pairs = src.views().len() * src.lights().len();
     let train =
         TrainConfig { steps: cfg.steps, batch: cfg.batch, seed: cfg.seed, validate_every: 0, ..TrainConfig::default() };
-    let (_, heldout) = heldout_split(n_pairs, train.holdout_fraction, train.seed);
+    // Choices (PCA's interpolation) on validation; every figure on the test pairs.
+    let split = train.split(n_pairs)?;
+    let heldout = split.test.clone();
     let eval_opts = EvalOptions {
         slices: cfg.slices,
         max_samples: cfg.max_samples,
@@ -581,7 +584,7 @@ pub fn run(cfg: &SweepConfig, gpu: &GpuProbe<'_>, progress: SweepProgress<'_>) -
                 progress(done, n_steps, &format!("train {id}"));
                 let model = NeuralModel::new(config.clone(), src.width(), src.height(), mean, cfg.seed)?;
                 let mut trainer = Trainer::new(src, model, train.clone(), None)?;
-                if trainer.heldout_pairs() != heldout.as_slice() {
+                if *trainer.split() != split {
                     return Err(Error::InvalidArgument(
                         "invariant: the trainer's held-out pairs differ from the sweep's".into(),
                     ));
@@ -599,7 +602,7 @@ pub fn run(cfg: &SweepConfig, gpu: &GpuProbe<'_>, progress: SweepProgress<'_>) -
             }
             ReprSpec::Pca { id, k } => {
                 progress(done, n_steps, &format!("fit {id}"));
-                let m = PcaModel::fit_excluding(src, *k, cfg.seed, &heldout)?;
+                let m = PcaModel::fit_split(src, *k, cfg.seed, &split)?;
                 let label = format!("PCA-{} ({k} per channel)", 3 * k);
                 (*id, Repr::Pca.name(), label, PointParams::Pca { k_per_channel: *k }, AnyModel::Pca(m))
             }

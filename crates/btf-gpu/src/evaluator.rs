@@ -522,6 +522,13 @@ impl Evaluator {
     /// `btf_core::model::plane::MAX_CHANNELS` coefficients, buffers over the device's limits and
     /// any wgpu error while creating the objects.
     pub fn with_pca(gpu: &Gpu, model: &PcaModel) -> Result<Self, GpuError> {
+        if model.interpolation() != btf_core::model::pca::PcaInterpolation::Angular {
+            return Err(GpuError::Unsupported(format!(
+                "PCA-K with the {} interpolation: the GPU evaluates the angular one (the (h, d) nearest-pair \
+                 search over every pair is CPU only)",
+                model.interpolation().label()
+            )));
+        }
         let data = GpuPcaData::from_model(model)?;
         let coefficients = data.pca.coeffs.channels;
         let composed = shaders::pca_shader(coefficients)?;

@@ -5,24 +5,33 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
-use btf_core::evaluate::{EvalOptions, evaluate_model};
+use btf_core::evaluate::{EvalOptions, evaluate_model, evaluate_off_dome};
 use btf_core::image::Tonemap;
 use btf_core::model::file::load_any;
 use btf_core::source::DataSpec;
+use btf_core::split::PairSet;
 use clap::Args;
 
 /// Arguments of `btf eval`.
 #[derive(Args)]
 #[command(after_help = "\
-The held-out pairs are the ones the model file records (never trained on). Text output ends with \
-the worst held-out pairs and their share of the squared error: one bright pair can hold most of a \
-data set's error. --json prints `btf_core::evaluate::Accuracy`.")]
+The pairs are the ones the model file records: the test set by default (never trained on, never \
+chosen on), the validation set with --set validation (what choices are made on). Text output ends \
+with the worst pairs and their share of the squared error: one bright pair can hold most of a data \
+set's error. --json prints `btf_core::evaluate::Accuracy`.")]
 pub(crate) struct EvalArgs {
     /// Model file.
     model: PathBuf,
     /// The measured data it represents (samples file, .btf, .zip or procedural:...).
     data: String,
-    /// Held-out pairs rendered as full slices for DSSIM and FLIP.
+    /// Which recorded pairs to judge the model on.
+    #[arg(long, value_enum, default_value_t = PairSet::Test)]
+    set: PairSet,
+    /// Also judge the model at this many random (view, light) pairs off the dome, against the
+    /// generator itself (procedural data only: its ground truth is continuous); 0 = not.
+    #[arg(long, default_value_t = 0)]
+    off_dome: usize,
+    /// Pairs rendered as full slices for DSSIM and FLIP.
     #[arg(long, default_value_t = 6)]
     slices: usize,
     /// Most held-out samples used for L1 and PSNR (deterministic subsample), at least 1.
@@ -45,9 +54,28 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
         tonemap: Tonemap::new(a.exposure)?,
         timing_repeats: 1,
     };
-    let r = evaluate_model(&model, &info, src.as_ref(), &a.model.display().to_string(), &a.data, &opts)?;
+    let r = evaluate_model(&model, &info, src.as_ref(), a.set, &a.model.display().to_string(), &a.data, &opts)?;
+    let off = if a.off_dome > 0 {
+        let DataSpec::Procedural { material, size, dome, seed } = DataSpec::parse(&a.data)? else {
+            anyhow::bail!("--off-dome needs procedural data (its generator is the ground truth between directions)");
+        };
+        let dirs = btf_core::DirectionSet::dome(dome);
+        let truth = btf_core::generate::ProceduralBtf::new(material, size, dirs.clone(), dirs, seed)?;
+        // The off-dome pairs follow the model's split seed: another seed, other pairs.
+        let split_seed = info.training.split.as_ref().map_or(1, |s| s.seed);
+        Some(evaluate_off_dome(model.as_model(), &truth, a.off_dome, split_seed, &opts)?)
+    } else {
+        None
+    };
     if a.json {
-        return crate::print_stdout(&format!("{}\n", serde_json::to_string_pretty(&r)?));
+        let out = match &off {
+            Some(o) => serde_json::to_string_pretty(&serde_json::json!({ "recorded": r, "off_dome": o }))?,
+            None => serde_json::to_string_pretty(&r)?,
+        };
+        return crate::print_stdout(&format!("{out}\n"));
     }
-    crate::print_stdout(&format!("{r}"))
+    match off {
+        Some(o) => crate::print_stdout(&format!("{r}{o}")),
+        None => crate::print_stdout(&format!("{r}")),
+    }
 }

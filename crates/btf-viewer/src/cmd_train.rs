@@ -117,7 +117,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
     let pb = progress::bar(0, "train");
     let input = a.input.clone();
     let outcome = btf_core::model::job::run(&job, &mut |e| match e {
-        JobEvent::Started { repr, source, heldout_pairs, from_step, total_steps, threads } => {
+        JobEvent::Started { repr, source, validation_pairs, test_pairs, from_step, total_steps, threads } => {
             if from_step > 0 {
                 pb.suspend(|| {
                     eprintln!("resuming from {} at step {from_step}", checkpoint_path(&job.output).display())
@@ -125,7 +125,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
             }
             pb.suspend(|| {
                 eprintln!(
-                    "[cpu] training {repr} on {input} ({}x{}, {} x {} directions, {heldout_pairs} held-out pairs), {threads} threads, kernel {:?}",
+                    "[cpu] training {repr} on {input} ({}x{}, {} x {} directions; {validation_pairs} validation and {test_pairs} test pairs held out), {threads} threads, kernel {:?}",
                     source.width(),
                     source.height(),
                     source.views().len(),
@@ -139,7 +139,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
         JobEvent::Step(s) => {
             pb.set_position(s.step);
             pb.set_message(format!(
-                "L1 {:.4} val {} {:.2}M/s",
+                "L1 {:.4} validation {} {:.2}M/s",
                 s.loss,
                 s.val_psnr.map_or("-".to_string(), |p| format!("{p:.2} dB")),
                 s.samples_per_s / 1e6
@@ -150,7 +150,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
     let outcome = outcome?;
     match &outcome.status {
         Some(status) => eprintln!(
-            "trained {} steps in {:.1} s ({:.2} M samples/s): final L1 {}, held-out L1 {}, PSNR {}",
+            "trained {} steps in {:.1} s ({:.2} M samples/s): final L1 {}, validation L1 {}, PSNR {} (report test figures with btf eval)",
             status.step,
             status.elapsed_s,
             status.samples_per_s / 1e6,

@@ -322,6 +322,13 @@ impl ProceduralBtf {
         Ok(Self { material, size, seed, options, relief, views, lights, meta, field, grid })
     }
 
+    /// The same material sampled at other direction sets (the micro-geometry, the albedo and
+    /// every value are the same: directions only choose which values a sample index reads). The
+    /// off-dome evaluation's ground truth.
+    pub fn with_directions(&self, views: DirectionSet, lights: DirectionSet) -> Result<Self> {
+        Self::with_options(self.material, self.size, views, lights, self.seed, self.options)
+    }
+
     /// The material.
     pub fn material(&self) -> Material {
         self.material

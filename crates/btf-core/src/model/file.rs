@@ -18,6 +18,7 @@ use super::train::{Adam, OptimizerState, TrainConfig};
 use crate::error::{Error, Result};
 use crate::formats::tensors::{TensorFile, TensorWriter};
 use crate::source::SourceInfo;
+use crate::split::{PairSet, SplitRecord};
 
 /// The `format` metadata value of a model file.
 pub const MODEL_FORMAT: &str = "btf-synth.model";
@@ -54,8 +55,11 @@ pub struct ModelInfo {
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct TrainingRecord {
-    /// The (view, light) pairs held out of training (pair = view * lights + light): what
-    /// `btf eval` judges the model on.
+    /// The split of the data's (view, light) pairs it was trained with (absent in files of
+    /// earlier builds, which recorded only `heldout_pairs`).
+    pub split: Option<SplitRecord>,
+    /// The test pairs (pair = view * lights + light), kept under the name earlier builds wrote
+    /// for the pairs they held out; the same as `split.test`.
     pub heldout_pairs: Vec<u32>,
     /// The training configuration (neural models).
     pub config: Option<TrainConfig>,
@@ -64,6 +68,18 @@ pub struct TrainingRecord {
     pub status: Option<TrainStatus>,
     /// How a PCA-K model was fitted.
     pub pca: Option<PcaRecord>,
+}
+
+impl TrainingRecord {
+    /// The recorded pairs of `set`: from the split, or for files of earlier builds their held-out
+    /// pairs as the test set (they have no validation set). `None` when not recorded.
+    pub fn pairs(&self, set: PairSet) -> Option<&[u32]> {
+        match (&self.split, set) {
+            (Some(s), set) => s.pairs(set),
+            (None, PairSet::Test) if !self.heldout_pairs.is_empty() => Some(&self.heldout_pairs),
+            _ => None,
+        }
+    }
 }
 
 /// How a PCA-K model was fitted.
@@ -288,7 +304,10 @@ pub fn save_pca(model: &super::pca::PcaModel, info: &ModelInfo, path: &Path) -> 
     let (source, training) = info_json(info);
     w.meta("format", MODEL_FORMAT)
         .meta("format_version", MODEL_FORMAT_VERSION)
-        .meta("config", serde_json::json!({ "repr": "pca", "k": model.k }).to_string())
+        .meta(
+            "config",
+            serde_json::json!({ "repr": "pca", "k": model.k, "interpolation": model.interpolation }).to_string(),
+        )
         .meta("conventions", conventions().to_string())
         .meta("source", source)
         .meta("training", training)
@@ -350,6 +369,7 @@ fn read_pca(f: &TensorFile) -> Result<super::pca::PcaModel> {
         views,
         lights,
     )
+    .and_then(|m| m.with_interpolation(config.interpolation))
     .map_err(|e| Error::format(path, e.to_string()))
 }
 
@@ -364,6 +384,9 @@ struct ReprOf {
 struct PcaConfig {
     /// Components per colour channel.
     k: usize,
+    /// How queries off the fitted pairs are predicted (files of earlier builds: angular).
+    #[serde(default)]
+    interpolation: super::pca::PcaInterpolation,
 }
 
 /// Reads any model file (Triple Plane, NeuMIP-like or PCA).

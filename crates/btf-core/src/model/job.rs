@@ -16,7 +16,7 @@ use super::Repr;
 use super::file::{ModelInfo, PcaRecord, TrainingRecord, load_checkpoint, save_checkpoint, save_model, save_pca};
 use super::neural::{NeuralConfig, NeuralModel};
 use super::pca::PcaModel;
-use super::train::{Loss, TrainConfig, TrainStatus, Trainer, heldout_split};
+use super::train::{Loss, TrainConfig, TrainStatus, Trainer};
 use crate::error::{Error, Result};
 use crate::samples::SampleSource;
 use crate::source::{DataSpec, SourceInfo};
@@ -205,8 +205,10 @@ pub enum JobEvent<'a> {
         repr: &'static str,
         /// The data, opened.
         source: &'a dyn SampleSource,
-        /// Held-out (view, light) pairs.
-        heldout_pairs: usize,
+        /// Validation pairs (never trained on; the progress's held-out figures).
+        validation_pairs: usize,
+        /// Test pairs (never trained or validated on).
+        test_pairs: usize,
         /// The step it starts from (0, or the checkpoint's).
         from_step: u64,
         /// Steps planned.
@@ -262,19 +264,21 @@ pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcom
             }
             let train = job.train.apply(&TrainConfig::default())?;
             let n_pairs = src.views().len() * src.lights().len();
-            let (_, heldout) = heldout_split(n_pairs, train.holdout_fraction, train.seed);
+            let split = train.split(n_pairs)?;
             on(JobEvent::Started {
                 repr: Repr::Pca.name(),
                 source: src.as_ref(),
-                heldout_pairs: heldout.len(),
+                validation_pairs: split.validation.len(),
+                test_pairs: split.test.len(),
                 from_step: 0,
                 total_steps: 1,
                 threads: rayon::current_num_threads(),
             });
-            let pca = PcaModel::fit_excluding(src.as_ref(), *components, train.seed, &heldout)?;
+            let pca = PcaModel::fit_split(src.as_ref(), *components, train.seed, &split)?;
             let elapsed_s = t0.elapsed().as_secs_f64();
             let training = TrainingRecord {
-                heldout_pairs: heldout,
+                split: Some(split.record()),
+                heldout_pairs: split.test.clone(),
                 pca: Some(PcaRecord { k: *components, seed: train.seed, elapsed_s }),
                 ..TrainingRecord::default()
             };
@@ -318,16 +322,18 @@ pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcom
             on(JobEvent::Started {
                 repr: trainer.model.config().repr().name(),
                 source: src.as_ref(),
-                heldout_pairs: trainer.heldout_pairs().len(),
+                validation_pairs: trainer.split().validation.len(),
+                test_pairs: trainer.split().test.len(),
                 from_step: trainer.step(),
                 total_steps: config.steps,
                 threads: config.chunks,
             });
-            let heldout = trainer.heldout_pairs().to_vec();
+            let split = trainer.split().clone();
             let info_for = |status: Option<&TrainStatus>| ModelInfo {
                 source: Some(source.clone()),
                 training: TrainingRecord {
-                    heldout_pairs: heldout.clone(),
+                    split: Some(split.record()),
+                    heldout_pairs: split.test.clone(),
                     config: Some(config.clone()),
                     status: status.cloned(),
                     pca: None,

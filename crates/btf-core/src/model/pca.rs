@@ -50,6 +50,61 @@ pub struct PcaModel {
     pub(crate) views: DirectionSet,
     /// Light directions of the pairs.
     pub(crate) lights: DirectionSet,
+    /// How a query between (or at held-out) measured pairs is predicted.
+    pub(crate) interpolation: PcaInterpolation,
+    /// (h, d) concentric-plane coordinates of every pair (derived from the directions).
+    pub(crate) codes: Vec<[f32; 4]>,
+}
+
+/// How a PCA-K model predicts a query that is not a fitted measured pair.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+pub enum PcaInterpolation {
+    /// The reference lookup's weights: the 3 nearest views x the 3 nearest lights by angle
+    /// (held-out pairs: along the view and along the light, averaged). The GPU evaluates this.
+    #[default]
+    Angular,
+    /// The `k` fitted pairs nearest in the (h, d) concentric-plane coordinates the Triple Plane's
+    /// direction planes use, weighted by inverse squared distance (exact at a fitted pair).
+    HdNearest {
+        /// Pairs blended.
+        k: u32,
+    },
+}
+
+impl PcaInterpolation {
+    /// A short name for labels (`angular`, `hd-6`).
+    pub fn label(self) -> String {
+        match self {
+            PcaInterpolation::Angular => "angular".into(),
+            PcaInterpolation::HdNearest { k } => format!("hd-{k}"),
+        }
+    }
+}
+
+/// The interpolations [`PcaModel::fit_split`] chooses among on the validation pairs.
+pub const INTERPOLATION_CANDIDATES: [PcaInterpolation; 4] = [
+    PcaInterpolation::Angular,
+    PcaInterpolation::HdNearest { k: 3 },
+    PcaInterpolation::HdNearest { k: 6 },
+    PcaInterpolation::HdNearest { k: 12 },
+];
+
+/// Validation samples [`PcaModel::fit_split`] scores each interpolation on (evenly strided).
+pub const CHOICE_SAMPLES: usize = 1 << 16;
+
+/// The (h, d) plane coordinates of a (view, light) pair, as the Triple Plane's direction planes
+/// address them.
+fn hd_code(view: crate::Direction, light: crate::Direction) -> [f32; 4] {
+    let hd = crate::rusinkiewicz::half_diff(view, light);
+    let a = crate::concentric::hemisphere_to_plane(hd.half);
+    let b = crate::concentric::hemisphere_to_plane(hd.diff);
+    [a.x, a.y, b.x, b.y]
+}
+
+fn pair_codes(views: &DirectionSet, lights: &DirectionSet) -> Vec<[f32; 4]> {
+    let (v, l) = (views.directions(), lights.directions());
+    (0..v.len() * l.len()).map(|p| hd_code(v[p / l.len()], l[p % l.len()])).collect()
 }
 
 fn matmul_xt_y(x: &[f64], y: &[f64], n: usize, m: usize, p: usize) -> Vec<f64> {
@@ -99,9 +154,73 @@ impl PcaModel {
         views: DirectionSet,
         lights: DirectionSet,
     ) -> Result<Self> {
-        let m = Self { k, coeffs, mean, basis, fitted, views, lights };
+        let codes = pair_codes(&views, &lights);
+        let m = Self { k, coeffs, mean, basis, fitted, views, lights, interpolation: PcaInterpolation::Angular, codes };
         m.validate()?;
         Ok(m)
+    }
+
+    /// The model with another interpolation (checked: `HdNearest` blends 1..=64 pairs).
+    pub fn with_interpolation(mut self, interpolation: PcaInterpolation) -> Result<Self> {
+        if let PcaInterpolation::HdNearest { k } = interpolation
+            && !(1..=64).contains(&k)
+        {
+            return Err(Error::InvalidArgument(format!("(h, d) interpolation of {k} pairs, 1..=64 allowed")));
+        }
+        self.interpolation = interpolation;
+        Ok(self)
+    }
+
+    /// How queries off the fitted pairs are predicted.
+    pub fn interpolation(&self) -> PcaInterpolation {
+        self.interpolation
+    }
+
+    /// The protocol's fit: on `split.train` only, then the interpolation of
+    /// [`INTERPOLATION_CANDIDATES`] with the least squared error on the validation pairs
+    /// ([`CHOICE_SAMPLES`] of them, evenly strided). The test pairs are never read.
+    pub fn fit_split(src: &dyn SampleSource, k: usize, seed: u64, split: &crate::split::Split) -> Result<Self> {
+        let model = Self::fit_excluding(src, k, seed, &split.held_out())?;
+        if split.validation.is_empty() {
+            return Ok(model);
+        }
+        let (w, h) = (src.width(), src.height());
+        let nl = src.lights().len() as u32;
+        let texels = w as u64 * h as u64;
+        let total = split.validation.len() as u64 * texels;
+        let stride = total.div_ceil(CHOICE_SAMPLES as u64).max(1);
+        let idx: Vec<crate::samples::SampleIndex> = (0..total)
+            .step_by(stride as usize)
+            .map(|i| {
+                let p = split.validation[(i / texels) as usize];
+                let t = (i % texels) as u32;
+                crate::samples::SampleIndex { view: p / nl, light: p % nl, x: t % w, y: t / w }
+            })
+            .collect();
+        let mut reference = vec![Vec3::ZERO; idx.len()];
+        src.sample_batch(&idx, &mut reference);
+        let queries: Vec<Query> = idx
+            .iter()
+            .map(|s| {
+                let uv = super::plane::texel_centre(s.x, s.y, w, h);
+                Query::new(
+                    crate::position::PlanePoint::from_uv(uv),
+                    src.views().directions()[s.view as usize],
+                    src.lights().directions()[s.light as usize],
+                )
+            })
+            .collect();
+        let mut best: Option<(f64, Self)> = None;
+        for c in INTERPOLATION_CANDIDATES {
+            let m = model.clone().with_interpolation(c)?;
+            let mut out = vec![Vec3::ZERO; queries.len()];
+            m.eval_batch(&queries, &mut out);
+            let se: f64 = out.iter().zip(&reference).map(|(o, r)| (*o - *r).length_squared() as f64).sum();
+            if best.as_ref().is_none_or(|(b, _)| se < *b) {
+                best = Some((se, m));
+            }
+        }
+        Ok(best.expect("invariant: at least one candidate").1)
     }
 
     /// Checks that the parts agree in size and hold finite values.
@@ -263,7 +382,9 @@ impl PcaModel {
                 }
             }
         }
-        Ok(Self { k, coeffs, mean, basis, fitted, views: src.views().clone(), lights: src.lights().clone() })
+        let (views, lights) = (src.views().clone(), src.lights().clone());
+        let codes = pair_codes(&views, &lights);
+        Ok(Self { k, coeffs, mean, basis, fitted, views, lights, interpolation: PcaInterpolation::Angular, codes })
     }
 
     /// The ABRDF value of fitted pair `pair` for coefficients `coef`.
@@ -294,7 +415,43 @@ impl PcaModel {
         (total > 0.0).then(|| acc / total)
     }
 
+    /// The `k` fitted pairs nearest to `code` in (h, d) plane coordinates and their normalised
+    /// inverse-squared-distance weights; a pair at distance 0 alone.
+    fn hd_neighbours(&self, code: [f32; 4], k: usize) -> Vec<(usize, f32)> {
+        let mut best: Vec<(f32, usize)> = Vec::with_capacity(k + 1);
+        for (pair, c) in self.codes.iter().enumerate() {
+            if !self.fitted[pair] {
+                continue;
+            }
+            let d2 = (0..4).map(|i| (c[i] - code[i]) * (c[i] - code[i])).sum::<f32>();
+            if best.len() < k || d2 < best[best.len() - 1].0 {
+                let at = best.partition_point(|b| b.0 <= d2);
+                best.insert(at, (d2, pair));
+                best.truncate(k);
+            }
+        }
+        if let Some(&(d2, pair)) = best.first()
+            && d2 <= HD_EXACT_DISTANCE2
+        {
+            return vec![(pair, 1.0)];
+        }
+        let w: Vec<f32> = best.iter().map(|(d2, _)| 1.0 / d2).collect();
+        let total: f32 = w.iter().sum();
+        best.iter().zip(w).map(|(&(_, p), w)| (p, w / total)).collect()
+    }
+
+    /// [`Self::eval_one`] with the (h, d) neighbours already found.
+    fn eval_hd(&self, q: &Query, neighbours: &[(usize, f32)], coef: &mut [f32]) -> Vec3 {
+        let taps = self.coeffs.taps(q.pos.frac, Addressing::Wrap);
+        self.coeffs.fetch(&taps, coef);
+        neighbours.iter().map(|&(p, w)| w * self.pair_value(p, coef)).sum()
+    }
+
     fn eval_one(&self, q: &Query, coef: &mut [f32]) -> Vec3 {
+        if let PcaInterpolation::HdNearest { k } = self.interpolation {
+            let n = self.hd_neighbours(hd_code(q.view, q.light), k as usize);
+            return self.eval_hd(q, &n, coef);
+        }
         let taps = self.coeffs.taps(q.pos.frac, Addressing::Wrap);
         self.coeffs.fetch(&taps, coef);
         let (vw, nvw) = direction_weights(&self.views, q.view);
@@ -316,13 +473,34 @@ impl PcaModel {
     }
 }
 
+/// Squared (h, d) distance below which a query is the fitted pair itself (float noise of a
+/// measured pair's own code).
+const HD_EXACT_DISTANCE2: f32 = 1e-12;
+
+/// A query's view and light as bits: equal keys, equal directions.
+type DirectionKey = [u32; 6];
+
 impl BtfModel for PcaModel {
     fn eval_batch(&self, queries: &[Query], out: &mut [Vec3]) {
         assert_eq!(queries.len(), out.len(), "eval_batch: one output per query");
         queries.par_chunks(1024).zip(out.par_chunks_mut(1024)).for_each(|(qs, os)| {
             let mut coef = vec![0.0f32; 3 * self.k];
+            // Runs of queries share their directions (a slice, a held-out pair): the (h, d)
+            // neighbour search, over every pair, is done once per run.
+            let mut last: Option<(DirectionKey, Vec<(usize, f32)>)> = None;
             for (q, o) in qs.iter().zip(os) {
-                *o = self.eval_one(q, &mut coef);
+                *o = match self.interpolation {
+                    PcaInterpolation::HdNearest { k } => {
+                        let (v, l) = (q.view.vec(), q.light.vec());
+                        let key = [v.x, v.y, v.z, l.x, l.y, l.z].map(f32::to_bits);
+                        if last.as_ref().is_none_or(|(k0, _)| *k0 != key) {
+                            last = Some((key, self.hd_neighbours(hd_code(q.view, q.light), k as usize)));
+                        }
+                        let n = &last.as_ref().expect("invariant: set above").1;
+                        self.eval_hd(q, n, &mut coef)
+                    }
+                    PcaInterpolation::Angular => self.eval_one(q, &mut coef),
+                };
             }
         });
     }
@@ -391,5 +569,36 @@ mod tests {
         let b = BtfSamples::zeros(d.clone(), d, 2, 2, Precision::F32, BtfMeta::new("t")).unwrap();
         assert!(PcaModel::fit(&b, 0, 1).is_err());
         assert!(PcaModel::fit(&b, 5, 1).is_err());
+    }
+
+    /// The protocol's fit reads no test pair and picks the interpolation that predicts the
+    /// validation pairs best; the choice is one of the candidates and survives a file.
+    #[test]
+    fn fit_split_chooses_on_validation() {
+        use crate::generate::{Material, ProceduralBtf};
+        let d = DirectionSet::ubo2003();
+        let src = ProceduralBtf::new(Material::Leather, 8, d.clone(), d, 3).unwrap();
+        let split = crate::split::Split::new(81 * 81, 2).unwrap();
+        let m = PcaModel::fit_split(&src, 3, 1, &split).unwrap();
+        assert!(INTERPOLATION_CANDIDATES.contains(&m.interpolation()));
+        for &p in split.test.iter().chain(&split.validation) {
+            assert!(!m.fitted()[p as usize], "held-out pair {p} was fitted");
+        }
+        // Exact at a fitted pair whatever the interpolation.
+        let (v, l) = (5usize, 9usize);
+        assert!(m.fitted()[v * 81 + l]);
+        for c in INTERPOLATION_CANDIDATES {
+            let mc = m.clone().with_interpolation(c).unwrap();
+            let q = Query::new(
+                crate::position::PlanePoint::from_uv(texel_centre(2, 3, 8, 8)),
+                mc.views().directions()[v],
+                mc.lights().directions()[l],
+            );
+            let mut o = [Vec3::ZERO];
+            mc.eval_batch(&[q], &mut o);
+            let mut a = [Vec3::ZERO];
+            m.clone().with_interpolation(PcaInterpolation::Angular).unwrap().eval_batch(&[q], &mut a);
+            assert!((o[0] - a[0]).abs().max_element() < 1e-5, "{c:?}: {} vs {}", o[0], a[0]);
+        }
     }
 }

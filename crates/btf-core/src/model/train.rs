@@ -27,6 +27,7 @@ use super::plane::{Addressing, blur, blur_adjoint};
 use crate::error::{Error, Result};
 use crate::rng::Rng;
 use crate::samples::{SampleIndex, SampleSource};
+use crate::split::Split;
 
 /// The training loss on each RGB component's error e = model - target.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -87,8 +88,14 @@ pub struct TrainConfig {
     pub blur_start: f32,
     /// Fraction of the run over which the blur falls to 0.
     pub blur_fraction: f32,
-    /// Fraction of measured (view, light) pairs held out for validation.
+    /// Fraction of measured (view, light) pairs in the test set (never trained on, never
+    /// validated on; see [`crate::split`]).
     pub holdout_fraction: f32,
+    /// Fraction of measured (view, light) pairs in the validation set (never trained on; the
+    /// progress's held-out figures; choices are made on it). Files written before it existed
+    /// read as 0 (their held-out pairs were one set).
+    #[serde(default)]
+    pub validation_fraction: f32,
     /// Seed of initialisation, sampling and the held-out split.
     pub seed: u64,
     /// Chunks per step (= threads used); fixes the reduction order.
@@ -113,7 +120,8 @@ impl Default for TrainConfig {
             final_lr_ratio: 0.05,
             blur_start: 2.0,
             blur_fraction: 0.4,
-            holdout_fraction: 0.05,
+            holdout_fraction: crate::split::TEST_FRACTION,
+            validation_fraction: crate::split::VALIDATION_FRACTION,
             seed: 1,
             chunks: rayon::current_num_threads().max(1),
             validate_every: 250,
@@ -130,6 +138,11 @@ pub const MAX_TIME_BUDGET_S: f64 = 365.0 * 24.0 * 3600.0;
 pub const MAX_BLUR_TEXELS: f32 = 64.0;
 
 impl TrainConfig {
+    /// The split of `n_pairs` pairs this configuration trains on (its seed and fractions).
+    pub fn split(&self, n_pairs: usize) -> Result<Split> {
+        Split::with_fractions(n_pairs, self.holdout_fraction, self.validation_fraction, self.seed)
+    }
+
     /// Checks ranges.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::InvalidArgument(m));
@@ -155,6 +168,9 @@ impl TrainConfig {
         }
         if self.validation_samples > 1 << 24 {
             return bad(format!("{} validation samples (at most 16777216)", self.validation_samples));
+        }
+        if !(0.0..1.0).contains(&self.validation_fraction) || self.holdout_fraction + self.validation_fraction >= 1.0 {
+            return bad("test and validation fractions must be in [0, 1) and together below 1".into());
         }
         if !(0.0..1.0).contains(&self.holdout_fraction) {
             return bad("holdout fraction must be in [0, 1)".into());
@@ -207,10 +223,9 @@ impl Adam {
     }
 }
 
-/// The held-out split of `n_pairs` measured (view, light) pairs: a seeded shuffle, the first
-/// `fraction` of it (at least one pair, at most all but one) held out. Returns (training,
-/// held-out) pair indices. Every representation uses this split, so they are judged on the same
-/// pairs.
+/// The two-way split of earlier builds (`n_pairs` pairs, a seeded shuffle, the first `fraction`
+/// held out): (training, held-out). The held-out pairs are [`Split`]'s test set of the same seed;
+/// new code uses [`Split`] and its three sets.
 pub fn heldout_split(n_pairs: usize, fraction: f32, seed: u64) -> (Vec<u32>, Vec<u32>) {
     let mut order: Vec<u32> = (0..n_pairs as u32).collect();
     let mut rng = Rng::new(seed ^ 0x5A17);
@@ -261,8 +276,7 @@ pub struct Trainer<'a> {
     /// Hyper-parameters.
     pub config: TrainConfig,
     state: OptimizerState,
-    train_pairs: Vec<u32>,
-    heldout_pairs: Vec<u32>,
+    split: Split,
     codes: Vec<DirectionCode>,
     /// Parallax slope per view.
     slopes: Vec<glam::Vec2>,
@@ -313,7 +327,7 @@ impl<'a> Trainer<'a> {
         let codes: Vec<DirectionCode> = (0..n_pairs)
             .map(|p| model.direction_code(source.views().directions()[p / nl], source.lights().directions()[p % nl]))
             .collect();
-        let (train_pairs, heldout_pairs) = heldout_split(n_pairs, config.holdout_fraction, config.seed);
+        let split = config.split(n_pairs)?;
         let state = match resume {
             Some(s) => {
                 let groups = model.param_groups();
@@ -331,8 +345,7 @@ impl<'a> Trainer<'a> {
             model,
             config,
             state,
-            train_pairs,
-            heldout_pairs,
+            split,
             codes,
             slopes: source.views().directions().iter().map(|&v| super::neural::parallax_slope(v)).collect(),
             validation: Vec::new(),
@@ -343,7 +356,7 @@ impl<'a> Trainer<'a> {
             buffers: Vec::new(),
         };
         t.validation =
-            t.draw(&t.heldout_pairs.clone(), t.config.validation_samples, &mut Rng::new(t.config.seed ^ 0xFA11));
+            t.draw(&t.split.validation.clone(), t.config.validation_samples, &mut Rng::new(t.config.seed ^ 0xFA11));
         Ok(t)
     }
 
@@ -357,9 +370,10 @@ impl<'a> Trainer<'a> {
         &self.state
     }
 
-    /// Held-out (view, light) pair indices (view * lights + light).
-    pub fn heldout_pairs(&self) -> &[u32] {
-        &self.heldout_pairs
+    /// The split of the data's (view, light) pairs: training draws from `train` only, the
+    /// progress's held-out figures come from `validation`, `test` is never touched.
+    pub fn split(&self) -> &Split {
+        &self.split
     }
 
     /// Draws `n` samples (random texel of a random pair from `pairs`).
@@ -465,7 +479,7 @@ impl<'a> Trainer<'a> {
         buffers.par_iter_mut().enumerate().for_each(|(c, b)| {
             let n = per_chunk.min(this.config.batch.saturating_sub(c * per_chunk));
             let mut rng = Rng::stream(this.config.seed, step * chunks as u64 + c as u64);
-            let samples = this.draw(&this.train_pairs, n, &mut rng);
+            let samples = this.draw(&this.split.train, n, &mut rng);
             b.mg.clear();
             b.pg.iter_mut().for_each(|p| p.fill(0.0));
             b.flat.fill(0.0);

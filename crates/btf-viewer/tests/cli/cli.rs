@@ -125,7 +125,7 @@ fn eval_query_and_pca() {
         assert!(shares.windows(2).all(|w| w[0] >= w[1]) && shares.iter().sum::<f64>() <= 1.0 + 1e-9, "{shares:?}");
     }
     let text = ok(&["eval", s(&m), data, "--slices", "0"]);
-    assert!(text.contains("worst held-out pairs") && text.contains("% of the squared error"), "{text}");
+    assert!(text.contains("worst test pairs") && text.contains("% of the squared error"), "{text}");
     // Queries at far coordinates and arbitrary directions, against the library.
     let q = d.join("q.npy");
     let rows: Vec<[f32; 8]> = vec![
