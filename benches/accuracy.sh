@@ -1,23 +1,45 @@
 #!/usr/bin/env bash
-# Accuracy of Triple Plane, NeuMIP-like and PCA-15 on every built-in material, on the same
-# held-out (view, light) pairs, with model sizes and CPU speed. Writes target/bench-accuracy/
-# (models, eval JSON) and prints a Markdown table for docs/BENCHMARKS.md.
+# The accuracy protocol on the built-in materials: every representation trained or fitted on the
+# same training pairs of each split seed, its choices made on the validation pairs, judged by
+# `btf eval` on the test pairs (and, the generator being continuous, on random pairs off the
+# dome). Prints one Markdown table (mean and min-max over the seeds) for docs/BENCHMARKS.md and
+# writes every model and eval JSON under target/bench-accuracy/.
 #
-#   bash benches/accuracy.sh [SIZE] [STEPS]     (defaults 48 and 2000)
+#   bash benches/accuracy.sh [SIZE] [STEPS]     (defaults 48 and 1000)
 #
-# Environment (all optional): MATERIALS (default: every built-in material), DIRS (the dome of
-# views and lights: ubo81, the default, or ubo151, UBO2014's), REPRS (default:
-# "triple-plane neumip pca"), TRAIN_ARGS (extra `btf train` flags, e.g. "--hidden 128,128,128
-# --u-channels 16"), TAG (suffix of the model file names, so a variant keeps its own files) and
-# BTF (a `btf` binary to use instead of building target/release/btf, so that a long run is not
-# changed by a rebuild under it).
+# Representations (REPRS, default all five):
+#   triple-plane  the paper's network (TRAIN_ARGS apply)
+#   neumip        NeuMIP-like with the same positional channels, widths, steps and offset
+#                 (TRAIN_ARGS apply to it too: like for like)
+#   pca           PCA-K fitted on the training pairs; its off-pair interpolation (angular or an
+#                 (h, d) nearest-k blend) chosen on validation
+#   pca-all       the same PCA-K fitted on every pair, the test pairs included: an UPPER BOUND,
+#                 not a prediction
+#   sh            3-band SH per texel and view (27 coefficients), ridge chosen on validation
+#
+# Environment (all optional): MATERIALS (default: the seven built-in materials), SEEDS (split
+# and initialisation seeds, default "1 2 3"), DIRS (ubo81, the default, or ubo151, UBO2014's
+# dome), OFF_DOME (random off-dome pairs per model, default 200; 0 = none), COMPONENTS (PCA
+# components per channel, default 5: PCA-15), TRAIN_ARGS (extra `btf train` flags of both
+# neural representations, e.g. "--hidden 64,64,64 --parallax"), TAG (suffix of the file names,
+# so that a variant keeps its own files) and BTF (a `btf` binary to use instead of building
+# target/release/btf, so that a long run is not changed by a rebuild under it).
+#
+# The default run (7 materials x 3 seeds x 5 representations at 48^2, 1,000 steps) takes about
+# 20 minutes on a 2-core machine.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 size=${1:-48}
-steps=${2:-2000}
+steps=${2:-1000}
 dirs=${DIRS:-ubo81}
-out=target/bench-accuracy
-[ "$dirs" = ubo81 ] || out="$out/$dirs"
+seeds=${SEEDS:-1 2 3}
+off_dome=${OFF_DOME:-200}
+components=${COMPONENTS:-5}
+materials=${MATERIALS:-leather carpet fabric wood stone wallpaper bricks}
+reprs=${REPRS:-triple-plane neumip pca pca-all sh}
+train_args=${TRAIN_ARGS:-}
+tag=${TAG:+-$TAG}
+out=target/bench-accuracy/$dirs-$size
 mkdir -p "$out"
 if [ -n "${BTF:-}" ]; then
   btf=$BTF
@@ -25,26 +47,35 @@ else
   cargo build --release -q -p btf-viewer
   btf=target/release/btf
 fi
-echo "| material | repr | held-out PSNR (dB) | L1 | DSSIM | FLIP | model KiB | CPU ns/query | train s |"
-echo "|---|---|---|---|---|---|---|---|---|"
-materials=${MATERIALS:-leather carpet fabric wood stone wallpaper bricks}
-reprs=${REPRS:-triple-plane neumip pca}
-train_args=${TRAIN_ARGS:-}
-tag=${TAG:+-$TAG}
+start=$(date +%s)
+echo "accuracy protocol: ${size}^2 on $dirs, $steps steps, seeds $seeds, off-dome $off_dome, $(nproc) cores" >&2
 for m in $materials; do
-  data="$out/$m.safetensors"
-  [ -f "$data" ] || $btf generate --material "$m" --size "$size" --dirs "$dirs" -o "$data" 2>/dev/null
-  for repr in $reprs; do
-    model="$out/$m-$repr$tag.safetensors"
-    t0=$(date +%s.%N)
-    $btf train "$data" -o "$model" --repr "$repr" --steps "$steps" --checkpoint-every 0 $train_args >/dev/null 2>&1
-    t1=$(date +%s.%N)
-    $btf eval "$model" "$data" --json > "$out/$m-$repr$tag.json"
-    python3 - "$out/$m-$repr$tag.json" "$m" "$repr" "$t0" "$t1" <<'PY'
-import json, sys
-r = json.load(open(sys.argv[1]))
-print(f"| {sys.argv[2]} | {sys.argv[3]} | {r['psnr_db']:.2f} | {r['l1']:.4f} | {r['dssim']:.4f} | {r['flip']:.4f} | "
-      f"{r['model_bytes']/1024:.0f} | {r['cpu_ns_per_query']:.0f} | {float(sys.argv[5]) - float(sys.argv[4]):.0f} |")
-PY
+  # The material itself is fixed (its generator's seed 1); the seeds below change the split
+  # and the initialisation.
+  data="procedural:$m:$size:$dirs:1"
+  for seed in $seeds; do
+    for repr in $reprs; do
+      base="$out/$m-$repr-s$seed$tag"
+      case $repr in
+        triple-plane | neumip)
+          flags="--repr $repr --steps $steps --checkpoint-every 0 $train_args" ;;
+        pca) flags="--repr pca --components $components" ;;
+        pca-all) flags="--repr pca --components $components --fit-all" ;;
+        sh) flags="--repr sh" ;;
+        *) echo "unknown representation '$repr' (triple-plane, neumip, pca, pca-all, sh)" >&2; exit 2 ;;
+      esac
+      t0=$(date +%s.%N)
+      # shellcheck disable=SC2086
+      $btf train "$data" -o "$base.safetensors" --seed "$seed" $flags >/dev/null 2>"$base.train.log"
+      t1=$(date +%s.%N)
+      eval_flags=()
+      [ "$off_dome" -gt 0 ] && eval_flags=(--off-dome "$off_dome")
+      $btf eval "$base.safetensors" "$data" --json "${eval_flags[@]}" > "$base.json"
+      python3 -c 'import json,sys; p=sys.argv[1]; r=json.load(open(p)); r=r if "recorded" in r else {"recorded": r}; r["fit_s"]=float(sys.argv[3])-float(sys.argv[2]); json.dump(r, open(p, "w"))' \
+        "$base.json" "$t0" "$t1"
+      echo "  $m seed $seed $repr: done ($(( $(date +%s) - start )) s)" >&2
+    done
   done
 done
+python3 benches/accuracy_table.py "$out" "$tag" "$materials" "$reprs" "$seeds"
+echo "whole run: $(( $(date +%s) - start )) s" >&2

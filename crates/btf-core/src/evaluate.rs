@@ -67,8 +67,15 @@ pub struct Accuracy {
     pub dssim: Option<f64>,
     /// Mean LDR-FLIP over the slices.
     pub flip: Option<f64>,
-    /// Bytes of parameters.
+    /// Bytes of parameters (f32).
     pub model_bytes: u64,
+    /// Parameters (stored values): `model_bytes / 4`.
+    pub parameters: u64,
+    /// Bytes of the model file, when judged from one (`btf eval`).
+    pub file_bytes: Option<u64>,
+    /// The model was fitted on every pair, the judged ones included: an upper bound of the
+    /// representation, not a prediction (PCA `--fit-all`).
+    pub upper_bound: bool,
     /// Multiply-adds per query in dense layers.
     pub macs_per_query: usize,
     /// CPU time per query of `eval_batch` on the held-out samples (fastest of the repeats), ns.
@@ -180,6 +187,7 @@ pub fn evaluate_model(
     }
     let mut acc = evaluate(model.as_model(), src, &heldout, opts)?;
     acc.set = set.name();
+    acc.upper_bound = info.training.fitted_on_all;
     Ok(acc)
 }
 
@@ -243,6 +251,9 @@ impl std::fmt::Display for Accuracy {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
         writeln!(f, "{} on {} {} pairs ({} samples):", self.repr, self.heldout_pairs, self.set, self.samples)?;
+        if self.upper_bound {
+            writeln!(f, "  UPPER BOUND: fitted on every pair, these included (not a prediction of unseen pairs)")?;
+        }
         writeln!(
             f,
             "  L1 {:.5}  PSNR {:.2} dB  DSSIM {}  FLIP {} ({} slices)",
@@ -252,9 +263,11 @@ impl std::fmt::Display for Accuracy {
             opt(self.flip),
             self.slices
         )?;
+        let file = self.file_bytes.map_or(String::new(), |b| format!(" (file {:.1} KiB)", b as f64 / 1024.0));
         writeln!(
             f,
-            "  {:.1} KiB, {} MACs/query, {:.1} ns/query on {} CPU threads",
+            "  {} parameters, {:.1} KiB{file}, {} MACs/query, {:.1} ns/query on {} CPU threads",
+            self.parameters,
             self.model_bytes as f64 / 1024.0,
             self.macs_per_query,
             self.cpu_ns_per_query,
@@ -356,6 +369,9 @@ pub fn evaluate(model: &dyn BtfModel, src: &dyn SampleSource, heldout: &[u32], o
         dssim: mean(|m| m.dssim),
         flip: mean(|m| m.flip),
         model_bytes: model.stored_bytes(),
+        parameters: model.stored_bytes() / 4,
+        file_bytes: None,
+        upper_bound: false,
         macs_per_query: model.macs_per_query(),
         cpu_ns_per_query: secs * 1e9 / out.len().max(1) as f64,
         cpu_threads: rayon::current_num_threads(),

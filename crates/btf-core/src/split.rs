@@ -21,8 +21,13 @@
 
 use serde::{Deserialize, Serialize};
 
+use glam::Vec3;
+
 use crate::error::{Error, Result};
+use crate::model::Query;
+use crate::position::PlanePoint;
 use crate::rng::Rng;
+use crate::samples::{SampleIndex, SampleSource};
 
 /// The share of pairs in the test set.
 pub const TEST_FRACTION: f32 = 0.05;
@@ -139,6 +144,43 @@ impl SplitRecord {
             PairSet::Train => None,
         }
     }
+}
+
+/// Up to `max` samples of `pairs` (every texel of every pair, evenly strided) as queries at
+/// texel centres and the source's values there: what a baseline's choices are scored on.
+pub fn sample_pairs(src: &dyn SampleSource, pairs: &[u32], max: usize) -> (Vec<Query>, Vec<Vec3>) {
+    let (w, h) = (src.width(), src.height());
+    let nl = src.lights().len() as u32;
+    let texels = w as u64 * h as u64;
+    let total = pairs.len() as u64 * texels;
+    let stride = total.div_ceil(max.max(1) as u64).max(1);
+    let idx: Vec<SampleIndex> = (0..total)
+        .step_by(stride as usize)
+        .map(|i| {
+            let p = pairs[(i / texels) as usize];
+            let t = (i % texels) as u32;
+            SampleIndex { view: p / nl, light: p % nl, x: t % w, y: t / w }
+        })
+        .collect();
+    let mut reference = vec![Vec3::ZERO; idx.len()];
+    src.sample_batch(&idx, &mut reference);
+    let queries = idx
+        .iter()
+        .map(|s| {
+            let uv = crate::model::plane::texel_centre(s.x, s.y, w, h);
+            Query::new(
+                PlanePoint::from_uv(uv),
+                src.views().directions()[s.view as usize],
+                src.lights().directions()[s.light as usize],
+            )
+        })
+        .collect();
+    (queries, reference)
+}
+
+/// The summed squared error of `out` against `reference` (f64).
+pub fn squared_error(out: &[Vec3], reference: &[Vec3]) -> f64 {
+    out.iter().zip(reference).map(|(o, r)| (*o - *r).length_squared() as f64).sum()
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@
 //! - **Representations**: Triple Plane with several positional-channel counts, hidden widths and
 //!   direction-plane resolutions (one change at a time from the paper's 8 / 32,32,32 / 32), the
 //!   paper's network with the parallax offset (`tp-par`), the NeuMIP-like model, PCA with
-//!   several K. All are trained or fitted on the same dense copy of the material and judged on
+//!   several K, 3-band SH per texel and view. All are trained or fitted on the same dense copy of the material and judged on
 //!   the same held-out (view, light) pairs ([`evaluate`]: PSNR and L1 over held-out texels,
 //!   DSSIM and LDR-FLIP on whole held-out slices, CPU ns per query of `eval_batch`, fastest of
 //!   the repeats).
@@ -40,6 +40,7 @@ use crate::image::Tonemap;
 use crate::model::file::AnyModel;
 use crate::model::neural::{NeuralConfig, NeuralModel};
 use crate::model::pca::PcaModel;
+use crate::model::sh::ShModel;
 use crate::model::train::{TrainConfig, TrainStatus, Trainer};
 use crate::model::{BtfModel, Query, Repr};
 use crate::position::PlanePoint;
@@ -323,6 +324,11 @@ pub enum PointParams {
         /// Components per colour channel.
         k_per_channel: usize,
     },
+    /// SH per texel and view.
+    Sh {
+        /// The ridge chosen on validation.
+        ridge: f32,
+    },
     /// A synthesis method.
     Synthesis {
         /// The method's name.
@@ -339,7 +345,7 @@ pub struct ChartPoint {
     pub id: String,
     /// Representation or synthesis method.
     pub kind: PointKind,
-    /// `triple-plane`, `neumip`, `pca` or `synthesis`.
+    /// `triple-plane`, `neumip`, `pca`, `sh` or `synthesis`.
     pub family: String,
     /// Human-readable label.
     pub label: String,
@@ -480,6 +486,7 @@ impl ChartReport {
 enum ReprSpec {
     Neural { id: &'static str, label: &'static str, config: NeuralConfig },
     Pca { id: &'static str, k: usize },
+    Sh,
 }
 
 /// The representations every sweep measures: the paper's Triple Plane, one change at a time,
@@ -501,6 +508,7 @@ fn repr_specs() -> Result<Vec<ReprSpec>> {
         ReprSpec::Pca { id: "pca-9", k: 3 },
         ReprSpec::Pca { id: "pca-15", k: 5 },
         ReprSpec::Pca { id: "pca-24", k: 8 },
+        ReprSpec::Sh,
     ])
 }
 
@@ -510,7 +518,7 @@ pub type SweepProgress<'a> = &'a mut dyn FnMut(u64, u64, &str);
 /// The exact path and the f16 path of one point on the GPU, or why each is absent.
 fn gpu_costs(
     gpu: &GpuProbe<'_>,
-    f32_job: GpuJob<'_>,
+    f32_job: Option<GpuJob<'_>>,
     f16_job: Option<GpuJob<'_>>,
     queries: &[Query],
 ) -> (Option<GpuTime>, Option<String>, Option<GpuTime>, Option<String>) {
@@ -522,7 +530,10 @@ fn gpu_costs(
         Ok(t) => (Some(t), None),
         Err(e) => (None, Some(format!("GPU evaluation failed: {e}"))),
     };
-    let (t32, a32) = run(f32_job);
+    let (t32, a32) = match f32_job {
+        Some(job) => run(job),
+        None => (None, Some("this representation has no GPU path".to_string())),
+    };
     let (t16, a16) = match f16_job {
         Some(job) => run(job),
         None => (None, Some("this representation has no f16 path".to_string())),
@@ -606,16 +617,23 @@ pub fn run(cfg: &SweepConfig, gpu: &GpuProbe<'_>, progress: SweepProgress<'_>) -
                 let label = format!("PCA-{} ({k} per channel)", 3 * k);
                 (*id, Repr::Pca.name(), label, PointParams::Pca { k_per_channel: *k }, AnyModel::Pca(m))
             }
+            ReprSpec::Sh => {
+                progress(done, n_steps, "fit sh");
+                let m = ShModel::fit_split(src, &split)?;
+                let params = PointParams::Sh { ridge: m.ridge() };
+                ("sh", Repr::Sh.name(), "SH, 3 bands per texel and view".to_string(), params, AnyModel::Sh(m))
+            }
         };
         let train_s = t0.elapsed().as_secs_f64();
         progress(done, n_steps, &format!("eval {id}"));
         let acc = evaluate(model.as_model(), src, &heldout, &eval_opts)?;
         let (f32_job, f16_job) = match &model {
             AnyModel::Neural(m) => (
-                GpuJob::Neural { model: m, synth: None, f16: false },
+                Some(GpuJob::Neural { model: m, synth: None, f16: false }),
                 Some(GpuJob::Neural { model: m, synth: None, f16: true }),
             ),
-            AnyModel::Pca(m) => (GpuJob::Pca(m), None),
+            AnyModel::Pca(m) => (Some(GpuJob::Pca(m)), None),
+            AnyModel::Sh(_) => (None, None),
         };
         let (t32, a32, t16, a16) = gpu_costs(gpu, f32_job, f16_job, &gpu_queries);
         points.push(ChartPoint {
@@ -692,7 +710,7 @@ pub fn run(cfg: &SweepConfig, gpu: &GpuProbe<'_>, progress: SweepProgress<'_>) -
         };
         let (t32, a32, t16, a16) = gpu_costs(
             gpu,
-            GpuJob::Neural { model: &model, synth: Some(&synth), f16: false },
+            Some(GpuJob::Neural { model: &model, synth: Some(&synth), f16: false }),
             Some(GpuJob::Neural { model: &model, synth: Some(&synth), f16: true }),
             &gpu_window,
         );

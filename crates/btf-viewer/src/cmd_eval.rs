@@ -54,7 +54,8 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
         tonemap: Tonemap::new(a.exposure)?,
         timing_repeats: 1,
     };
-    let r = evaluate_model(&model, &info, src.as_ref(), a.set, &a.model.display().to_string(), &a.data, &opts)?;
+    let mut r = evaluate_model(&model, &info, src.as_ref(), a.set, &a.model.display().to_string(), &a.data, &opts)?;
+    r.file_bytes = std::fs::metadata(&a.model).ok().map(|m| m.len());
     let off = if a.off_dome > 0 {
         let DataSpec::Procedural { material, size, dome, seed } = DataSpec::parse(&a.data)? else {
             anyhow::bail!("--off-dome needs procedural data (its generator is the ground truth between directions)");

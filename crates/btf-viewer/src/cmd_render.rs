@@ -129,7 +129,11 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
     let (model, _) = load_any(&a.model)?;
     let model = match model {
         AnyModel::Neural(m) => m,
-        _ => bail!("{}: rendering needs a neural model (Triple Plane or NeuMIP-like)", a.model.display()),
+        m => bail!(
+            "{} is a {} model: rendering needs a neural model (Triple Plane or NeuMIP-like)",
+            a.model.display(),
+            m.as_model().repr().name()
+        ),
     };
     let mesh = a.scene.mesh()?;
     let (centre, default_distance) = a.scene.framing(&mesh);

@@ -32,6 +32,10 @@ pub(crate) struct TrainArgs {
     /// PCA components per colour channel (pca only; 5 = the paper's PCA-15), 1..=64.
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..=64))]
     components: u64,
+    /// PCA only: fit every (view, light) pair, the test pairs included. The model is an upper
+    /// bound of what PCA-K can hold, not a prediction; `btf eval` labels it so.
+    #[arg(long)]
+    fit_all: bool,
     /// Optimiser steps [default: 2000].
     #[arg(long)]
     steps: Option<u64>,
@@ -86,8 +90,14 @@ pub(crate) struct TrainArgs {
 
 pub(crate) fn run(a: TrainArgs) -> Result<()> {
     let data = DataSpec::parse(&a.input)?;
+    if a.fit_all && a.repr != Some(Repr::Pca) {
+        anyhow::bail!(
+            "--fit-all is for --repr pca (the upper bound of PCA-K); the other representations never see the test pairs"
+        );
+    }
     let model = match a.repr {
-        Some(Repr::Pca) => ModelChoice::Pca { components: a.components as usize },
+        Some(Repr::Pca) => ModelChoice::Pca { components: a.components as usize, fit_all: a.fit_all },
+        Some(Repr::Sh) => ModelChoice::Sh,
         repr => ModelChoice::Neural(NeuralOverrides {
             repr,
             u_channels: a.u_channels,

@@ -179,7 +179,7 @@ pub fn describe(path: &Path) -> Result<FileInfo> {
                     macs_per_query: model.macs_per_query(),
                     config: match &m {
                         AnyModel::Neural(n) => Some(n.config().clone()),
-                        AnyModel::Pca(_) => None,
+                        AnyModel::Pca(_) | AnyModel::Sh(_) => None,
                     },
                     info,
                 });

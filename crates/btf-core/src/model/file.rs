@@ -68,6 +68,11 @@ pub struct TrainingRecord {
     pub status: Option<TrainStatus>,
     /// How a PCA-K model was fitted.
     pub pca: Option<PcaRecord>,
+    /// How an SH model was fitted.
+    pub sh: Option<ShRecord>,
+    /// Fitted on every pair, the test pairs included: an upper bound of the representation
+    /// (what it could hold), not a prediction of unseen pairs. Reports label it.
+    pub fitted_on_all: bool,
 }
 
 impl TrainingRecord {
@@ -89,6 +94,15 @@ pub struct PcaRecord {
     pub k: usize,
     /// Seed of the randomized SVD and the held-out split.
     pub seed: u64,
+    /// Seconds of the fit.
+    pub elapsed_s: f64,
+}
+
+/// How an SH model was fitted.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ShRecord {
+    /// The ridge chosen on validation (relative to the mean diagonal of `B^T B`).
+    pub ridge: f32,
     /// Seconds of the fit.
     pub elapsed_s: f64,
 }
@@ -280,6 +294,8 @@ pub enum AnyModel {
     Neural(NeuralModel),
     /// PCA-K.
     Pca(super::pca::PcaModel),
+    /// Spherical harmonics per texel and view.
+    Sh(super::sh::ShModel),
 }
 
 impl AnyModel {
@@ -288,6 +304,7 @@ impl AnyModel {
         match self {
             AnyModel::Neural(m) => m,
             AnyModel::Pca(m) => m,
+            AnyModel::Sh(m) => m,
         }
     }
 }
@@ -330,17 +347,8 @@ fn read_pca(f: &TensorFile) -> Result<super::pca::PcaModel> {
     if !(1..=64).contains(&k) {
         return Err(Error::format(path, format!("config.k is {k}; it must be 1..=64")));
     }
-    let dirs = |name: &str, key: &str| -> Result<crate::DirectionSet> {
-        let (shape, a) = f.f32(name, None)?;
-        if shape.len() != 2 || shape[1] != 2 {
-            return Err(Error::format(path, format!("tensor '{name}' has shape {shape:?}, expected [n, 2]")));
-        }
-        let set = f.metadata().get(key).cloned().unwrap_or_else(|| "custom".into());
-        crate::DirectionSet::from_angles(&set, a.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
-            .map_err(|e| Error::format(path, format!("tensor '{name}': {e}")))
-    };
-    let views = dirs("view_angles", "view_set")?;
-    let lights = dirs("light_angles", "light_set")?;
+    let views = read_directions(f, "view_angles", "view_set")?;
+    let lights = read_directions(f, "light_angles", "light_set")?;
     let pairs = views.len() * lights.len();
     let coeffs = read_plane(f, "pca.coeffs")?;
     if coeffs.channels() != 3 * k {
@@ -373,6 +381,83 @@ fn read_pca(f: &TensorFile) -> Result<super::pca::PcaModel> {
     .map_err(|e| Error::format(path, e.to_string()))
 }
 
+/// Writes an SH model atomically: tensors `sh.coeffs` [H, W, views, 27] (channel-major
+/// c * 9 + function, the real SH of bands 0..=2 in the order Y00, Y1-1, Y10, Y11, Y2-2, Y2-1,
+/// Y20, Y21, Y22 of the light direction), `view_angles` / `light_angles` [n, 2];
+/// `config` = {"repr": "sh", "bands": 3, "ridge": r}.
+pub fn save_sh(model: &super::sh::ShModel, info: &ModelInfo, path: &Path) -> Result<()> {
+    let flat = |s: &crate::DirectionSet| s.angles().iter().flatten().copied().collect::<Vec<f32>>();
+    let mut w = TensorWriter::new();
+    let (source, training) = info_json(info);
+    let shape = [model.height() as usize, model.width() as usize, model.views().len(), super::sh::SH_COEFFS];
+    w.meta("format", MODEL_FORMAT)
+        .meta("format_version", MODEL_FORMAT_VERSION)
+        .meta("config", serde_json::json!({ "repr": "sh", "bands": 3, "ridge": model.ridge() }).to_string())
+        .meta("conventions", conventions().to_string())
+        .meta("source", source)
+        .meta("training", training)
+        .meta("view_set", model.views().name())
+        .meta("light_set", model.lights().name())
+        .f32("sh.coeffs", &shape, model.coeffs())
+        .f32("view_angles", &[model.views().len(), 2], &flat(model.views()))
+        .f32("light_angles", &[model.lights().len(), 2], &flat(model.lights()));
+    w.write(path)
+}
+
+/// Metadata `config` of an SH model.
+#[derive(serde::Deserialize)]
+struct ShConfig {
+    /// SH bands (3: l = 0, 1, 2).
+    bands: u32,
+    /// The fit's ridge.
+    ridge: f32,
+}
+
+fn read_directions(f: &TensorFile, name: &str, key: &str) -> Result<crate::DirectionSet> {
+    let path = f.path();
+    let (shape, a) = f.f32(name, None)?;
+    if shape.len() != 2 || shape[1] != 2 {
+        return Err(Error::format(path, format!("tensor '{name}' has shape {shape:?}, expected [n, 2]")));
+    }
+    let set = f.metadata().get(key).cloned().unwrap_or_else(|| "custom".into());
+    crate::DirectionSet::from_angles(&set, a.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
+        .map_err(|e| Error::format(path, format!("tensor '{name}': {e}")))
+}
+
+fn read_sh(f: &TensorFile) -> Result<super::sh::ShModel> {
+    let path = f.path();
+    let config: ShConfig = serde_json::from_str(f.require_meta("config")?)
+        .map_err(|e| Error::format(path, format!("metadata 'config' is not valid: {e}")))?;
+    if config.bands != 3 {
+        return Err(Error::format(path, format!("config.bands is {}; this build reads 3-band SH", config.bands)));
+    }
+    let views = read_directions(f, "view_angles", "view_set")?;
+    let lights = read_directions(f, "light_angles", "light_set")?;
+    let (shape, coeffs) = f.f32("sh.coeffs", None)?;
+    if shape.len() != 4 || shape[2] != views.len() || shape[3] != super::sh::SH_COEFFS {
+        return Err(Error::format(
+            path,
+            format!(
+                "tensor 'sh.coeffs' has shape {shape:?}, expected [H, W, {}, {}]",
+                views.len(),
+                super::sh::SH_COEFFS
+            ),
+        ));
+    }
+    let side = |n: usize, what: &str| {
+        u32::try_from(n).map_err(|_| Error::format(path, format!("tensor 'sh.coeffs': {what} {n} is too large")))
+    };
+    super::sh::ShModel::from_parts(
+        side(shape[1], "width")?,
+        side(shape[0], "height")?,
+        coeffs,
+        views,
+        lights,
+        config.ridge,
+    )
+    .map_err(|e| Error::format(path, e.to_string()))
+}
+
 /// The part of metadata `config` that says which representation a file holds.
 #[derive(serde::Deserialize)]
 struct ReprOf {
@@ -389,14 +474,21 @@ struct PcaConfig {
     interpolation: super::pca::PcaInterpolation,
 }
 
-/// Reads any model file (Triple Plane, NeuMIP-like or PCA).
+/// Reads any model file (Triple Plane, NeuMIP-like, PCA or SH).
 pub fn load_any(path: &Path) -> Result<(AnyModel, ModelInfo)> {
     let f = TensorFile::open(path)?;
     let config: ReprOf = serde_json::from_str(f.require_meta("config")?)
         .map_err(|e| Error::format(path, format!("metadata 'config' is not valid: {e}")))?;
-    if config.repr == super::Repr::Pca {
-        check_format(&f)?;
-        return Ok((AnyModel::Pca(read_pca(&f)?), read_info(&f)?));
+    match config.repr {
+        super::Repr::Pca => {
+            check_format(&f)?;
+            return Ok((AnyModel::Pca(read_pca(&f)?), read_info(&f)?));
+        }
+        super::Repr::Sh => {
+            check_format(&f)?;
+            return Ok((AnyModel::Sh(read_sh(&f)?), read_info(&f)?));
+        }
+        super::Repr::TriplePlane | super::Repr::NeuMip => {}
     }
     let (m, info) = read_model(&f)?;
     Ok((AnyModel::Neural(m), info))

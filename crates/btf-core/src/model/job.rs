@@ -13,9 +13,12 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::Repr;
-use super::file::{ModelInfo, PcaRecord, TrainingRecord, load_checkpoint, save_checkpoint, save_model, save_pca};
+use super::file::{
+    ModelInfo, PcaRecord, ShRecord, TrainingRecord, load_checkpoint, save_checkpoint, save_model, save_pca, save_sh,
+};
 use super::neural::{NeuralConfig, NeuralModel};
 use super::pca::PcaModel;
+use super::sh::ShModel;
 use super::train::{Loss, TrainConfig, TrainStatus, Trainer};
 use crate::error::{Error, Result};
 use crate::samples::SampleSource;
@@ -45,7 +48,9 @@ impl NeuralOverrides {
         let base = match self.repr.unwrap_or(Repr::TriplePlane) {
             Repr::TriplePlane => NeuralConfig::triple_plane(),
             Repr::NeuMip => NeuralConfig::neumip(),
-            Repr::Pca => return Err(Error::InvalidArgument("PCA-K is not a neural representation".into())),
+            r @ (Repr::Pca | Repr::Sh) => {
+                return Err(Error::InvalidArgument(format!("{} is not a neural representation", r.name())));
+            }
         };
         self.apply(&base)
     }
@@ -177,7 +182,12 @@ pub enum ModelChoice {
     Pca {
         /// Components per channel (5 = the paper's PCA-15).
         components: usize,
+        /// Fit every pair, the test pairs included: the upper bound of what PCA-K can hold,
+        /// recorded as such ([`TrainingRecord::fitted_on_all`]), not a prediction.
+        fit_all: bool,
     },
+    /// Spherical harmonics per texel and view (3 bands, 27 coefficients).
+    Sh,
 }
 
 /// A training job.
@@ -258,15 +268,18 @@ pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcom
     let src = job.data.open()?;
     let source = SourceInfo::describe(&job.data, src.as_ref());
     match &job.model {
-        ModelChoice::Pca { components } => {
+        ModelChoice::Pca { .. } | ModelChoice::Sh => {
             if job.resume {
-                return Err(Error::InvalidArgument("--resume: PCA-K is fitted in one go, it has no checkpoint".into()));
+                return Err(Error::InvalidArgument(
+                    "--resume: PCA-K and SH are fitted in one go; they have no checkpoint".into(),
+                ));
             }
             let train = job.train.apply(&TrainConfig::default())?;
             let n_pairs = src.views().len() * src.lights().len();
             let split = train.split(n_pairs)?;
+            let repr = if job.model == ModelChoice::Sh { Repr::Sh } else { Repr::Pca };
             on(JobEvent::Started {
-                repr: Repr::Pca.name(),
+                repr: repr.name(),
                 source: src.as_ref(),
                 validation_pairs: split.validation.len(),
                 test_pairs: split.test.len(),
@@ -274,16 +287,33 @@ pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcom
                 total_steps: 1,
                 threads: rayon::current_num_threads(),
             });
-            let pca = PcaModel::fit_split(src.as_ref(), *components, train.seed, &split)?;
-            let elapsed_s = t0.elapsed().as_secs_f64();
-            let training = TrainingRecord {
+            let mut training = TrainingRecord {
                 split: Some(split.record()),
                 heldout_pairs: split.test.clone(),
-                pca: Some(PcaRecord { k: *components, seed: train.seed, elapsed_s }),
                 ..TrainingRecord::default()
             };
-            save_pca(&pca, &ModelInfo { source: Some(source), training }, &job.output)?;
-            Ok(JobOutcome { status: None, elapsed_s })
+            let info = |training| ModelInfo { source: Some(source.clone()), training };
+            match &job.model {
+                ModelChoice::Pca { components, fit_all } => {
+                    let pca = if *fit_all {
+                        PcaModel::fit(src.as_ref(), *components, train.seed)?
+                    } else {
+                        PcaModel::fit_split(src.as_ref(), *components, train.seed, &split)?
+                    };
+                    let elapsed_s = t0.elapsed().as_secs_f64();
+                    training.pca = Some(PcaRecord { k: *components, seed: train.seed, elapsed_s });
+                    training.fitted_on_all = *fit_all;
+                    save_pca(&pca, &info(training), &job.output)?;
+                    Ok(JobOutcome { status: None, elapsed_s })
+                }
+                _ => {
+                    let sh = ShModel::fit_split(src.as_ref(), &split)?;
+                    let elapsed_s = t0.elapsed().as_secs_f64();
+                    training.sh = Some(ShRecord { ridge: sh.ridge(), elapsed_s });
+                    save_sh(&sh, &info(training), &job.output)?;
+                    Ok(JobOutcome { status: None, elapsed_s })
+                }
+            }
         }
         ModelChoice::Neural(net) => {
             let (model, config, state) = if job.resume {
@@ -336,7 +366,7 @@ pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcom
                     heldout_pairs: split.test.clone(),
                     config: Some(config.clone()),
                     status: status.cloned(),
-                    pca: None,
+                    ..TrainingRecord::default()
                 },
             };
             let status = trainer.run(&mut |s| on(JobEvent::Step(s)), &mut |t| {

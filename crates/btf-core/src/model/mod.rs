@@ -7,6 +7,8 @@
 //!   positional plane only, the MLP fed the raw view and light (x, y).
 //! - [`pca::PcaModel`]: per-texel ABRDF PCA with K components per channel (PCA-15 = 5 per
 //!   channel in the paper's comparison).
+//! - [`sh::ShModel`]: per texel and view, the light lobe in 3-band spherical harmonics
+//!   (Kawasaki et al. 2005, the paper's third baseline).
 //!
 //! Every representation answers the same [`Query`] through [`BtfModel::eval_batch`]; positions
 //! may come from a synthesis method through [`PositionalFeatures`] without changing the model.
@@ -17,6 +19,7 @@ pub mod mlp;
 pub mod neural;
 pub mod pca;
 pub mod plane;
+pub mod sh;
 pub mod train;
 
 use glam::Vec3;
@@ -67,6 +70,8 @@ pub enum Repr {
     NeuMip,
     /// Per-texel ABRDF PCA (`--components` per channel).
     Pca,
+    /// Per texel and view, the light lobe in 3-band spherical harmonics (27 coefficients).
+    Sh,
 }
 
 impl Repr {
@@ -76,6 +81,7 @@ impl Repr {
             Repr::TriplePlane => "triple-plane",
             Repr::NeuMip => "neumip",
             Repr::Pca => "pca",
+            Repr::Sh => "sh",
         }
     }
 }

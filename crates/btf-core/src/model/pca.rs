@@ -184,38 +184,13 @@ impl PcaModel {
         if split.validation.is_empty() {
             return Ok(model);
         }
-        let (w, h) = (src.width(), src.height());
-        let nl = src.lights().len() as u32;
-        let texels = w as u64 * h as u64;
-        let total = split.validation.len() as u64 * texels;
-        let stride = total.div_ceil(CHOICE_SAMPLES as u64).max(1);
-        let idx: Vec<crate::samples::SampleIndex> = (0..total)
-            .step_by(stride as usize)
-            .map(|i| {
-                let p = split.validation[(i / texels) as usize];
-                let t = (i % texels) as u32;
-                crate::samples::SampleIndex { view: p / nl, light: p % nl, x: t % w, y: t / w }
-            })
-            .collect();
-        let mut reference = vec![Vec3::ZERO; idx.len()];
-        src.sample_batch(&idx, &mut reference);
-        let queries: Vec<Query> = idx
-            .iter()
-            .map(|s| {
-                let uv = super::plane::texel_centre(s.x, s.y, w, h);
-                Query::new(
-                    crate::position::PlanePoint::from_uv(uv),
-                    src.views().directions()[s.view as usize],
-                    src.lights().directions()[s.light as usize],
-                )
-            })
-            .collect();
+        let (queries, reference) = crate::split::sample_pairs(src, &split.validation, CHOICE_SAMPLES);
         let mut best: Option<(f64, Self)> = None;
         for c in INTERPOLATION_CANDIDATES {
             let m = model.clone().with_interpolation(c)?;
             let mut out = vec![Vec3::ZERO; queries.len()];
             m.eval_batch(&queries, &mut out);
-            let se: f64 = out.iter().zip(&reference).map(|(o, r)| (*o - *r).length_squared() as f64).sum();
+            let se = crate::split::squared_error(&out, &reference);
             if best.as_ref().is_none_or(|(b, _)| se < *b) {
                 best = Some((se, m));
             }

@@ -16,6 +16,33 @@ pub fn texel_centre(x: u32, y: u32, width: u32, height: u32) -> Vec2 {
     Vec2::new((x as f32 + 0.5) / width as f32, (y as f32 + 0.5) / height as f32)
 }
 
+/// Bilinear taps of a `width` x `height` grid at plane coordinates `uv` (1 = the grid's side):
+/// offsets are texel indices (row-major), weights sum to 1. [`FeaturePlane::taps`] scales the
+/// offsets by its channels; per-texel data of any layout (the SH baseline's) indexes by texel.
+#[inline]
+pub fn texel_taps(width: u32, height: u32, uv: Vec2, addressing: Addressing) -> Taps {
+    let (w, h) = (width as i32, height as i32);
+    let p = uv * Vec2::new(w as f32, h as f32) - 0.5;
+    let p0 = crate::num::floor2(p);
+    let f = p - p0;
+    let (ix, iy) = (p0.x as i32, p0.y as i32);
+    let (x0, x1, y0, y1) = match addressing {
+        Addressing::Wrap => {
+            let x0 = ix.rem_euclid(w);
+            let y0 = iy.rem_euclid(h);
+            (x0, (x0 + 1) % w, y0, (y0 + 1) % h)
+        }
+        Addressing::Clamp => {
+            (ix.clamp(0, w - 1), (ix + 1).clamp(0, w - 1), iy.clamp(0, h - 1), (iy + 1).clamp(0, h - 1))
+        }
+    };
+    let off = |x: i32, y: i32| y as u32 * width + x as u32;
+    Taps {
+        offsets: [off(x0, y0), off(x1, y0), off(x0, y1), off(x1, y1)],
+        weights: [(1.0 - f.x) * (1.0 - f.y), f.x * (1.0 - f.y), (1.0 - f.x) * f.y, f.x * f.y],
+    }
+}
+
 /// How coordinates outside [0, 1) are addressed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Addressing {
@@ -117,27 +144,12 @@ impl FeaturePlane {
     /// Bilinear taps at plane coordinates `uv` (1 = the plane's side).
     #[inline]
     pub fn taps(&self, uv: Vec2, addressing: Addressing) -> Taps {
-        let (w, h) = (self.width as i32, self.height as i32);
-        let p = uv * Vec2::new(w as f32, h as f32) - 0.5;
-        let p0 = crate::num::floor2(p);
-        let f = p - p0;
-        let (ix, iy) = (p0.x as i32, p0.y as i32);
-        let (x0, x1, y0, y1) = match addressing {
-            Addressing::Wrap => {
-                let x0 = ix.rem_euclid(w);
-                let y0 = iy.rem_euclid(h);
-                (x0, (x0 + 1) % w, y0, (y0 + 1) % h)
-            }
-            Addressing::Clamp => {
-                (ix.clamp(0, w - 1), (ix + 1).clamp(0, w - 1), iy.clamp(0, h - 1), (iy + 1).clamp(0, h - 1))
-            }
-        };
+        let mut t = texel_taps(self.width, self.height, uv, addressing);
         let c = self.channels as u32;
-        let off = |x: i32, y: i32| (y as u32 * self.width + x as u32) * c;
-        Taps {
-            offsets: [off(x0, y0), off(x1, y0), off(x0, y1), off(x1, y1)],
-            weights: [(1.0 - f.x) * (1.0 - f.y), f.x * (1.0 - f.y), (1.0 - f.x) * f.y, f.x * f.y],
+        for o in &mut t.offsets {
+            *o *= c;
         }
+        t
     }
 
     /// Writes the bilinear blend of the taps into `out` (length = channels).

@@ -15,7 +15,6 @@ use std::sync::{Arc, Mutex};
 use anyhow::{Result, bail};
 use btf_core::SampleSource;
 use btf_core::demo::DemoConfig;
-use btf_core::model::BtfModel;
 use btf_core::model::file::{AnyModel, load_any};
 use btf_core::model::job::{JobEvent, ModelChoice, TrainJob, TrainOverrides};
 use btf_core::model::neural::NeuralModel;
@@ -130,15 +129,15 @@ pub(crate) struct Loaded {
 }
 
 impl Loaded {
-    /// Reads a model file. PCA models are an error (the GPU renders the neural models only).
+    /// Reads a model file. PCA and SH models are an error (the GPU renders the neural models only).
     pub(crate) fn open(path: &Path) -> Result<Loaded> {
         let (model, info) = load_any(path)?;
         let model = match model {
             AnyModel::Neural(m) => m,
-            AnyModel::Pca(p) => bail!(
+            m @ (AnyModel::Pca(_) | AnyModel::Sh(_)) => bail!(
                 "{} is a {} model: the viewer renders Triple Plane and NeuMIP-like models (train one with `btf train`)",
                 path.display(),
-                p.repr().name()
+                m.as_model().repr().name()
             ),
         };
         let source_spec = info.source.and_then(|s| s.spec);

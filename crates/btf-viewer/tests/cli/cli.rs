@@ -109,7 +109,9 @@ fn eval_query_and_pca() {
     // The Triple Plane with the parallax offset: eval and query go through its second fetch.
     ok(&["train", data, "-o", s(&m), "--steps", "8", "--batch", "2048", "--hidden", "16", "--parallax"]);
     ok(&["train", data, "-o", s(&pca), "--repr", "pca", "--components", "3"]);
-    for (model, repr) in [(&m, "triple-plane"), (&pca, "pca")] {
+    let sh = d.join("sh.safetensors");
+    ok(&["train", data, "-o", s(&sh), "--repr", "sh"]);
+    for (model, repr) in [(&m, "triple-plane"), (&pca, "pca"), (&sh, "sh")] {
         let r: serde_json::Value =
             serde_json::from_str(&ok(&["eval", s(model), data, "--json", "--slices", "2"])).unwrap();
         assert_eq!(r["repr"], repr);
@@ -126,6 +128,19 @@ fn eval_query_and_pca() {
     }
     let text = ok(&["eval", s(&m), data, "--slices", "0"]);
     assert!(text.contains("worst test pairs") && text.contains("% of the squared error"), "{text}");
+    assert!(!text.contains("UPPER BOUND"), "{text}");
+    // PCA fitted on every pair is an upper bound, and says so; --fit-all is PCA's alone.
+    let all = d.join("pca-all.safetensors");
+    ok(&["train", data, "-o", s(&all), "--repr", "pca", "--components", "3", "--fit-all"]);
+    let text = ok(&["eval", s(&all), data, "--slices", "0"]);
+    assert!(text.contains("UPPER BOUND"), "{text}");
+    let r: serde_json::Value = serde_json::from_str(&ok(&["eval", s(&all), data, "--json", "--slices", "0"])).unwrap();
+    assert_eq!(r["upper_bound"], true);
+    assert!(r["file_bytes"].as_u64().unwrap() > r["model_bytes"].as_u64().unwrap());
+    assert_eq!(r["parameters"].as_u64().unwrap() * 4, r["model_bytes"].as_u64().unwrap());
+    fails(&["train", data, "-o", s(&d.join("x.safetensors")), "--fit-all"], "--fit-all is for --repr pca");
+    // The viewer and the GPU take neural models only: an SH file is a clear error there.
+    fails(&["render", s(&sh), "-o", s(&d.join("r.png"))], "sh model");
     // Queries at far coordinates and arbitrary directions, against the library.
     let q = d.join("q.npy");
     let rows: Vec<[f32; 8]> = vec![
