@@ -33,6 +33,7 @@ pub mod direction;
 pub mod error;
 pub mod evaluate;
 pub mod formats;
+pub mod frame_check;
 pub mod fs;
 pub mod generate;
 pub mod gpu_layout;

@@ -105,10 +105,11 @@ struct ChartSpec {
     legend: plotters::chart::SeriesLabelPosition,
 }
 
-const FAMILY_COLOURS: [(&str, &str, plotters::style::RGBColor); 3] = [
+const FAMILY_COLOURS: [(&str, &str, plotters::style::RGBColor); 4] = [
     ("triple-plane", "Triple Plane", plotters::style::RGBColor(31, 119, 180)),
     ("neumip", "NeuMIP-like", plotters::style::RGBColor(255, 127, 14)),
     ("pca", "PCA-K", plotters::style::RGBColor(44, 160, 44)),
+    ("sh", "SH (3 bands)", plotters::style::RGBColor(227, 119, 194)),
 ];
 
 const METHOD_COLOURS: [plotters::style::RGBColor; 5] = [
@@ -123,7 +124,7 @@ const METHOD_COLOURS: [plotters::style::RGBColor; 5] = [
 fn specs(report: &ChartReport) -> Vec<ChartSpec> {
     let d = &report.data;
     let what = format!(
-        "{} {}x{}, {} held-out pairs, {} threads",
+        "{} {}x{}, {} test pairs, {} threads",
         d.material, d.size, d.size, d.heldout_pairs, report.machine.threads
     );
     let repr_chart = |name, title: &str, x_desc, x: &dyn Fn(&ChartPoint) -> f64, front_ids: &[String]| {
@@ -144,7 +145,7 @@ fn specs(report: &ChartReport) -> Vec<ChartSpec> {
             name,
             title: format!("{title} ({what})"),
             x_desc,
-            y_desc: "held-out PSNR, dB",
+            y_desc: "test PSNR, dB",
             series,
             front,
             legend: plotters::chart::SeriesLabelPosition::LowerRight,

@@ -41,6 +41,11 @@ pub(crate) struct ConvertArgs {
     /// Store DFMF values divided by cos(theta_light) (cosine flag 0) instead of including it.
     #[arg(long)]
     exclude_cosine: bool,
+    /// Colour model ylog: the least luminance stored (darker samples are stored at it; the log
+    /// of near-zero values would take the factorisation's error). Default: 10 % of the data's
+    /// mean luminance.
+    #[arg(long)]
+    luminance_floor: Option<f32>,
     /// Power iterations of the randomized SVD (more: closer to the optimal truncation), 0..=32.
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(0..=32))]
     power_iterations: u32,
@@ -113,18 +118,33 @@ pub(crate) fn run(a: ConvertArgs) -> Result<()> {
                     ..Default::default()
                 },
                 power_iterations: a.power_iterations,
+                luminance_floor: a.luminance_floor,
                 ..Default::default()
             };
             let pb = progress::bar(1, "factorising");
             let report = write_dfmf(src, &a.output, &opts, &progress::callback(&pb))?;
             pb.finish_and_clear();
             let res: Vec<String> = report.relative_residual.iter().map(|r| format!("{r:.2e}")).collect();
+            let r = &report.reconstruction;
             println!(
-                "wrote {} (DFMF, K = {}, {:?}, relative residual per channel {})",
+                "wrote {} (DFMF, K = {}, {:?}, {:?}, relative residual per channel {})\n  \
+                 reconstruction against the input ({} samples): PSNR {:.2} dB, max error {:.4} (input max {:.4}, \
+                 decoded max {:.4}){}",
                 a.output.display(),
                 report.components,
                 precision,
-                res.join(" ")
+                a.colour_model,
+                res.join(" "),
+                r.samples,
+                r.psnr_db,
+                r.max_abs_error,
+                r.source_max,
+                r.decoded_max,
+                if report.luminance_floor > 0.0 {
+                    format!("; luminance floor {:.3e}", report.luminance_floor)
+                } else {
+                    String::new()
+                }
             );
         }
         Some("safetensors") => {

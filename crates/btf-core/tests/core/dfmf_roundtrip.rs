@@ -87,7 +87,9 @@ const FULL_RANK_F16_TOLERANCE: f32 = 1e-2;
 fn full_rank_round_trip_model_11_f16_procedural() {
     let d = dirs(4);
     let src = ProceduralBtf::new(Material::Leather, 8, d.clone(), d, 3).unwrap();
-    let (f, report) = factorize(&src, &opts(16, ColourModel::YlogUvOverY, Precision::F16), &no_progress).unwrap();
+    // No luminance floor: the codec path alone, exact up to f16 rounding even on dark samples.
+    let o = FactorizeOptions { luminance_floor: Some(0.0), ..opts(16, ColourModel::YlogUvOverY, Precision::F16) };
+    let (f, report) = factorize(&src, &o, &no_progress).unwrap();
     assert_eq!(report.components, 16);
     assert!(report.relative_residual.iter().all(|r| *r < 1e-6), "{report:?}");
     let file = read(&f);
@@ -103,6 +105,24 @@ fn full_rank_round_trip_model_11_f16_procedural() {
         }
     }
     assert!(worst < FULL_RANK_F16_TOLERANCE, "max relative error {worst}, tolerance {FULL_RANK_F16_TOLERANCE}");
+}
+
+/// The ylog writer's defaults (luminance floor, linear-space weights) against the plain log
+/// factorisation, on a dark material truncated hard: measured 33.5 dB plain against 41.7 dB by
+/// default on carpet 64^2 x 151^2 at K = 32 (docs/BENCHMARKS.md); here a small case.
+#[test]
+fn ylog_writer_keeps_dark_materials_faithful() {
+    let d = dirs(9);
+    let src = ProceduralBtf::new(Material::Carpet, 24, d.clone(), d, 2).unwrap();
+    let run = |o: FactorizeOptions| factorize(&src, &o, &no_progress).unwrap().1.reconstruction;
+    let plain =
+        run(FactorizeOptions { luminance_floor: Some(0.0), ..opts(8, ColourModel::YlogUvOverY, Precision::F32) });
+    let ours = run(opts(8, ColourModel::YlogUvOverY, Precision::F32));
+    let rgb = run(opts(8, ColourModel::Rgb, Precision::F32));
+    eprintln!("plain {plain:?}\nours {ours:?}\nrgb {rgb:?}");
+    assert!(ours.psnr_db > plain.psnr_db + 5.0, "floor and weights: {ours:?} against {plain:?}");
+    assert!(ours.decoded_max < 2.0 * ours.source_max, "{ours:?}");
+    assert!(ours.psnr_db > rgb.psnr_db - 3.0, "ylog {ours:?}, rgb {rgb:?}");
 }
 
 #[test]
@@ -477,4 +497,33 @@ fn convert_pipeline_keeps_values_and_orientation() {
     let back = DfmfFile::open(&again).unwrap();
     assert_eq!((back.width(), back.height()), (5, 4));
     assert!(max_diff(&back, &want) < 1e-5);
+}
+
+/// The frame survives the file: a relief's texture moves with tilted views the same way after
+/// the writer's and the reader's row flips as in the source (btf_core::frame_check).
+#[test]
+fn a_written_file_keeps_the_frame() {
+    use btf_core::frame_check::{FrameVerdict, check_frame};
+    let t = 60f32.to_radians();
+    let views = DirectionSet::from_angles(
+        "tilts",
+        vec![
+            [0.0, 0.0],
+            [t, 0.0],
+            [t, std::f32::consts::PI],
+            [t, std::f32::consts::FRAC_PI_2],
+            [t, -std::f32::consts::FRAC_PI_2],
+        ],
+    )
+    .unwrap();
+    let lights = DirectionSet::from_angles("top", vec![[0.0, 0.0]]).unwrap();
+    let src = ProceduralBtf::new(Material::Carpet, 48, views, lights, 1).unwrap();
+    let before = check_frame(&src).unwrap();
+    assert_eq!(before.verdict, FrameVerdict::Agrees, "{before}");
+    let (f, _) = factorize(&src, &opts(5, ColourModel::Rgb, Precision::F32), &no_progress).unwrap();
+    let after = check_frame(&read(&f)).unwrap();
+    assert_eq!(after.verdict, FrameVerdict::Agrees, "{after}");
+    for (a, b) in before.shift_x.iter().chain(&before.shift_y).zip(after.shift_x.iter().chain(&after.shift_y)) {
+        assert!((a - b).abs() < 0.05, "{before}{after}");
+    }
 }

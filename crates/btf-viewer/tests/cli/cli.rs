@@ -87,7 +87,16 @@ fn convert_between_formats_and_train_on_dfmf() {
     let bt = d.join("wood.btf");
     let back = d.join("back.safetensors");
     ok(&["generate", "--material", "wood", "--size", "12", "-o", s(&st)]);
-    ok(&["convert", s(&st), s(&bt), "--components", "8"]);
+    let out = ok(&["convert", s(&st), s(&bt), "--components", "8"]);
+    assert!(out.contains("reconstruction against the input") && out.contains("luminance floor"), "{out}");
+    // The frame check measures the file; an 8-texel example is too small for it, and says so.
+    let tiny = d.join("tiny.btf");
+    ok(&["convert", "procedural:wood:8", s(&tiny), "--components", "2"]);
+    fails(&["info", s(&tiny), "--frame-check"], "at least 12 x 12 texels");
+    let big = d.join("carpet.btf");
+    ok(&["convert", "procedural:carpet:24", s(&big), "--components", "16", "--colour-model", "rgb"]);
+    let text = ok(&["info", s(&big), "--frame-check"]);
+    assert!(text.contains("frame check") && text.contains("agrees"), "{text}");
     let info: serde_json::Value = serde_json::from_str(&ok(&["info", s(&bt), "--json"])).unwrap();
     assert_eq!(info["format"], "ubo2014-dfmf");
     assert_eq!(info["width"], 12);

@@ -6,9 +6,9 @@ use btf_core::sweep::{ChartPoint, ChartReport, PointKind, SweepMode};
 use serde_json::Value;
 
 /// The representations the sweep promises (Triple Plane variants, NeuMIP-like, PCA-K).
-const REPRESENTATIONS: [&str; 13] = [
+const REPRESENTATIONS: [&str; 14] = [
     "tp", "tp-u4", "tp-u16", "tp-h16", "tp-h64", "tp-d16", "tp-d64", "tp-par", "neumip", "pca-3", "pca-9", "pca-15",
-    "pca-24",
+    "pca-24", "sh",
 ];
 /// The synthesis methods.
 const SYNTHESIS: [&str; 5] = ["synth-tiling", "synth-linear", "synth-histogram", "synth-hex", "synth-quilt"];

@@ -73,13 +73,23 @@ impl ColourModel {
     /// RGB -> channels, the inverse of [`to_rgb`](Self::to_rgb) for Y >= 0 (negative luminance
     /// cannot be represented by model 11 and is clamped to 0).
     pub fn from_rgb(self, rgb: Vec3) -> [f32; 3] {
+        self.from_rgb_floored(rgb, 0.0)
+    }
+
+    /// [`from_rgb`](Self::from_rgb) with model 11's luminance raised to at least `floor`
+    /// before the log (the chroma ratios follow it): what the writer stores. Near Y = 0 the
+    /// log spans -11.5 (eps) to the material's brightest values, and a truncated factorisation
+    /// spreads its error over that range, which `exp` turns into large values where the data
+    /// are dark; a floor far below the material's mean keeps the range to what matters, at an
+    /// absolute error of at most `floor` on the darkest samples. RGB ignores it.
+    pub fn from_rgb_floored(self, rgb: Vec3, floor: f32) -> [f32; 3] {
         match self {
             ColourModel::Rgb => rgb.to_array(),
             ColourModel::YlogUvOverY => {
                 let inv = rgb_to_yuv_matrix();
                 let r = rgb.as_dvec3();
                 let yuv: [f64; 3] = std::array::from_fn(|i| inv[i][0] * r.x + inv[i][1] * r.y + inv[i][2] * r.z);
-                let e = yuv[0].max(0.0) + COLOUR_EPS as f64;
+                let e = yuv[0].max(floor.max(0.0) as f64) + COLOUR_EPS as f64;
                 [e.ln() as f32, (yuv[1] / e) as f32, (yuv[2] / e) as f32]
             }
         }

@@ -19,10 +19,13 @@
 //!   file is an error. Every factor is checked once at open (finite, and |x| <= 1e15 so that no
 //!   sum of K <= 2^16 products can overflow), so the per-sample code has no error path and
 //!   always returns finite values.
-//! - **Orientation.** The file's texel columns run `col = y_file * width + x`, and `y_file = 0` is
-//!   the *bottom* row of the image as Bonn (OpenGL) displays it. Our images run top to bottom,
-//!   so our row `y` is the file's row `height - 1 - y`. btf-extractor makes the same flip; with
-//!   it, the bitangent (+y of the local frame) points up on screen.
+//! - **Orientation.** The file's texel columns run `col = y_file * width + x`; our row `y` is the
+//!   file's row `height - 1 - y`, as in btf-extractor and the renderer whose reader it ships,
+//!   whose right-handed frame has its binormal along decreasing `y_file`: with the flip that is
+//!   our +y (increasing rows), so the file's directions and its grid agree in our frame (the
+//!   parallax offset moves along v as the measurement does). Bonn's btflib displays `y_file = 0`
+//!   at the top, so our top-row-first slices show a file upside down against it. The azimuth's
+//!   sense is stated nowhere in words: [`crate::frame_check`] measures it from a file.
 //! - **Colour model 11** ("Ylog U/Y V/Y") follows the Bonn btflib formula
 //!   `Y = exp(c0) - eps, U = c1 (Y + eps), V = c2 (Y + eps)`, eps = 1e-5. btf-extractor computes
 //!   `U = c1 Y + eps` instead and clamps RGB to [0, 1]; we do neither (the difference is below

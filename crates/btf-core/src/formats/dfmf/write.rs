@@ -2,13 +2,18 @@
 //! truncated SVD that compresses any [`SampleSource`] the way Bonn does ([`factorize`]).
 //!
 //! Per channel c the matrix `A_c[row][col]` (row = view * nL + light, col = y_file * w + x,
-//! y_file = h - 1 - y: the file's rows are bottom-up) holds the channel values of the colour
+//! y_file = h - 1 - y: the reader's flip, undone) holds the channel values of the colour
 //! model (RGB, or log(Y + eps), U/(Y + eps), V/(Y + eps)) of the file's quantity (with or without
 //! cos(theta_light), as the cosine flag says). Its best rank-K approximation `U SxV^T` is found
 //! by a randomized range finder with power iterations (see [`super::svd`]): U has orthonormal
 //! columns and SxV = A^T U carries the singular values. The products with A are streamed from
 //! the source (or from a cached copy when it fits `cache_bytes`), so a full UBO2014-sized source
 //! never has to fit in memory.
+//!
+//! Colour model 11 stores luminance from a floor up ([`FactorizeOptions::luminance_floor`]) and
+//! factorises the matrix scaled by linear-space weights (`linear_weights`), unscaled on the
+//! factors (U is then not orthonormal), so that the truncation error is small where it counts
+//! in RGB. Every file is checked before it is written: [`FactorReport::reconstruction`].
 
 use std::io::Write;
 use std::ops::Range;
@@ -61,7 +66,7 @@ impl Default for DfmfHeader {
 }
 
 /// One factorised channel: `values(row, col) = sum_k u[row * K + k] * sxv[col * K + k]`, K the
-/// number of singular values. Columns are in the file's order (`y_file * width + x`, bottom-up).
+/// number of singular values. Columns are in the file's order (`y_file * width + x`, `y_file = h - 1 - y`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct FactorChannel {
     /// Storage of this channel's scalars in the file.
@@ -321,7 +326,18 @@ pub struct FactorizeOptions {
     /// Keep a copy of the matrix (12 bytes a sample) when it fits this many bytes, instead of
     /// evaluating the source on every pass.
     pub cache_bytes: u64,
+    /// Colour model 11: the least luminance stored (darker samples are stored at it, see
+    /// [`ColourModel::from_rgb_floored`]). `None`: [`LUMINANCE_FLOOR_FRACTION`] of the
+    /// data's mean luminance.
+    pub luminance_floor: Option<f32>,
 }
+
+/// The automatic luminance floor of colour model 11, as a fraction of the data's mean
+/// luminance (chosen by measurement: docs/BENCHMARKS.md, "DFMF writer").
+pub const LUMINANCE_FLOOR_FRACTION: f32 = 0.1;
+
+/// Samples the writer's reconstruction check compares (seeded, uniform over pairs and texels).
+pub const CHECK_SAMPLES: usize = 1 << 16;
 
 impl Default for FactorizeOptions {
     fn default() -> Self {
@@ -336,6 +352,7 @@ impl Default for FactorizeOptions {
             oversampling: 10,
             seed: 0x5EED_DF3F,
             cache_bytes: 1 << 30,
+            luminance_floor: None,
         }
     }
 }
@@ -350,14 +367,108 @@ pub struct FactorReport {
     /// Relative Frobenius residual ||A - U SxV^T|| / ||A|| per channel, in the colour model's
     /// channel space, before the scalars are rounded to the file's precision.
     pub relative_residual: [f64; 3],
+    /// Colour model 11's luminance floor (0 for RGB).
+    pub luminance_floor: f32,
+    /// What a reader decodes from the factors (rounded to the file's precision) against the
+    /// source, in the source's quantity.
+    pub reconstruction: Reconstruction,
+}
+
+/// The writer's check of its file: decoded values against the source at [`CHECK_SAMPLES`]
+/// seeded samples.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Reconstruction {
+    /// Samples compared.
+    pub samples: usize,
+    /// PSNR of the decoded values, dB, peak 1 (linear values).
+    pub psnr_db: f64,
+    /// The largest absolute error of a channel.
+    pub max_abs_error: f32,
+    /// The largest source value among the samples.
+    pub source_max: f32,
+    /// The largest decoded value among the samples.
+    pub decoded_max: f32,
+}
+
+impl DfmfFactors {
+    /// What a reader decodes at view `view`, light `light`, texel (x, y) (our rows, top first):
+    /// the file's quantity, from the factors rounded to their storage.
+    pub fn decode(&self, view: usize, light: usize, x: u32, y: u32) -> glam::Vec3 {
+        let row = view * self.light_angles.len() + light;
+        let col = (self.height - 1 - y) as usize * self.width as usize + x as usize;
+        let c: [f32; 3] = std::array::from_fn(|ch| {
+            let f = &self.channels[ch];
+            let k = f.singular_values.len();
+            let round = |v: f32| if f.scalar == Precision::F16 { f16::from_f32(v).to_f32() } else { v };
+            let (u, s) = (&f.u[row * k..(row + 1) * k], &f.sxv[col * k..(col + 1) * k]);
+            u.iter().zip(s).map(|(a, b)| round(*a) * round(*b)).sum()
+        });
+        self.colour_model.to_rgb(c)
+    }
+}
+
+/// The mean of [`crate::samples::MEAN_RGB_SAMPLES`] seeded samples (what
+/// [`crate::samples::mean_rgb`] gives, for any source type).
+fn mean_of<S: SampleSource + ?Sized>(src: &S) -> glam::Vec3 {
+    let mut rng = crate::rng::Rng::new(3);
+    let idx: Vec<SampleIndex> = (0..crate::samples::MEAN_RGB_SAMPLES)
+        .map(|_| SampleIndex {
+            view: rng.below(src.views().len() as u32),
+            light: rng.below(src.lights().len() as u32),
+            x: rng.below(src.width()),
+            y: rng.below(src.height()),
+        })
+        .collect();
+    let mut v = vec![glam::Vec3::ZERO; idx.len()];
+    src.sample_batch(&idx, &mut v);
+    v.iter().copied().sum::<glam::Vec3>() / v.len() as f32
+}
+
+/// Compares what `factors` decode with `src` (`conv[l]`: source value -> file value).
+fn check_reconstruction<S: SampleSource + ?Sized>(src: &S, factors: &DfmfFactors, conv: &[f32]) -> Reconstruction {
+    let mut rng = crate::rng::Rng::new(0xC4EC);
+    let (nv, nl) = (src.views().len() as u32, src.lights().len() as u32);
+    let idx: Vec<SampleIndex> = (0..CHECK_SAMPLES)
+        .map(|_| SampleIndex {
+            view: rng.below(nv),
+            light: rng.below(nl),
+            x: rng.below(src.width()),
+            y: rng.below(src.height()),
+        })
+        .collect();
+    let mut want = vec![glam::Vec3::ZERO; idx.len()];
+    src.sample_batch(&idx, &mut want);
+    let (mut se, mut max_err, mut src_max, mut dec_max) = (0.0f64, 0.0f32, 0.0f32, 0.0f32);
+    for (i, w) in idx.iter().zip(&want) {
+        let got = factors.decode(i.view as usize, i.light as usize, i.x, i.y) / conv[i.light as usize];
+        let e = got - *w;
+        se += e.length_squared() as f64;
+        max_err = max_err.max(e.abs().max_element());
+        src_max = src_max.max(w.max_element());
+        dec_max = dec_max.max(got.max_element());
+    }
+    let mse = se / (3 * idx.len()) as f64;
+    Reconstruction {
+        samples: idx.len(),
+        psnr_db: crate::metrics::psnr_from_mse(mse, 1.0),
+        max_abs_error: max_err,
+        source_max: src_max,
+        decoded_max: dec_max,
+    }
 }
 
 /// Where the matrix elements come from.
 struct Matrix<'a, S: ?Sized> {
     src: &'a S,
     model: ColourModel,
+    /// Colour model 11's luminance floor.
+    floor: f32,
     /// Per light: source value -> file value.
     conv: Vec<f32>,
+    /// Per row and per column: the weights of the factorised matrix (all 1 for RGB; see
+    /// [`linear_weights`]).
+    row_w: Vec<f32>,
+    col_w: Vec<f32>,
     nl: usize,
     w: usize,
     h: usize,
@@ -399,10 +510,60 @@ impl<S: SampleSource + ?Sized> Matrix<'_, S> {
                     value: if s.x.is_finite() { if s.y.is_finite() { s.z } else { s.y } } else { s.x },
                 });
             }
-            *o = self.model.from_rgb(*s * self.conv[l]);
+            let col = (self.h - 1 - i.y as usize) * self.w + i.x as usize;
+            let wt = self.row_w[row] * self.col_w[col];
+            *o = self.model.from_rgb_floored(*s * self.conv[l], self.floor).map(|c| c * wt);
         }
         Ok(())
     }
+}
+
+/// Texels and pairs [`linear_weights`] averages over (evenly strided).
+const WEIGHT_SUBSAMPLE: usize = 256;
+
+/// Colour model 11: per-row and per-column weights that make the factorisation's error count
+/// as it will in linear RGB. An error d in log(Y + eps) (or in a chroma ratio) becomes about
+/// (Y + eps) d in RGB, so the least-squares error to minimise is weighted by (Y + eps)^2;
+/// approximating Y + eps by the rank-one ybar_row ybar_col / ybar (a BTF is close to albedo x
+/// lobe) makes that weighted problem an ordinary SVD of the scaled matrix, undone on the
+/// factors. Means over [`WEIGHT_SUBSAMPLE`] texels (per row) and pairs (per column).
+fn linear_weights<S: SampleSource + ?Sized>(m: &Matrix<S>) -> Result<(Vec<f32>, Vec<f32>)> {
+    let lum = |s: glam::Vec3, l: usize| -> f64 {
+        let c = m.model.from_rgb_floored(s * m.conv[l], m.floor);
+        (c[0] as f64).exp()
+    };
+    let texels: Vec<usize> = (0..m.cols).step_by(m.cols.div_ceil(WEIGHT_SUBSAMPLE).max(1)).collect();
+    let pairs: Vec<usize> = (0..m.rows).step_by(m.rows.div_ceil(WEIGHT_SUBSAMPLE).max(1)).collect();
+    let at = |row: usize, col: usize| SampleIndex {
+        view: (row / m.nl) as u32,
+        light: (row % m.nl) as u32,
+        x: (col % m.w) as u32,
+        y: (m.h - 1 - col / m.w) as u32,
+    };
+    let mean_over = |idx: &[SampleIndex]| -> Result<f64> {
+        let mut rgb = vec![glam::Vec3::ZERO; idx.len()];
+        m.src.sample_batch(idx, &mut rgb);
+        if let Some(s) = rgb.iter().position(|s| !s.is_finite()) {
+            let i = idx[s];
+            return Err(Error::NonFinite {
+                what: format!("source sample (view {}, light {}, x {}, y {})", i.view, i.light, i.x, i.y),
+                value: f32::NAN,
+            });
+        }
+        Ok(rgb.iter().zip(idx).map(|(s, i)| lum(*s, i.light as usize)).sum::<f64>() / idx.len() as f64)
+    };
+    let row_mean: Vec<f64> = (0..m.rows)
+        .into_par_iter()
+        .map(|r| mean_over(&texels.iter().map(|&c| at(r, c)).collect::<Vec<_>>()))
+        .collect::<Result<_>>()?;
+    let col_mean: Vec<f64> = (0..m.cols)
+        .into_par_iter()
+        .map(|c| mean_over(&pairs.iter().map(|&r| at(r, c)).collect::<Vec<_>>()))
+        .collect::<Result<_>>()?;
+    let all = row_mean.iter().sum::<f64>() / row_mean.len() as f64;
+    let norm = all.sqrt().max(f64::MIN_POSITIVE);
+    let finish = |v: Vec<f64>| v.into_iter().map(|x| (x / norm).max(f32::MIN_POSITIVE as f64) as f32).collect();
+    Ok((finish(row_mean), finish(col_mean)))
 }
 
 /// Counts work for the progress callback.
@@ -555,7 +716,36 @@ pub fn factorize<S: SampleSource + ?Sized>(
     let passes = 2 + 2 * opts.power_iterations as u64;
     let cache_it = samples.saturating_mul(12) <= opts.cache_bytes;
     let tally = Tally { done: AtomicU64::new(0), total: samples * (passes + cache_it as u64), progress };
-    let mut m = Matrix { src, model: opts.colour_model, conv, nl, w, h, rows, cols, cache: None };
+    let floor = match (opts.colour_model, opts.luminance_floor) {
+        (ColourModel::Rgb, _) => 0.0,
+        (_, Some(f)) if f.is_finite() && f >= 0.0 => f,
+        (_, Some(f)) => return Err(invalid(format!("luminance floor {f}: it must be finite and >= 0"))),
+        (_, None) => {
+            // The mean luminance of the file's quantity, from seeded samples of the source.
+            let mean = mean_of(src);
+            let mean_conv = conv.iter().sum::<f32>() / conv.len() as f32;
+            let y = super::colour::rgb_to_yuv_matrix()[0];
+            let lum = (y[0] * mean.x as f64 + y[1] * mean.y as f64 + y[2] * mean.z as f64) as f32 * mean_conv;
+            LUMINANCE_FLOOR_FRACTION * lum.max(0.0)
+        }
+    };
+    let mut m = Matrix {
+        src,
+        model: opts.colour_model,
+        floor,
+        conv,
+        row_w: vec![1.0; rows],
+        col_w: vec![1.0; cols],
+        nl,
+        w,
+        h,
+        rows,
+        cols,
+        cache: None,
+    };
+    if opts.colour_model == ColourModel::YlogUvOverY {
+        (m.row_w, m.col_w) = linear_weights(&m)?;
+    }
     if cache_it {
         let mut cache = try_zeroed::<[f32; 3]>(rows * cols)?;
         cache.par_chunks_mut(cols).enumerate().try_for_each_init(
@@ -598,12 +788,13 @@ pub fn factorize<S: SampleSource + ?Sized>(
         let sv: Vec<f64> = vals[..k].iter().map(|v| v.max(0.0).sqrt()).collect();
         let kept: f64 = sv.iter().map(|s| s * s).sum();
         residual[c] = if norms[c] > 0.0 { ((norms[c] - kept).max(0.0) / norms[c]).sqrt() } else { 0.0 };
-        // U = Q W_k, SxV = Z W_k.
-        let project = |a: &[f64], n: usize| -> Vec<f32> {
+        // U = Q W_k, SxV = Z W_k, each row divided by its weight (the weighted matrix was
+        // factorised).
+        let project = |a: &[f64], n: usize, weight: &[f32]| -> Vec<f32> {
             let mut out = vec![0f32; n * k];
-            for (o, ar) in out.chunks_exact_mut(k).zip(a.chunks_exact(p)) {
+            for ((o, ar), w) in out.chunks_exact_mut(k).zip(a.chunks_exact(p)).zip(weight) {
                 for (j, oj) in o.iter_mut().enumerate() {
-                    *oj = (0..p).map(|i| ar[i] * vecs[i * p + j]).sum::<f64>() as f32;
+                    *oj = ((0..p).map(|i| ar[i] * vecs[i * p + j]).sum::<f64>() / *w as f64) as f32;
                 }
             }
             out
@@ -611,8 +802,8 @@ pub fn factorize<S: SampleSource + ?Sized>(
         channels.push(FactorChannel {
             scalar: opts.scalar,
             singular_values: sv.iter().map(|&s| s as f32).collect(),
-            u: project(&q[c], rows),
-            sxv: project(&z[c], cols),
+            u: project(&q[c], rows, &m.row_w),
+            sxv: project(&z[c], cols, &m.col_w),
         });
         singular[c] = sv;
     }
@@ -636,7 +827,15 @@ pub fn factorize<S: SampleSource + ?Sized>(
         channels,
     };
     factors.validate()?;
-    Ok((factors, FactorReport { components: k, singular_values: singular, relative_residual: residual }))
+    let reconstruction = check_reconstruction(src, &factors, &m.conv);
+    let report = FactorReport {
+        components: k,
+        singular_values: singular,
+        relative_residual: residual,
+        luminance_floor: floor,
+        reconstruction,
+    };
+    Ok((factors, report))
 }
 
 /// Factorises `src` and writes the DFMF file `path` atomically.
