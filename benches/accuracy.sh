@@ -51,8 +51,11 @@ start=$(date +%s)
 echo "accuracy protocol: ${size}^2 on $dirs, $steps steps, seeds $seeds, off-dome $off_dome, $(nproc) cores" >&2
 for m in $materials; do
   # The material itself is fixed (its generator's seed 1); the seeds below change the split
-  # and the initialisation.
-  data="procedural:$m:$size:$dirs:1"
+  # and the initialisation. Every representation reads the same dense f16 copy; the generator
+  # is the ground truth off the dome.
+  truth="procedural:$m:$size:$dirs:1"
+  data="$out/$m.safetensors"
+  [ -f "$data" ] || $btf generate --material "$m" --size "$size" --dirs "$dirs" --seed 1 -o "$data" 2>/dev/null
   for seed in $seeds; do
     for repr in $reprs; do
       base="$out/$m-$repr-s$seed$tag"
@@ -69,7 +72,7 @@ for m in $materials; do
       $btf train "$data" -o "$base.safetensors" --seed "$seed" $flags >/dev/null 2>"$base.train.log"
       t1=$(date +%s.%N)
       eval_flags=()
-      [ "$off_dome" -gt 0 ] && eval_flags=(--off-dome "$off_dome")
+      [ "$off_dome" -gt 0 ] && eval_flags=(--off-dome "$off_dome" --truth "$truth")
       $btf eval "$base.safetensors" "$data" --json "${eval_flags[@]}" > "$base.json"
       python3 -c 'import json,sys; p=sys.argv[1]; r=json.load(open(p)); r=r if "recorded" in r else {"recorded": r}; r["fit_s"]=float(sys.argv[3])-float(sys.argv[2]); json.dump(r, open(p, "w"))' \
         "$base.json" "$t0" "$t1"

@@ -31,6 +31,11 @@ pub(crate) struct EvalArgs {
     /// generator itself (procedural data only: its ground truth is continuous); 0 = not.
     #[arg(long, default_value_t = 0)]
     off_dome: usize,
+    /// The generator the off-dome pairs are judged against, `procedural:MATERIAL:SIZE:DOME:SEED`
+    /// (default: DATA itself when it is procedural; give it when DATA is a file written from
+    /// it by `btf generate`).
+    #[arg(long)]
+    truth: Option<String>,
     /// Pairs rendered as full slices for DSSIM and FLIP.
     #[arg(long, default_value_t = 6)]
     slices: usize,
@@ -57,9 +62,16 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
     let mut r = evaluate_model(&model, &info, src.as_ref(), a.set, &a.model.display().to_string(), &a.data, &opts)?;
     r.file_bytes = std::fs::metadata(&a.model).ok().map(|m| m.len());
     let off = if a.off_dome > 0 {
-        let DataSpec::Procedural { material, size, dome, seed } = DataSpec::parse(&a.data)? else {
-            anyhow::bail!("--off-dome needs procedural data (its generator is the ground truth between directions)");
+        let spec = a.truth.as_deref().unwrap_or(&a.data);
+        let DataSpec::Procedural { material, size, dome, seed } = DataSpec::parse(spec)? else {
+            anyhow::bail!(
+                "--off-dome needs a generator as ground truth between directions: procedural DATA, or --truth \
+                 procedural:MATERIAL:SIZE:DOME:SEED"
+            );
         };
+        if (size, size) != (src.width(), src.height()) {
+            anyhow::bail!("--truth {spec} is {size} x {size} texels, the data {} x {}", src.width(), src.height());
+        }
         let dirs = btf_core::DirectionSet::dome(dome);
         let truth = btf_core::generate::ProceduralBtf::new(material, size, dirs.clone(), dirs, seed)?;
         // The off-dome pairs follow the model's split seed: another seed, other pairs.

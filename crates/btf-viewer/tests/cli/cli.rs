@@ -148,6 +148,30 @@ fn eval_query_and_pca() {
     assert!(r["file_bytes"].as_u64().unwrap() > r["model_bytes"].as_u64().unwrap());
     assert_eq!(r["parameters"].as_u64().unwrap() * 4, r["model_bytes"].as_u64().unwrap());
     fails(&["train", data, "-o", s(&d.join("x.safetensors")), "--fit-all"], "--fit-all is for --repr pca");
+    // Off the dome, against the generator: from procedural data, or from a file with --truth.
+    let r: serde_json::Value =
+        serde_json::from_str(&ok(&["eval", s(&sh), data, "--off-dome", "16", "--slices", "0", "--json"])).unwrap();
+    assert_eq!(r["off_dome"]["set"], "off-dome");
+    assert_eq!(r["off_dome"]["heldout_pairs"], 16);
+    assert!(r["off_dome"]["psnr_db"].as_f64().unwrap() > 10.0 && r["recorded"]["psnr_db"].as_f64().unwrap() > 10.0);
+    let file = d.join("stone.safetensors");
+    ok(&["generate", "--material", "stone", "--size", "12", "-o", s(&file)]);
+    fails(&["eval", s(&sh), s(&file), "--off-dome", "16"], "--truth");
+    fails(&["eval", s(&sh), s(&file), "--off-dome", "16", "--truth", "procedural:stone:16"], "16 x 16 texels");
+    let via_file: serde_json::Value = serde_json::from_str(&ok(&[
+        "eval",
+        s(&sh),
+        s(&file),
+        "--off-dome",
+        "16",
+        "--slices",
+        "0",
+        "--json",
+        "--truth",
+        "procedural:stone:12",
+    ]))
+    .unwrap();
+    assert_eq!(via_file["off_dome"]["psnr_db"], r["off_dome"]["psnr_db"], "the same generator, the same pairs");
     // The viewer and the GPU take neural models only: an SH file is a clear error there.
     fails(&["render", s(&sh), "-o", s(&d.join("r.png"))], "sh model");
     // Queries at far coordinates and arbitrary directions, against the library.
