@@ -306,6 +306,7 @@ fn train(cfg: &DemoConfig, path: &Path) -> Result<(NeuralModel, btf_core::model:
         train: TrainOverrides { steps: Some(t.steps), batch: Some(t.batch), seed: Some(t.seed), ..Default::default() },
         checkpoint_every: 0,
         resume: false,
+        snapshots_s: Vec::new(),
     };
     let pb = progress::bar(cfg.steps, "train");
     let r = btf_core::model::job::run(&job, &mut |e| {

@@ -86,6 +86,10 @@ pub(crate) struct TrainArgs {
     /// Continue from OUTPUT.ckpt.
     #[arg(long)]
     resume: bool,
+    /// Also write the model as it is after these training times, comma-separated (e.g.
+    /// 1m,2m,5m,10m), as OUTPUT-STEM.at-SECONDSs.safetensors: accuracy against training time.
+    #[arg(long, value_delimiter = ',', value_parser = parse_duration)]
+    snapshots: Vec<f64>,
 }
 
 pub(crate) fn run(a: TrainArgs) -> Result<()> {
@@ -123,6 +127,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
         },
         checkpoint_every: a.checkpoint_every,
         resume: a.resume,
+        snapshots_s: a.snapshots.clone(),
     };
     let pb = progress::bar(0, "train");
     let input = a.input.clone();

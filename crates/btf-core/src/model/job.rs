@@ -205,6 +205,9 @@ pub struct TrainJob {
     pub checkpoint_every: u64,
     /// Continue from the checkpoint beside `output`.
     pub resume: bool,
+    /// Write the model as it is after these many seconds of training (ascending) beside
+    /// `output` ([`snapshot_path`]), for curves of accuracy against training time.
+    pub snapshots_s: Vec<f64>,
 }
 
 /// What [`run`] reports as it goes.
@@ -244,6 +247,14 @@ pub fn checkpoint_path(model: &Path) -> PathBuf {
     let mut s = model.as_os_str().to_owned();
     s.push(".ckpt");
     PathBuf::from(s)
+}
+
+/// Where the snapshot after `seconds` of training goes: `NAME.at-{seconds}s.safetensors`
+/// beside `model` (`NAME.safetensors`).
+pub fn snapshot_path(model: &Path, seconds: f64) -> PathBuf {
+    let stem = model.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let at = if seconds.fract() == 0.0 { format!("{}", seconds as u64) } else { format!("{seconds}") };
+    model.with_file_name(format!("{stem}.at-{at}s.safetensors"))
 }
 
 /// Runs `job`: opens the data, trains (or fits), writes checkpoints and the model file
@@ -369,9 +380,26 @@ pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcom
                     ..TrainingRecord::default()
                 },
             };
-            let status = trainer.run(&mut |s| on(JobEvent::Step(s)), &mut |t| {
-                save_checkpoint(&t.model, &info_for(None), t.optimizer_state(), &t.config, &ckpt)
-            })?;
+            if job.snapshots_s.windows(2).any(|w| w[0] >= w[1])
+                || job.snapshots_s.iter().any(|s| !s.is_finite() || *s <= 0.0)
+            {
+                return Err(Error::InvalidArgument("--snapshots: positive times in ascending order".into()));
+            }
+            for &at in &job.snapshots_s {
+                crate::fs::check_output(&snapshot_path(&job.output, at), &inputs, crate::fs::OutputKind::Safetensors)?;
+            }
+            let last_status = std::cell::RefCell::new(None::<TrainStatus>);
+            let status = trainer.run_with_snapshots(
+                &mut |s| {
+                    *last_status.borrow_mut() = Some(s.clone());
+                    on(JobEvent::Step(s))
+                },
+                &mut |t| save_checkpoint(&t.model, &info_for(None), t.optimizer_state(), &t.config, &ckpt),
+                &job.snapshots_s,
+                &mut |t, at| {
+                    save_model(&t.model, &info_for(last_status.borrow().as_ref()), &snapshot_path(&job.output, at))
+                },
+            )?;
             save_model(&trainer.model, &info_for(Some(&status)), &job.output)?;
             Ok(JobOutcome { status: Some(status), elapsed_s: t0.elapsed().as_secs_f64() })
         }

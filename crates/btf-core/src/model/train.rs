@@ -595,6 +595,22 @@ impl<'a> Trainer<'a> {
         progress: &mut dyn FnMut(&TrainStatus),
         on_checkpoint: &mut dyn FnMut(&Trainer<'_>) -> Result<()>,
     ) -> Result<TrainStatus> {
+        self.run_with_snapshots(progress, on_checkpoint, &[], &mut |_, _| Ok(()))
+    }
+
+    /// [`run`](Self::run), also calling `on_snapshot(trainer, at)` after the first step that
+    /// ends at or past each of `snapshots_s` (seconds since this run started, ascending; the
+    /// model as it is then, for curves of accuracy against training time). Time spent in the
+    /// callbacks does not count.
+    pub fn run_with_snapshots(
+        &mut self,
+        progress: &mut dyn FnMut(&TrainStatus),
+        on_checkpoint: &mut dyn FnMut(&Trainer<'_>) -> Result<()>,
+        snapshots_s: &[f64],
+        on_snapshot: &mut dyn FnMut(&Trainer<'_>, f64) -> Result<()>,
+    ) -> Result<TrainStatus> {
+        let mut pending = snapshots_s.iter().copied().peekable();
+        let mut paused = Duration::ZERO;
         let start = Instant::now();
         let budget = self.config.time_budget_s.and_then(|t| Duration::try_from_secs_f64(t).ok());
         let total = self.config.steps;
@@ -609,7 +625,7 @@ impl<'a> Trainer<'a> {
         };
         let steps_at_start = self.state.step;
         while self.state.step < total {
-            if budget.is_some_and(|b| start.elapsed() >= b) {
+            if budget.is_some_and(|b| start.elapsed().saturating_sub(paused) >= b) {
                 break;
             }
             status.loss = self.train_step()?;
@@ -621,10 +637,15 @@ impl<'a> Trainer<'a> {
                 status.val_l1 = Some(l1);
                 status.val_psnr = Some(psnr);
             }
-            status.elapsed_s = start.elapsed().as_secs_f64();
+            status.elapsed_s = start.elapsed().saturating_sub(paused).as_secs_f64();
             status.samples_per_s =
                 (self.state.step - steps_at_start) as f64 * self.config.batch as f64 / status.elapsed_s.max(1e-9);
             progress(&status);
+            while let Some(at) = pending.next_if(|&at| status.elapsed_s >= at) {
+                let t = Instant::now();
+                on_snapshot(self, at)?;
+                paused += t.elapsed();
+            }
             if let Some((_, every)) = &self.checkpoint
                 && *every > 0
                 && self.state.step.is_multiple_of(*every)
@@ -636,7 +657,7 @@ impl<'a> Trainer<'a> {
             status.val_l1 = Some(l1);
             status.val_psnr = Some(psnr);
         }
-        status.elapsed_s = start.elapsed().as_secs_f64();
+        status.elapsed_s = start.elapsed().saturating_sub(paused).as_secs_f64();
         on_checkpoint(self)?;
         Ok(status)
     }

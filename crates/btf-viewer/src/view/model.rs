@@ -84,6 +84,7 @@ fn train_demo(spec: &DemoConfig, path: &Path, shared: &Mutex<TrainProgress>) -> 
         train: TrainOverrides { steps: Some(t.steps), batch: Some(t.batch), seed: Some(t.seed), ..Default::default() },
         checkpoint_every: 0,
         resume: false,
+        snapshots_s: Vec::new(),
     };
     eprintln!(
         "[cpu] btf view: training the demo material ({}, {} steps) into {}",

@@ -148,6 +148,29 @@ fn eval_query_and_pca() {
     assert!(r["file_bytes"].as_u64().unwrap() > r["model_bytes"].as_u64().unwrap());
     assert_eq!(r["parameters"].as_u64().unwrap() * 4, r["model_bytes"].as_u64().unwrap());
     fails(&["train", data, "-o", s(&d.join("x.safetensors")), "--fit-all"], "--fit-all is for --repr pca");
+    // Snapshots for curves of accuracy against training time, each a model file.
+    let timed = d.join("timed.safetensors");
+    ok(&[
+        "train",
+        data,
+        "-o",
+        s(&timed),
+        "--time",
+        "1s",
+        "--steps",
+        "1000000",
+        "--batch",
+        "512",
+        "--snapshots",
+        "0.2s,0.5s",
+    ]);
+    for at in ["0.2", "0.5"] {
+        let snap = d.join(format!("timed.at-{at}s.safetensors"));
+        let r: serde_json::Value =
+            serde_json::from_str(&ok(&["eval", s(&snap), data, "--json", "--slices", "0"])).unwrap();
+        assert!(r["psnr_db"].as_f64().unwrap() > 10.0, "{at}: {r}");
+    }
+    fails(&["train", data, "-o", s(&timed), "--snapshots", "2s,1s"], "ascending");
     // Off the dome, against the generator: from procedural data, or from a file with --truth.
     let r: serde_json::Value =
         serde_json::from_str(&ok(&["eval", s(&sh), data, "--off-dome", "16", "--slices", "0", "--json"])).unwrap();
