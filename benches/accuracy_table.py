@@ -36,9 +36,9 @@ def main():
     root, tag, materials, reprs, seeds = sys.argv[1], sys.argv[2], *[a.split() for a in sys.argv[3:6]]
     print(
         "| material | representation | test PSNR dB, mean [min-max] | off-dome PSNR dB | DSSIM | FLIP "
-        "| worst pair's share | parameters | file KiB | CPU ns/query | fit s |"
+        "| worst pair's share | dead channels | parameters | file KiB | CPU ns/query | fit s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     summary = {}
     for m in materials:
         for r in reprs:
@@ -54,10 +54,14 @@ def main():
             psnr = [a["psnr_db"] for a in rec]
             summary.setdefault(r, []).append(statistics.fmean(psnr))
             worst = max(a["worst_pairs"][0]["se_share"] for a in rec if a["worst_pairs"])
+            # Samples with a colour channel at exactly 0 where the reference is not (evals of
+            # older builds do not have it).
+            dead = [100 * a["dead_channel_fraction"] for a in rec if "dead_channel_fraction" in a]
+            dead = f"{statistics.fmean(dead):.3f} %" if dead else "-"
             print(
                 f"| {m} | {LABELS.get(r, r)} | {spread(psnr)} | {spread([a['psnr_db'] for a in off])} "
                 f"| {mean([a['dssim'] for a in rec], 4)} | {mean([a['flip'] for a in rec], 4)} "
-                f"| {100 * worst:.0f} % | {rec[0]['parameters']:,} | {rec[0]['file_bytes'] / 1024:,.0f} "
+                f"| {100 * worst:.0f} % | {dead} | {rec[0]['parameters']:,} | {rec[0]['file_bytes'] / 1024:,.0f} "
                 f"| {mean([a['cpu_ns_per_query'] for a in rec], 0)} | {mean([x['fit_s'] for x in runs], 1)} |"
             )
     print()

@@ -128,7 +128,7 @@ fn debug_mlp(@builtin(global_invocation_id) id: vec3<u32>) {
     for (var k = 0u; k < n_in; k++) {
         x[k] = debug_in[i * n_in + k];
     }
-    mlp_eval_one(&x, m.n_layers, m.output_relu != 0u);
+    mlp_eval_one(&x, m.n_layers, m.output);
     for (var k = 0u; k < n_out; k++) {
         debug_out[i * n_out + k] = x[k];
     }

@@ -33,7 +33,7 @@ struct GpuSynth {
     pyramid: GpuPyramid,
 }
 
-// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout.rs (400 bytes).
+// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout.rs (416 bytes).
 struct GpuEvalParams {
     n_queries: u32,
     pad0: u32,

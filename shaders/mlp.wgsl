@@ -30,13 +30,25 @@ struct GpuMlpLayers {
 // One neuron value per row of the widest layer.
 alias Activation = array<f32, MLP_MAX_WIDTH>;
 
-// Mlp::relu_after: ReLU after every hidden layer, and after the output layer when output_relu.
-fn relu_after(k: u32, n_layers: u32, output_relu: bool) -> bool {
-    return k + 1u < n_layers || output_relu;
+// `Output` codes: must match OUTPUT_LINEAR, OUTPUT_RELU and OUTPUT_SOFTPLUS in
+// crates/btf-core/src/gpu_layout/neural.rs.
+const OUTPUT_LINEAR: u32 = 0u;
+const OUTPUT_RELU: u32 = 1u;
+const OUTPUT_SOFTPLUS: u32 = 2u;
+
+// softplus (mlp/mod.rs): ln(1 + e^x), stable for every finite x.
+fn softplus(x: f32) -> f32 {
+    return max(x, 0.0) + log(1.0 + exp(-abs(x)));
+}
+
+// Mlp::relu_after: ReLU after every hidden layer, and after the output layer when its output
+// is OUTPUT_RELU.
+fn relu_after(k: u32, n_layers: u32, output: u32) -> bool {
+    return k + 1u < n_layers || output == OUTPUT_RELU;
 }
 
 // Mlp::eval_one: `x` holds the input on entry and the output (first n_out values) on exit.
-fn mlp_eval_one(x: ptr<function, Activation>, n_layers: u32, output_relu: bool) {
+fn mlp_eval_one(x: ptr<function, Activation>, n_layers: u32, output: u32) {
     var y: Activation;
     for (var k = 0u; k < n_layers; k++) {
         let l = mlp_layers.layers[k];
@@ -45,8 +57,11 @@ fn mlp_eval_one(x: ptr<function, Activation>, n_layers: u32, output_relu: bool) 
             for (var i = 0u; i < l.n_in; i++) {
                 yj += mlp_params[l.weight_offset + j * l.n_in + i] * (*x)[i];
             }
-            if relu_after(k, n_layers, output_relu) {
+            if relu_after(k, n_layers, output) {
                 yj = max(yj, 0.0);
+            }
+            if k + 1u == n_layers && output == OUTPUT_SOFTPLUS {
+                yj = softplus(yj);
             }
             y[j] = yj;
         }

@@ -14,32 +14,42 @@
 const REPR_TRIPLE_PLANE: u32 = 0u;
 const REPR_NEUMIP: u32 = 1u;
 
-// Must match `GpuNeural` in crates/btf-core/src/gpu_layout.rs (64 bytes).
+// Must match `GpuNeural` in crates/btf-core/src/gpu_layout.rs (80 bytes).
 struct GpuNeural {
     repr: u32,
     n_layers: u32,
-    output_relu: u32,
+    // OUTPUT_LINEAR, OUTPUT_RELU or OUTPUT_SOFTPLUS (mlp.wgsl).
+    output: u32,
     // 1: channel 0 of f_U is a parallax height, PARALLAX_HEIGHT_SCALE texels per unit
     // (`NeuralConfig::parallax`).
     parallax: u32,
     plane_u: GpuPlane,
     plane_h: GpuPlane,
     plane_d: GpuPlane,
+    // R, f_D's ring means (pole.wgsl); width 0 without the pole blend.
+    ring_d: GpuPlane,
 }
 
-// `DirectionCode`: plane coordinates of h and d (Triple Plane), or view.xy and light.xy.
+// `DirectionCode`: plane coordinates of h and d (Triple Plane), or view.xy and light.xy; the
+// pole blend's (w, |d.xy|), w = 0 without it.
 struct DirectionCode {
     a: vec2<f32>,
     b: vec2<f32>,
+    ring: vec2<f32>,
 }
 
 // NeuralModel::direction_code.
 fn direction_code(model: GpuNeural, view: vec3<f32>, light: vec3<f32>) -> DirectionCode {
     if model.repr == REPR_TRIPLE_PLANE {
         let hd = half_diff(view, light);
-        return DirectionCode(hemisphere_to_plane(hd.half), hemisphere_to_plane(hd.diff));
+        var ring = vec2<f32>(0.0, 0.0);
+        if model.ring_d.width != 0u {
+            let w = ring_weight(hd.half, pole_blend_sin(model.plane_h.width));
+            ring = vec2<f32>(w, ring_coord(hd.diff).x);
+        }
+        return DirectionCode(hemisphere_to_plane(hd.half), hemisphere_to_plane(hd.diff), ring);
     }
-    return DirectionCode(view.xy, light.xy);
+    return DirectionCode(view.xy, light.xy, vec2<f32>(0.0, 0.0));
 }
 
 // Must match PARALLAX_MIN_COS, PARALLAX_HEIGHT_SCALE and PARALLAX_MAX_HEIGHT in
@@ -79,12 +89,16 @@ fn neural_eval_one(model: GpuNeural, pos: PlanePoint, footprint: f32, view: vec3
         // taps, or the hardware-filtered `plane_texture_fetch` (`FetchPath`).
         direction_fetch_h(model.plane_h, code.a, &input, cu);
         direction_fetch_d(model.plane_d, code.b, &input, cu + cd);
+        if code.ring.x > 0.0 {
+            let t = taps(model.ring_d, vec2<f32>(code.ring.y, 0.5), ADDRESSING_CLAMP);
+            blend_ring(model.ring_d, t, code.ring.x, &input, cu + cd);
+        }
     } else {
         input[cu] = code.a.x;
         input[cu + 1u] = code.a.y;
         input[cu + 2u] = code.b.x;
         input[cu + 3u] = code.b.y;
     }
-    mlp_eval_one(&input, model.n_layers, model.output_relu != 0u);
+    mlp_eval_one(&input, model.n_layers, model.output);
     return vec3<f32>(input[0], input[1], input[2]);
 }

@@ -28,7 +28,7 @@ fn kernels() -> Vec<Kernel> {
 }
 
 fn mlp_block(c: &mut Criterion) {
-    let mlp = Mlp::new(&WIDTHS, true, &[0.3, 0.2, 0.1], 5).expect("valid widths");
+    let mlp = Mlp::new(&WIDTHS, btf_core::model::mlp::Output::Relu, &[0.3, 0.2, 0.1], 5).expect("valid widths");
     let mut rng = Rng::new(1);
     let mut acts = Activations::new(&mlp);
     for row in acts.input_mut() {

@@ -70,9 +70,10 @@ impl DemoConfig {
         DataSpec::Procedural { material: self.material, size: self.size, dome: DEMO_DOME, seed: self.seed }
     }
 
-    /// The network: the paper's Triple Plane.
-    pub fn network(&self) -> NeuralConfig {
-        NeuralConfig::triple_plane()
+    /// The network: what a fresh `btf train` job trains (the paper's Triple Plane with
+    /// [`crate::model::job::FRESH_OUTPUT`] on the output layer).
+    pub fn network(&self) -> crate::Result<NeuralConfig> {
+        crate::model::job::NeuralOverrides::default().fresh()
     }
 
     /// The training preset: the library's defaults at [`DEMO_BATCH`] samples per step.
@@ -83,11 +84,18 @@ impl DemoConfig {
     /// A file name that carries every parameter (the viewer's cache).
     pub fn cache_file_name(&self) -> String {
         format!(
-            "demo-{}-{}px-{}steps-seed{}-v{}.safetensors",
+            "demo-{}-{}px-{}steps-seed{}-{}-v{}.safetensors",
             self.material.name(),
             self.size,
             self.steps,
             self.seed,
+            // The network's defaults change what a cached file holds.
+            format!(
+                "{:?}{}",
+                crate::model::job::FRESH_OUTPUT,
+                if crate::model::job::FRESH_POLE_BLEND { "-pole" } else { "" }
+            )
+            .to_lowercase(),
             crate::model::file::MODEL_FORMAT_VERSION
         )
     }

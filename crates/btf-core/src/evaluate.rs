@@ -36,11 +36,20 @@ pub struct EvalOptions {
     pub tonemap: Tonemap,
     /// Timed batch evaluations of the held-out samples; the fastest gives the time per query.
     pub timing_repeats: usize,
+    /// Whether [`Accuracy::pole_rings`] is measured (it queries views off any dome: a model
+    /// that answers measured pairs only cannot take it).
+    pub pole_rings: bool,
 }
 
 impl Default for EvalOptions {
     fn default() -> Self {
-        Self { slices: 6, max_samples: 1 << 20, tonemap: Tonemap { exposure: 1.0 }, timing_repeats: 1 }
+        Self {
+            slices: 6,
+            max_samples: 1 << 20,
+            tonemap: Tonemap { exposure: 1.0 },
+            timing_repeats: 1,
+            pole_rings: true,
+        }
     }
 }
 
@@ -59,6 +68,10 @@ pub struct Accuracy {
     pub samples: usize,
     /// Mean absolute error over samples and channels.
     pub l1: f64,
+    /// Fraction of the samples where the model gives exactly 0 (or less) in a colour channel
+    /// whose reference value is above 0: a dead output channel (a ReLU output whose sum is
+    /// negative), seen as black or coloured specks in renders.
+    pub dead_channel_fraction: f64,
     /// PSNR over the same samples, dB, peak 1.
     pub psnr_db: f64,
     /// Whole slices in DSSIM and FLIP (0 when the example is smaller than the SSIM window).
@@ -86,6 +99,10 @@ pub struct Accuracy {
     /// [`WORST_PAIRS`]): where the PSNR is lost. One bright pair can dominate a whole data set's
     /// PSNR (the procedural leather's grazing mirror pair holds most of its squared error).
     pub worst_pairs: Vec<PairError>,
+    /// [`pole_ring_curve`]: `(radius in degrees, variation)` on rings of views around the
+    /// mirror direction of a light at [`POLE_RING_LIGHT_THETA_DEG`]; a model continuous at
+    /// theta_h = 0 has variations that fall to 0 with the radius.
+    pub pole_rings: Vec<(f32, f64)>,
 }
 
 /// How many of the worst held-out pairs [`Accuracy::worst_pairs`] lists.
@@ -263,6 +280,13 @@ impl std::fmt::Display for Accuracy {
             opt(self.flip),
             self.slices
         )?;
+        if self.dead_channel_fraction > 0.0 {
+            writeln!(
+                f,
+                "  dead channels: {:.3} % of the samples have a colour channel at exactly 0 where the reference is not",
+                100.0 * self.dead_channel_fraction
+            )?;
+        }
         let file = self.file_bytes.map_or(String::new(), |b| format!(" (file {:.1} KiB)", b as f64 / 1024.0));
         writeln!(
             f,
@@ -273,6 +297,16 @@ impl std::fmt::Display for Accuracy {
             self.cpu_ns_per_query,
             self.cpu_threads
         )?;
+        if !self.pole_rings.is_empty() {
+            let radii: Vec<String> = self.pole_rings.iter().map(|(r, _)| format!("{r}")).collect();
+            let values: Vec<String> = self.pole_rings.iter().map(|(_, v)| format!("{v:.3}")).collect();
+            writeln!(
+                f,
+                "  pole rings (light at {POLE_RING_LIGHT_THETA_DEG} deg; luminance std/mean on views {} deg from its mirror): {}",
+                radii.join("/"),
+                values.join(" ")
+            )?;
+        }
         writeln!(f, "  worst {} pairs (view theta/phi -> light theta/phi, degrees):", self.set)?;
         for p in &self.worst_pairs {
             writeln!(
@@ -334,11 +368,12 @@ pub fn evaluate(model: &dyn BtfModel, src: &dyn SampleSource, heldout: &[u32], o
         secs = secs.min(t0.elapsed().as_secs_f64());
     }
     check_finite_outputs(&out, &format!("the {} model", model.repr().name()))?;
-    let (mut l1, mut se) = (0.0f64, 0.0f64);
+    let (mut l1, mut se, mut dead) = (0.0f64, 0.0f64, 0u64);
     // Per held-out pair: (summed squared error, samples).
     let mut per_pair = vec![(0.0f64, 0u64); heldout.len()];
     for ((o, r), &slot) in out.iter().zip(&reference).zip(&slots) {
         let e = *o - *r;
+        dead += u64::from((0..3).any(|c| o[c] <= 0.0 && r[c] > 0.0));
         l1 += e.abs().element_sum() as f64;
         let e2 = e.dot(e) as f64;
         se += e2;
@@ -364,6 +399,7 @@ pub fn evaluate(model: &dyn BtfModel, src: &dyn SampleSource, heldout: &[u32], o
         heldout_pairs: heldout.len(),
         samples: out.len(),
         l1: l1 / n,
+        dead_channel_fraction: dead as f64 / out.len().max(1) as f64,
         psnr_db: metrics::psnr_from_mse(se / n, 1.0),
         slices: slice_metrics.len(),
         dssim: mean(|m| m.dssim),
@@ -376,6 +412,7 @@ pub fn evaluate(model: &dyn BtfModel, src: &dyn SampleSource, heldout: &[u32], o
         cpu_ns_per_query: secs * 1e9 / out.len().max(1) as f64,
         cpu_threads: rayon::current_num_threads(),
         worst_pairs,
+        pole_rings: if opts.pole_rings { pole_ring_curve(model)? } else { Vec::new() },
     })
 }
 
@@ -403,6 +440,61 @@ fn worst_pairs(src: &dyn SampleSource, heldout: &[u32], per_pair: &[(f64, u64)],
             }
         })
         .collect()
+}
+
+/// Ring radii (degrees) at which `btf eval` measures [`pole_ring_variation`].
+pub const POLE_RING_RADII_DEG: [f32; 7] = [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0];
+/// The light `btf eval` measures [`pole_ring_variation`] under: 40 degrees from the normal.
+pub const POLE_RING_LIGHT_THETA_DEG: f32 = 40.0;
+/// Views per ring of [`pole_ring_variation`].
+pub const POLE_RING_VIEWS: usize = 64;
+
+/// How much a model's output varies on a ring of views around the light's mirror direction,
+/// `radius_deg` away from it: the luminance's standard deviation over the ring divided by its
+/// mean, averaged over a 4 x 4 grid of texel centres. A BTF is continuous at the mirror
+/// configuration (theta_h = 0, where the half vector's azimuth is undefined), so the variation
+/// of a faithful model falls to 0 with the radius; one that does not has a discontinuity
+/// there (a star at the centre of every highlight). Positions with a zero mean are skipped.
+pub fn pole_ring_variation(model: &dyn BtfModel, light: crate::Direction, radius_deg: f32) -> Result<f64> {
+    let l = light.vec();
+    let mirror = Vec3::new(-l.x, -l.y, l.z);
+    let e1 = mirror.any_orthonormal_vector();
+    let e2 = mirror.cross(e1);
+    let (sr, cr) = radius_deg.to_radians().sin_cos();
+    let mut views = Vec::with_capacity(POLE_RING_VIEWS);
+    for k in 0..POLE_RING_VIEWS {
+        let (sa, ca) = (std::f32::consts::TAU * k as f32 / POLE_RING_VIEWS as f32).sin_cos();
+        let v = cr * mirror + sr * (ca * e1 + sa * e2);
+        views.push(crate::Direction::try_new(v).map_err(|e| {
+            Error::InvalidArgument(format!("a ring of {radius_deg} degrees around the mirror of {light:?}: {e}"))
+        })?);
+    }
+    let mut queries = Vec::with_capacity(16 * POLE_RING_VIEWS);
+    for i in 0..16 {
+        let uv = glam::Vec2::new((i % 4) as f32 + 0.5, (i / 4) as f32 + 0.5) / 4.0;
+        queries.extend(views.iter().map(|&v| Query::new(PlanePoint::from_uv(uv), v, light)));
+    }
+    let mut out = vec![Vec3::ZERO; queries.len()];
+    model.eval_batch(&queries, &mut out);
+    check_finite_outputs(&out, "the model on a pole ring")?;
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for ring in out.chunks(POLE_RING_VIEWS) {
+        let lum: Vec<f64> = ring.iter().map(|c| (0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z) as f64).collect();
+        let mean = lum.iter().sum::<f64>() / lum.len() as f64;
+        if mean.abs() > 1e-12 {
+            let var = lum.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / lum.len() as f64;
+            sum += var.sqrt() / mean.abs();
+            n += 1;
+        }
+    }
+    Ok(if n == 0 { 0.0 } else { sum / n as f64 })
+}
+
+/// [`pole_ring_variation`] at every radius of [`POLE_RING_RADII_DEG`] under a light at
+/// [`POLE_RING_LIGHT_THETA_DEG`] (azimuth 0): `(radius in degrees, variation)`.
+pub fn pole_ring_curve(model: &dyn BtfModel) -> Result<Vec<(f32, f64)>> {
+    let light = crate::Direction::from_spherical(POLE_RING_LIGHT_THETA_DEG.to_radians(), 0.0)?;
+    POLE_RING_RADII_DEG.iter().map(|&r| Ok((r, pole_ring_variation(model, light, r)?))).collect()
 }
 
 /// Statistics of a synthesized window against its example (see [`stats`]).
@@ -550,7 +642,7 @@ mod tests {
         let (_, held) = heldout_split(81 * 81, 0.05, 1);
         let bad = held[7];
         let model = OnePairOff { src: &src, bad: ((bad / 81) as usize, (bad % 81) as usize) };
-        let opts = EvalOptions { slices: 0, ..EvalOptions::default() };
+        let opts = EvalOptions { slices: 0, pole_rings: false, ..EvalOptions::default() };
         let a = evaluate(&model, &src, &held, &opts).unwrap();
         assert_eq!(a.worst_pairs.len(), WORST_PAIRS);
         let w = &a.worst_pairs[0];

@@ -51,6 +51,46 @@ impl Tonemap {
     }
 }
 
+/// The luminance percentile [`Tonemap::auto`] exposes by: 1 % of the lit pixels may clip.
+pub const AUTO_EXPOSURE_PERCENTILE: f32 = 0.99;
+/// The linear value [`Tonemap::auto`] puts that percentile at (sRGB 0.955, 8-bit 244).
+pub const AUTO_EXPOSURE_WHITE: f32 = 0.9;
+/// The range [`Tonemap::auto`] keeps the exposure in, so a nearly black frame is not
+/// amplified into noise: `[1 / AUTO_EXPOSURE_LIMIT, AUTO_EXPOSURE_LIMIT]`.
+pub const AUTO_EXPOSURE_LIMIT: f32 = 1024.0;
+
+impl Tonemap {
+    /// The exposure a frame's luminance asks for, by a fixed percentile rule: the
+    /// [`AUTO_EXPOSURE_PERCENTILE`] of the Rec. 709 luminance over the pixels that are lit
+    /// (luminance above 0: the background and the shadowed surface are not counted) is put at
+    /// [`AUTO_EXPOSURE_WHITE`], within [`AUTO_EXPOSURE_LIMIT`]. A frame with no lit pixel gets
+    /// exposure 1. Non-finite pixels are ignored.
+    pub fn auto(img: &Image) -> Tonemap {
+        let mut lit: Vec<f32> = img
+            .pixels()
+            .iter()
+            .map(|c| 0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z)
+            .filter(|l| l.is_finite() && *l > 0.0)
+            .collect();
+        if lit.is_empty() {
+            return Tonemap { exposure: 1.0 };
+        }
+        let k = ((lit.len() - 1) as f32 * AUTO_EXPOSURE_PERCENTILE).round() as usize;
+        let (_, p, _) = lit.select_nth_unstable_by(k, f32::total_cmp);
+        let exposure = (AUTO_EXPOSURE_WHITE / *p).clamp(1.0 / AUTO_EXPOSURE_LIMIT, AUTO_EXPOSURE_LIMIT);
+        Tonemap { exposure }
+    }
+
+    /// `Some(exposure)` as [`Tonemap::new`], `None` as [`Tonemap::auto`] of `img`: what an
+    /// `--exposure` option that defaults to automatic means.
+    pub fn given_or_auto(exposure: Option<f32>, img: &Image) -> Result<Tonemap> {
+        match exposure {
+            Some(e) => Tonemap::new(e),
+            None => Ok(Tonemap::auto(img)),
+        }
+    }
+}
+
 /// The sRGB transfer function (linear [0, 1] -> encoded [0, 1]).
 #[inline]
 pub fn linear_to_srgb(x: f32) -> f32 {
@@ -305,6 +345,26 @@ fn extension(path: &Path) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn auto_exposure_puts_the_lit_percentile_at_the_white_point() {
+        // 1,000 lit pixels of luminance 0.001..=1.0 (grey), 500 black ones (background).
+        let mut px: Vec<Vec3> = (1..=1000).map(|i| Vec3::splat(i as f32 * 0.001)).collect();
+        px.extend(std::iter::repeat_n(Vec3::ZERO, 500));
+        let img = Image::from_pixels(1500, 1, px).unwrap();
+        let t = Tonemap::auto(&img);
+        // The 99th percentile of the lit pixels is the 990th smallest: 0.990.
+        assert!((t.exposure - AUTO_EXPOSURE_WHITE / 0.990).abs() < 1e-4, "{}", t.exposure);
+        // Scaling the frame scales the exposure inversely: the PNG does not change.
+        let dim = Image::from_pixels(1500, 1, img.pixels().iter().map(|p| *p * 0.01).collect()).unwrap();
+        assert!((Tonemap::auto(&dim).exposure * 0.01 / t.exposure - 1.0).abs() < 1e-4);
+        // A black frame: exposure 1; a nearly black one is not amplified past the limit.
+        assert_eq!(Tonemap::auto(&Image::new(4, 4).unwrap()).exposure, 1.0);
+        let faint = Image::from_pixels(1, 1, vec![Vec3::splat(1e-9)]).unwrap();
+        assert_eq!(Tonemap::auto(&faint).exposure, AUTO_EXPOSURE_LIMIT);
+        assert_eq!(Tonemap::given_or_auto(Some(2.0), &faint).unwrap().exposure, 2.0);
+        assert!(Tonemap::given_or_auto(Some(0.0), &faint).is_err());
+    }
 
     #[test]
     fn srgb_round_trip() {

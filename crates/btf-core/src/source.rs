@@ -95,12 +95,22 @@ impl DataSpec {
 
     /// Opens the data as a sample source (a procedural material is validated, not generated).
     pub fn open(&self) -> Result<Box<dyn SampleSource>> {
+        match (self.generator()?, self) {
+            (Some(g), _) => Ok(Box::new(g)),
+            (None, DataSpec::File(path)) => open_file(path),
+            (None, DataSpec::Procedural { .. }) => unreachable!("a procedural spec has a generator"),
+        }
+    }
+
+    /// The generator of a procedural material, the continuous ground truth at any position and
+    /// pair of directions; `None` for a file.
+    pub fn generator(&self) -> Result<Option<ProceduralBtf>> {
         match self {
             DataSpec::Procedural { material, size, dome, seed } => {
                 let dirs = DirectionSet::dome(*dome);
-                Ok(Box::new(ProceduralBtf::new(*material, *size, dirs.clone(), dirs, *seed)?))
+                Ok(Some(ProceduralBtf::new(*material, *size, dirs.clone(), dirs, *seed)?))
             }
-            DataSpec::File(path) => open_file(path),
+            DataSpec::File(_) => Ok(None),
         }
     }
 

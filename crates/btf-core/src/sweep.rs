@@ -565,6 +565,7 @@ pub fn run(cfg: &SweepConfig, gpu: &GpuProbe<'_>, progress: SweepProgress<'_>) -
         max_samples: cfg.max_samples,
         tonemap: Tonemap { exposure: 1.0 },
         timing_repeats: cfg.timing_repeats,
+        pole_rings: true,
     };
     done += 1;
     // The GPU's 1920x1080 queries: texels and held-out pairs drawn with a fixed seed.

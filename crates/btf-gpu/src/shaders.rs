@@ -24,6 +24,7 @@
 //! | `shaders/mlp.wgsl` | `btf_core::model::mlp::Mlp::eval_one` |
 //! | `shaders/plane.wgsl` | `btf_core::model::plane::FeaturePlane::{taps, fetch}` |
 //! | `shaders/plane_texture.wgsl` | `btf_core::model::plane::FeaturePlane::fetch` through the texture unit ([`FetchPath::Hardware`]; hardware weights are quantized) |
+//! | `shaders/pole.wgsl` | `btf_core::model::neural::pole::{ring_weight, ring_coord, blend_ring}` (the ring table is built on the CPU, `ring_table`) |
 //! | `shaders/neural.wgsl` | `btf_core::model::neural::NeuralModel::eval_one` |
 //! | `shaders/eval.wgsl` | the compute entry (`BtfModel::eval_batch`) |
 //! | `shaders/lookup.wgsl` | `btf_core::lookup::direction_weights_excluding`, `Direction::angle_to` |
@@ -178,6 +179,8 @@ pub const MLP: Source = source!("mlp.wgsl");
 pub const PLANE: Source = source!("plane.wgsl");
 /// `shaders/plane_texture.wgsl`.
 pub const PLANE_TEXTURE: Source = source!("plane_texture.wgsl");
+/// `shaders/pole.wgsl`.
+pub const POLE: Source = source!("pole.wgsl");
 /// `shaders/neural.wgsl`.
 pub const NEURAL: Source = source!("neural.wgsl");
 /// `shaders/eval.wgsl`.
@@ -186,7 +189,7 @@ pub const EVAL: Source = source!("eval.wgsl");
 pub const DEBUG_STAGES: Source = source!("debug_stages.wgsl");
 
 /// The evaluator's files in dependency order (after the generated prelude).
-pub const EVAL_SOURCES: [Source; 17] = [
+pub const EVAL_SOURCES: [Source; 18] = [
     POSITION,
     HASH,
     TRIANGLE_GRID,
@@ -202,6 +205,7 @@ pub const EVAL_SOURCES: [Source; 17] = [
     HISTOGRAM,
     HEX_TILE,
     QUILT,
+    POLE,
     NEURAL,
     EVAL,
 ];

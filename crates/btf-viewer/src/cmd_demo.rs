@@ -45,9 +45,10 @@ pub(crate) struct DemoArgs {
     /// Training steps of each neural model in the speed-accuracy sweep (0 = no sweep).
     #[arg(long, default_value_t = 300)]
     chart_steps: u64,
-    /// Linear exposure of the PNG images, > 0.
-    #[arg(long, default_value_t = 4.0)]
-    exposure: f32,
+    /// Linear exposure of the PNG images, > 0 [default: automatic per image, the 99th
+    /// percentile of the lit pixels' luminance at linear 0.9].
+    #[arg(long)]
+    exposure: Option<f32>,
 }
 
 /// The name of a file under the demo's folder, for the report.
@@ -58,17 +59,18 @@ fn rel(p: &Path) -> String {
 /// Runs the demo's steps in order, recording each for the report.
 struct Demo {
     out: PathBuf,
-    tonemap: Tonemap,
+    /// The exposure asked for; `None`: each image's own ([`Tonemap::auto`]).
+    exposure: Option<f32>,
     cpu: String,
     steps: Vec<Step>,
 }
 
 impl Demo {
-    /// Saves `img` as `name` in the output folder (PNG at the demo's exposure, or EXR) and
-    /// prints its path.
+    /// Saves `img` as `name` in the output folder (PNG at the demo's exposure or its own
+    /// automatic one, or EXR) and prints its path.
     fn save(&self, img: &Image, name: &str) -> Result<String> {
         let p = self.out.join(name);
-        img.save(&p, self.tonemap)?;
+        img.save(&p, Tonemap::given_or_auto(self.exposure, img)?)?;
         println!("{}", p.display());
         Ok(rel(&p))
     }
@@ -81,11 +83,18 @@ impl Demo {
 pub(crate) fn run(a: DemoArgs) -> Result<()> {
     let cfg = DemoConfig { material: a.material, size: a.size, steps: a.steps, seed: 1 };
     cfg.validate()?;
-    let tonemap = Tonemap::new(a.exposure)?;
+    if let Some(e) = a.exposure {
+        Tonemap::new(e)?;
+    }
     let t0 = Instant::now();
     btf_core::fs::create_output_dir(&a.output)?;
     let threads = rayon::current_num_threads();
-    let mut demo = Demo { out: a.output.clone(), tonemap, cpu: format!("CPU ({threads} threads)"), steps: Vec::new() };
+    let mut demo = Demo {
+        out: a.output.clone(),
+        exposure: a.exposure,
+        cpu: format!("CPU ({threads} threads)"),
+        steps: Vec::new(),
+    };
     let material = cfg.material;
     eprintln!("[cpu] procedural {} {}x{} on the UBO2003 dome", material.name(), cfg.size, cfg.size);
 
@@ -129,7 +138,13 @@ pub(crate) fn run(a: DemoArgs) -> Result<()> {
     let t_step = Instant::now();
     let heldout = info.training.heldout_pairs.clone();
     let comparison = heldout_comparison(&model, &src, &heldout, 3)?;
-    let opts = EvalOptions { slices: 3, max_samples: 1 << 16, tonemap: Tonemap::default(), timing_repeats: 1 };
+    let opts = EvalOptions {
+        slices: 3,
+        max_samples: 1 << 16,
+        tonemap: Tonemap::default(),
+        timing_repeats: 1,
+        pole_rings: true,
+    };
     let all = evaluate(&model, &src, &heldout, &opts)?;
     let file = demo.save(&comparison.sheet, "model-vs-reference.png")?;
     figures.push(Figure {
@@ -230,7 +245,7 @@ pub(crate) fn run(a: DemoArgs) -> Result<()> {
     let (renders, render_note) = match &software {
         Ok(g) => {
             let t_step = Instant::now();
-            match btf_gpu::demo::renders(g, &model, tonemap.exposure) {
+            match btf_gpu::demo::renders(g, &model, a.exposure.unwrap_or(1.0)) {
                 Ok(sheet) => {
                     let file = demo.save(&sheet.hdr, "renders.png")?;
                     let note = format!(
@@ -261,11 +276,15 @@ pub(crate) fn run(a: DemoArgs) -> Result<()> {
     let report = Report {
         title: format!("btf demo: procedural {} {}x{}", material.name(), cfg.size, cfg.size),
         intro: format!(
-            "Everything on this page was computed by this run of `btf demo` ({:.1} s in all). The material is the built-in procedural {} ({}), on the UBO2003 dome (81 x 81 directions); values are BTF x cos(theta_light), PNGs at exposure {}.",
+            "Everything on this page was computed by this run of `btf demo` ({:.1} s in all). The material is the built-in procedural {} ({}), on the UBO2003 dome (81 x 81 directions); values are BTF x cos(theta_light), PNGs at {}.",
             t0.elapsed().as_secs_f64(),
             material.name(),
             material.description(),
-            tonemap.exposure
+            a.exposure.map_or(
+                "each image's automatic exposure (the 99th percentile of its lit pixels' luminance at linear 0.9)"
+                    .to_string(),
+                |e| format!("exposure {e}")
+            )
         ),
         machine: Machine::detect(),
         adapter,

@@ -58,6 +58,7 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
         max_samples: a.max_samples as usize,
         tonemap: Tonemap::new(a.exposure)?,
         timing_repeats: 1,
+        pole_rings: true,
     };
     let mut r = evaluate_model(&model, &info, src.as_ref(), a.set, &a.model.display().to_string(), &a.data, &opts)?;
     r.file_bytes = std::fs::metadata(&a.model).ok().map(|m| m.len());

@@ -64,17 +64,27 @@ fn parse_camera(s: &str) -> Result<(f32, f32, Option<f32>), String> {
 #[command(after_help = "\
 Scenes: plane (2 x 2 units, y up), sphere (radius 1), cloth (2 x 2 draped heightfield with \
 folds), or a glTF 2.0 file (.gltf with external or base64 buffers, .glb; every triangle \
-primitive of the default scene with its node transforms; NORMAL and TEXCOORD_0 required, \
-missing tangents are generated with MikkTSpace).
+primitive of the default scene with its node transforms; missing tangents are generated with \
+MikkTSpace). What cannot carry the BTF (a primitive without NORMAL or TEXCOORD_0) and what the \
+renderer does not use (cameras, materials, animations, extensions) is skipped with a warning \
+naming it; only a file where nothing can carry the BTF is an error.
 
 The BTF position of a surface point is uv * --uv-scale example widths; view and light are \
 taken in the tangent frame of the surface. Pixels whose view or light is below the shading \
 normal's horizon are black (BTFs are measured on the upper hemisphere only), as are pixels \
 that see no surface. Output: .exr is linear radiance (BTF x cos theta_light x irradiance), \
-.png the sRGB tonemap (exposure, clamp, sRGB curve).")]
+.png the sRGB tonemap (exposure, clamp, sRGB curve). The exposure is automatic unless \
+--exposure is given: the 99th percentile of the lit pixels' luminance is put at linear 0.9.")]
 pub(crate) struct RenderArgs {
-    /// Model file (Triple Plane or NeuMIP-like).
+    /// Model file (Triple Plane or NeuMIP-like), or `procedural:MATERIAL[:SIZE[:DOME[:SEED]]]` to
+    /// render the material itself (the ground truth, continuous in both directions, its example
+    /// repeated; on the CPU, --method ignored).
     model: PathBuf,
+    /// Render the procedural material given here too (procedural:MATERIAL:SIZE:..., the model's
+    /// size; needs --method none) and write model | truth | |model - truth| x 4 side by side,
+    /// printing the PSNR: what the model adds to the material.
+    #[arg(long)]
+    truth: Option<String>,
     /// plane, sphere, cloth, or FILE.gltf / FILE.glb.
     #[arg(long, default_value = "plane", value_parser = parse_scene)]
     scene: Scene,
@@ -104,9 +114,10 @@ pub(crate) struct RenderArgs {
     /// Image size WxH in pixels.
     #[arg(long, default_value = "512x512", value_parser = parse_size)]
     size: (u32, u32),
-    /// Linear exposure applied before the sRGB tonemap of a PNG, > 0.
-    #[arg(long, default_value_t = 1.0)]
-    exposure: f32,
+    /// Linear exposure applied before the sRGB tonemap of a PNG, > 0 [default: automatic, the
+    /// 99th percentile of the lit pixels' luminance at linear 0.9; the value used is printed].
+    #[arg(long)]
+    exposure: Option<f32>,
     /// Render on the CPU reference instead of the GPU: one ray per pixel (the plane scene as the
     /// exact plane, other scenes against their triangles), the GPU's G-buffer and shading rules.
     #[arg(long)]
@@ -120,22 +131,35 @@ pub(crate) struct RenderArgs {
 }
 
 pub(crate) fn run(a: RenderArgs) -> Result<()> {
-    let mut inputs: Vec<&Path> = vec![&a.model];
+    // MODEL may be the material itself: `procedural:...` renders the ground truth alone.
+    let model_name = a.model.to_string_lossy().into_owned();
+    let truth_only = model_name.starts_with(btf_core::source::PROCEDURAL_PREFIX);
+    let mut inputs: Vec<&Path> = if truth_only { Vec::new() } else { vec![&a.model] };
     if let Scene::File(p) = &a.scene {
         inputs.push(p);
     }
     check_output(&a.output, &inputs, OutputKind::Image)?;
-    let tonemap = Tonemap::new(a.exposure)?;
-    let (model, _) = load_any(&a.model)?;
-    let model = match model {
-        AnyModel::Neural(m) => m,
-        m => bail!(
-            "{} is a {} model: rendering needs a neural model (Triple Plane or NeuMIP-like)",
-            a.model.display(),
-            m.as_model().repr().name()
-        ),
+    if let Some(e) = a.exposure {
+        Tonemap::new(e)?;
+    }
+    if truth_only && a.truth.is_some() {
+        bail!("--truth with a procedural MODEL: the material is rendered once; give a model file to compare");
+    }
+    if a.truth.is_some() && a.method.0.is_some() {
+        bail!(
+            "--truth compares pixel by pixel with the material's own example repeated: add --method none (the tiled \
+             f_U, what both share)"
+        );
+    }
+    let truth = match (truth_only, &a.truth) {
+        (true, _) => Some(generator(&model_name)?),
+        (false, Some(spec)) => Some(generator(spec)?),
+        (false, None) => None,
     };
-    let mesh = a.scene.mesh()?;
+    let (mesh, skipped) = a.scene.load()?;
+    for line in &skipped {
+        eprintln!("warning: {line}");
+    }
     let (centre, default_distance) = a.scene.framing(&mesh);
     let (azimuth, elevation, distance) = a.camera;
     let color = Vec3::splat(a.intensity);
@@ -149,13 +173,9 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
         camera: Camera::orbit(centre, distance.unwrap_or(default_distance), azimuth, elevation, a.fov),
         light,
         uv_scale: a.uv_scale,
-        exposure: tonemap.exposure,
+        exposure: a.exposure.unwrap_or(1.0),
     };
     settings.validate()?;
-    let synth = match a.method.0 {
-        Some(method) => Some(a.method_args.synthesizer(method, model.plane_u().clone())?),
-        None => None,
-    };
     eprintln!(
         "scene {:?}: {} triangles, {} vertices; camera {:?}",
         a.scene,
@@ -163,7 +183,56 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
         mesh.positions.len(),
         settings.camera
     );
-    if a.cpu {
+    // The material itself, on the CPU (the generator has no GPU twin).
+    let truth_img = match &truth {
+        Some(g) => {
+            let t0 = Instant::now();
+            let eval = |q: &[btf_core::model::Query], o: &mut [Vec3]| g.eval_queries(q, o);
+            let img = match a.scene {
+                Scene::Plane => render::reference::render_plane_with(&eval, &settings, PLANE_SIZE)?,
+                _ => render::reference::render_mesh_with(&eval, &mesh, &settings)?,
+            };
+            eprintln!(
+                "[cpu] the procedural {} itself (ground truth): {}x{} in {:.2} s",
+                g.material().name(),
+                a.size.0,
+                a.size.1,
+                t0.elapsed().as_secs_f64()
+            );
+            Some(img)
+        }
+        None => None,
+    };
+    if truth_only {
+        let img = truth_img.expect("invariant: a procedural MODEL has a truth render");
+        save(&img, &a.output, a.exposure)?;
+        println!("{}", a.output.display());
+        return Ok(());
+    }
+    let (model, _) = load_any(&a.model)?;
+    let model = match model {
+        AnyModel::Neural(m) => m,
+        m => bail!(
+            "{} is a {} model: rendering needs a neural model (Triple Plane or NeuMIP-like)",
+            a.model.display(),
+            m.as_model().repr().name()
+        ),
+    };
+    if let Some(g) = &truth
+        && (g.size(), g.size()) != (model.plane_u().width(), model.plane_u().height())
+    {
+        bail!(
+            "--truth is {0} x {0} texels, the model's example {1} x {2}: the same material at the model's size",
+            g.size(),
+            model.plane_u().width(),
+            model.plane_u().height()
+        );
+    }
+    let synth = match a.method.0 {
+        Some(method) => Some(a.method_args.synthesizer(method, model.plane_u().clone())?),
+        None => None,
+    };
+    let img = if a.cpu {
         let t0 = Instant::now();
         let tiled = render::tiled(&model);
         let source: &dyn btf_core::model::PositionalFeatures = match &synth {
@@ -175,7 +244,7 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
             _ => render::reference::render_mesh(&model, source, &mesh, &settings)?,
         };
         eprintln!("[cpu] reference renderer: {}x{} in {:.2} s", a.size.0, a.size.1, t0.elapsed().as_secs_f64());
-        img.save(&a.output, tonemap)?;
+        (img, None)
     } else {
         let choice =
             if a.software { btf_gpu::AdapterChoice::Software } else { btf_gpu::AdapterChoice::HighPerformance };
@@ -197,12 +266,72 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
             t0.elapsed().as_secs_f64(),
             frame.gpu_seconds.map_or(String::new(), |s| format!(", {:.2} ms by device timestamps", s * 1e3))
         );
-        if a.output.extension().and_then(|e| e.to_str()) == Some("exr") {
-            frame.hdr.save_exr(&a.output)?;
-        } else {
-            render::save_srgb8_png(&a.output, frame.width, frame.height, &frame.srgb8)?;
+        let srgb8 = frame.srgb8;
+        (frame.hdr, Some(srgb8))
+    };
+    match truth_img {
+        Some(t) => {
+            let (sheet, psnr, lit) = compare_sheet(&img.0, &t)?;
+            eprintln!(
+                "model against the procedural truth: PSNR {psnr:.2} dB over {lit} pixels (linear radiance, peak 1); \
+                 {} is model | truth | |model - truth| x {DIFFERENCE_GAIN}",
+                a.output.display()
+            );
+            // One exposure for the three panels: the truth's own unless given.
+            let exposure = Some(a.exposure.unwrap_or(Tonemap::auto(&t).exposure));
+            save(&sheet, &a.output, exposure)?;
         }
+        None => match img {
+            // The GPU's own tonemap pass, at the exposure asked for.
+            (frame, Some(srgb8))
+                if a.exposure.is_some() && a.output.extension().and_then(|e| e.to_str()) != Some("exr") =>
+            {
+                render::save_srgb8_png(&a.output, frame.width(), frame.height(), &srgb8)?
+            }
+            (img, _) => save(&img, &a.output, a.exposure)?,
+        },
     }
     println!("{}", a.output.display());
+    Ok(())
+}
+
+/// The gain of the difference panel of `--truth`.
+const DIFFERENCE_GAIN: f32 = 4.0;
+
+/// The generator a `procedural:...` name stands for.
+fn generator(spec: &str) -> Result<btf_core::generate::ProceduralBtf> {
+    match btf_core::source::DataSpec::parse(spec)?.generator()? {
+        Some(g) => Ok(g),
+        None => bail!("'{spec}': expected procedural:MATERIAL[:SIZE[:DOME[:SEED]]] (a material to render as itself)"),
+    }
+}
+
+/// model | truth | |model - truth| x [`DIFFERENCE_GAIN`], the PSNR over the pixels either
+/// covers (linear, peak 1) and their count.
+fn compare_sheet(
+    model: &btf_core::image::Image,
+    truth: &btf_core::image::Image,
+) -> Result<(btf_core::image::Image, f64, usize)> {
+    let mut diff = truth.clone();
+    let (mut se, mut n) = (0.0f64, 0usize);
+    for (d, (m, t)) in diff.pixels_mut().iter_mut().zip(model.pixels().iter().zip(truth.pixels())) {
+        let e = *m - *t;
+        if m.max_element() > 0.0 || t.max_element() > 0.0 {
+            se += e.dot(e) as f64;
+            n += 1;
+        }
+        *d = e.abs() * DIFFERENCE_GAIN;
+    }
+    let psnr = btf_core::metrics::psnr_from_mse(se / (3 * n.max(1)) as f64, 1.0);
+    Ok((model.hconcat(truth)?.hconcat(&diff)?, psnr, n))
+}
+
+/// Saves a render: EXR linear, PNG at the given exposure or the automatic one (printed).
+fn save(img: &btf_core::image::Image, path: &Path, exposure: Option<f32>) -> Result<()> {
+    let tonemap = Tonemap::given_or_auto(exposure, img)?;
+    if exposure.is_none() && path.extension().and_then(|e| e.to_str()) != Some("exr") {
+        eprintln!("exposure {:.3} (automatic: the lit pixels' 99th luminance percentile at 0.9)", tonemap.exposure);
+    }
+    img.save(path, tonemap)?;
     Ok(())
 }

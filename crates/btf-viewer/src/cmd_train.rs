@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use btf_core::model::Repr;
 use btf_core::model::job::{JobEvent, ModelChoice, NeuralOverrides, TrainJob, TrainOverrides, checkpoint_path};
+use btf_core::model::mlp::Output;
 use btf_core::model::train::Loss;
 use btf_core::source::DataSpec;
 use clap::Args;
@@ -57,9 +58,9 @@ pub(crate) struct TrainArgs {
     /// Side of the direction planes, texels [default: 32].
     #[arg(long)]
     dir_resolution: Option<u32>,
-    /// Hidden layer widths, comma-separated [default: 32,32,32, the paper's network]. For
-    /// accuracy, `--hidden 128,128,128 --u-channels 16 --steps 6000 --parallax` (3-5x the CPU
-    /// cost per query); see docs/BENCHMARKS.md.
+    /// Hidden layer widths, comma-separated [default: 32,32,32, the paper's network]. What a
+    /// wider or narrower network buys in test PSNR and costs per query is charted by `btf chart`
+    /// (its one-change variants tp-h16 and tp-h64; figures in docs/BENCHMARKS.md).
     #[arg(long, value_parser = parse_widths)]
     hidden: Option<Widths>,
     /// Parallax offset (beyond the paper; off = the paper's model): the first positional
@@ -68,6 +69,18 @@ pub(crate) struct TrainArgs {
     /// query.
     #[arg(long)]
     parallax: bool,
+    /// What the MLP's output layer applies [default: softplus]. softplus, ln(1 + e^x), keeps
+    /// every colour channel alive at every stage of training; relu is the paper's, exactly 0
+    /// wherever its sum is negative (black and coloured specks in a briefly trained model's
+    /// renders); linear is for tests.
+    #[arg(long, value_enum)]
+    output_activation: Option<Output>,
+    /// Without the pole blend (the paper's model). By default a Triple Plane blends f_D's
+    /// features toward their mean over the ring |d.xy| as theta_h -> 0 (within one f_H
+    /// texel), where the half vector's azimuth is undefined, so the model is continuous there;
+    /// without it a highlight's centre shows a star. `btf eval` prints the ring variation.
+    #[arg(long)]
+    no_pole_blend: bool,
     /// Seed of initialisation, sampling and the held-out split [default: 1].
     #[arg(long)]
     seed: Option<u64>,
@@ -109,6 +122,8 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
             dir_resolution: a.dir_resolution,
             hidden: a.hidden.clone().map(|w| w.0),
             parallax: a.parallax.then_some(true),
+            output: a.output_activation,
+            pole_blend: a.no_pole_blend.then_some(false),
         }),
     };
     let job = TrainJob {

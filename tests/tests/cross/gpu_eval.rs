@@ -108,7 +108,10 @@ fn bad_models_and_lost_devices_are_errors() {
     assert!(NeuralConfig::neumip().to_builder().repr(Repr::Pca).build().is_err(), "a PCA config");
     assert!(Layer::new(4, 2, vec![0.0; 8], vec![0.0]).is_err(), "a bias one short");
     let l = |i, o| Layer::new(i, o, vec![0.1; i * o], vec![0.0; o]).unwrap();
-    assert!(Mlp::from_layers(vec![l(4, 3), l(2, 3)], true).is_err(), "a broken layer chain");
+    assert!(
+        Mlp::from_layers(vec![l(4, 3), l(2, 3)], btf_core::model::mlp::Output::Relu).is_err(),
+        "a broken layer chain"
+    );
 
     let m = NeuralModel::new(NeuralConfig::neumip(), 4, 4, Vec3::splat(0.3), 3).unwrap();
     let e = Evaluator::new(&gpu, &m).unwrap();

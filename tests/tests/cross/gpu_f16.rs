@@ -199,9 +199,7 @@ fn f16_accuracy_cost_on_a_trained_model() {
             // at most 2^-11 sum_k w_k |x_ik| + 2^-25 (the bilinear blend of the stored values'
             // rounding errors), the fetch of |planes| at the same taps.
             let mut abs = model.clone();
-            for p in abs.plane_values_mut() {
-                p.iter_mut().for_each(|v| *v = v.abs());
-            }
+            abs.edit_plane_values(|p| p.iter_mut().for_each(|v| *v = v.abs()));
             let mut ratios = Vec::with_capacity(qs.len());
             for (i, q) in qs.iter().enumerate() {
                 let d: Vec<f32> =

@@ -13,6 +13,7 @@ use std::f32::consts::{FRAC_PI_2, PI};
 
 use btf_core::Direction;
 use btf_core::model::Query;
+use btf_core::model::mlp::Output;
 use btf_core::model::neural::{DirectionCode, NeuralConfigBuilder, NeuralModel, TiledPlane};
 use btf_core::model::plane::Addressing;
 use btf_core::model::{BtfModel, Repr};
@@ -134,28 +135,29 @@ fn cpu_and_gpu(model: &NeuralModel) -> Option<(Cpu<'_>, Gpu)> {
 
 /// A model with N(0, 1) planes: positional plane `u` = (width, height, channels), direction
 /// planes `dirs` = (side, channels) (ignored by NeuMIP-like), the given hidden widths.
-fn model(repr: Repr, u: (u32, u32, usize), dirs: (u32, usize), hidden: Vec<usize>, output_relu: bool) -> NeuralModel {
+fn model(repr: Repr, u: (u32, u32, usize), dirs: (u32, usize), hidden: Vec<usize>, output: Output) -> NeuralModel {
     let cfg = NeuralConfigBuilder {
         repr,
         u_channels: u.2,
         dir_channels: dirs.1,
         dir_resolution: dirs.0,
         hidden,
-        output_relu,
+        output_relu: false,
+        output_softplus: false,
         parallax: false,
+        pole_blend: false,
     }
+    .output(output)
     .build()
     .unwrap();
     let mut m = NeuralModel::new(cfg, u.0, u.1, Vec3::new(0.3, 0.2, 0.1), 17).unwrap();
     let mut rng = Rng::new(5);
-    for p in m.plane_values_mut() {
-        p.iter_mut().for_each(|v| *v = rng.normal());
-    }
+    m.edit_plane_values(|p| p.iter_mut().for_each(|v| *v = rng.normal()));
     m
 }
 
 fn small_model() -> NeuralModel {
-    model(Repr::TriplePlane, (7, 5, 3), (6, 2), vec![8], false)
+    model(Repr::TriplePlane, (7, 5, 3), (6, 2), vec![8], Output::Linear)
 }
 
 // ---- Rusinkiewicz ----
@@ -275,7 +277,7 @@ fn triangle_grid_and_hashes_far_from_the_origin() {
 
 #[test]
 fn plane_fetch_wrap_clamp_and_far_cells() {
-    let m = model(Repr::TriplePlane, (7, 5, 8), (6, 8), vec![8], false);
+    let m = model(Repr::TriplePlane, (7, 5, 8), (6, 8), vec![8], Output::Linear);
     let Some((cpu, gpu)) = cpu_and_gpu(&m) else { return };
     let mut rng = Rng::new(64);
     let far = 1 << 30;
@@ -322,9 +324,9 @@ fn mlp_every_width_shape() {
     // Default (24 -> 32 -> 32 -> 32 -> 3, output ReLU); odd widths that leave no multiple of 4
     // or 16; the widest layers the CPU accepts (256).
     let cases = [
-        model(Repr::TriplePlane, (4, 4, 8), (6, 8), vec![32, 32, 32], true),
-        model(Repr::NeuMip, (4, 4, 9), (2, 1), vec![31, 17, 7], false),
-        model(Repr::NeuMip, (4, 4, 60), (2, 1), vec![256, 1, 256], false),
+        model(Repr::TriplePlane, (4, 4, 8), (6, 8), vec![32, 32, 32], Output::Relu),
+        model(Repr::NeuMip, (4, 4, 9), (2, 1), vec![31, 17, 7], Output::Softplus),
+        model(Repr::NeuMip, (4, 4, 60), (2, 1), vec![256, 1, 256], Output::Linear),
     ];
     let Some(device) = btf_tests::software_gpu() else { return };
     for (k, m) in cases.iter().enumerate() {
@@ -370,6 +372,10 @@ fn eval_with_code(m: &NeuralModel, q: &Query, code: DirectionCode) -> Vec3 {
     m.positional_features(&TiledPlane(m.plane_u()), q, &mut input[..cu]);
     ph.fetch(&ph.taps(code.a, Addressing::Clamp), &mut input[cu..cu + cd]);
     pd.fetch(&pd.taps(code.b, Addressing::Clamp), &mut input[cu + cd..]);
+    if let Some(r) = m.ring_d().filter(|_| code.ring.x > 0.0) {
+        let t = r.taps(Vec2::new(code.ring.y, 0.5), Addressing::Clamp);
+        btf_core::model::neural::pole::blend_ring(r, &t, code.ring.x, &mut input[cu + cd..]);
+    }
     let o = m.mlp().eval_one(&input);
     Vec3::new(o[0], o[1], o[2])
 }
@@ -407,9 +413,13 @@ fn coordinate_allowance(m: &NeuralModel, queries: &[Query]) -> Vec<f32> {
 }
 
 fn check_query_parity(stage: &str, m: &NeuralModel) {
-    let Some((cpu, gpu)) = cpu_and_gpu(m) else { return };
     let (w, h) = (64, 48);
-    let queries = query_image(w, h, 66);
+    check_query_parity_on(stage, m, &query_image(w, h, 66), w, h);
+}
+
+fn check_query_parity_on(stage: &str, m: &NeuralModel, queries: &[Query], w: u32, h: u32) {
+    let Some((cpu, gpu)) = cpu_and_gpu(m) else { return };
+    let queries = queries.to_vec();
     let body = |b: &dyn Backend| b.eval(&queries);
     let (c, g) = (body(&cpu), body(&gpu));
     assert!(c.iter().any(|v| v.max_element() > 0.0), "{stage}: a fixture whose outputs are all zero tests nothing");
@@ -428,7 +438,7 @@ fn check_query_parity(stage: &str, m: &NeuralModel) {
 #[test]
 fn query_triple_plane() {
     // The default shape: 8 + 8 + 8 -> 32 -> 32 -> 32 -> 3, 32 x 32 direction planes.
-    let m = model(Repr::TriplePlane, (48, 40, 8), (32, 8), vec![32, 32, 32], true);
+    let m = model(Repr::TriplePlane, (48, 40, 8), (32, 8), vec![32, 32, 32], Output::Relu);
     check_query_parity("query_triple_plane", &m);
 }
 
@@ -436,7 +446,7 @@ fn query_triple_plane() {
 /// heights of N(0, 4) texels moved up to 4x by grazing views, across far cells.
 #[test]
 fn query_triple_plane_with_parallax() {
-    let m = model(Repr::TriplePlane, (48, 40, 8), (32, 8), vec![32, 32, 32], true);
+    let m = model(Repr::TriplePlane, (48, 40, 8), (32, 8), vec![32, 32, 32], Output::Relu);
     let config = m.config().to_builder().parallax(true).build().unwrap();
     let (u, h, d) = (m.plane_u().clone(), m.plane_h().cloned(), m.plane_d().cloned());
     let mut m = NeuralModel::from_parts(config, u, h, d, m.mlp().clone()).unwrap();
@@ -445,9 +455,35 @@ fn query_triple_plane_with_parallax() {
     check_query_parity("query_triple_plane_with_parallax", &m);
 }
 
+/// The pole blend (f_D toward its ring mean as theta_h -> 0): every query's view within 6
+/// degrees of its light's mirror direction (the blend ends at 3.6 degrees for 32-texel planes),
+/// exact mirror pairs among them.
+#[test]
+fn query_triple_plane_pole_blend() {
+    let m = model(Repr::TriplePlane, (48, 40, 8), (32, 8), vec![32, 32, 32], Output::Softplus);
+    let config = m.config().to_builder().pole_blend(true).build().unwrap();
+    let (u, h, d) = (m.plane_u().clone(), m.plane_h().cloned(), m.plane_d().cloned());
+    let m = NeuralModel::from_parts(config, u, h, d, m.mlp().clone()).unwrap();
+    let (w, h) = (64, 48);
+    let mut rng = Rng::new(67);
+    let mut queries = query_image(w, h, 66);
+    for (i, q) in queries.iter_mut().enumerate() {
+        let l = q.light;
+        let (theta, phi) = if i % 7 == 0 {
+            (l.theta(), l.phi() + std::f32::consts::PI)
+        } else {
+            (l.theta() + 0.1 * (rng.f32() - 0.5), l.phi() + std::f32::consts::PI + 0.2 * (rng.f32() - 0.5))
+        };
+        q.view = Direction::from_spherical(theta.clamp(0.0, 1.5), phi).unwrap();
+    }
+    let blended = queries.iter().filter(|q| m.direction_code(q.view, q.light).ring.x > 0.0).count();
+    assert!(blended > queries.len() / 4, "only {blended} of {} queries inside the blend", queries.len());
+    check_query_parity_on("query_triple_plane_pole_blend", &m, &queries, w, h);
+}
+
 #[test]
 fn query_neumip() {
-    let m = model(Repr::NeuMip, (48, 40, 8), (2, 1), vec![32, 32, 32], true);
+    let m = model(Repr::NeuMip, (48, 40, 8), (2, 1), vec![32, 32, 32], Output::Relu);
     check_query_parity("query_neumip", &m);
 }
 

@@ -89,7 +89,9 @@ fn neumip(u: (u32, u32, usize)) -> NeuralModel {
         dir_resolution: 2,
         hidden: vec![32, 16],
         output_relu: false,
+        output_softplus: false,
         parallax: false,
+        pole_blend: false,
     }
     .build()
     .unwrap();

@@ -29,15 +29,30 @@ fn python_rebuilds_a_parallax_model_from_the_docs() {
     );
 }
 
+/// The pole blend as documented: the ring table rebuilt in Python from f_D; a fifth of the
+/// queries are exact mirror pairs (w = 1) and more lie within the blend.
+#[test]
+fn python_rebuilds_a_pole_blend_model_from_the_docs() {
+    check_python_rebuild(
+        "python_model_pole_blend",
+        NeuralConfigBuilder {
+            pole_blend: true,
+            output_softplus: true,
+            output_relu: false,
+            ..NeuralConfig::triple_plane().to_builder()
+        }
+        .build()
+        .unwrap(),
+    );
+}
+
 fn check_python_rebuild(name: &str, config: NeuralConfig) {
     let Some(py) = btf_tests::python() else { return };
     let dir = btf_tests::output_dir(name);
     let mut model = NeuralModel::new(config, 12, 10, Vec3::splat(0.4), 5).unwrap();
     // Make the planes matter (fresh planes are small noise).
     let mut rng = Rng::new(8);
-    for p in model.plane_values_mut() {
-        p.iter_mut().for_each(|v| *v = rng.normal());
-    }
+    model.edit_plane_values(|p| p.iter_mut().for_each(|v| *v = rng.normal()));
     if model.config().parallax() {
         // Channel 0 is the height: N(0, 1) / 8 units are N(0, 4) texels.
         let c = model.config().u_channels();
@@ -53,6 +68,10 @@ fn check_python_rebuild(name: &str, config: NeuralConfig) {
             // Exact mirror pairs from f32 angles, as a measured dome has them: the pole rule.
             let (theta, phi) = (v.vec().z.acos(), v.vec().y.atan2(v.vec().x));
             Direction::from_spherical(theta, phi + std::f32::consts::PI).unwrap()
+        } else if i < 16 {
+            // Near mirror pairs (theta_h up to a few degrees): inside the pole blend.
+            let (theta, phi) = (v.vec().z.acos(), v.vec().y.atan2(v.vec().x));
+            Direction::from_spherical(theta + 0.05 * (rng.f32() - 0.5), phi + std::f32::consts::PI + 0.05).unwrap()
         } else {
             Direction::from_spherical(rng.f32() * 1.4, rng.f32() * std::f32::consts::TAU).unwrap()
         };

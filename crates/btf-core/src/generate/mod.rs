@@ -368,6 +368,17 @@ impl ProceduralBtf {
         self.evaluate_detailed(p, view, light).value
     }
 
+    /// The material itself answering BTF queries, as a model would (the ground truth a render of
+    /// a model is compared with): the example window repeated over the plane (texel position
+    /// `frac * size`, as a model's tiled f_U), continuous in both directions. Multi-threaded.
+    pub fn eval_queries(&self, queries: &[crate::model::Query], out: &mut [Vec3]) {
+        assert_eq!(queries.len(), out.len(), "eval_queries: one output per query");
+        let size = self.size as f32;
+        queries.par_iter().zip(out.par_iter_mut()).for_each(|(q, o)| {
+            *o = self.evaluate(q.pos.frac * size, q.view, q.light);
+        });
+    }
+
     /// [`ProceduralBtf::evaluate`] with the hit point, normal, visibility and albedo it used.
     pub fn evaluate_detailed(&self, p: Vec2, view: Direction, light: Direction) -> Hit {
         let s = Setup::new(view, light, self.relief);

@@ -6,7 +6,10 @@ use bytemuck::{Pod, Zeroable};
 use crate::error::{Error, Result};
 use crate::model::neural::NeuralModel;
 use crate::model::plane::FeaturePlane;
-use crate::model::{Repr, mlp::Layer};
+use crate::model::{
+    Repr,
+    mlp::{Layer, Output},
+};
 
 use super::{GpuPlane, push_plane, u32_index};
 
@@ -16,6 +19,14 @@ pub const REPR_TRIPLE_PLANE: u32 = 0;
 /// [`GpuNeural::repr`] of a NeuMIP-like model. Must match `REPR_NEUMIP` in
 /// `shaders/neural.wgsl`.
 pub const REPR_NEUMIP: u32 = 1;
+
+/// [`GpuNeural::output`] of [`Output::Linear`]. Must match `OUTPUT_LINEAR` in `shaders/mlp.wgsl`.
+pub const OUTPUT_LINEAR: u32 = 0;
+/// [`GpuNeural::output`] of [`Output::Relu`]. Must match `OUTPUT_RELU` in `shaders/mlp.wgsl`.
+pub const OUTPUT_RELU: u32 = 1;
+/// [`GpuNeural::output`] of [`Output::Softplus`]. Must match `OUTPUT_SOFTPLUS` in
+/// `shaders/mlp.wgsl`.
+pub const OUTPUT_SOFTPLUS: u32 = 2;
 
 /// One dense layer (16 bytes). Must match `GpuLayer` in `shaders/mlp.wgsl`.
 #[repr(C)]
@@ -44,7 +55,7 @@ pub struct GpuMlpLayers {
     pub layers: [GpuLayer; MLP_MAX_LAYERS],
 }
 
-/// A neural model's shape (64 bytes). Must match `GpuNeural` in `shaders/neural.wgsl`.
+/// A neural model's shape (80 bytes). Must match `GpuNeural` in `shaders/neural.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
 pub struct GpuNeural {
@@ -52,8 +63,9 @@ pub struct GpuNeural {
     pub repr: u32,
     /// Layers of the MLP.
     pub n_layers: u32,
-    /// 1 when the output layer has a ReLU.
-    pub output_relu: u32,
+    /// What the output layer applies: [`OUTPUT_LINEAR`], [`OUTPUT_RELU`] or
+    /// [`OUTPUT_SOFTPLUS`].
+    pub output: u32,
     /// 1 when channel 0 of f_U is a parallax height ([`crate::model::neural::NeuralConfig::parallax`]).
     pub parallax: u32,
     /// f_U.
@@ -62,6 +74,8 @@ pub struct GpuNeural {
     pub plane_h: GpuPlane,
     /// f_D (zero for NeuMIP-like).
     pub plane_d: GpuPlane,
+    /// R, f_D's ring means (`model::neural::pole`); zero without the pole blend.
+    pub ring_d: GpuPlane,
 }
 
 /// A neural model packed into the evaluator's buffers.
@@ -96,6 +110,10 @@ impl GpuNeuralData {
             (Some(h), Some(d)) => (push_plane(h)?, push_plane(d)?),
             _ => (GpuPlane::default(), GpuPlane::default()),
         };
+        let ring_d = match &model.ring_d {
+            Some(r) => push_plane(r)?,
+            None => GpuPlane::default(),
+        };
         if model.mlp.layers.len() > MLP_MAX_LAYERS {
             return Err(Error::InvalidArgument(format!(
                 "{} MLP layers; the GPU evaluator takes at most {MLP_MAX_LAYERS}",
@@ -115,11 +133,16 @@ impl GpuNeuralData {
         let gpu = GpuNeural {
             repr,
             n_layers: model.mlp.layers.len() as u32,
-            output_relu: model.mlp.output_relu as u32,
+            output: match model.mlp.output {
+                Output::Linear => OUTPUT_LINEAR,
+                Output::Relu => OUTPUT_RELU,
+                Output::Softplus => OUTPUT_SOFTPLUS,
+            },
             parallax: model.config.parallax() as u32,
             plane_u,
             plane_h,
             plane_d,
+            ring_d,
         };
         Ok(Self { model: gpu, planes, layers, mlp_params, max_width })
     }

@@ -35,7 +35,7 @@ pub fn conventions() -> serde_json::Value {
         "texel_centres": "(i + 0.5) / size",
         "addressing": { "plane_u": "wrap", "plane_h": "clamp", "plane_d": "clamp" },
         "input_order": "f_U, f_H, f_D (triple-plane) or f_U, view.x, view.y, light.x, light.y (neumip)",
-        "activation": "ReLU after every hidden layer; after the output when config.output_relu()",
+        "activation": "ReLU after every hidden layer; after the output: ReLU when config.output_relu, softplus ln(1 + e^x) when config.output_softplus, else none",
         "quantity": "reflectance-cosine (BTF x cos theta_light)",
         "rows": "y = 0 is the top row",
     })
@@ -242,8 +242,7 @@ fn read_model(f: &TensorFile) -> Result<(NeuralModel, ModelInfo)> {
             format!("tensor '{extra}': a layer beyond the {} the configuration has", widths.len() - 1),
         ));
     }
-    let output_relu = config.output_relu();
-    let mlp = Mlp::from_layers(layers, output_relu).map_err(|e| Error::format(path, e.to_string()))?;
+    let mlp = Mlp::from_layers(layers, config.output()).map_err(|e| Error::format(path, e.to_string()))?;
     let model = NeuralModel::from_parts(config, plane_u, plane_h, plane_d, mlp)
         .map_err(|e| Error::format(path, e.to_string()))?;
     Ok((model, read_info(f)?))

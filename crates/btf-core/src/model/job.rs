@@ -16,6 +16,7 @@ use super::Repr;
 use super::file::{
     ModelInfo, PcaRecord, ShRecord, TrainingRecord, load_checkpoint, save_checkpoint, save_model, save_pca, save_sh,
 };
+use super::mlp::Output;
 use super::neural::{NeuralConfig, NeuralModel};
 use super::pca::PcaModel;
 use super::sh::ShModel;
@@ -40,19 +41,26 @@ pub struct NeuralOverrides {
     pub hidden: Option<Vec<usize>>,
     /// The parallax offset.
     pub parallax: Option<bool>,
+    /// What the MLP's output layer applies.
+    pub output: Option<Output>,
+    /// The blend toward f_D's ring mean at the pole (`model::neural::pole`).
+    pub pole_blend: Option<bool>,
 }
 
 impl NeuralOverrides {
-    /// The overrides applied to the defaults of their representation.
+    /// The overrides applied to the defaults of a fresh job: the paper's configuration of the
+    /// representation ([`NeuralConfig::triple_plane`], [`NeuralConfig::neumip`]) with
+    /// [`FRESH_OUTPUT`] on the output layer and, for the Triple Plane, the pole blend
+    /// ([`FRESH_POLE_BLEND`]).
     pub fn fresh(&self) -> Result<NeuralConfig> {
         let base = match self.repr.unwrap_or(Repr::TriplePlane) {
-            Repr::TriplePlane => NeuralConfig::triple_plane(),
-            Repr::NeuMip => NeuralConfig::neumip(),
+            Repr::TriplePlane => NeuralConfig::triple_plane().to_builder().pole_blend(FRESH_POLE_BLEND),
+            Repr::NeuMip => NeuralConfig::neumip().to_builder(),
             r @ (Repr::Pca | Repr::Sh) => {
                 return Err(Error::InvalidArgument(format!("{} is not a neural representation", r.name())));
             }
         };
-        self.apply(&base)
+        self.apply(&base.output(FRESH_OUTPUT).build()?)
     }
 
     /// The overrides applied to `base` (validated).
@@ -76,6 +84,12 @@ impl NeuralOverrides {
         if let Some(v) = self.parallax {
             b.parallax = v;
         }
+        if let Some(v) = self.output {
+            b = b.output(v);
+        }
+        if let Some(v) = self.pole_blend {
+            b.pole_blend = v;
+        }
         b.build()
     }
 
@@ -95,9 +109,25 @@ impl NeuralOverrides {
         check("--dir-resolution", self.dir_resolution.map(|v| v.to_string()), config.dir_resolution().to_string());
         check("--hidden", self.hidden.as_ref().map(|v| format!("{v:?}")), format!("{:?}", config.hidden()));
         check("--parallax", self.parallax.map(|v| v.to_string()), config.parallax().to_string());
+        check("pole blend (--no-pole-blend)", self.pole_blend.map(|v| v.to_string()), config.pole_blend().to_string());
+        check("--output-activation", self.output.map(|v| format!("{v:?}")), format!("{:?}", config.output()));
         out
     }
 }
+
+/// The output activation of a freshly trained neural model unless asked otherwise: softplus,
+/// which keeps every colour channel alive at every stage of training (a ReLU output is exactly
+/// 0 wherever its sum is negative: 0.001-2.8 % of the test samples of 1,000-step models of the
+/// built-in materials, black and coloured specks in renders), at the same test PSNR on average
+/// (docs/BENCHMARKS.md, "The output activation"). `--output-activation relu` is the paper's.
+pub const FRESH_OUTPUT: Output = Output::Softplus;
+
+/// Whether a freshly trained Triple Plane blends f_D toward its ring mean at the pole
+/// (`model::neural::pole`) unless asked otherwise: yes. On the built-in materials (48^2, three
+/// seeds) the ring variation 0.25 degrees from the mirror direction falls from 0.155 to 0.007
+/// at the same mean test PSNR (34.52 dB) and +0.4 dB off the dome (docs/BENCHMARKS.md, "What a
+/// user sees"). `--no-pole-blend` is the paper's.
+pub const FRESH_POLE_BLEND: bool = true;
 
 /// The training settings a job asks for: unset fields take the library's defaults (fresh) or
 /// the checkpoint's (resume).

@@ -294,7 +294,7 @@ struct ChunkBuffers {
     acts: Activations,
     taps: BlockTaps,
     mg: MlpGrads,
-    pg: [Vec<f32>; 3],
+    pg: [Vec<f32>; 4],
     flat: Vec<f32>,
     loss: f64,
 }
@@ -450,6 +450,7 @@ impl<'a> Trainer<'a> {
             if let Some(p) = &self.model.plane_d {
                 m.plane_d = Some(blur(p, sd, Addressing::Clamp));
             }
+            m.refresh_ring();
             blurred = m;
             &blurred
         } else {
@@ -460,6 +461,7 @@ impl<'a> Trainer<'a> {
             fwd.plane_u.data().len(),
             fwd.plane_h.as_ref().map_or(0, |p| p.data().len()),
             fwd.plane_d.as_ref().map_or(0, |p| p.data().len()),
+            fwd.ring_d.as_ref().map_or(0, |p| p.data().len()),
         ];
         let n_mlp = fwd.mlp.param_count();
         let kernel = self.kernel;
@@ -470,7 +472,7 @@ impl<'a> Trainer<'a> {
                     acts: Activations::new(&fwd.mlp),
                     taps: BlockTaps::default(),
                     mg: MlpGrads::new(&fwd.mlp),
-                    pg: [vec![0.0; sizes[0]], vec![0.0; sizes[1]], vec![0.0; sizes[2]]],
+                    pg: [vec![0.0; sizes[0]], vec![0.0; sizes[1]], vec![0.0; sizes[2]], vec![0.0; sizes[3]]],
                     flat: vec![0.0; n_mlp],
                     loss: 0.0,
                 })
@@ -502,7 +504,7 @@ impl<'a> Trainer<'a> {
         let (first, rest) = buffers.split_first_mut().expect("invariant: at least one chunk");
         for b in rest.iter() {
             first.loss += b.loss;
-            for g in 0..3 {
+            for g in 0..4 {
                 first.pg[g].iter_mut().zip(&b.pg[g]).for_each(|(a, x)| *a += x);
             }
             first.flat.iter_mut().zip(&b.flat).for_each(|(a, x)| *a += x);
@@ -522,6 +524,14 @@ impl<'a> Trainer<'a> {
             });
         }
         self.best_loss = self.best_loss.min(mean_loss);
+        if let Some(pd) = &fwd.plane_d
+            && !pg[3].is_empty()
+        {
+            // The ring table's gradient back to f_D, through the ring points it averages.
+            let (d, rest) = pg.split_at_mut(3);
+            crate::model::neural::pole::ring_table_adjoint(pd, &rest[0], &mut d[2]);
+            rest[0].fill(0.0);
+        }
         if sigma > 0.0 {
             pg[0] = blur_adjoint(&pg[0], &self.model.plane_u, sigma, Addressing::Wrap);
             let sd = self.direction_blur(sigma);
@@ -550,8 +560,9 @@ impl<'a> Trainer<'a> {
         let mut params = self.model.mlp.params();
         self.state.adam[g].update(&mut params, &mg, lr_m, t);
         self.model.mlp.set_params(&params)?;
+        self.model.refresh_ring();
         self.state.step = t;
-        if pg[0].len() == sizes[0] && pg[1].len() == sizes[1] && pg[2].len() == sizes[2] {
+        if pg[0].len() == sizes[0] && pg[1].len() == sizes[1] && pg[2].len() == sizes[2] && pg[3].len() == sizes[3] {
             buffers[0].pg = pg;
             buffers[0].flat = mg;
             self.buffers = buffers;

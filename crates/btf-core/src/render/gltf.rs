@@ -20,10 +20,19 @@
 //! v runs down the image); ours runs along increasing v (the direction of the positional
 //! plane's rows), so a file's w is negated on load. MikkTSpace on the file's uv already gives
 //! ours (three.js negates it for glTF for the same reason). uv is used as stored: row 0 of
-//! the positional plane lies at v = 0, where a glTF texture's top row would. A primitive without NORMAL or TEXCOORD_0, or that is not a triangle
-//! list, is an error naming the file, the mesh and the primitive (the BTF needs a tangent
-//! frame and a position on the plane). Materials, textures, skins and morph targets are
-//! ignored.
+//! the positional plane lies at v = 0, where a glTF texture's top row would.
+//!
+//! # Files as users have them
+//!
+//! What the renderer does not use (cameras, materials, textures, images, samplers, animations,
+//! skins, morph targets, extensions) is removed from the JSON before the `gltf` crate validates
+//! it, so a part it would reject (the Khronos Duck's camera has no `type`; an extension it does
+//! not know, even one in `extensionsRequired`) does not stop a load: each removal is a line of
+//! [`GltfScene::skipped`] naming the object (`cameras[0]`). A primitive without NORMAL or
+//! TEXCOORD_0, or that is not a triangle list, cannot carry the BTF (it needs a tangent frame
+//! and a position on the plane): it is skipped with its reason, and a scene where no primitive
+//! can carry it is an error listing every reason. Errors give the path once, then the glTF
+//! object (`nodes[3]: ...`, `mesh 0 'quad' primitive 0: ...`).
 //!
 //! # Writing
 //!
@@ -54,8 +63,35 @@ pub const MAX_NODE_DEPTH: usize = 64;
 /// The most nodes visited (a node reached twice counts twice).
 pub const MAX_NODE_VISITS: usize = 1 << 16;
 
-/// Loads the meshes of a .gltf or .glb file, merged, in world space.
+/// A glTF scene as the renderer reads it: the merged mesh and what was skipped on the way,
+/// one line per skipped object (named as in the file, e.g. `cameras[0]`), for the caller to
+/// show as warnings.
+#[derive(Clone, Debug)]
+pub struct GltfScene {
+    /// Every primitive that can carry the BTF, merged, in world space.
+    pub mesh: Mesh,
+    /// What was not read and why (parts the renderer does not use, primitives that cannot
+    /// carry the BTF).
+    pub skipped: Vec<String>,
+}
+
+/// Loads the meshes of a .gltf or .glb file, merged, in world space; what was skipped is
+/// dropped (use [`load_gltf_scene`] to show it).
 pub fn load_gltf(path: &Path) -> Result<Mesh> {
+    load_gltf_scene(path).map(|s| s.mesh)
+}
+
+/// Loads the meshes of a .gltf or .glb file, merged, in world space, with what was skipped.
+///
+/// Parts the renderer does not use (cameras, materials, textures, images, samplers,
+/// animations, skins, morph targets, extensions) are removed from the JSON before it is
+/// validated, so an object the `gltf` crate would reject there (a camera without `type`, an
+/// extension it does not know, even a required one) does not stop the load; each removal is a
+/// line of [`GltfScene::skipped`]. A primitive that cannot carry the BTF (no TEXCOORD_0, no
+/// NORMAL, not a triangle list) is skipped the same way; only a scene where nothing can carry
+/// it is an error. Errors name the glTF object (`nodes[2]`, `mesh 0 primitive 1`) after the
+/// path, once.
+pub fn load_gltf_scene(path: &Path) -> Result<GltfScene> {
     let fail = |why: String| Error::format(path, why);
     let len = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
     if len > MAX_GLTF_BYTES {
@@ -63,11 +99,22 @@ pub fn load_gltf(path: &Path) -> Result<Mesh> {
     }
     let bytes = crate::fs::read_limited(path, MAX_GLTF_BYTES, "a glTF file")?;
     check_glb_header(path, &bytes)?;
-    let gltf = ::gltf::Gltf::from_slice(&bytes).map_err(|e| fail(format!("not a valid glTF 2.0 file: {e}")))?;
-    let version = &gltf.document.as_json().asset.version;
+    let (json, blob) = if bytes.starts_with(b"glTF") {
+        let glb = ::gltf::binary::Glb::from_slice(&bytes).map_err(|e| fail(format!("not a valid GLB file: {e}")))?;
+        (glb.json.into_owned(), glb.bin.map(|b| b.into_owned()))
+    } else {
+        (bytes, None)
+    };
+    let mut doc: serde_json::Value =
+        serde_json::from_slice(&json).map_err(|e| fail(format!("not a glTF file: its JSON does not parse: {e}")))?;
+    let version = doc.pointer("/asset/version").and_then(|v| v.as_str()).unwrap_or("");
     if !version.starts_with("2.") {
         return Err(fail(format!("asset.version is \"{version}\"; this reader reads glTF 2.x")));
     }
+    let mut skipped = keep_what_the_renderer_reads(&mut doc);
+    let root = root_from_json(doc).map_err(fail)?;
+    let document = ::gltf::Document::from_json(root).map_err(|e| fail(format!("not a valid glTF 2.0 file: {e}")))?;
+    let gltf = ::gltf::Gltf { document, blob };
     let base = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let mut buffers = Vec::new();
     for b in gltf.document.buffers() {
@@ -95,26 +142,124 @@ pub fn load_gltf(path: &Path) -> Result<Mesh> {
         }
         buffers.push(data);
     }
-    let mut mesh = Mesh::default();
-    let mut visits = 0usize;
+    let mut walk = Walk { path, buffers: &buffers, visits: 0, mesh: Mesh::default(), cannot_carry: Vec::new() };
     let scene = gltf.document.default_scene().or_else(|| gltf.document.scenes().next());
     match scene {
         Some(scene) => {
             for node in scene.nodes() {
-                visit(path, &buffers, node, Mat4::IDENTITY, 0, &mut visits, &mut mesh)?;
+                walk.visit(node, Mat4::IDENTITY, 0)?;
             }
         }
         None => {
             for m in gltf.document.meshes() {
-                add_mesh(path, &buffers, &m, Mat4::IDENTITY, &mut mesh)?;
+                add_mesh(path, &buffers, &m, Mat4::IDENTITY, &mut walk.mesh, &mut walk.cannot_carry)?;
             }
         }
     }
+    let Walk { mesh, cannot_carry, .. } = walk;
     if mesh.indices.is_empty() {
-        return Err(fail("no triangles in the scene".into()));
+        return Err(fail(if cannot_carry.is_empty() {
+            "no triangles in the scene".into()
+        } else {
+            format!("nothing in the scene can carry the BTF: {}", cannot_carry.join("; "))
+        }));
     }
     mesh.validate().map_err(|e| fail(e.to_string()))?;
-    Ok(mesh)
+    skipped.extend(cannot_carry.into_iter().map(|why| format!("{why}: skipped")));
+    Ok(GltfScene { mesh, skipped })
+}
+
+/// The top-level arrays of a glTF file the renderer reads; every other top-level member is
+/// removed before validation.
+const READ_ARRAYS: [&str; 6] = ["scenes", "nodes", "meshes", "accessors", "bufferViews", "buffers"];
+/// Members of the objects it reads that point into what it does not read (or are not
+/// geometry), removed from each object: `(array, members)`.
+const UNREAD_MEMBERS: [(&str, &[&str]); 6] = [
+    ("scenes", &["extensions"]),
+    ("nodes", &["camera", "skin", "weights", "extensions"]),
+    ("meshes", &["weights", "extensions"]),
+    ("accessors", &["extensions"]),
+    ("bufferViews", &["extensions"]),
+    ("buffers", &["extensions"]),
+];
+
+/// Removes from a glTF document what the renderer does not use, returning one line per
+/// removed kind of object, naming the objects (`cameras[0]`, `materials[0..=11]`).
+fn keep_what_the_renderer_reads(doc: &mut serde_json::Value) -> Vec<String> {
+    let mut skipped = Vec::new();
+    let Some(top) = doc.as_object_mut() else { return skipped };
+    let unread: Vec<String> = top
+        .keys()
+        .filter(|k| !READ_ARRAYS.contains(&k.as_str()) && !matches!(k.as_str(), "asset" | "scene" | "extras"))
+        .cloned()
+        .collect();
+    for key in unread {
+        let value = top.remove(&key).unwrap_or_default();
+        let line = match (key.as_str(), &value) {
+            ("extensionsUsed" | "extensionsRequired", serde_json::Value::Array(names)) => {
+                let names: Vec<&str> = names.iter().filter_map(|n| n.as_str()).take(8).collect();
+                format!("{key} ({}): not implemented by this reader; ignored", names.join(", "))
+            }
+            (_, serde_json::Value::Array(items)) if items.is_empty() => continue,
+            (_, serde_json::Value::Array(items)) if items.len() == 1 => {
+                format!("{key}[0]: skipped (the renderer does not use {key})")
+            }
+            (_, serde_json::Value::Array(items)) => {
+                format!("{key}[0..={}]: skipped (the renderer does not use {key})", items.len() - 1)
+            }
+            _ => format!("{key}: skipped (the renderer does not use it)"),
+        };
+        skipped.push(line);
+    }
+    for (array, members) in UNREAD_MEMBERS {
+        let Some(items) = top.get_mut(array).and_then(|a| a.as_array_mut()) else { continue };
+        for (i, item) in items.iter_mut().enumerate() {
+            let Some(item) = item.as_object_mut() else { continue };
+            for m in members {
+                if item.remove(*m).is_some() && *m != "extensions" && *m != "weights" {
+                    skipped.push(format!("{array}[{i}].{m}: skipped (the renderer does not use it)"));
+                }
+            }
+            if array == "meshes"
+                && let Some(prims) = item.get_mut("primitives").and_then(|p| p.as_array_mut())
+            {
+                for p in prims.iter_mut().filter_map(|p| p.as_object_mut()) {
+                    for m in ["material", "targets", "extensions"] {
+                        p.remove(m);
+                    }
+                }
+            }
+        }
+    }
+    skipped
+}
+
+/// A pruned glTF document as the `gltf` crate's `Root`; when it does not deserialize, the
+/// error names the first object that does not (`nodes[3]: missing field ...`).
+fn root_from_json(doc: serde_json::Value) -> std::result::Result<::gltf::json::Root, String> {
+    use ::gltf::json as j;
+    fn first_bad<T: serde::de::DeserializeOwned>(doc: &serde_json::Value, key: &str) -> Option<String> {
+        let items = doc.get(key)?.as_array()?;
+        items
+            .iter()
+            .enumerate()
+            .find_map(|(i, item)| serde_json::from_value::<T>(item.clone()).err().map(|e| format!("{key}[{i}]: {e}")))
+    }
+    match serde_json::from_value::<j::Root>(doc.clone()) {
+        Ok(root) => Ok(root),
+        Err(e) => {
+            let named = first_bad::<j::Scene>(&doc, "scenes")
+                .or_else(|| first_bad::<j::Node>(&doc, "nodes"))
+                .or_else(|| first_bad::<j::Mesh>(&doc, "meshes"))
+                .or_else(|| first_bad::<j::Accessor>(&doc, "accessors"))
+                .or_else(|| first_bad::<j::buffer::View>(&doc, "bufferViews"))
+                .or_else(|| first_bad::<j::Buffer>(&doc, "buffers"))
+                .or_else(|| {
+                    serde_json::from_value::<j::Asset>(doc.get("asset")?.clone()).err().map(|e| format!("asset: {e}"))
+                });
+            Err(format!("not a valid glTF 2.0 file: {}", named.unwrap_or_else(|| e.to_string())))
+        }
+    }
 }
 
 /// The smallest `byteLength` a buffer may declare: one triangle's three u8 indices would fit,
@@ -208,32 +353,36 @@ fn percent_decode(s: &str) -> String {
     String::from_utf8_lossy(&out).into_owned()
 }
 
-fn visit(
-    path: &Path,
-    buffers: &[Vec<u8>],
-    node: ::gltf::Node<'_>,
-    parent: Mat4,
-    depth: usize,
-    visits: &mut usize,
-    out: &mut Mesh,
-) -> Result<()> {
-    *visits += 1;
-    if depth > MAX_NODE_DEPTH || *visits > MAX_NODE_VISITS {
-        return Err(Error::format(
-            path,
-            format!(
-                "node hierarchy deeper than {MAX_NODE_DEPTH} or more than {MAX_NODE_VISITS} node visits (a cycle?)"
-            ),
-        ));
+/// What a walk over the scene collects: the merged mesh, the primitives that cannot carry the
+/// BTF (with the reason), and the nodes visited so far (bounded).
+struct Walk<'a> {
+    path: &'a Path,
+    buffers: &'a [Vec<u8>],
+    visits: usize,
+    mesh: Mesh,
+    cannot_carry: Vec<String>,
+}
+
+impl Walk<'_> {
+    fn visit(&mut self, node: ::gltf::Node<'_>, parent: Mat4, depth: usize) -> Result<()> {
+        self.visits += 1;
+        if depth > MAX_NODE_DEPTH || self.visits > MAX_NODE_VISITS {
+            return Err(Error::format(
+                self.path,
+                format!(
+                    "node hierarchy deeper than {MAX_NODE_DEPTH} or more than {MAX_NODE_VISITS} node visits (a cycle?)"
+                ),
+            ));
+        }
+        let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
+        if let Some(m) = node.mesh() {
+            add_mesh(self.path, self.buffers, &m, world, &mut self.mesh, &mut self.cannot_carry)?;
+        }
+        for child in node.children() {
+            self.visit(child, world, depth + 1)?;
+        }
+        Ok(())
     }
-    let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
-    if let Some(m) = node.mesh() {
-        add_mesh(path, buffers, &m, world, out)?;
-    }
-    for child in node.children() {
-        visit(path, buffers, child, world, depth + 1, visits, out)?;
-    }
-    Ok(())
 }
 
 /// Checks that `accessor` can be read as `count` dense elements of `size` bytes.
@@ -272,7 +421,16 @@ fn check_accessor(
     Ok(count)
 }
 
-fn add_mesh(path: &Path, buffers: &[Vec<u8>], mesh: &::gltf::Mesh<'_>, world: Mat4, out: &mut Mesh) -> Result<()> {
+/// Appends a mesh's primitives to `out`; a primitive that cannot carry the BTF (not a triangle
+/// list, no NORMAL, no TEXCOORD_0) is named in `cannot_carry` with the reason instead.
+fn add_mesh(
+    path: &Path,
+    buffers: &[Vec<u8>],
+    mesh: &::gltf::Mesh<'_>,
+    world: Mat4,
+    out: &mut Mesh,
+    cannot_carry: &mut Vec<String>,
+) -> Result<()> {
     use ::gltf::accessor::{DataType as T, Dimensions as D};
     let mesh_name = match mesh.name() {
         Some(n) => format!("mesh {} '{n}'", mesh.index()),
@@ -281,16 +439,24 @@ fn add_mesh(path: &Path, buffers: &[Vec<u8>], mesh: &::gltf::Mesh<'_>, world: Ma
     for prim in mesh.primitives() {
         let name = format!("{mesh_name} primitive {}", prim.index());
         let fail = |why: &str| Error::format(path, format!("{name}: {why}"));
-        if prim.mode() != ::gltf::mesh::Mode::Triangles {
-            return Err(fail(&format!("mode {:?}; only triangle lists are rendered", prim.mode())));
-        }
-        let positions = prim.get(&::gltf::Semantic::Positions).ok_or_else(|| fail("no POSITION"))?;
-        let normals = prim
-            .get(&::gltf::Semantic::Normals)
-            .ok_or_else(|| fail("no NORMAL attribute: the BTF needs a shading frame (export the mesh with normals)"))?;
-        let uvs = prim.get(&::gltf::Semantic::TexCoords(0)).ok_or_else(|| {
-            fail("no TEXCOORD_0 attribute: the BTF needs texture coordinates (unwrap the mesh's UVs)")
-        })?;
+        let positions = prim.get(&::gltf::Semantic::Positions);
+        let normals = prim.get(&::gltf::Semantic::Normals);
+        let uvs = prim.get(&::gltf::Semantic::TexCoords(0));
+        let (Some(positions), Some(normals), Some(uvs), ::gltf::mesh::Mode::Triangles) =
+            (positions.clone(), normals.clone(), uvs.clone(), prim.mode())
+        else {
+            let why = if prim.mode() != ::gltf::mesh::Mode::Triangles {
+                format!("mode {:?}; only triangle lists are rendered", prim.mode())
+            } else if positions.is_none() {
+                "no POSITION".to_string()
+            } else if normals.is_none() {
+                "no NORMAL attribute: the BTF needs a shading frame (export the mesh with normals)".to_string()
+            } else {
+                "no TEXCOORD_0 attribute: the BTF needs texture coordinates (unwrap the mesh's UVs)".to_string()
+            };
+            cannot_carry.push(format!("{name}: {why}"));
+            continue;
+        };
         let tangents = prim.get(&::gltf::Semantic::Tangents);
         let n = check_accessor(path, buffers, &format!("{name} POSITION"), &positions, &[(T::F32, D::Vec3)])?;
         let check_len = |what: &str, a: &::gltf::Accessor<'_>, allowed| -> Result<()> {
@@ -803,6 +969,80 @@ mod tests {
         for t in &m.tangents {
             assert!((t.truncate() - Vec3::X).length() < MIKKTSPACE_FLAT && t.w == 1.0, "tangent {t}");
         }
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// Writes the plane as an embedded .gltf and edits its JSON.
+    fn edited(path: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+        let opts = GltfWriteOptions { name: Some("quad".into()), ..GltfWriteOptions::default() };
+        write_gltf(&Mesh::plane(1.0), path, &opts).unwrap();
+        let mut doc: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+        edit(&mut doc);
+        std::fs::write(path, serde_json::to_vec(&doc).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn parts_the_renderer_does_not_use_are_skipped_with_their_names() {
+        let d = dir("tolerant");
+        // The Khronos Duck's case: a camera without `type` (the gltf crate requires it).
+        let path = d.join("camera.gltf");
+        edited(&path, |doc| {
+            doc["cameras"] = json!([{ "perspective": { "yfov": 0.66, "znear": 0.01 } }]);
+            doc["nodes"][0]["camera"] = json!(0);
+        });
+        let s = load_gltf_scene(&path).unwrap();
+        assert_eq!(s.mesh.triangle_count(), 2);
+        assert!(s.skipped.iter().any(|l| l.starts_with("cameras[0]")), "{:?}", s.skipped);
+        assert!(s.skipped.iter().any(|l| l.starts_with("nodes[0].camera")), "{:?}", s.skipped);
+        // An extension nobody implements, required, used on a node and on the primitive.
+        let path = d.join("extension.gltf");
+        edited(&path, |doc| {
+            doc["extensionsUsed"] = json!(["VENDOR_made_up"]);
+            doc["extensionsRequired"] = json!(["VENDOR_made_up"]);
+            doc["nodes"][0]["extensions"] = json!({ "VENDOR_made_up": { "x": 1 } });
+            doc["meshes"][0]["primitives"][0]["extensions"] = json!({ "VENDOR_made_up": {} });
+        });
+        let s = load_gltf_scene(&path).unwrap();
+        assert!(s.skipped.iter().any(|l| l.contains("extensionsRequired (VENDOR_made_up)")), "{:?}", s.skipped);
+        // A texture-only material: the material, its texture, image and sampler are skipped.
+        let path = d.join("material.gltf");
+        edited(&path, |doc| {
+            doc["materials"] = json!([{ "pbrMetallicRoughness": { "baseColorTexture": { "index": 0 } } }]);
+            doc["textures"] = json!([{ "source": 0, "sampler": 0 }]);
+            doc["images"] = json!([{ "uri": "missing.png" }]);
+            doc["samplers"] = json!([{}]);
+            doc["meshes"][0]["primitives"][0]["material"] = json!(0);
+        });
+        let s = load_gltf_scene(&path).unwrap();
+        for kind in ["materials[0]", "textures[0]", "images[0]", "samplers[0]"] {
+            assert!(s.skipped.iter().any(|l| l.starts_with(kind)), "{kind}: {:?}", s.skipped);
+        }
+        // A primitive without TEXCOORD_0 beside one with it: skipped, named; alone: an error.
+        let path = d.join("helper.gltf");
+        edited(&path, |doc| {
+            let mut helper = doc["meshes"][0]["primitives"][0].clone();
+            helper["attributes"].as_object_mut().unwrap().remove("TEXCOORD_0");
+            doc["meshes"][0]["primitives"].as_array_mut().unwrap().push(helper);
+        });
+        let s = load_gltf_scene(&path).unwrap();
+        assert_eq!(s.mesh.primitives.len(), 1);
+        assert!(s.skipped.iter().any(|l| l.starts_with("mesh 0 'quad' primitive 1: no TEXCOORD_0")), "{:?}", s.skipped);
+        let path = d.join("no-carrier.gltf");
+        edited(&path, |doc| {
+            doc["meshes"][0]["primitives"][0]["attributes"].as_object_mut().unwrap().remove("TEXCOORD_0");
+        });
+        let e = load_gltf_scene(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("nothing in the scene can carry the BTF") && e.contains("primitive 0: no TEXCOORD_0"),
+            "{e}"
+        );
+        // A malformed object the renderer does read: named, and the path given once.
+        let path = d.join("bad-node.gltf");
+        edited(&path, |doc| doc["nodes"][0]["mesh"] = json!("zero"));
+        let e = load_gltf_scene(&path).unwrap_err().to_string();
+        assert!(e.contains("nodes[0]"), "{e}");
+        assert_eq!(e.matches("bad-node.gltf").count(), 1, "{e}");
+        println!("{e}\n{:?}", s.skipped);
         let _ = std::fs::remove_dir_all(&d);
     }
 

@@ -54,14 +54,14 @@ pub mod tonemap;
 
 use glam::Vec3;
 
-pub use self::gltf::{GltfWriteOptions, NodeTransform, load_gltf, write_gltf};
+pub use self::gltf::{GltfScene, GltfWriteOptions, NodeTransform, load_gltf, load_gltf_scene, write_gltf};
 pub use camera::Camera;
 pub use gbuffer::{
     GBufferTexel, GpuGBufferParams, GpuGBufferTexel, GpuVertex, LIGHT_DIRECTIONAL, LIGHT_POINT, SurfacePoint,
     fallback_tangent, gbuffer_texel,
 };
 pub use mesh::Mesh;
-pub use shade::{GpuShadeParams, check_source, shade, shade_batch, tiled};
+pub use shade::{EvalFn, GpuShadeParams, check_source, shade, shade_batch, shade_batch_with, tiled};
 pub use tonemap::{save_srgb8_png, tonemap_srgb8};
 
 use crate::error::{Error, Result};

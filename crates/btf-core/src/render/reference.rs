@@ -22,7 +22,10 @@
 use glam::{Vec2, Vec3, Vec4};
 use rayon::prelude::*;
 
-use super::{GBufferTexel, Mesh, RenderSettings, SurfacePoint, check_source, gbuffer_texel, shade_batch};
+use super::{
+    EvalFn, GBufferTexel, Mesh, RenderSettings, SurfacePoint, check_source, gbuffer_texel, shade_batch,
+    shade_batch_with,
+};
 use crate::error::Result;
 use crate::image::Image;
 use crate::model::PositionalFeatures;
@@ -108,6 +111,23 @@ fn shaded(
     let texels = gbuffer()?;
     let mut rgb = vec![Vec3::ZERO; texels.len()];
     shade_batch(model, source, &texels, &settings.light, &mut rgb);
+    Image::from_pixels(settings.width, settings.height, rgb)
+}
+
+/// Renders the plane of side `size` with any BTF (`eval`: a model, or a procedural material's
+/// [`crate::generate::ProceduralBtf::eval_queries`], the ground truth) into a linear HDR image.
+pub fn render_plane_with(eval: &EvalFn<'_>, settings: &RenderSettings, size: f32) -> Result<Image> {
+    let texels = plane_gbuffer(settings, size)?;
+    let mut rgb = vec![Vec3::ZERO; texels.len()];
+    shade_batch_with(eval, &texels, &settings.light, &mut rgb);
+    Image::from_pixels(settings.width, settings.height, rgb)
+}
+
+/// Renders `mesh` with any BTF (see [`render_plane_with`]) by ray casting.
+pub fn render_mesh_with(eval: &EvalFn<'_>, mesh: &Mesh, settings: &RenderSettings) -> Result<Image> {
+    let texels = mesh_gbuffer(mesh, settings)?;
+    let mut rgb = vec![Vec3::ZERO; texels.len()];
+    shade_batch_with(eval, &texels, &settings.light, &mut rgb);
     Image::from_pixels(settings.width, settings.height, rgb)
 }
 

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use glam::Vec3;
 
-use super::{Mesh, load_gltf};
+use super::{Mesh, load_gltf_scene};
 use crate::error::{Error, Result};
 
 /// Side of the built-in plane and cloth (scene units).
@@ -45,13 +45,17 @@ impl Scene {
         }
     }
 
-    /// The scene's mesh (a file is loaded and checked).
-    pub fn mesh(&self) -> Result<Mesh> {
+    /// The scene's mesh (a file is loaded and checked) and what of a file was skipped (see
+    /// [`super::GltfScene::skipped`]; empty for the built-in scenes), for the caller to show.
+    pub fn load(&self) -> Result<(Mesh, Vec<String>)> {
         Ok(match self {
-            Scene::Plane => Mesh::plane(PLANE_SIZE),
-            Scene::Sphere => Mesh::sphere(SPHERE_RADIUS, 96, 48),
-            Scene::Cloth => Mesh::cloth(PLANE_SIZE, 128),
-            Scene::File(p) => load_gltf(p)?,
+            Scene::Plane => (Mesh::plane(PLANE_SIZE), Vec::new()),
+            Scene::Sphere => (Mesh::sphere(SPHERE_RADIUS, 96, 48), Vec::new()),
+            Scene::Cloth => (Mesh::cloth(PLANE_SIZE, 128), Vec::new()),
+            Scene::File(p) => {
+                let s = load_gltf_scene(p)?;
+                (s.mesh, s.skipped)
+            }
         })
     }
 

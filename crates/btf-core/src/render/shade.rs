@@ -28,12 +28,20 @@ pub fn shade_batch(
     light: &Light,
     out: &mut [Vec3],
 ) {
+    shade_batch_with(&|q: &[Query], o: &mut [Vec3]| model.eval_batch_with(source, q, o), texels, light, out)
+}
+
+/// A batch of BTF queries answered into RGB (a model, or the material itself).
+pub type EvalFn<'a> = dyn Fn(&[Query], &mut [Vec3]) + Sync + 'a;
+
+/// [`shade_batch`] with any BTF: `eval` answers the lit pixels' queries.
+pub fn shade_batch_with(eval: &EvalFn<'_>, texels: &[GBufferTexel], light: &Light, out: &mut [Vec3]) {
     assert_eq!(texels.len(), out.len(), "shade_batch: one output per texel");
     let lit: Vec<(usize, Query)> = texels.iter().enumerate().filter_map(|(i, t)| Some((i, t.query()?))).collect();
     let queries: Vec<Query> = lit.iter().map(|(_, q)| *q).collect();
     let mut rgb = vec![Vec3::ZERO; queries.len()];
     if !queries.is_empty() {
-        model.eval_batch_with(source, &queries, &mut rgb);
+        eval(&queries, &mut rgb);
     }
     out.fill(Vec3::ZERO);
     let color = light.color();

@@ -45,7 +45,7 @@ fn host_layouts() -> Vec<HostLayout> {
         host_layout!(GpuPlane { width, height, channels, offset }),
         host_layout!(GpuLayer { n_in, n_out, weight_offset, bias_offset }),
         host_layout!(GpuMlpLayers { layers }),
-        host_layout!(GpuNeural { repr, n_layers, output_relu, parallax, plane_u, plane_h, plane_d }),
+        host_layout!(GpuNeural { repr, n_layers, output, parallax, plane_u, plane_h, plane_d, ring_d }),
         host_layout!(GpuEvalParams { n_queries, pad0, pad1, pad2, model, synth }),
         host_layout!(GpuSynth {
             seed,
@@ -190,6 +190,10 @@ fn constants_and_bindings_match_the_host() {
     let m = validate(&c);
     assert_eq!(u32_constant(&m, "REPR_TRIPLE_PLANE"), REPR_TRIPLE_PLANE);
     assert_eq!(u32_constant(&m, "REPR_NEUMIP"), REPR_NEUMIP);
+    assert_eq!(u32_constant(&m, "OUTPUT_LINEAR"), btf_core::gpu_layout::OUTPUT_LINEAR);
+    assert_eq!(u32_constant(&m, "OUTPUT_RELU"), btf_core::gpu_layout::OUTPUT_RELU);
+    assert_eq!(u32_constant(&m, "OUTPUT_SOFTPLUS"), btf_core::gpu_layout::OUTPUT_SOFTPLUS);
+    assert_eq!(f32_constant(&m, "POLE_BLEND_TEXELS"), btf_core::model::neural::pole::POLE_BLEND_TEXELS);
     assert_eq!(u32_constant(&m, "EVAL_WORKGROUP_SIZE"), EVAL_WORKGROUP_SIZE);
     assert_eq!(u32_constant(&m, "MLP_MAX_WIDTH"), 32);
     assert_eq!(u32_constant(&m, "MLP_MAX_LAYERS") as usize, MLP_MAX_LAYERS);

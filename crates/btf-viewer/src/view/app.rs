@@ -123,6 +123,8 @@ pub(crate) struct ViewerApp {
     saved: u32,
     last_settings: Option<RenderSettings>,
     last_texture: Option<egui::TextureId>,
+    /// What the automatic exposure was last measured for (model, method, scene, light, uv scale).
+    exposed_for: Option<String>,
 }
 
 const PROBLEM_MODEL: usize = 0;
@@ -130,13 +132,20 @@ const PROBLEM_METHOD: usize = 1;
 const PROBLEM_SCENE: usize = 2;
 const PROBLEM_GPU: usize = 3;
 const PROBLEM_RENDER: usize = 4;
+/// Side of the render the automatic exposure is measured on (pixels).
+const AUTO_EXPOSURE_SIDE: u32 = 160;
 
-fn mesh_of(kind: &SceneKind) -> Result<Mesh> {
+/// The scene's mesh and what of a glTF file was skipped (shown as the window's note).
+fn mesh_of(kind: &SceneKind) -> Result<(Mesh, Vec<String>)> {
     Ok(match kind {
-        SceneKind::Plane => Mesh::plane(MESH_SIZE),
-        SceneKind::Sphere => Mesh::sphere(0.5 * MESH_SIZE, 96, 48),
-        SceneKind::Cloth => Mesh::cloth(MESH_SIZE, 128),
-        SceneKind::Gltf(p) => btf_core::render::load_gltf(p).with_context(|| format!("loading {}", p.display()))?,
+        SceneKind::Plane => (Mesh::plane(MESH_SIZE), Vec::new()),
+        SceneKind::Sphere => (Mesh::sphere(0.5 * MESH_SIZE, 96, 48), Vec::new()),
+        SceneKind::Cloth => (Mesh::cloth(MESH_SIZE, 128), Vec::new()),
+        // The error names the file itself: no context that would repeat the path.
+        SceneKind::Gltf(p) => {
+            let s = btf_core::render::load_gltf_scene(p)?;
+            (s.mesh, s.skipped)
+        }
     })
 }
 
@@ -212,6 +221,7 @@ impl ViewerApp {
             saved: 0,
             last_settings: None,
             last_texture: None,
+            exposed_for: None,
             options,
         };
         match app.options.model.clone() {
@@ -344,15 +354,44 @@ impl ViewerApp {
         if self.applied.scene.as_ref() != Some(&scene_kind) {
             self.applied.scene = Some(scene_kind.clone());
             let scene = &mut self.scene;
-            match mesh_of(&scene_kind).and_then(|m| scene.set_mesh(&m).map(|()| m.triangle_count())) {
-                Ok(triangles) => {
+            match mesh_of(&scene_kind)
+                .and_then(|(m, skipped)| scene.set_mesh(&m).map(|()| (m.triangle_count(), skipped)))
+            {
+                Ok((triangles, skipped)) => {
                     self.problems[PROBLEM_SCENE] = None;
                     if let SceneKind::Gltf(_) = scene_kind {
-                        self.note = Some(format!("scene: {} ({triangles} triangles)", scene_kind.name()));
+                        let mut note = format!("scene: {} ({triangles} triangles)", scene_kind.name());
+                        for line in &skipped {
+                            eprintln!("warning: {line}");
+                            note.push_str("\nskipped: ");
+                            note.push_str(line);
+                        }
+                        self.note = Some(note);
                     }
                 }
                 Err(e) => self.problems[PROBLEM_SCENE] = Some(format!("scene {}: {}", scene_kind.name(), chain(&e))),
             }
+        }
+        self.auto_expose();
+    }
+
+    /// Measures the automatic exposure on a small render when what it depends on changed
+    /// (not the camera: orbiting keeps the exposure steady).
+    fn auto_expose(&mut self) {
+        if !self.state.auto_exposure || self.problems[PROBLEM_GPU].is_some() || self.problems[PROBLEM_SCENE].is_some() {
+            return;
+        }
+        let s = &self.state;
+        let key =
+            format!("{} {:?} {:?} {:?} {}", self.model_gen, self.applied.shown_method, s.scene, s.light, s.uv_scale);
+        if self.exposed_for.as_deref() == Some(key.as_str()) {
+            return;
+        }
+        self.exposed_for = Some(key);
+        let settings = self.settings(AUTO_EXPOSURE_SIDE, AUTO_EXPOSURE_SIDE);
+        match self.scene.render_now(&settings) {
+            Ok(frame) => self.state.exposure = Tonemap::auto(&frame.hdr).exposure,
+            Err(e) => eprintln!("btf view: automatic exposure: {}", chain(&e)),
         }
     }
 
@@ -489,7 +528,14 @@ impl ViewerApp {
                 Command::Camera(az, el, d) => self.state.set_camera(az, el, d).map_err(at)?,
                 Command::Scene(s) => self.state.scene = s,
                 Command::Mode(m) => self.state.mode = m,
-                Command::Exposure(e) => self.state.exposure = e,
+                Command::Exposure(Some(e)) => {
+                    self.state.exposure = e;
+                    self.state.auto_exposure = false;
+                }
+                Command::Exposure(None) => {
+                    self.state.auto_exposure = true;
+                    self.exposed_for = None;
+                }
                 Command::Open(p) => self.open_model(&p),
                 Command::Drop(p) => self.open_dropped(p),
                 Command::WaitFrames(n) => {

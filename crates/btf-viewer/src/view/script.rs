@@ -40,7 +40,7 @@ btf view --script FILE: one command a line; '#' starts a comment.
   camera AZIMUTH ELEVATION DISTANCE
   scene plane|sphere|cloth|FILE.gltf|FILE.glb
   mode shaded|features|compare
-  exposure E
+  exposure E | auto
   open MODEL.safetensors
   drop FILE               as if FILE was dropped on the window (a model, or a .gltf / .glb mesh)
   wait-frames N           let the window draw N frames
@@ -67,8 +67,8 @@ pub(crate) enum Command {
     Scene(SceneKind),
     /// Choose the view mode.
     Mode(ViewMode),
-    /// Set the exposure.
-    Exposure(f32),
+    /// Set the exposure (`None`: automatic, from the frame's luminance).
+    Exposure(Option<f32>),
     /// Open a model file.
     Open(PathBuf),
     /// Act as if the file was dropped on the window (a model, or a .gltf / .glb mesh).
@@ -159,13 +159,17 @@ impl Script {
                     want(1)?;
                     Command::Mode(ViewMode::by_name(args[0]).map_err(|e| format!("line {line}: {e}"))?)
                 }
+                "exposure" if args.first() == Some(&"auto") => {
+                    want(1)?;
+                    Command::Exposure(None)
+                }
                 "exposure" => {
                     want(1)?;
                     let e = number(line, args[0], "exposure")?;
                     if e <= 0.0 {
                         return Err(format!("line {line}: the exposure must be positive"));
                     }
-                    Command::Exposure(e)
+                    Command::Exposure(Some(e))
                 }
                 "open" => Command::Open(path()?),
                 "drop" => Command::Drop(path()?),
@@ -221,7 +225,7 @@ mod tests {
     fn parses_every_command() {
         let s = Script::parse(
             "# a comment\n\nmethod histogram\nuv-scale 15 # trailing\nlight 45 30\ncamera 0 60 2\n\
-             scene sphere\nscene my mesh.glb\nmode compare\nexposure 2\nopen m.safetensors\ndrop a.glb\nwait-frames 2\n\
+             scene sphere\nscene my mesh.glb\nmode compare\nexposure 2\nexposure auto\nopen m.safetensors\ndrop a.glb\nwait-frames 2\n\
              screenshot out dir/a.png\nsave-frame b.exr\nexpect-message not on the GPU\nquit\n",
         )
         .unwrap();
@@ -236,7 +240,8 @@ mod tests {
                 Command::Scene(SceneKind::Sphere),
                 Command::Scene(SceneKind::Gltf("my mesh.glb".into())),
                 Command::Mode(ViewMode::Compare),
-                Command::Exposure(2.0),
+                Command::Exposure(Some(2.0)),
+                Command::Exposure(None),
                 Command::Open("m.safetensors".into()),
                 Command::Drop("a.glb".into()),
                 Command::WaitFrames(2),

@@ -154,6 +154,9 @@ pub(crate) struct ViewState {
     pub(crate) mode: ViewMode,
     /// Linear exposure before the sRGB tonemap.
     pub(crate) exposure: f32,
+    /// Whether the exposure follows the scene ([`btf_core::image::Tonemap::auto`] of a small
+    /// render, redone when the model, method, scene, light or uv scale changes).
+    pub(crate) auto_exposure: bool,
 }
 
 impl Default for ViewState {
@@ -166,6 +169,7 @@ impl Default for ViewState {
             scene: SceneKind::Plane,
             mode: ViewMode::Shaded,
             exposure: 4.0,
+            auto_exposure: true,
         }
     }
 }

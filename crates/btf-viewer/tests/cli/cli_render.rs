@@ -127,6 +127,26 @@ fn renders_a_gltf_file_and_reports_bad_input() {
     let out = d.join("quad.png");
     fails(&["render", s(&m), "--scene", s(&no_uv), "--size", "8x8", "-o", s(&out)], "TEXCOORD_0");
     fails(&["render", s(&m), "--scene", s(&no_uv), "--size", "8x8", "-o", s(&out)], "no-uv.gltf");
+    // A file as users have them (the Khronos Duck's camera has no `type`; a helper primitive
+    // without uvs beside the quad): skipped with warnings that name them, the quad rendered.
+    let messy = d.join("messy.gltf");
+    write_gltf(&Mesh::plane(2.0), &messy, &GltfWriteOptions { tangents: false, ..GltfWriteOptions::default() })
+        .unwrap();
+    let mut doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&messy).unwrap()).unwrap();
+    doc["cameras"] = serde_json::json!([{ "perspective": { "yfov": 0.66, "znear": 0.01 } }]);
+    let mut helper = doc["meshes"][0]["primitives"][0].clone();
+    helper["attributes"].as_object_mut().unwrap().remove("TEXCOORD_0");
+    doc["meshes"][0]["primitives"].as_array_mut().unwrap().push(helper);
+    std::fs::write(&messy, serde_json::to_vec(&doc).unwrap()).unwrap();
+    let messy_png = d.join("messy.png");
+    let log = ok_all(&["render", s(&m), "--scene", s(&messy), "--size", "16x16", "--cpu", "-o", s(&messy_png)]);
+    assert!(log.contains("warning: cameras[0]") && log.contains("primitive 1: no TEXCOORD_0"), "{log}");
+    // The automatic exposure: the lit pixels' 99th luminance percentile at linear 0.9, so the
+    // brightest pixels of even a 6-step model are near white (sRGB 0.955), not dark.
+    assert!(log.contains("(automatic"), "{log}");
+    let img = Image::load(&messy_png).unwrap();
+    let brightest = img.pixels().iter().map(|p| 0.2126 * p.x + 0.7152 * p.y + 0.0722 * p.z).fold(0.0, f32::max);
+    assert!(brightest > 0.8, "the brightest pixel's luminance is {brightest}");
     fails(&["render", s(&m), "--scene", "cube", "-o", s(&out)], "expected plane, sphere, cloth");
     fails(&["render", s(&m), "--light", "dir:30", "-o", s(&out)], "dir:AZ,EL");
     fails(&["render", s(&m), "--size", "8x8", "--cpu", "-o", s(&d.join("x.jpg"))], ".png or .exr");
@@ -137,4 +157,48 @@ fn renders_a_gltf_file_and_reports_bad_input() {
     ok_all(&["render", s(&m), "--scene", s(&good), "--method", "hex", "--size", "24x24", "--software", "-o", s(&out)]);
     let img = Image::load(&out).unwrap();
     assert!(lit_fraction(&img) > 0.2, "the glTF quad: {} of the pixels are not black", lit_fraction(&img));
+}
+
+/// The material itself as ground truth: `procedural:...` renders it alone, `--truth` beside a
+/// model with the difference and the PSNR; the errors a user can make.
+#[test]
+fn renders_the_procedural_truth_and_compares_a_model_with_it() {
+    let d = dir("truth");
+    let m = model(&d);
+    let truth = d.join("truth.exr");
+    let log = ok_all(&["render", "procedural:leather:16", "--size", "24x16", "-o", s(&truth)]);
+    assert!(log.contains("ground truth"), "{log}");
+    let t = Image::load(&truth).unwrap();
+    assert_eq!((t.width(), t.height()), (24, 16));
+    assert!(lit_fraction(&t) > 0.3, "the material itself: {} of the pixels are lit", lit_fraction(&t));
+    let sheet = d.join("sheet.exr");
+    let log = ok_all(&[
+        "render",
+        s(&m),
+        "--truth",
+        "procedural:leather:16",
+        "--method",
+        "none",
+        "--cpu",
+        "--size",
+        "24x16",
+        "-o",
+        s(&sheet),
+    ]);
+    assert!(log.contains("PSNR") && log.contains("model | truth"), "{log}");
+    let sh = Image::load(&sheet).unwrap();
+    assert_eq!((sh.width(), sh.height()), (72, 16), "model | truth | difference");
+    // The middle panel is the truth rendered alone.
+    for y in 0..16 {
+        for x in 0..24 {
+            assert_eq!(sh.get(24 + x, y), t.get(x, y), "truth panel at ({x}, {y})");
+        }
+    }
+    fails(&["render", s(&m), "--truth", "procedural:leather:16", "--cpu", "-o", s(&sheet)], "--method none");
+    fails(
+        &["render", s(&m), "--truth", "procedural:leather:32", "--method", "none", "--cpu", "-o", s(&sheet)],
+        "the model's example 16 x 16",
+    );
+    fails(&["render", s(&m), "--truth", s(&m), "--method", "none", "--cpu", "-o", s(&sheet)], "expected procedural:");
+    fails(&["render", "procedural:nosuch:16", "-o", s(&truth)], "nosuch");
 }

@@ -46,7 +46,7 @@ fn methods_and_uv_scales_render_differently_and_deterministically() {
     let dir = crate::common::dir("view", "offscreen");
     let d = |n: &str| dir.join(n).display().to_string();
     let script = format!(
-        "exposure 1\nmethod tiling\nuv-scale 1\nsave-frame {}\nsave-frame {}\nscreenshot {}\n\
+        "exposure 16\nmethod tiling\nuv-scale 1\nsave-frame {}\nsave-frame {}\nscreenshot {}\n\
          uv-scale 15\nsave-frame {}\nmethod histogram\nsave-frame {}\nuv-scale 1\nsave-frame {}\n\
          method tiling\nuv-scale 15\nsave-frame {}\nwait-frames 1\nscreenshot {}\n\
          mode features\nwait-frames 1\nscreenshot {}\nquit\n",
@@ -93,8 +93,8 @@ fn methods_and_uv_scales_render_differently_and_deterministically() {
     let again = mean_diff_levels(get("tiling-15"), get("tiling-15-again"));
     assert_eq!(again, 0.0, "the same state rendered again after switching away must be identical");
 
-    // The HDR frame is the same picture: tonemapped on the CPU at exposure 1 it matches the
-    // PNG, which holds the GPU's own tonemap.
+    // The HDR frame is the same picture: tonemapped on the CPU at the script's exposure (16; the leather is dark) it
+    // matches the PNG, which holds the GPU's own tonemap.
     let exr = load(&dir.join("tiling-1.exr"));
     assert_eq!((exr.width(), exr.height()), (w, h));
     assert!(exr.pixels().iter().all(|p| p.is_finite() && p.min_element() >= 0.0), "HDR values are finite radiance");
@@ -104,7 +104,7 @@ fn methods_and_uv_scales_render_differently_and_deterministically() {
         .iter()
         .flat_map(|p| p.to_array())
         .zip(&png)
-        .map(|(e, p)| (linear_to_srgb(e) as f64 - p).abs() * 255.0)
+        .map(|(e, p)| (linear_to_srgb(16.0 * e) as f64 - p).abs() * 255.0)
         .fold(0.0, f64::max);
     eprintln!("EXR vs PNG: at most {worst:.3} levels");
     assert!(
@@ -163,7 +163,7 @@ fn errors_are_shown_in_the_window_and_failing_scripts_fail() {
          mode compare\nuv-scale 4\nwait-frames 1\nexpect-message at UV scale 1\n\
          uv-scale 1\nwait-frames 1\nexpect-message PSNR\n\
          scene sphere\nmode shaded\nmethod quilt\nwait-frames 1\nsave-frame {0}/still-renders.png\n\
-         drop {0}/cache/demo-leather-16px-20steps-seed1-v1.safetensors\nwait-frames 1\n\
+         drop {0}/cache/demo-leather-16px-300steps-seed1-softplus-pole-v1.safetensors\nwait-frames 1\n\
          expect-message opened demo-leather-16px\nquit\n",
         dir.display()
     );
@@ -174,7 +174,7 @@ fn errors_are_shown_in_the_window_and_failing_scripts_fail() {
     // like the built-in plane.
     write_quad_glb(&dir.join("quad.glb"));
     let script = format!(
-        "method tiling\nuv-scale 2\nsave-frame {0}/plane.png\ndrop {0}/quad.glb\nwait-frames 1\n\
+        "exposure 4\nmethod tiling\nuv-scale 2\nsave-frame {0}/plane.png\ndrop {0}/quad.glb\nwait-frames 1\n\
          expect-message scene: glTF\nsave-frame {0}/quad.png\nquit\n",
         dir.display()
     );

@@ -101,14 +101,46 @@ impl Layer {
     }
 }
 
-/// A ReLU MLP: ReLU after every hidden layer, and after the output layer when `output_relu`
-/// (the paper's runtime applies it after every layer, which keeps outputs non-negative).
+/// What the output layer applies to its sums.
+///
+/// The paper's runtime applies ReLU after every layer, output included, which keeps outputs
+/// non-negative but lets a channel die: where its sum is negative the output is exactly 0 and
+/// no gradient reaches it (black pixels and coloured specks in a briefly trained model's
+/// renders). Softplus, `ln(1 + e^x)`, is positive and has a positive derivative everywhere, so
+/// every channel stays alive at every stage of training.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum Output {
+    /// The sums as they are (tests, and models fitted to signed targets).
+    Linear,
+    /// `max(0, x)`, the paper's.
+    #[default]
+    Relu,
+    /// `ln(1 + e^x)` ([`softplus`]).
+    Softplus,
+}
+
+/// `ln(1 + e^x)`, stable for every finite x (the twin of `softplus` in `shaders/mlp.wgsl`).
+#[inline]
+pub fn softplus(x: f32) -> f32 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
+
+/// The derivative of [`softplus`] from its value `y`: `sigmoid(x) = 1 - e^-y`, without the
+/// cancellation of `1 - e^-y` for small y.
+#[inline]
+pub fn softplus_slope_from_value(y: f32) -> f32 {
+    -(-y).exp_m1()
+}
+
+/// A ReLU MLP: ReLU after every hidden layer, and [`Output`] after the output layer.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp {
     /// The layers, input first.
     pub(crate) layers: Vec<Layer>,
-    /// ReLU on the output layer.
-    pub(crate) output_relu: bool,
+    /// What the output layer applies.
+    pub(crate) output: Output,
 }
 
 /// Which compiled variant of the kernels runs.
@@ -157,7 +189,7 @@ impl Kernel {
 impl Mlp {
     /// An MLP with the given widths (input first, output last; at least 2 entries), He-uniform
     /// weights, zero biases, and the last layer's biases set to `output_bias`.
-    pub fn new(widths: &[usize], output_relu: bool, output_bias: &[f32], seed: u64) -> Result<Self> {
+    pub fn new(widths: &[usize], output: Output, output_bias: &[f32], seed: u64) -> Result<Self> {
         if widths.len() < 2 {
             return Err(Error::InvalidArgument(format!("an MLP needs at least 2 widths, got {widths:?}")));
         }
@@ -176,12 +208,12 @@ impl Mlp {
         for (b, &o) in last.bias.iter_mut().zip(output_bias) {
             *b = o;
         }
-        Ok(Self { layers, output_relu })
+        Ok(Self { layers, output })
     }
 
     /// An MLP from its layers (input first), checked: a chain of valid layers.
-    pub fn from_layers(layers: Vec<Layer>, output_relu: bool) -> Result<Self> {
-        let m = Self { layers, output_relu };
+    pub fn from_layers(layers: Vec<Layer>, output: Output) -> Result<Self> {
+        let m = Self { layers, output };
         m.validate()?;
         Ok(m)
     }
@@ -211,7 +243,12 @@ impl Mlp {
 
     /// ReLU on the output layer.
     pub fn output_relu(&self) -> bool {
-        self.output_relu
+        self.output == Output::Relu
+    }
+
+    /// What the output layer applies.
+    pub fn output(&self) -> Output {
+        self.output
     }
 
     /// Inputs.
@@ -237,7 +274,7 @@ impl Mlp {
         w
     }
     fn relu_after(&self, k: usize) -> bool {
-        k + 1 < self.layers.len() || self.output_relu
+        k + 1 < self.layers.len() || self.output == Output::Relu
     }
 }
 
@@ -374,6 +411,10 @@ impl Mlp {
             Kernel::Avx2Fma => unsafe { avx2::forward(self, a) },
             _ => baseline::forward::<false>(self, a),
         }
+        if self.output == Output::Softplus {
+            let out = a.acts.last_mut().expect("invariant: at least input and output");
+            out.iter_mut().flatten().for_each(|v| *v = softplus(*v));
+        }
     }
 
     /// Backward pass over one block after [`Mlp::forward`]: reads d loss / d output from
@@ -385,6 +426,14 @@ impl Mlp {
     #[inline]
     pub fn backward(&self, kernel: Kernel, a: &Activations, g: &mut MlpGrads) {
         assert!(kernel.is_supported(), "MLP kernel {kernel:?} needs instructions this CPU lacks");
+        if self.output == Output::Softplus {
+            // Through the softplus: d out / d sum = sigmoid(sum), from the output itself.
+            for (gc, oc) in g.output_grad_mut().iter_mut().zip(a.output()) {
+                for (gl, ol) in gc.iter_mut().zip(oc) {
+                    *gl *= softplus_slope_from_value(*ol);
+                }
+            }
+        }
         match kernel {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the assertion above checked that this CPU has AVX-512F and FMA.
@@ -438,6 +487,9 @@ impl Mlp {
             }
             x = y;
         }
+        if self.output == Output::Softplus {
+            x.iter_mut().for_each(|v| *v = softplus(*v));
+        }
         x
     }
 }
@@ -483,9 +535,9 @@ mod tests {
     #[test]
     fn blocked_matches_scalar_on_every_kernel() {
         for (case, widths) in WIDTH_CASES.iter().enumerate() {
-            for output_relu in [true, false] {
+            for output in [Output::Relu, Output::Linear, Output::Softplus] {
                 let n_out = widths[widths.len() - 1];
-                let mlp = Mlp::new(widths, output_relu, &[0.3, 0.2, 0.1], 5 + case as u64).unwrap();
+                let mlp = Mlp::new(widths, output, &[0.3, 0.2, 0.1], 5 + case as u64).unwrap();
                 let inputs = lane_inputs(widths[0], 1 + case as u64);
                 for k in kernels() {
                     let mut a = Activations::new(&mlp);
@@ -497,7 +549,7 @@ mod tests {
                             let got = a.output()[c][l];
                             assert!(
                                 (got - want[c]).abs() < KERNEL_TOLERANCE,
-                                "{k:?} widths {widths:?} relu {output_relu} lane {l} ch {c}: {got} vs {} (tolerance {KERNEL_TOLERANCE})",
+                                "{k:?} widths {widths:?} output {output:?} lane {l} ch {c}: {got} vs {} (tolerance {KERNEL_TOLERANCE})",
                                 want[c]
                             );
                         }
@@ -512,8 +564,8 @@ mod tests {
         /// Blocks accumulated into the same gradients, so accumulation is checked too.
         const BLOCKS: u64 = 3;
         for (case, widths) in WIDTH_CASES.iter().enumerate() {
-            for output_relu in [true, false] {
-                let mlp = Mlp::new(widths, output_relu, &[0.3, 0.2, 0.1], 11 + case as u64).unwrap();
+            for output in [Output::Relu, Output::Linear, Output::Softplus] {
+                let mlp = Mlp::new(widths, output, &[0.3, 0.2, 0.1], 11 + case as u64).unwrap();
                 let run = |k: Kernel| {
                     let mut a = Activations::new(&mlp);
                     let mut g = MlpGrads::new(&mlp);
@@ -548,7 +600,7 @@ mod tests {
                             let tol = GRAD_TOLERANCE * w.abs().max(1.0);
                             assert!(
                                 (g - w).abs() <= tol,
-                                "{k:?} widths {widths:?} relu {output_relu} {what}[{n}]: {g} vs Baseline {w} (tolerance {tol})"
+                                "{k:?} widths {widths:?} output {output:?} {what}[{n}]: {g} vs Baseline {w} (tolerance {tol})"
                             );
                         }
                     }
@@ -559,9 +611,9 @@ mod tests {
 
     #[test]
     fn rejects_bad_widths() {
-        assert!(Mlp::new(&[3], true, &[], 0).is_err());
-        assert!(Mlp::new(&[3, 0, 3], true, &[], 0).is_err());
-        let mut m = Mlp::new(&[3, 4, 3], true, &[], 0).unwrap();
+        assert!(Mlp::new(&[3], Output::Relu, &[], 0).is_err());
+        assert!(Mlp::new(&[3, 0, 3], Output::Relu, &[], 0).is_err());
+        let mut m = Mlp::new(&[3, 4, 3], Output::Relu, &[], 0).unwrap();
         m.layers[1].n_in = 5;
         assert!(m.validate().is_err());
     }

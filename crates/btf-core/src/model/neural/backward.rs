@@ -68,7 +68,7 @@ impl NeuralModel {
     /// Forward and backward over one block of training samples at texel centres with precomputed
     /// direction codes. Returns the sum of |error| over the block's valid lanes; accumulates
     /// parameter gradients (scaled by `grad_scale`, e.g. 1 / batch size, for the L1 mean) into
-    /// `plane_grads` (f_U, f_H, f_D data-shaped buffers) and `mlp_grads`.
+    /// `plane_grads` (f_U, f_H, f_D and ring-table data-shaped buffers) and `mlp_grads`.
     #[allow(clippy::too_many_arguments, reason = "the hot training kernel takes its buffers explicitly")]
     pub(crate) fn train_block(
         &self,
@@ -79,7 +79,7 @@ impl NeuralModel {
         acts: &mut Activations,
         taps: &mut BlockTaps,
         mlp_grads: &mut MlpGrads,
-        plane_grads: &mut [Vec<f32>; 3],
+        plane_grads: &mut [Vec<f32>; 4],
     ) -> f64 {
         let n = samples.len();
         let cu = self.config.u_channels;
@@ -101,7 +101,7 @@ impl NeuralModel {
                 }
             }
         }
-        if self.mlp.output_relu {
+        if self.mlp.output_relu() {
             // Recoverable output ReLU: where an output is clamped to 0 but the target lies above
             // it, let the gradient through (as if the unit were linear there). The forward pass
             // keeps the paper's ReLU; without this, a channel whose pre-activation turns negative
@@ -140,6 +140,19 @@ impl NeuralModel {
                 for c in 0..cd {
                     gf[c] = gin[cu + cd + c][l];
                 }
+                let w = taps.ring_w[l];
+                if w > 0.0
+                    && let Some(r) = &self.ring_d
+                {
+                    // The blend (1 - w) f_D + w R: R's share goes to the ring table's gradient,
+                    // which the trainer takes back to f_D (`pole::ring_table_adjoint`).
+                    let mut gr = [0.0f32; crate::model::plane::MAX_CHANNELS];
+                    for c in 0..cd {
+                        gr[c] = w * gf[c];
+                        gf[c] *= 1.0 - w;
+                    }
+                    r.scatter_grad(&taps.ring[l], &gr[..cd], &mut plane_grads[3]);
+                }
                 pd.scatter_grad(&taps.d[l], &gf[..cd], &mut plane_grads[2]);
             }
         }
@@ -164,31 +177,46 @@ pub struct TrainSample {
 mod tests {
     use super::*;
     use crate::model::Repr;
+    use crate::model::mlp::Output;
     use crate::model::neural::{NeuralConfigBuilder, PARALLAX_HEIGHT_SCALE, parallax_slope};
     use crate::model::plane::FeaturePlane;
 
     #[test]
     fn gradient_check_every_group_l1() {
-        gradient_check(crate::model::train::Loss::L1, false);
+        gradient_check(crate::model::train::Loss::L1, false, Output::Linear, false);
     }
 
     #[test]
     fn gradient_check_every_group_l2() {
-        gradient_check(crate::model::train::Loss::L2, false);
+        gradient_check(crate::model::train::Loss::L2, false, Output::Linear, false);
     }
 
     /// The parallax height's gradient goes through the bilinear slope of f_U at the moved
     /// position (and f_U's through both fetches).
     #[test]
     fn gradient_check_every_group_with_parallax() {
-        gradient_check(crate::model::train::Loss::L2, true);
+        gradient_check(crate::model::train::Loss::L2, true, Output::Linear, false);
+    }
+
+    /// Through the softplus output (its slope taken from the output value).
+    #[test]
+    fn gradient_check_every_group_softplus_output() {
+        gradient_check(crate::model::train::Loss::L2, false, Output::Softplus, false);
+    }
+
+    /// Through the pole blend: f_D's share and the ring table's, taken back to f_D through the
+    /// ring points (`pole::ring_table_adjoint`); half the samples lie near the mirror
+    /// configuration, where the blend weighs.
+    #[test]
+    fn gradient_check_every_group_pole_blend() {
+        gradient_check(crate::model::train::Loss::L2, false, Output::Linear, true);
     }
 
     /// Finite differences of the loss agree with the hand-written backward pass, for every
     /// parameter group (f_U, f_H, f_D, every MLP layer). Targets lie far below the outputs, so
     /// the L1 loss has no sign kink near the probe; a parameter whose +-step crosses a hidden
     /// ReLU kink has a one-sided derivative, so a small fraction `FD_KINK_FRACTION` may disagree.
-    fn gradient_check(loss_fn: crate::model::train::Loss, parallax: bool) {
+    fn gradient_check(loss_fn: crate::model::train::Loss, parallax: bool, output: Output, pole_blend: bool) {
         const FD_STEP: f32 = 1e-3;
         /// Absolute + relative agreement: outputs carry f32 rounding ~1e-7 absolute, which over
         /// 2 * step is ~1e-4 at worst; 1% covers the rest.
@@ -201,17 +229,18 @@ mod tests {
             dir_resolution: 4,
             hidden: vec![8, 8],
             output_relu: false,
+            output_softplus: false,
             repr: Repr::TriplePlane,
             parallax,
+            pole_blend,
         }
+        .output(output)
         .build()
         .unwrap();
         let mut model = NeuralModel::new(cfg, 4, 4, Vec3::splat(0.2), 9).unwrap();
         // Larger plane values so the planes matter.
         let mut rng = crate::rng::Rng::new(77);
-        for p in model.plane_values_mut() {
-            p.iter_mut().for_each(|v| *v = rng.normal());
-        }
+        model.edit_plane_values(|p| p.iter_mut().for_each(|v| *v = rng.normal()));
         if parallax {
             // Heights of about a texel (a step of FD_STEP then moves the fetch a few hundredths
             // of a texel, so few probes cross a bilinear cell edge, where the slope jumps).
@@ -220,9 +249,16 @@ mod tests {
         }
         let target_offset = if loss_fn == crate::model::train::Loss::L1 { 20.0 } else { 0.5 };
         let samples: Vec<TrainSample> = (0..LANES)
-            .map(|_| {
-                let v = crate::Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.0).unwrap();
+            .map(|i| {
                 let l = crate::Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.0).unwrap();
+                let v = if pole_blend && i % 2 == 0 {
+                    // Near the light's mirror direction: theta_h of a few degrees.
+                    let (t, p) =
+                        (l.theta() + 0.1 * (rng.f32() - 0.5), l.phi() + std::f32::consts::PI + 0.1 * rng.f32());
+                    crate::Direction::from_spherical(t.clamp(0.05, 1.4), p).unwrap()
+                } else {
+                    crate::Direction::from_spherical(rng.f32() * 1.4, rng.f32() * 6.0).unwrap()
+                };
                 TrainSample {
                     uv: Vec2::new(rng.f32(), rng.f32()),
                     code: model.direction_code(v, l),
@@ -253,8 +289,15 @@ mod tests {
             model.plane_h.as_ref().unwrap().data().len(),
             model.plane_d.as_ref().unwrap().data().len(),
         ];
-        let mut pg = [vec![0.0; sizes[0]], vec![0.0; sizes[1]], vec![0.0; sizes[2]]];
+        let ring_len = model.ring_d.as_ref().map_or(0, |r| r.data().len());
+        let mut pg = [vec![0.0; sizes[0]], vec![0.0; sizes[1]], vec![0.0; sizes[2]], vec![0.0; ring_len]];
         model.train_block(kernel, loss_fn, &samples, scale, &mut a, &mut t, &mut mg, &mut pg);
+        if pole_blend {
+            assert!(t.ring_w.iter().any(|w| *w > 0.0 && *w < 1.0), "no sample inside the blend: {:?}", t.ring_w);
+            assert!(pg[3].iter().any(|v| *v != 0.0), "the ring table received no gradient");
+            let ring_grad = std::mem::take(&mut pg[3]);
+            super::super::pole::ring_table_adjoint(model.plane_d.as_ref().unwrap(), &ring_grad, &mut pg[2]);
+        }
         let mut mlp_grad = vec![0.0; model.mlp.param_count()];
         mg.reduce_into(&mut mlp_grad);
 
@@ -279,8 +322,10 @@ mod tests {
                     }
                 }
                 plane(&mut m, g).data_mut()[i] += FD_STEP;
+                m.refresh_ring();
                 let plus = loss(&m);
                 plane(&mut m, g).data_mut()[i] -= 2.0 * FD_STEP;
+                m.refresh_ring();
                 let minus = loss(&m);
                 check(["plane_u", "plane_h", "plane_d"][g], i, pg[g][i], plus, minus);
             }

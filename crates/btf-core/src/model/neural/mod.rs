@@ -16,7 +16,7 @@
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
-use super::mlp::{Activations, Kernel, LANES, Mlp};
+use super::mlp::{Activations, Kernel, LANES, Mlp, Output};
 use super::plane::{Addressing, FeaturePlane, Taps};
 use super::{BtfModel, PositionalFeatures, Query, Repr};
 use crate::concentric::hemisphere_to_plane;
@@ -25,6 +25,7 @@ use crate::position::PlanePoint;
 use crate::rusinkiewicz::half_diff;
 
 mod backward;
+pub mod pole;
 
 pub use backward::TrainSample;
 
@@ -84,8 +85,9 @@ pub struct NeuralConfig {
     dir_channels: usize,
     dir_resolution: u32,
     hidden: Vec<usize>,
-    output_relu: bool,
+    output: Output,
     parallax: bool,
+    pole_blend: bool,
 }
 
 /// The fields of a [`NeuralConfig`] before validation (and its layout in model files).
@@ -103,12 +105,21 @@ pub struct NeuralConfigBuilder {
     pub hidden: Vec<usize>,
     /// ReLU on the output layer (the paper: yes).
     pub output_relu: bool,
+    /// Softplus on the output layer instead ([`Output::Softplus`]: every channel stays alive;
+    /// excludes `output_relu`). Files without the field have none.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub output_softplus: bool,
     /// Parallax offset (beyond the paper, off by default): channel 0 of f_U is a learned height
     /// ([`PARALLAX_HEIGHT_SCALE`] texels per unit), and the positional features are fetched a
     /// second time at the position moved by that height along the view ([`parallax_slope`]).
     /// Files without the field have none.
     #[serde(default)]
     pub parallax: bool,
+    /// Continuity at the pole of the half vector (beyond the paper): f_D's features blended
+    /// toward their ring mean as theta_h -> 0 ([`pole`]). Triple Plane only. Files without the
+    /// field have none.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub pole_blend: bool,
 }
 
 impl NeuralConfigBuilder {
@@ -137,14 +148,20 @@ impl NeuralConfigBuilder {
         self.hidden = v.to_vec();
         self
     }
-    /// Sets the output ReLU.
-    pub fn output_relu(mut self, v: bool) -> Self {
-        self.output_relu = v;
+    /// Sets what the output layer applies.
+    pub fn output(mut self, v: Output) -> Self {
+        self.output_relu = v == Output::Relu;
+        self.output_softplus = v == Output::Softplus;
         self
     }
     /// Sets the parallax offset.
     pub fn parallax(mut self, v: bool) -> Self {
         self.parallax = v;
+        self
+    }
+    /// Sets the blend toward f_D's ring mean at the pole ([`pole`]).
+    pub fn pole_blend(mut self, v: bool) -> Self {
+        self.pole_blend = v;
         self
     }
 
@@ -165,6 +182,12 @@ impl NeuralConfigBuilder {
                 return Err(Error::InvalidArgument(format!("dir_resolution {} outside 2..=1024", self.dir_resolution)));
             }
         }
+        if self.output_relu && self.output_softplus {
+            return Err(Error::InvalidArgument("output_relu and output_softplus are both set: choose one".into()));
+        }
+        if self.pole_blend && self.repr != Repr::TriplePlane {
+            return Err(Error::InvalidArgument("pole_blend is for the Triple Plane (NeuMIP-like has no f_D)".into()));
+        }
         if self.hidden.is_empty() || self.hidden.len() > 16 {
             return Err(Error::InvalidArgument(format!("{} hidden layers: 1 to 16 are allowed", self.hidden.len())));
         }
@@ -177,8 +200,13 @@ impl NeuralConfigBuilder {
             dir_channels: self.dir_channels,
             dir_resolution: self.dir_resolution,
             hidden: self.hidden,
-            output_relu: self.output_relu,
+            output: match (self.output_relu, self.output_softplus) {
+                (true, _) => Output::Relu,
+                (_, true) => Output::Softplus,
+                _ => Output::Linear,
+            },
             parallax: self.parallax,
+            pole_blend: self.pole_blend,
         };
         if let Some(w) = c.widths().iter().find(|&&w| w > super::mlp::MAX_WIDTH) {
             return Err(Error::InvalidArgument(format!(
@@ -212,8 +240,9 @@ impl NeuralConfig {
             dir_channels: 8,
             dir_resolution: 32,
             hidden: vec![32, 32, 32],
-            output_relu: true,
+            output: Output::Relu,
             parallax: false,
+            pole_blend: false,
         }
     }
 
@@ -231,8 +260,10 @@ impl NeuralConfig {
             dir_channels: self.dir_channels,
             dir_resolution: self.dir_resolution,
             hidden: self.hidden.clone(),
-            output_relu: self.output_relu,
+            output_relu: self.output == Output::Relu,
+            output_softplus: self.output == Output::Softplus,
             parallax: self.parallax,
+            pole_blend: self.pole_blend,
         }
     }
 
@@ -256,13 +287,17 @@ impl NeuralConfig {
     pub fn hidden(&self) -> &[usize] {
         &self.hidden
     }
-    /// ReLU on the output layer.
-    pub fn output_relu(&self) -> bool {
-        self.output_relu
+    /// What the output layer applies.
+    pub fn output(&self) -> Output {
+        self.output
     }
     /// Whether f_U's channel 0 is a parallax height ([`NeuralConfigBuilder::parallax`]).
     pub fn parallax(&self) -> bool {
         self.parallax
+    }
+    /// Whether f_D is blended toward its ring mean at the pole ([`pole`]).
+    pub fn pole_blend(&self) -> bool {
+        self.pole_blend
     }
 
     /// MLP input width.
@@ -295,6 +330,9 @@ pub struct NeuralModel {
     pub(crate) plane_d: Option<FeaturePlane>,
     /// The MLP.
     pub(crate) mlp: Mlp,
+    /// R, f_D's ring means ([`pole::ring_table`]), when the configuration blends toward them;
+    /// derived from f_D, rebuilt whenever it changes ([`NeuralModel::refresh_ring`]).
+    pub(crate) ring_d: Option<FeaturePlane>,
 }
 
 /// Plane coordinates (or raw inputs) of a (view, light) pair, precomputable per measured pair.
@@ -304,6 +342,9 @@ pub struct DirectionCode {
     pub a: Vec2,
     /// Concentric-map coordinates of d (Triple Plane) or (light.x, light.y) (NeuMIP-like).
     pub b: Vec2,
+    /// The pole blend ([`pole`]): (w, |d.xy|), the ring weight and d's ring coordinate; w = 0
+    /// without the blend.
+    pub ring: Vec2,
 }
 
 /// The tiled example plane: the default positional source.
@@ -330,12 +371,23 @@ pub(crate) struct BlockTaps {
     pub(crate) slope: [Vec2; LANES],
     pub(crate) h: [Taps; LANES],
     pub(crate) d: [Taps; LANES],
+    /// Taps in the ring table R and the ring weight w of each lane (w = 0: no blend).
+    pub(crate) ring: [Taps; LANES],
+    pub(crate) ring_w: [f32; LANES],
 }
 
 impl Default for BlockTaps {
     fn default() -> Self {
         let t = Taps { offsets: [0; 4], weights: [0.0; 4] };
-        Self { u: [t; LANES], z: [t; LANES], slope: [Vec2::ZERO; LANES], h: [t; LANES], d: [t; LANES] }
+        Self {
+            u: [t; LANES],
+            z: [t; LANES],
+            slope: [Vec2::ZERO; LANES],
+            h: [t; LANES],
+            d: [t; LANES],
+            ring: [t; LANES],
+            ring_w: [0.0; LANES],
+        }
     }
 }
 
@@ -349,8 +401,9 @@ impl NeuralModel {
         plane_d: Option<FeaturePlane>,
         mlp: Mlp,
     ) -> Result<Self> {
-        let m = Self { config, plane_u, plane_h, plane_d, mlp };
+        let mut m = Self { config, plane_u, plane_h, plane_d, mlp, ring_d: None };
         m.validate()?;
+        m.refresh_ring();
         Ok(m)
     }
 
@@ -374,14 +427,28 @@ impl NeuralModel {
     pub fn mlp(&self) -> &Mlp {
         &self.mlp
     }
+    /// R, f_D's ring means, when the configuration blends toward them ([`pole`]).
+    pub fn ring_d(&self) -> Option<&FeaturePlane> {
+        self.ring_d.as_ref()
+    }
 
-    /// The values of the model's feature planes (f_U, then f_H and f_D where the representation
-    /// has them), to change in place; their shapes stay.
-    pub fn plane_values_mut(&mut self) -> impl Iterator<Item = &mut [f32]> {
-        [Some(&mut self.plane_u), self.plane_h.as_mut(), self.plane_d.as_mut()]
-            .into_iter()
-            .flatten()
-            .map(FeaturePlane::data_mut)
+    /// Rebuilds R from f_D ([`pole::ring_table`]); call after changing f_D's values (the
+    /// constructors and the trainer do).
+    pub fn refresh_ring(&mut self) {
+        self.ring_d = match (&self.plane_d, self.config.pole_blend) {
+            (Some(pd), true) => Some(pole::ring_table(pd)),
+            _ => None,
+        };
+    }
+
+    /// Changes the values of the model's feature planes in place, one call of `f` per plane
+    /// (f_U, then f_H and f_D where the representation has them); their shapes stay, and what
+    /// is derived from them (the ring table R) is rebuilt after.
+    pub fn edit_plane_values(&mut self, mut f: impl FnMut(&mut [f32])) {
+        for p in [Some(&mut self.plane_u), self.plane_h.as_mut(), self.plane_d.as_mut()].into_iter().flatten() {
+            f(p.data_mut());
+        }
+        self.refresh_ring();
     }
 
     /// The values of f_U, to change in place.
@@ -410,8 +477,18 @@ impl NeuralModel {
         } else {
             (None, None)
         };
-        let mlp = Mlp::new(&config.widths(), config.output_relu, &mean_rgb.to_array(), seed)?;
-        Ok(Self { config, plane_u, plane_h, plane_d, mlp })
+        let bias = match config.output {
+            // The output starts at the mean: the softplus's inverse of it.
+            Output::Softplus => mean_rgb.to_array().map(|m| {
+                let m = m.max(1e-4);
+                m + (-(-m).exp_m1()).ln()
+            }),
+            _ => mean_rgb.to_array(),
+        };
+        let mlp = Mlp::new(&config.widths(), config.output, &bias, seed)?;
+        let mut m = Self { config, plane_u, plane_h, plane_d, mlp, ring_d: None };
+        m.refresh_ring();
+        Ok(m)
     }
 
     /// Checks that planes and MLP agree with the configuration and hold finite values.
@@ -422,6 +499,13 @@ impl NeuralModel {
                 "MLP widths {:?} do not match the configuration {:?}",
                 self.mlp.widths(),
                 self.config.widths()
+            )));
+        }
+        if self.mlp.output() != self.config.output {
+            return Err(Error::ShapeMismatch(format!(
+                "the MLP's output activation {:?} differs from the configuration's {:?}",
+                self.mlp.output(),
+                self.config.output
             )));
         }
         if self.plane_u.channels() != self.config.u_channels {
@@ -453,9 +537,15 @@ impl NeuralModel {
         match self.config.repr {
             Repr::TriplePlane => {
                 let hd = half_diff(view, light);
-                DirectionCode { a: hemisphere_to_plane(hd.half), b: hemisphere_to_plane(hd.diff) }
+                let ring = if self.config.pole_blend {
+                    let w = pole::ring_weight(hd.half, pole::pole_blend_sin(self.config.dir_resolution));
+                    Vec2::new(w, pole::ring_coord(hd.diff).x)
+                } else {
+                    Vec2::ZERO
+                };
+                DirectionCode { a: hemisphere_to_plane(hd.half), b: hemisphere_to_plane(hd.diff), ring }
             }
-            _ => DirectionCode { a: view.vec().truncate(), b: light.vec().truncate() },
+            _ => DirectionCode { a: view.vec().truncate(), b: light.vec().truncate(), ring: Vec2::ZERO },
         }
     }
 
@@ -476,6 +566,12 @@ impl NeuralModel {
                 }
                 taps.d[l] = pd.taps(code.b, Addressing::Clamp);
                 pd.fetch(&taps.d[l], &mut f);
+                taps.ring_w[l] = 0.0;
+                if let Some(r) = self.ring_d.as_ref().filter(|_| code.ring.x > 0.0) {
+                    taps.ring[l] = r.taps(Vec2::new(code.ring.y, 0.5), Addressing::Clamp);
+                    taps.ring_w[l] = code.ring.x;
+                    pole::blend_ring(r, &taps.ring[l], code.ring.x, &mut f[..cd]);
+                }
                 for c in 0..cd {
                     input[cu + cd + c][l] = f[c];
                 }
@@ -556,6 +652,10 @@ impl NeuralModel {
                 let cd = self.config.dir_channels;
                 ph.fetch(&ph.taps(code.a, Addressing::Clamp), &mut input[cu..cu + cd]);
                 pd.fetch(&pd.taps(code.b, Addressing::Clamp), &mut input[cu + cd..cu + 2 * cd]);
+                if let Some(r) = self.ring_d.as_ref().filter(|_| code.ring.x > 0.0) {
+                    let t = r.taps(Vec2::new(code.ring.y, 0.5), Addressing::Clamp);
+                    pole::blend_ring(r, &t, code.ring.x, &mut input[cu + cd..cu + 2 * cd]);
+                }
             }
             _ => input[cu..cu + 4].copy_from_slice(&[code.a.x, code.a.y, code.b.x, code.b.y]),
         }
@@ -639,9 +739,7 @@ mod tests {
         let mut np = NeuralModel::new(NeuralConfig::neumip(), 8, 8, Vec3::splat(0.3), 4).unwrap();
         let mut rng = crate::rng::Rng::new(3);
         for m in [&mut tp, &mut np] {
-            for p in m.plane_values_mut() {
-                p.iter_mut().for_each(|v| *v = rng.normal());
-            }
+            m.edit_plane_values(|p| p.iter_mut().for_each(|v| *v = rng.normal()));
         }
         let (tp_spread, np_spread) = (spread(&eval(&tp)), spread(&eval(&np)));
         assert!(tp_spread <= MIRROR_RING_SPREAD, "Triple Plane spread {tp_spread}");

@@ -106,7 +106,19 @@ impl ViewerApp {
         ui.add(egui::Slider::new(&mut self.state.camera.elevation_deg, e0..=e1).text("elevation °"));
         ui.add(egui::Slider::new(&mut self.state.camera.distance, d0..=d1).logarithmic(true).text("distance"));
         ui.small("drag the scene to orbit, scroll to zoom");
-        ui.add(egui::Slider::new(&mut self.state.exposure, 0.1..=100.0).logarithmic(true).text("exposure"));
+        ui.horizontal(|ui| {
+            let slider = ui.add(egui::Slider::new(&mut self.state.exposure, 0.1..=100.0).logarithmic(true).text("exposure"));
+            if slider.changed() {
+                self.state.auto_exposure = false;
+            }
+            if ui
+                .checkbox(&mut self.state.auto_exposure, "auto")
+                .on_hover_text("the 99th percentile of the lit pixels' luminance at linear 0.9, measured on a small render when the model, method, scene, light or uv scale changes")
+                .changed()
+            {
+                self.exposed_for = None;
+            }
+        });
 
         ui.separator();
         ui.heading("Scene");

@@ -15,7 +15,7 @@ use btf_core::render::gltf::{GltfWriteOptions, write_gltf};
 pub(crate) const SKIP_VAR: &str = "BTF_SKIP_GPU";
 
 /// The demo material of the tests: tiny and barely trained (what is tested is the viewer).
-pub(crate) const DEMO_ARGS: [&str; 4] = ["--demo-size", "16", "--demo-steps", "20"];
+pub(crate) const DEMO_ARGS: [&str; 4] = ["--demo-size", "16", "--demo-steps", "300"];
 
 /// The longest a viewer run may take before the test kills it and fails.
 pub(crate) const RUN_DEADLINE: Duration = Duration::from_secs(420);
