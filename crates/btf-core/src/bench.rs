@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 use crate::direction::{Direction, DirectionSet};
 use crate::error::Result;
 use crate::model::mlp::Kernel;
-use crate::model::neural::{NeuralConfig, NeuralModel};
+use crate::model::neural::NeuralModel;
 use crate::model::pca::PcaModel;
 use crate::model::plane::FeaturePlane;
 use crate::model::train::{TrainConfig, Trainer};
@@ -79,10 +79,11 @@ pub const BENCH_UV_SCALE: f32 = 8.0;
 /// Queries of one 1920 x 1080 frame: what `ms_per_1920x1080` figures scale to.
 pub const FRAME_QUERIES: f64 = 1920.0 * 1080.0;
 
-/// The model every bench times: the paper's Triple Plane shape (with the parallax offset when
+/// The model every bench times: what a fresh `btf train` makes (the paper's Triple Plane shape
+/// with [`crate::model::job::FRESH_OUTPUT`] and the pole blend; the parallax offset when
 /// `parallax`), randomly initialised with seed 1.
 pub fn bench_model(parallax: bool) -> Result<NeuralModel> {
-    let config = NeuralConfig::triple_plane().to_builder().parallax(parallax).build()?;
+    let config = crate::model::job::NeuralOverrides { parallax: Some(parallax), ..Default::default() }.fresh()?;
     NeuralModel::new(config, BENCH_PLANE_SIZE, BENCH_PLANE_SIZE, Vec3::splat(0.2), 1)
 }
 

@@ -121,17 +121,55 @@ pub enum Output {
     Softplus,
 }
 
-/// `ln(1 + e^x)`, stable for every finite x (the twin of `softplus` in `shaders/mlp.wgsl`).
-#[inline]
+/// `ln(1 + e^x)`, stable for every finite x (the twin of `softplus` in `shaders/mlp.wgsl`,
+/// which computes `max(x, 0) + log(1 + exp(-|x|))` with the GPU's own functions): written
+/// without library calls so that a loop over a block's lanes vectorises (`exp_nonpositive`,
+/// `ln_1p_unit`); within [`SOFTPLUS_RELATIVE_ERROR`] of the exact value.
+#[inline(always)]
 pub fn softplus(x: f32) -> f32 {
-    x.max(0.0) + (-x.abs()).exp().ln_1p()
+    x.max(0.0) + ln_1p_unit(exp_nonpositive(-x.abs()))
 }
 
-/// The derivative of [`softplus`] from its value `y`: `sigmoid(x) = 1 - e^-y`, without the
-/// cancellation of `1 - e^-y` for small y.
-#[inline]
+/// How far [`softplus`] may be from `ln(1 + e^x)`, relative (a few f32 roundings of the
+/// polynomials below).
+pub const SOFTPLUS_RELATIVE_ERROR: f32 = 2e-6;
+
+/// `e^x` for x <= 0 (0 below -87): `2^k e^r` with k = round(x / ln 2) (by the 1.5 x 2^23
+/// addition, no rounding call), |r| <= ln(2) / 2, e^r by its Taylor polynomial to r^7.
+#[inline(always)]
+fn exp_nonpositive(x: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0; // 1.5 x 2^23: adding it rounds to an integer
+    let x = x.max(-87.0);
+    let t = x * std::f32::consts::LOG2_E + MAGIC;
+    let k = t - MAGIC;
+    let r = x - k * 0.693_145_75 - k * 1.428_606_8e-6; // ln 2 split in two for exactness
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r / 5040.0))))));
+    let ki = t.to_bits() as i32 - MAGIC.to_bits() as i32;
+    p * f32::from_bits(((ki + 127) as u32) << 23)
+}
+
+/// `ln(1 + u)` for u in [0, 1]: `2 atanh(s)`, s = u / (2 + u) in [0, 1/3], by its series to
+/// s^17 (relative error below 1e-8 before rounding).
+#[inline(always)]
+fn ln_1p_unit(u: f32) -> f32 {
+    let s = u / (2.0 + u);
+    let s2 = s * s;
+    let q = 1.0
+        + s2 * (1.0 / 3.0
+            + s2 * (1.0 / 5.0
+                + s2 * (1.0 / 7.0
+                    + s2 * (1.0 / 9.0 + s2 * (1.0 / 11.0 + s2 * (1.0 / 13.0 + s2 * (1.0 / 15.0 + s2 / 17.0)))))));
+    2.0 * s * q
+}
+
+/// The derivative of [`softplus`] from its value `y >= 0`: `sigmoid(x) = 1 - e^-y`, by its
+/// series below y = 1/16 (no cancellation), vectorisable like [`softplus`].
+#[inline(always)]
 pub fn softplus_slope_from_value(y: f32) -> f32 {
-    -(-y).exp_m1()
+    let small = y * (1.0 - y * (0.5 - y * (1.0 / 6.0 - y * (1.0 / 24.0 - y / 120.0))));
+    if y < 0.0625 { small } else { 1.0 - exp_nonpositive(-y) }
 }
 
 /// A ReLU MLP: ReLU after every hidden layer, and [`Output`] after the output layer.
@@ -530,6 +568,25 @@ mod tests {
                 row[l] = inputs[l][i];
             }
         }
+    }
+
+    #[test]
+    fn softplus_and_its_slope_are_within_their_bounds_everywhere() {
+        let mut worst = (0.0f32, 0.0f32);
+        for i in -200_000..=200_000 {
+            let x = i as f32 * 4e-4; // [-80, 80]
+            let exact = (x as f64).max(0.0) + (-(x as f64).abs()).exp().ln_1p();
+            let rel = ((softplus(x) as f64 - exact) / exact).abs() as f32;
+            if rel > worst.0 {
+                worst = (rel, x);
+            }
+            let slope = 1.0 / (1.0 + (-(x as f64)).exp());
+            let got = softplus_slope_from_value(exact as f32) as f64;
+            assert!(((got - slope) / slope).abs() < 1e-5, "slope at {x}: {got} vs {slope}");
+        }
+        assert!(worst.0 < SOFTPLUS_RELATIVE_ERROR, "softplus: relative error {} at x = {}", worst.0, worst.1);
+        assert!(softplus(-1e9) >= 0.0 && softplus(-1e9) < 1e-37);
+        assert_eq!(softplus(1e9), 1e9);
     }
 
     #[test]
