@@ -193,40 +193,93 @@ pub fn heldout_comparison(
     Ok(HeldoutComparison { sheet, slices, queries })
 }
 
-/// The synthesis sheet's methods (rows).
+/// The synthesis sheet's methods (columns).
 pub const SHEET_METHODS: [SynthMethod; 3] = [SynthMethod::Tiling, SynthMethod::Hex, SynthMethod::Histogram];
-/// The synthesis sheet's UV scales (columns): example widths across a cell.
-pub const SHEET_SCALES: [f32; 3] = [1.0, 15.0, 45.0];
-/// Side of one cell of the synthesis sheet, pixels.
-pub const SHEET_CELL: u32 = 192;
+/// Example widths across each method's window, at one texel per pixel: enough copies of the
+/// example for repetition, or its absence, to show.
+pub const SHEET_EXAMPLES: u32 = 8;
+/// Example widths across the zoomed crop under each window (the window's top-left corner,
+/// outlined in it), at [`SHEET_EXAMPLES`] / this many pixels per texel.
+pub const SHEET_ZOOM_EXAMPLES: u32 = 2;
+/// The widest window of the sheet, pixels (a larger example is shown at less than a texel per
+/// pixel).
+pub const SHEET_MAX_SIDE: u32 = 1024;
+/// Pixels between the sheet's columns (black).
+pub const SHEET_GAP: u32 = 6;
 
-/// The model's f_U synthesized by each of [`SHEET_METHODS`] (rows) at each of [`SHEET_SCALES`]
-/// (columns), windows from the origin, under one view and light; `progress` once per cell.
+/// The model's f_U synthesized by each of [`SHEET_METHODS`] (columns) under one view and
+/// light: on top a window of [`SHEET_EXAMPLES`] x [`SHEET_EXAMPLES`] example widths from the
+/// origin at one texel per pixel, below it the window's top-left [`SHEET_ZOOM_EXAMPLES`]
+/// example widths magnified (outlined in red above); `progress` once per window.
 pub fn synthesis_sheet(
     model: &NeuralModel,
     view: Direction,
     light: Direction,
     progress: &mut dyn FnMut(),
 ) -> Result<Image> {
-    let side = SHEET_CELL;
-    let mut sheet = Image::new(side * SHEET_SCALES.len() as u32, side * SHEET_METHODS.len() as u32)?;
-    for (r, &method) in SHEET_METHODS.iter().enumerate() {
+    let side = (SHEET_EXAMPLES * model.plane_u().width()).min(SHEET_MAX_SIDE);
+    let zoom_side = side * SHEET_ZOOM_EXAMPLES / SHEET_EXAMPLES;
+    let mut columns = Vec::new();
+    for &method in &SHEET_METHODS {
         let synth = Synthesizer::new(model.plane_u().clone(), SynthOptions::new(method))?;
-        for (c, &scale) in SHEET_SCALES.iter().enumerate() {
-            let window = Window::new(PlanePoint::ORIGIN, scale, side, side)?;
-            let img = render_window(model, &synth, &window, view, light)?;
-            for y in 0..side {
-                for x in 0..side {
-                    sheet.set(c as u32 * side + x, r as u32 * side + y, img.get(x, y));
-                }
+        let whole = Window::new(PlanePoint::ORIGIN, SHEET_EXAMPLES as f32, side, side)?;
+        let mut top = render_window(model, &synth, &whole, view, light)?;
+        progress();
+        let zoom = Window::new(PlanePoint::ORIGIN, SHEET_ZOOM_EXAMPLES as f32, side, side)?;
+        let bottom = render_window(model, &synth, &zoom, view, light)?;
+        progress();
+        // The zoomed region's outline, far brighter than the image (it clips to red).
+        let red = Vec3::new(1.0, 0.0, 0.0) * 10.0 * top.pixels().iter().map(|p| p.max_element()).fold(1e-3, f32::max);
+        for i in 0..zoom_side {
+            for (x, y) in [(i, 0), (i, zoom_side - 1), (0, i), (zoom_side - 1, i)] {
+                top.set(x, y, red);
             }
-            progress();
         }
+        columns.push(top.vconcat(&bottom)?);
     }
-    Ok(sheet)
+    let gap = Image::new(SHEET_GAP, 2 * side)?;
+    let mut it = columns.into_iter();
+    let first = it.next().ok_or_else(|| crate::Error::InvalidArgument("no synthesis method".into()))?;
+    it.try_fold(first, |sheet, column| sheet.hconcat(&gap)?.hconcat(&column))
 }
 
-/// The dome directions nearest to (theta, phi) in degrees, for a step's view and light.
+/// Size of each of the large renders, pixels.
+pub const LARGE_RENDER_SIZE: (u32, u32) = (960, 540);
+/// Side of the large plane (scene units) and the example widths across it: the plane recedes
+/// to the horizon with [`LARGE_PLANE_UV_SCALE`] / 40 example widths per unit.
+pub const LARGE_PLANE_SIZE: f32 = 40.0;
+/// Example widths across the large plane.
+pub const LARGE_PLANE_UV_SCALE: f32 = 240.0;
+
+/// The large renders on the CPU ray-cast reference (histogram-preserving blending of f_U):
+/// a plane of [`LARGE_PLANE_SIZE`] units receding to the horizon at 6 example widths per unit
+/// under a low light (repetition or its absence over hundreds of example widths, the
+/// prefiltered synthesis far away), then the draped cloth under a grazing light (parallax and
+/// shadows), each [`LARGE_RENDER_SIZE`], stacked. Returns the HDR image.
+pub fn large_renders(model: &NeuralModel) -> Result<Image> {
+    use crate::render::{Camera, Light, Mesh, RenderSettings, reference};
+    let synth = Synthesizer::new(model.plane_u().clone(), SynthOptions::new(SynthMethod::Histogram))?;
+    let (width, height) = LARGE_RENDER_SIZE;
+    let plane = RenderSettings {
+        width,
+        height,
+        camera: Camera::orbit(Vec3::new(0.0, 0.0, 0.0), 2.2, 25.0, 14.0, 55.0),
+        light: Light::from_angles_deg(-70.0, 25.0, Vec3::ONE),
+        uv_scale: LARGE_PLANE_UV_SCALE,
+        exposure: 1.0,
+    };
+    let top = reference::render_plane(model, &synth, &plane, LARGE_PLANE_SIZE)?;
+    let cloth = RenderSettings {
+        camera: Camera::orbit(Vec3::new(0.0, 0.0, 0.0), 2.4, 30.0, 38.0, 45.0),
+        light: Light::from_angles_deg(-60.0, 32.0, Vec3::ONE),
+        uv_scale: 6.0,
+        ..plane
+    };
+    let bottom = reference::render_mesh(model, &synth, &Mesh::cloth(2.0, 160), &cloth)?;
+    top.vconcat(&bottom)
+}
+
+/// The dome directions nearest to (theta, phi) in degrees, for a step's view and light./// The dome directions nearest to (theta, phi) in degrees, for a step's view and light.
 pub fn nearest(set: &DirectionSet, theta_deg: f32, phi_deg: f32) -> Result<Direction> {
     Ok(set.directions()[set.nearest(Direction::from_spherical_deg(theta_deg, phi_deg)?)])
 }

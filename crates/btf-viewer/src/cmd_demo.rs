@@ -8,7 +8,9 @@ use std::time::Instant;
 use anyhow::Result;
 use btf_core::DirectionSet;
 use btf_core::bench::Machine;
-use btf_core::demo::{DemoConfig, HeldoutComparison, SHEET_METHODS, SHEET_SCALES, heldout_comparison};
+use btf_core::demo::{
+    DemoConfig, HeldoutComparison, SHEET_EXAMPLES, SHEET_METHODS, SHEET_ZOOM_EXAMPLES, heldout_comparison,
+};
 use btf_core::direction::Direction;
 use btf_core::evaluate::{Accuracy, EvalOptions, evaluate};
 use btf_core::generate::{Material, ProceduralBtf};
@@ -37,7 +39,7 @@ pub(crate) struct DemoArgs {
     #[arg(long, value_enum, default_value_t = Material::Leather)]
     material: Material,
     /// Side of the example in texels, 1..=1024.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 128)]
     size: u32,
     /// Training steps of the Triple Plane model.
     #[arg(long, default_value_t = 2000)]
@@ -192,20 +194,35 @@ pub(crate) fn run(a: DemoArgs) -> Result<()> {
     let t_synth = Instant::now();
     let view = Direction::from_spherical_deg(0.0, 0.0)?;
     let light = Direction::from_spherical_deg(50.0, 30.0)?;
-    let pb = progress::bar((SHEET_METHODS.len() * SHEET_SCALES.len()) as u64, "synthesis");
+    let pb = progress::bar((SHEET_METHODS.len() * 2) as u64, "synthesis");
     let sheet = btf_core::demo::synthesis_sheet(&model, view, light, &mut || pb.inc(1));
     pb.finish_and_clear();
     let sheet = sheet?;
     let files = vec![demo.save(&sheet, "synthesis.png")?, demo.save(&sheet, "synthesis.exr")?];
     let n_synth = (sheet.width() * sheet.height()) as u64;
     eprintln!(
-        "[cpu] synthesis.png: rows tiling / hex / histogram, columns UV scale 1 / 15 / 45 ({n_synth} queries in {:.1} s)",
+        "[cpu] synthesis.png: columns tiling / hex / histogram, {SHEET_EXAMPLES} x {SHEET_EXAMPLES} example widths on top, their corner's {SHEET_ZOOM_EXAMPLES} x {SHEET_ZOOM_EXAMPLES} below ({n_synth} queries in {:.1} s)",
         t_synth.elapsed().as_secs_f64()
     );
     demo.step(format!("dynamic synthesis of the trained f_U, {n_synth} full BTF queries"), &cpu, t_synth, files);
     figures.push(Figure {
         file: "synthesis.png".into(),
-        caption: "The trained Triple Plane's positional plane synthesized on the infinite plane (view at the normal, light 50 deg): rows tiling, hex-tiling, histogram-preserving blending; columns UV scale 1, 15 and 45 example widths across.".into(),
+        caption: format!("The trained Triple Plane's positional plane synthesized on the infinite plane (view at the normal, light 50 deg), columns tiling, hex-tiling, histogram-preserving blending: on top {SHEET_EXAMPLES} x {SHEET_EXAMPLES} example widths at one texel per pixel (tiling repeats the example on a visible grid; the blends do not), below the top-left {SHEET_ZOOM_EXAMPLES} x {SHEET_ZOOM_EXAMPLES} example widths (outlined in red) magnified, where the blends' seams and contrast show."),
+    });
+
+    // 5b. Large renders on the CPU reference: a plane to the horizon and the draped cloth.
+    let t_step = Instant::now();
+    let large = btf_core::demo::large_renders(&model)?;
+    let file = demo.save(&large, "renders-large.png")?;
+    let (w, h) = btf_core::demo::LARGE_RENDER_SIZE;
+    eprintln!(
+        "[cpu] renders-large.png: a plane to the horizon and the draped cloth, {w}x{h} each ({:.1} s)",
+        t_step.elapsed().as_secs_f64()
+    );
+    demo.step(format!("large renders on the CPU ray-cast reference, 2 x {w}x{h}"), &cpu, t_step, vec![file]);
+    figures.push(Figure {
+        file: "renders-large.png".into(),
+        caption: format!("The trained model with histogram-preserving blending on the CPU ray-cast reference, {w} x {h} each: a {:.0}-unit plane receding to the horizon with {:.0} example widths across it under a low light (no repetition over hundreds of example widths; far away the synthesis is prefiltered), and the draped cloth under a grazing light, where the BTF's shadows and parallax show. The dark blotches that keep their place on the plane are the direction planes' output between the dome's measured directions, not the material (`btf render MODEL --truth procedural:...` shows the difference).", btf_core::demo::LARGE_PLANE_SIZE, btf_core::demo::LARGE_PLANE_UV_SCALE),
     });
 
     // 6. A small speed-accuracy sweep.

@@ -244,6 +244,7 @@ fn demo_writes_every_file_and_the_report() {
         "model-vs-reference.png",
         "synthesis.png",
         "synthesis.exr",
+        "renders-large.png",
         "report.html",
         "chart/chart.json",
         "chart/psnr-vs-ns.svg",
