@@ -34,7 +34,7 @@ pub struct DemoScene {
     pub uv_scale: f32,
 }
 
-/// The sheet's rows: a plane (UV scale 4) and a UV sphere (UV scale 6).
+/// The sheet's rows: a plane (UV scale 4) and a cube sphere (UV scale 6).
 pub fn demo_scenes() -> Vec<DemoScene> {
     vec![
         DemoScene {
@@ -45,7 +45,7 @@ pub fn demo_scenes() -> Vec<DemoScene> {
         },
         DemoScene {
             name: "sphere",
-            mesh: Mesh::sphere(1.0, 64, 32),
+            mesh: Mesh::cube_sphere(1.0, 24),
             camera: Camera::orbit(Vec3::ZERO, 3.4, 20.0, 15.0, 40.0),
             uv_scale: 6.0,
         },

@@ -198,7 +198,8 @@ pub(crate) fn run(a: DemoArgs) -> Result<()> {
     let sheet = btf_core::demo::synthesis_sheet(&model, view, light, &mut || pb.inc(1));
     pb.finish_and_clear();
     let sheet = sheet?;
-    let files = vec![demo.save(&sheet, "synthesis.png")?, demo.save(&sheet, "synthesis.exr")?];
+    // PNG only: the sheet's EXR would take 76 MB at the default 128^2.
+    let files = vec![demo.save(&sheet, "synthesis.png")?];
     let n_synth = (sheet.width() * sheet.height()) as u64;
     eprintln!(
         "[cpu] synthesis.png: columns tiling / hex / histogram, {SHEET_EXAMPLES} x {SHEET_EXAMPLES} example widths on top, their corner's {SHEET_ZOOM_EXAMPLES} x {SHEET_ZOOM_EXAMPLES} below ({n_synth} queries in {:.1} s)",

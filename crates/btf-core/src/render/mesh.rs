@@ -142,6 +142,53 @@ impl Mesh {
         m
     }
 
+    /// A cube sphere of `radius` at the origin: each face of a cube, an `n` x `n` grid
+    /// (n >= 1) spaced by equal angles, pushed onto the sphere. No pole pinches (a UV sphere's
+    /// tangent frame turns a whole revolution around each pole, which shows as a star); the
+    /// price is a uv seam along the cube's 12 edges. Each face's uv is its own square of side
+    /// 1/4 in a 3 x 2 atlas (one uv unit spans four faces' arc, 2 pi r, as around the UV
+    /// sphere's equator), so the faces show different parts of the synthesized plane. Frames are
+    /// exact: the tangent is the face's u axis projected onto the tangent plane (the direction
+    /// of dP/du), the handedness that of dP/dv.
+    pub fn cube_sphere(radius: f32, n: u32) -> Mesh {
+        let n = n.max(1);
+        let mut m = Mesh::default();
+        let axes = [Vec3::X, Vec3::NEG_X, Vec3::Y, Vec3::NEG_Y, Vec3::Z, Vec3::NEG_Z];
+        for (k, &c) in axes.iter().enumerate() {
+            // e_u x e_v = c: the grid runs counter-clockwise seen from outside.
+            let e_v = if c.y.abs() > 0.5 { Vec3::Z } else { Vec3::Y };
+            let e_u = e_v.cross(c);
+            let offset = Vec2::new(0.25 * (k % 3) as f32, 0.25 * (k / 3) as f32);
+            let base = m.positions.len() as u32;
+            for j in 0..=n {
+                for i in 0..=n {
+                    let (s, t) = (-1.0 + 2.0 * i as f32 / n as f32, -1.0 + 2.0 * j as f32 / n as f32);
+                    let q = (c
+                        + (s * std::f32::consts::FRAC_PI_4).tan() * e_u
+                        + (t * std::f32::consts::FRAC_PI_4).tan() * e_v)
+                        .normalize();
+                    let tangent = (e_u - e_u.dot(q) * q).normalize();
+                    let dv = e_v - e_v.dot(q) * q;
+                    let w = if q.cross(tangent).dot(dv) >= 0.0 { 1.0 } else { -1.0 };
+                    m.positions.push(radius * q);
+                    m.normals.push(q);
+                    m.tangents.push(tangent.extend(w));
+                    m.uv0.push(offset + 0.25 * Vec2::new(i as f32, j as f32) / n as f32);
+                }
+            }
+            let row = n + 1;
+            for j in 0..n {
+                for i in 0..n {
+                    let a = base + j * row + i;
+                    let (b, cc, d) = (a + 1, a + row + 1, a + row);
+                    m.indices.extend_from_slice(&[a, b, cc, a, cc, d]);
+                }
+            }
+        }
+        m.primitives.push(("cube sphere".into(), 0..m.indices.len() as u32));
+        m
+    }
+
     /// A draped cloth of side `size` over the xz plane: a heightfield with soft diagonal folds
     /// and a sag towards the middle, `n` x `n` quads, uv in [0, 1]^2 laid out like
     /// [`Mesh::plane`]. Normals and tangents are analytic (from the height's derivatives).
@@ -334,16 +381,20 @@ mod tests {
 
     #[test]
     fn built_in_meshes_have_consistent_frames() {
-        for m in [Mesh::plane(2.0), Mesh::sphere(1.0, 24, 12), Mesh::cloth(2.0, 16)] {
+        for m in [Mesh::plane(2.0), Mesh::sphere(1.0, 24, 12), Mesh::cube_sphere(1.0, 6), Mesh::cloth(2.0, 16)] {
             check_frames(&m);
             check_uv_orientation(&m);
+        }
+        let c = Mesh::cube_sphere(2.0, 5);
+        for (p, n) in c.positions.iter().zip(&c.normals) {
+            assert!((p.length() - 2.0).abs() < 1e-5 && (*p / 2.0 - *n).length() < 1e-5);
         }
         let s = Mesh::sphere(2.0, 16, 8);
         for (p, n) in s.positions.iter().zip(&s.normals) {
             assert!((p.length() - 2.0).abs() < 1e-5 && (*p / 2.0 - *n).length() < 1e-5);
         }
         // Front faces wind counter-clockwise seen from the side the normal points to.
-        for m in [Mesh::plane(1.0), Mesh::sphere(1.0, 8, 4), Mesh::cloth(1.0, 4)] {
+        for m in [Mesh::plane(1.0), Mesh::sphere(1.0, 8, 4), Mesh::cube_sphere(1.0, 3), Mesh::cloth(1.0, 4)] {
             for tri in m.indices.chunks_exact(3) {
                 let [a, b, c] = [tri[0], tri[1], tri[2]].map(|i| m.positions[i as usize]);
                 let face = (b - a).cross(c - a);

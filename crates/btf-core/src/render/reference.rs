@@ -457,3 +457,63 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod pole_tests {
+    use super::*;
+    use crate::model::neural::NeuralConfig;
+    use crate::render::{Camera, Light};
+
+    /// Luminance std / mean on a ring of `radius` pixels around image point `c`.
+    fn ring_variation(img: &Image, c: Vec2, radius: f32) -> f64 {
+        let lum: Vec<f64> = (0..48)
+            .map(|k| {
+                let a = std::f32::consts::TAU * k as f32 / 48.0;
+                let p = c + radius * Vec2::new(a.cos(), a.sin());
+                let v = img.get(p.x as u32, p.y as u32);
+                (0.2126 * v.x + 0.7152 * v.y + 0.0722 * v.z) as f64
+            })
+            .collect();
+        let mean = lum.iter().sum::<f64>() / lum.len() as f64;
+        (lum.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / lum.len() as f64).sqrt() / mean
+    }
+
+    /// The UV sphere pinches its texture into a star at each pole (the tangent frame turns a
+    /// whole revolution there); the cube sphere does not: on a ring of a few pixels around the
+    /// image of the north pole, seen from above, the cube sphere's luminance varies several
+    /// times less.
+    #[test]
+    fn the_cube_sphere_has_no_star_at_the_pole() {
+        let config = NeuralConfig::triple_plane().to_builder().output(crate::model::mlp::Output::Softplus);
+        let mut model = NeuralModel::new(config.build().unwrap(), 16, 16, Vec3::splat(0.3), 2).unwrap();
+        let mut rng = crate::rng::Rng::new(3);
+        // Texture in f_U only: constant direction planes leave no star of their own (a
+        // highlight's), so what the ring sees is the mesh's parametrisation.
+        let mut plane = 0;
+        model.edit_plane_values(|p| {
+            p.iter_mut().for_each(|v| *v = if plane == 0 { 0.6 * rng.normal() } else { 0.1 });
+            plane += 1;
+        });
+        let settings = RenderSettings {
+            width: 128,
+            height: 128,
+            camera: Camera::orbit(Vec3::ZERO, 3.0, 0.0, 89.5, 30.0),
+            light: Light::from_angles_deg(30.0, 60.0, Vec3::ONE),
+            // A texel of f_U spans about 5 pixels on the cube sphere near the pole; around the
+            // UV sphere's pole a ring of any radius crosses a whole row of the example.
+            uv_scale: 1.0,
+            exposure: 1.0,
+        };
+        let pole = settings.camera.view_projection(128, 128).project_point3(Vec3::Y);
+        let c = Vec2::new((pole.x + 1.0) * 64.0, (1.0 - pole.y) * 64.0);
+        let tiled = crate::render::tiled(&model);
+        let mut out = Vec::new();
+        for (name, mesh) in [("uv sphere", Mesh::sphere(1.0, 96, 48)), ("cube sphere", Mesh::cube_sphere(1.0, 32))] {
+            let img = render_mesh(&model, &tiled, &mesh, &settings).unwrap();
+            let v: Vec<f64> = [2.0, 4.0].iter().map(|&r| ring_variation(&img, c, r)).collect();
+            println!("{name}: ring variation around the pole at 2 / 4 px: {v:.3?}");
+            out.push(v);
+        }
+        assert!(out[1][0] < 0.5 * out[0][0] && out[1][1] < 0.5 * out[0][1], "uv {:?}, cube {:?}", out[0], out[1]);
+    }
+}

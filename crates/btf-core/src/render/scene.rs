@@ -12,13 +12,15 @@ use crate::error::{Error, Result};
 pub const PLANE_SIZE: f32 = 2.0;
 /// Radius of the built-in sphere (scene units).
 pub const SPHERE_RADIUS: f32 = 1.0;
+/// Quads along each edge of a face of the built-in cube sphere.
+pub const SPHERE_FACE_QUADS: u32 = 32;
 
 /// Which mesh.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Scene {
     /// A [`PLANE_SIZE`] square in the xz plane, y up, uv over [0, 1].
     Plane,
-    /// A UV sphere of [`SPHERE_RADIUS`].
+    /// A cube sphere of [`SPHERE_RADIUS`] ([`Mesh::cube_sphere`]: no pinch at the poles).
     Sphere,
     /// A draped heightfield with folds over the plane's square.
     Cloth,
@@ -50,7 +52,7 @@ impl Scene {
     pub fn load(&self) -> Result<(Mesh, Vec<String>)> {
         Ok(match self {
             Scene::Plane => (Mesh::plane(PLANE_SIZE), Vec::new()),
-            Scene::Sphere => (Mesh::sphere(SPHERE_RADIUS, 96, 48), Vec::new()),
+            Scene::Sphere => (Mesh::cube_sphere(SPHERE_RADIUS, SPHERE_FACE_QUADS), Vec::new()),
             Scene::Cloth => (Mesh::cloth(PLANE_SIZE, 128), Vec::new()),
             Scene::File(p) => {
                 let s = load_gltf_scene(p)?;

@@ -139,7 +139,9 @@ const AUTO_EXPOSURE_SIDE: u32 = 160;
 fn mesh_of(kind: &SceneKind) -> Result<(Mesh, Vec<String>)> {
     Ok(match kind {
         SceneKind::Plane => (Mesh::plane(MESH_SIZE), Vec::new()),
-        SceneKind::Sphere => (Mesh::sphere(0.5 * MESH_SIZE, 96, 48), Vec::new()),
+        SceneKind::Sphere => {
+            (Mesh::cube_sphere(0.5 * MESH_SIZE, btf_core::render::scene::SPHERE_FACE_QUADS), Vec::new())
+        }
         SceneKind::Cloth => (Mesh::cloth(MESH_SIZE, 128), Vec::new()),
         // The error names the file itself: no context that would repeat the path.
         SceneKind::Gltf(p) => {

@@ -74,7 +74,7 @@ impl ViewMode {
 pub(crate) enum SceneKind {
     /// A flat square (u along +x).
     Plane,
-    /// A UV sphere.
+    /// A cube sphere (`Mesh::cube_sphere`).
     Sphere,
     /// A draped cloth.
     Cloth,

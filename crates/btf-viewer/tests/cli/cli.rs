@@ -1,6 +1,6 @@
 //! The `btf` command line end to end: every subcommand on tiny data, and its errors.
 
-use crate::common::{dir as dir_in, fails, ok, s};
+use crate::common::{dir as dir_in, fails, ok, ok_all, s};
 
 fn dir(name: &str) -> std::path::PathBuf {
     dir_in("cli", name)
@@ -243,7 +243,6 @@ fn demo_writes_every_file_and_the_report() {
         "model.safetensors",
         "model-vs-reference.png",
         "synthesis.png",
-        "synthesis.exr",
         "renders-large.png",
         "report.html",
         "chart/chart.json",
@@ -253,7 +252,7 @@ fn demo_writes_every_file_and_the_report() {
         assert!(d.join(f).exists(), "demo did not write {f}:\n{out}");
     }
     assert!(out.contains("report.html"), "the demo prints where the report is:\n{out}");
-    for f in ["slices.exr", "synthesis.exr"] {
+    for f in ["slices.exr", "synthesis.png", "renders-large.png"] {
         let img = btf_core::image::Image::load(&d.join(f)).unwrap();
         assert!(img.mean().max_element() > 0.0, "{f} is black");
     }
@@ -307,6 +306,29 @@ fn demo_writes_every_file_and_the_report() {
 
 /// `btf bench` reports CPU throughput (`gpu` is null without `--gpu`; the GPU rows, on the
 /// software adapter, are checked in `cli_bench.rs`).
+/// A briefly trained model of the darkest material (leather, mean 0.011) has no colour channel
+/// at exactly 0 with the default softplus output; the paper's ReLU output has some (what a
+/// render shows as black and coloured specks).
+#[test]
+fn briefly_trained_models_keep_every_channel_alive() {
+    let d = dir("dead-channels");
+    let dead = |act: Option<&str>| -> f64 {
+        let m = d.join(format!("m-{}.safetensors", act.unwrap_or("default")));
+        let mut a = vec!["train", "procedural:leather:16", "-o", s(&m), "--steps", "200", "--batch", "4096"];
+        if let Some(act) = act {
+            a.extend(["--output-activation", act]);
+        }
+        ok_all(&a);
+        let json = ok(&["eval", s(&m), "procedural:leather:16", "--json", "--slices", "0"]);
+        let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+        v["dead_channel_fraction"].as_f64().unwrap()
+    };
+    let (softplus, relu) = (dead(None), dead(Some("relu")));
+    println!("dead channels after 200 steps: softplus {softplus}, relu {relu}");
+    assert_eq!(softplus, 0.0, "the default output keeps every channel alive");
+    assert!(relu > 0.0, "the ReLU output should show dead channels here (the test's premise)");
+}
+
 #[test]
 fn bench_reports_cpu_throughput() {
     let r: serde_json::Value =
