@@ -46,6 +46,12 @@ pub(crate) struct TrainArgs {
     /// Samples per step [default: 32768].
     #[arg(long)]
     batch: Option<usize>,
+    /// Weight of a roughness prior on the direction planes (the mean squared difference of
+    /// neighbouring texels of f_H and f_D, added to the loss), so that what lies between the
+    /// dome's measured directions follows its neighbours [default: 0.3, chosen on validation
+    /// pairs; 0 = none, the paper's].
+    #[arg(long)]
+    dir_smoothness: Option<f32>,
     /// Training loss [default: l1].
     #[arg(long, value_enum)]
     loss: Option<Loss>,
@@ -139,6 +145,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
             lr_mlp: a.lr_mlp,
             blur_start: a.blur,
             loss: a.loss,
+            dir_smoothness: a.dir_smoothness,
         },
         checkpoint_every: a.checkpoint_every,
         resume: a.resume,

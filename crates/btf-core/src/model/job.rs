@@ -149,6 +149,8 @@ pub struct TrainOverrides {
     pub blur_start: Option<f32>,
     /// The loss.
     pub loss: Option<Loss>,
+    /// The direction planes' roughness prior.
+    pub dir_smoothness: Option<f32>,
 }
 
 impl TrainOverrides {
@@ -179,6 +181,9 @@ impl TrainOverrides {
         if let Some(v) = self.loss {
             c.loss = v;
         }
+        if let Some(v) = self.dir_smoothness {
+            c.dir_smoothness = v;
+        }
         c.validate()?;
         Ok(c)
     }
@@ -198,6 +203,7 @@ impl TrainOverrides {
         check("--lr-planes", self.lr_planes.map(|v| v.to_string()), config.lr_planes.to_string());
         check("--lr-mlp", self.lr_mlp.map(|v| v.to_string()), config.lr_mlp.to_string());
         check("--blur", self.blur_start.map(|v| v.to_string()), config.blur_start.to_string());
+        check("--dir-smoothness", self.dir_smoothness.map(|v| v.to_string()), config.dir_smoothness.to_string());
         check("--loss", self.loss.map(|v| v.name().to_string()), config.loss.name().to_string());
         out
     }

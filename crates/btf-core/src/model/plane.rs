@@ -215,6 +215,35 @@ impl FeaturePlane {
 /// The widest blur kernel, taps either side of the centre.
 pub const MAX_KERNEL_RADIUS: u32 = 1 << 12;
 
+/// Adds to `grad` (the plane's shape) `weight` times the gradient of the plane's roughness,
+/// the mean over 4-neighbour texel pairs and channels of (f_i - f_j)^2 (the edges clamp: no
+/// pair across them), and returns that roughness. A prior between measured directions for the
+/// direction planes: texels that no training pair reaches follow their neighbours.
+pub fn roughness_grad(plane: &FeaturePlane, weight: f32, grad: &mut [f32]) -> f64 {
+    let (w, h, c) = (plane.width() as usize, plane.height() as usize, plane.channels());
+    let pairs = ((w - 1) * h + w * (h - 1)) * c;
+    if pairs == 0 {
+        return 0.0;
+    }
+    let scale = 2.0 * weight / pairs as f32;
+    let d = plane.data();
+    let mut sum = 0.0f64;
+    for y in 0..h {
+        for x in 0..w {
+            let i = (y * w + x) * c;
+            for j in [(x + 1 < w).then(|| i + c), (y + 1 < h).then(|| i + w * c)].into_iter().flatten() {
+                for k in 0..c {
+                    let e = d[i + k] - d[j + k];
+                    sum += (e * e) as f64;
+                    grad[i + k] += scale * e;
+                    grad[j + k] -= scale * e;
+                }
+            }
+        }
+    }
+    sum / pairs as f64
+}
+
 /// Separable Gaussian blur of a plane's data (standard deviation `sigma` texels, kernel radius
 /// ceil(3 sigma)), with the plane's addressing at the borders. The kernel is symmetric, so the
 /// same function blurs gradients (the adjoint of a symmetric blur is itself, for wrap; for clamp
@@ -297,6 +326,27 @@ mod tests {
     fn ramp(w: u32, h: u32, c: usize) -> FeaturePlane {
         let data = (0..w * h).flat_map(|i| (0..c).map(move |ch| (i * 10 + ch as u32) as f32)).collect();
         FeaturePlane::from_data(w, h, c, data).unwrap()
+    }
+
+    #[test]
+    fn roughness_gradient_matches_finite_differences() {
+        let mut rng = crate::rng::Rng::new(12);
+        let p = FeaturePlane::from_data(5, 4, 3, (0..60).map(|_| rng.normal()).collect()).unwrap();
+        let mut g = vec![0.0f32; 60];
+        let r = roughness_grad(&p, 2.0, &mut g);
+        let flat = FeaturePlane::from_data(5, 4, 3, vec![0.4; 60]).unwrap();
+        assert_eq!(roughness_grad(&flat, 2.0, &mut vec![0.0; 60]), 0.0, "a constant plane is smooth");
+        for k in [0, 7, 31, 59] {
+            let step = 1e-3;
+            let at = |d: f32| {
+                let mut q = p.clone();
+                q.data_mut()[k] += d;
+                2.0 * roughness_grad(&q, 0.0, &mut vec![0.0; 60])
+            };
+            let fd = (at(step) - at(-step)) / (2.0 * step as f64);
+            assert!((fd - g[k] as f64).abs() < 1e-3 * fd.abs().max(1.0), "texel value {k}: {} vs {fd}", g[k]);
+        }
+        assert!(r > 0.0);
     }
 
     #[test]

@@ -69,6 +69,13 @@ impl Loss {
     }
 }
 
+/// The default weight of the direction planes' roughness prior
+/// ([`TrainConfig::dir_smoothness`]), chosen on the validation pairs (seed 1, 1,000 steps, 48^2,
+/// the seven built-in materials: 0 / 0.003 / 0.03 / 0.3 / 1 / 3 gave 36.31 / 36.34 / 36.41 /
+/// 36.70 / 36.66 / 36.70 dB; the smallest at the plateau). On three seeds' test pairs it gains
+/// 0.18 dB mean test PSNR and 0.55 dB off the dome (docs/BENCHMARKS.md).
+pub const DIR_SMOOTHNESS: f32 = 0.3;
+
 /// Training hyper-parameters.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrainConfig {
@@ -107,6 +114,12 @@ pub struct TrainConfig {
     /// The loss (files written before it existed trained with L1).
     #[serde(default)]
     pub loss: Loss,
+    /// Weight of the direction planes' roughness prior ([`crate::model::plane::roughness_grad`]:
+    /// the mean squared difference of neighbouring texels of f_H and f_D, added to the loss), so
+    /// that texels between measured directions follow their neighbours; 0 = none (files
+    /// written before it existed).
+    #[serde(default)]
+    pub dir_smoothness: f32,
 }
 
 impl Default for TrainConfig {
@@ -127,6 +140,7 @@ impl Default for TrainConfig {
             validate_every: 250,
             validation_samples: 1 << 15,
             loss: Loss::L1,
+            dir_smoothness: DIR_SMOOTHNESS,
         }
     }
 }
@@ -162,6 +176,9 @@ impl TrainConfig {
         }
         if !(0.0..=MAX_BLUR_TEXELS).contains(&self.blur_start) {
             return bad(format!("blur {} texels outside 0..={MAX_BLUR_TEXELS}", self.blur_start));
+        }
+        if !(0.0..=1e3).contains(&self.dir_smoothness) {
+            return bad(format!("direction smoothness {} outside 0..=1000", self.dir_smoothness));
         }
         if !(0.0..=1.0).contains(&self.blur_fraction) || !(0.0..=1.0).contains(&self.final_lr_ratio) {
             return bad("blur fraction and final learning-rate ratio must be in [0, 1]".into());
@@ -540,6 +557,15 @@ impl<'a> Trainer<'a> {
             }
             if let Some(p) = &self.model.plane_d {
                 pg[2] = blur_adjoint(&pg[2], p, sd, Addressing::Clamp);
+            }
+        }
+        if self.config.dir_smoothness > 0.0 {
+            let w = self.config.dir_smoothness;
+            if let Some(p) = &self.model.plane_h {
+                crate::model::plane::roughness_grad(p, w, &mut pg[1]);
+            }
+            if let Some(p) = &self.model.plane_d {
+                crate::model::plane::roughness_grad(p, w, &mut pg[2]);
             }
         }
         // Adam per group.
