@@ -91,9 +91,10 @@ impl DemoConfig {
             self.seed,
             // The network's defaults change what a cached file holds.
             format!(
-                "{:?}{}",
+                "{:?}{}-sm{}",
                 crate::model::job::FRESH_OUTPUT,
-                if crate::model::job::FRESH_POLE_BLEND { "-pole" } else { "" }
+                if crate::model::job::FRESH_POLE_BLEND { "-pole" } else { "" },
+                crate::model::train::DIR_SMOOTHNESS
             )
             .to_lowercase(),
             crate::model::file::MODEL_FORMAT_VERSION
