@@ -223,7 +223,7 @@ pub(crate) fn run(a: DemoArgs) -> Result<()> {
     demo.step(format!("large renders on the CPU ray-cast reference, 2 x {w}x{h}"), &cpu, t_step, vec![file]);
     figures.push(Figure {
         file: "renders-large.png".into(),
-        caption: format!("The trained model with histogram-preserving blending on the CPU ray-cast reference, {w} x {h} each: a {:.0}-unit plane receding to the horizon with {:.0} example widths across it under a low light (no repetition over hundreds of example widths; far away the synthesis is prefiltered), and the draped cloth under a grazing light, where the BTF's shadows and parallax show. The dark blotches that keep their place on the plane are the direction planes' output between the dome's measured directions, not the material (`btf render MODEL --truth procedural:...` shows the difference).", btf_core::demo::LARGE_PLANE_SIZE, btf_core::demo::LARGE_PLANE_UV_SCALE),
+        caption: format!("The trained model with histogram-preserving blending on the CPU ray-cast reference, {w} x {h} each: a {:.0}-unit plane receding to the horizon with {:.0} example widths across it under a low light (no repetition over hundreds of example widths; far away the synthesis is prefiltered), and the draped cloth under a grazing light, where the BTF's shadows and parallax show.", btf_core::demo::LARGE_PLANE_SIZE, btf_core::demo::LARGE_PLANE_UV_SCALE),
     });
 
     // 6. A small speed-accuracy sweep.
