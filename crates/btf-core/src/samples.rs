@@ -143,7 +143,7 @@ pub const MEAN_RGB_SAMPLES: u32 = 4096;
 
 /// The mean RGB of [`MEAN_RGB_SAMPLES`] seeded random samples of `src` (seed 3): the initial
 /// output bias of a neural model (`btf train`, the demo, the viewer's demo, `btf chart`).
-pub fn mean_rgb(src: &dyn SampleSource) -> Vec3 {
+pub fn mean_rgb<S: SampleSource + ?Sized>(src: &S) -> Vec3 {
     let mut rng = crate::rng::Rng::new(3);
     let idx: Vec<SampleIndex> = (0..MEAN_RGB_SAMPLES)
         .map(|_| SampleIndex {

@@ -407,23 +407,6 @@ impl DfmfFactors {
     }
 }
 
-/// The mean of [`crate::samples::MEAN_RGB_SAMPLES`] seeded samples (what
-/// [`crate::samples::mean_rgb`] gives, for any source type).
-fn mean_of<S: SampleSource + ?Sized>(src: &S) -> glam::Vec3 {
-    let mut rng = crate::rng::Rng::new(3);
-    let idx: Vec<SampleIndex> = (0..crate::samples::MEAN_RGB_SAMPLES)
-        .map(|_| SampleIndex {
-            view: rng.below(src.views().len() as u32),
-            light: rng.below(src.lights().len() as u32),
-            x: rng.below(src.width()),
-            y: rng.below(src.height()),
-        })
-        .collect();
-    let mut v = vec![glam::Vec3::ZERO; idx.len()];
-    src.sample_batch(&idx, &mut v);
-    v.iter().copied().sum::<glam::Vec3>() / v.len() as f32
-}
-
 /// Compares what `factors` decode with `src` (`conv[l]`: source value -> file value).
 fn check_reconstruction<S: SampleSource + ?Sized>(src: &S, factors: &DfmfFactors, conv: &[f32]) -> Reconstruction {
     let mut rng = crate::rng::Rng::new(0xC4EC);
@@ -722,7 +705,7 @@ pub fn factorize<S: SampleSource + ?Sized>(
         (_, Some(f)) => return Err(invalid(format!("luminance floor {f}: it must be finite and >= 0"))),
         (_, None) => {
             // The mean luminance of the file's quantity, from seeded samples of the source.
-            let mean = mean_of(src);
+            let mean = crate::samples::mean_rgb(src);
             let mean_conv = conv.iter().sum::<f32>() / conv.len() as f32;
             let y = super::colour::rgb_to_yuv_matrix()[0];
             let lum = (y[0] * mean.x as f64 + y[1] * mean.y as f64 + y[2] * mean.z as f64) as f32 * mean_conv;
