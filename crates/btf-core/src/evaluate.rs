@@ -479,7 +479,7 @@ pub fn pole_ring_variation(model: &dyn BtfModel, light: crate::Direction, radius
     check_finite_outputs(&out, "the model on a pole ring")?;
     let (mut sum, mut n) = (0.0f64, 0usize);
     for ring in out.chunks(POLE_RING_VIEWS) {
-        let lum: Vec<f64> = ring.iter().map(|c| (0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z) as f64).collect();
+        let lum: Vec<f64> = ring.iter().map(|&c| crate::image::luminance(c) as f64).collect();
         let mean = lum.iter().sum::<f64>() / lum.len() as f64;
         if mean.abs() > 1e-12 {
             let var = lum.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / lum.len() as f64;

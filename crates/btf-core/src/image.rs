@@ -51,6 +51,12 @@ impl Tonemap {
     }
 }
 
+/// The Rec. 709 luminance of linear RGB (what [`Tonemap::auto`] and the ring measures weigh).
+#[inline]
+pub fn luminance(c: Vec3) -> f32 {
+    c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
+}
+
 /// The luminance percentile [`Tonemap::auto`] exposes by: 1 % of the lit pixels may clip.
 pub const AUTO_EXPOSURE_PERCENTILE: f32 = 0.99;
 /// The linear value [`Tonemap::auto`] puts that percentile at (sRGB 0.955, 8-bit 244).
@@ -66,12 +72,8 @@ impl Tonemap {
     /// [`AUTO_EXPOSURE_WHITE`], within [`AUTO_EXPOSURE_LIMIT`]. A frame with no lit pixel gets
     /// exposure 1. Non-finite pixels are ignored.
     pub fn auto(img: &Image) -> Tonemap {
-        let mut lit: Vec<f32> = img
-            .pixels()
-            .iter()
-            .map(|c| 0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z)
-            .filter(|l| l.is_finite() && *l > 0.0)
-            .collect();
+        let mut lit: Vec<f32> =
+            img.pixels().iter().map(|&c| luminance(c)).filter(|l| l.is_finite() && *l > 0.0).collect();
         if lit.is_empty() {
             return Tonemap { exposure: 1.0 };
         }

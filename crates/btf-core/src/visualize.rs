@@ -193,7 +193,7 @@ pub fn to_rgba8(image: &Image, tonemap: Tonemap) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::image::linear_to_srgb;
+    use crate::image::{linear_to_srgb, luminance};
     use crate::samples::{BtfMeta, BtfSamples, Precision};
     use crate::{DirectionSet, rng::Rng};
 
@@ -203,10 +203,6 @@ mod tests {
 
     /// Batch vs single-query evaluation of the same model: f32 sums in another order.
     const BATCH_VS_ONE: f32 = 1e-5;
-
-    fn luminance(c: Vec3) -> f32 {
-        c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
-    }
 
     #[test]
     fn heat_colors_rise_in_luminance_and_hit_both_ends() {

@@ -2,6 +2,7 @@
 //! masking, cast shadows) that set it apart from an SVBRDF.
 
 use super::*;
+use crate::image::luminance;
 
 /// Visibility below which a texel counts as shadowed (unitless): the centre of the light's disc
 /// is blocked (the soft-shadow ramp is centred on 0.5).
@@ -32,10 +33,6 @@ fn centre(x: u32, y: u32) -> Vec2 {
 fn slice(b: &ProceduralBtf, view: Direction, light: Direction) -> Vec<Hit> {
     let n = b.size();
     (0..n * n).map(|i| b.evaluate_detailed(centre(i % n, i / n), view, light)).collect()
-}
-
-fn luminance(v: Vec3) -> f32 {
-    v.dot(Vec3::new(0.2126, 0.7152, 0.0722))
 }
 
 /// Normalised cross-correlation of a (w x h) and b shifted by (dx, dy): corr(a(p), b(p + d))

@@ -470,8 +470,7 @@ mod pole_tests {
             .map(|k| {
                 let a = std::f32::consts::TAU * k as f32 / 48.0;
                 let p = c + radius * Vec2::new(a.cos(), a.sin());
-                let v = img.get(p.x as u32, p.y as u32);
-                (0.2126 * v.x + 0.7152 * v.y + 0.0722 * v.z) as f64
+                crate::image::luminance(img.get(p.x as u32, p.y as u32)) as f64
             })
             .collect();
         let mean = lum.iter().sum::<f64>() / lum.len() as f64;

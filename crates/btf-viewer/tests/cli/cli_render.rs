@@ -145,7 +145,7 @@ fn renders_a_gltf_file_and_reports_bad_input() {
     // brightest pixels of even a 6-step model are near white (sRGB 0.955), not dark.
     assert!(log.contains("(automatic"), "{log}");
     let img = Image::load(&messy_png).unwrap();
-    let brightest = img.pixels().iter().map(|p| 0.2126 * p.x + 0.7152 * p.y + 0.0722 * p.z).fold(0.0, f32::max);
+    let brightest = img.pixels().iter().map(|&p| btf_core::image::luminance(p)).fold(0.0, f32::max);
     assert!(brightest > 0.8, "the brightest pixel's luminance is {brightest}");
     fails(&["render", s(&m), "--scene", "cube", "-o", s(&out)], "expected plane, sphere, cloth");
     fails(&["render", s(&m), "--light", "dir:30", "-o", s(&out)], "dir:AZ,EL");
