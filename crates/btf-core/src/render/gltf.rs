@@ -99,20 +99,19 @@ pub fn load_gltf_scene(path: &Path) -> Result<GltfScene> {
     }
     let bytes = crate::fs::read_limited(path, MAX_GLTF_BYTES, "a glTF file")?;
     check_glb_header(path, &bytes)?;
-    let (json, blob) = if bytes.starts_with(b"glTF") {
-        let glb = ::gltf::binary::Glb::from_slice(&bytes).map_err(|e| fail(format!("not a valid GLB file: {e}")))?;
-        (glb.json.into_owned(), glb.bin.map(|b| b.into_owned()))
-    } else {
-        (bytes, None)
-    };
+    // The file's bytes end here: a GLB keeps only its chunks (the BIN chunk may be most of the
+    // file), the JSON text only its parsed value.
+    let (json, blob) = split_glb(bytes).map_err(|e| fail(format!("not a valid GLB file: {e}")))?;
     let mut doc: serde_json::Value =
         serde_json::from_slice(&json).map_err(|e| fail(format!("not a glTF file: its JSON does not parse: {e}")))?;
+    drop(json);
     let version = doc.pointer("/asset/version").and_then(|v| v.as_str()).unwrap_or("");
     if !version.starts_with("2.") {
         return Err(fail(format!("asset.version is \"{version}\"; this reader reads glTF 2.x")));
     }
     let mut skipped = keep_what_the_renderer_reads(&mut doc);
-    let root = root_from_json(doc).map_err(fail)?;
+    let root = root_from_json(&doc).map_err(fail)?;
+    drop(doc);
     let document = ::gltf::Document::from_json(root).map_err(|e| fail(format!("not a valid glTF 2.0 file: {e}")))?;
     let gltf = ::gltf::Gltf { document, blob };
     let base = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
@@ -236,30 +235,37 @@ fn keep_what_the_renderer_reads(doc: &mut serde_json::Value) -> Vec<String> {
 
 /// A pruned glTF document as the `gltf` crate's `Root`; when it does not deserialize, the
 /// error names the first object that does not (`nodes[3]: missing field ...`).
-fn root_from_json(doc: serde_json::Value) -> std::result::Result<::gltf::json::Root, String> {
+/// (The value is read in place, never copied: an embedded buffer's base64 text may be most of
+/// the document.)
+fn root_from_json(doc: &serde_json::Value) -> std::result::Result<::gltf::json::Root, String> {
     use ::gltf::json as j;
+    use serde::Deserialize as _;
     fn first_bad<T: serde::de::DeserializeOwned>(doc: &serde_json::Value, key: &str) -> Option<String> {
         let items = doc.get(key)?.as_array()?;
-        items
-            .iter()
-            .enumerate()
-            .find_map(|(i, item)| serde_json::from_value::<T>(item.clone()).err().map(|e| format!("{key}[{i}]: {e}")))
+        items.iter().enumerate().find_map(|(i, item)| T::deserialize(item).err().map(|e| format!("{key}[{i}]: {e}")))
     }
-    match serde_json::from_value::<j::Root>(doc.clone()) {
+    match j::Root::deserialize(doc) {
         Ok(root) => Ok(root),
         Err(e) => {
-            let named = first_bad::<j::Scene>(&doc, "scenes")
-                .or_else(|| first_bad::<j::Node>(&doc, "nodes"))
-                .or_else(|| first_bad::<j::Mesh>(&doc, "meshes"))
-                .or_else(|| first_bad::<j::Accessor>(&doc, "accessors"))
-                .or_else(|| first_bad::<j::buffer::View>(&doc, "bufferViews"))
-                .or_else(|| first_bad::<j::Buffer>(&doc, "buffers"))
-                .or_else(|| {
-                    serde_json::from_value::<j::Asset>(doc.get("asset")?.clone()).err().map(|e| format!("asset: {e}"))
-                });
+            let named = first_bad::<j::Scene>(doc, "scenes")
+                .or_else(|| first_bad::<j::Node>(doc, "nodes"))
+                .or_else(|| first_bad::<j::Mesh>(doc, "meshes"))
+                .or_else(|| first_bad::<j::Accessor>(doc, "accessors"))
+                .or_else(|| first_bad::<j::buffer::View>(doc, "bufferViews"))
+                .or_else(|| first_bad::<j::Buffer>(doc, "buffers"))
+                .or_else(|| j::Asset::deserialize(doc.get("asset")?).err().map(|e| format!("asset: {e}")));
             Err(format!("not a valid glTF 2.0 file: {}", named.unwrap_or_else(|| e.to_string())))
         }
     }
+}
+
+/// A glTF file's JSON text and, for a GLB, its BIN chunk, each owned, the file's bytes dropped.
+fn split_glb(bytes: Vec<u8>) -> std::result::Result<(Vec<u8>, Option<Vec<u8>>), ::gltf::Error> {
+    if !bytes.starts_with(b"glTF") {
+        return Ok((bytes, None));
+    }
+    let glb = ::gltf::binary::Glb::from_slice(&bytes)?;
+    Ok((glb.json.into_owned(), glb.bin.map(|b| b.into_owned())))
 }
 
 /// The smallest `byteLength` a buffer may declare: one triangle's three u8 indices would fit,
