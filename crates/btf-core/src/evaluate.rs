@@ -239,7 +239,8 @@ pub const OFF_DOME_PAIRS: usize = 64;
 /// Accuracy of `model` against a procedural material at `n` random (view, light) pairs off the
 /// dome ([`off_dome_directions`] up to the dome's largest polar angle): what a render asks for
 /// between measured directions, with the generator itself as the ground truth (not an
-/// interpolation of the dome). Only procedural data has such a ground truth.
+/// interpolation of the dome). Only procedural data has such a ground truth. Its
+/// [`Accuracy::pole_rings`] is empty (the rings are the same as [`evaluate`]'s).
 pub fn evaluate_off_dome(
     model: &dyn BtfModel,
     truth: &crate::generate::ProceduralBtf,
@@ -258,7 +259,8 @@ pub fn evaluate_off_dome(
     let (views, lights) = off_dome_directions(max_theta, n, seed)?;
     let src = truth.with_directions(views, lights)?;
     let pairs: Vec<u32> = (0..n as u32).map(|i| i * n as u32 + i).collect();
-    let mut acc = evaluate(model, &src, &pairs, opts)?;
+    // The pole rings do not depend on the judged pairs: the on-dome accuracy has them already.
+    let mut acc = evaluate(model, &src, &pairs, &EvalOptions { pole_rings: false, ..*opts })?;
     acc.set = "off-dome";
     Ok(acc)
 }
