@@ -21,6 +21,13 @@ pub(crate) fn parse_angles(s: &str) -> Result<Direction, String> {
     Direction::from_spherical_deg(t, p).map_err(|e| e.to_string())
 }
 
+/// Parses a linear exposure: finite and above 0 (`Tonemap::new`'s rule, so a bad value is
+/// refused before any work).
+pub(crate) fn parse_exposure(s: &str) -> Result<f32, String> {
+    let e: f32 = s.trim().parse().map_err(|_| format!("'{s}' is not a number"))?;
+    btf_core::image::Tonemap::new(e).map(|t| t.exposure).map_err(|e| e.to_string())
+}
+
 /// Parses "WxH" in pixels (each side 1..=MAX_IMAGE_SIDE; what a command can afford in pixels
 /// is checked where the size is used).
 pub(crate) fn parse_size(s: &str) -> Result<(u32, u32), String> {

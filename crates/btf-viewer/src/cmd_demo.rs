@@ -21,6 +21,7 @@ use btf_core::model::neural::NeuralModel;
 use btf_core::sweep::{GpuProbe, SweepConfig};
 use clap::Args;
 
+use crate::args::parse_exposure;
 use crate::progress;
 use crate::report::{AccuracyRow, Figure, Report, Step};
 
@@ -49,7 +50,7 @@ pub(crate) struct DemoArgs {
     chart_steps: u64,
     /// Linear exposure of the PNG images, > 0 [default: automatic per image, the 99th
     /// percentile of the lit pixels' luminance at linear 0.9].
-    #[arg(long)]
+    #[arg(long, value_parser = parse_exposure)]
     exposure: Option<f32>,
 }
 
@@ -85,9 +86,6 @@ impl Demo {
 pub(crate) fn run(a: DemoArgs) -> Result<()> {
     let cfg = DemoConfig { material: a.material, size: a.size, steps: a.steps, seed: 1 };
     cfg.validate()?;
-    if let Some(e) = a.exposure {
-        Tonemap::new(e)?;
-    }
     let t0 = Instant::now();
     btf_core::fs::create_output_dir(&a.output)?;
     let threads = rayon::current_num_threads();

@@ -14,7 +14,7 @@ use btf_core::render::{self, Camera, Light, RenderSettings};
 use clap::Args;
 use glam::Vec3;
 
-use crate::args::{MethodOrNone, parse_size};
+use crate::args::{MethodOrNone, parse_exposure, parse_size};
 use crate::cmd_synth::MethodArgs;
 
 fn parse_scene(s: &str) -> Result<Scene, String> {
@@ -116,7 +116,7 @@ pub(crate) struct RenderArgs {
     size: (u32, u32),
     /// Linear exposure applied before the sRGB tonemap of a PNG, > 0 [default: automatic, the
     /// 99th percentile of the lit pixels' luminance at linear 0.9; the value used is printed].
-    #[arg(long)]
+    #[arg(long, value_parser = parse_exposure)]
     exposure: Option<f32>,
     /// Render on the CPU reference instead of the GPU: one ray per pixel (the plane scene as the
     /// exact plane, other scenes against their triangles), the GPU's G-buffer and shading rules.
@@ -139,9 +139,6 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
         inputs.push(p);
     }
     check_output(&a.output, &inputs, OutputKind::Image)?;
-    if let Some(e) = a.exposure {
-        Tonemap::new(e)?;
-    }
     if truth_only && a.truth.is_some() {
         bail!("--truth with a procedural MODEL: the material is rendered once; give a model file to compare");
     }
