@@ -11,7 +11,7 @@ struct GpuQuery {
     light: vec4<f32>,
 }
 
-// Must match `GpuSynth` in crates/btf-core/src/gpu_layout.rs (320 bytes): a synthesis method's
+// Must match `GpuSynth` in crates/btf-core/src/gpu_layout/synth.rs (336 bytes): a synthesis method's
 // parameters and where its derived data lies in `planes` (fields of other methods are zero).
 struct GpuSynth {
     seed: u32,
@@ -30,10 +30,11 @@ struct GpuSynth {
     importance_max: f32,
     quilt_example_width: u32,
     quilt_example_height: u32,
+    period: GpuPeriod,
     pyramid: GpuPyramid,
 }
 
-// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout.rs (416 bytes).
+// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout/mod.rs (432 bytes).
 struct GpuEvalParams {
     n_queries: u32,
     pad0: u32,

@@ -69,7 +69,7 @@ fn hex_weights(w: vec3<f32>, d: vec3<f32>, synth: GpuSynth) -> vec3<f32> {
 fn hex_tile_fetch(synth: GpuSynth, pos: PlanePoint, footprint: f32, out: ptr<function, Activation>, out_offset: u32) {
     let pyramid = synth.pyramid;
     let c = synth.channels;
-    let grid = triangle_grid(pos);
+    let grid = periodic_grid(pos, synth.period);
     let lod = pyramid_lod(pyramid, footprint * pyramid.side);
     let addressing = placement_addressing(synth.placement);
     var col0: Activation;

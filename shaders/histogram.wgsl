@@ -50,7 +50,7 @@ fn decorrelation_unproject(synth: GpuSynth, y: ptr<function, Activation>, out: p
 fn histogram_fetch(synth: GpuSynth, pos: PlanePoint, footprint: f32, out: ptr<function, Activation>, out_offset: u32) {
     let pyramid = synth.pyramid;
     let c = synth.channels;
-    let grid = triangle_grid(pos);
+    let grid = periodic_grid(pos, synth.period);
     let lod = pyramid_lod(pyramid, footprint * pyramid.side);
     let addressing = placement_addressing(synth.placement);
     var g0: Activation;

@@ -6,7 +6,7 @@
 fn linear_blend_fetch(synth: GpuSynth, pos: PlanePoint, footprint: f32, out: ptr<function, Activation>, out_offset: u32) {
     let pyramid = synth.pyramid;
     let c = synth.channels;
-    let grid = triangle_grid(pos);
+    let grid = periodic_grid(pos, synth.period);
     let lod = pyramid_lod(pyramid, footprint * pyramid.side);
     var x: Activation;
     for (var ch = 0u; ch < c; ch++) {

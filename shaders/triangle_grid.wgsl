@@ -71,7 +71,14 @@ fn skewed_coord(pos: PlanePoint) -> SkewedCoord {
     let tx = lo_frac + GRID_SCALE * pos.frac.x - 2.0 * pos.frac.y;
     let int_y = pos.cell.y * 4;
     let ty = 4.0 * pos.frac.y;
-    let t = vec2<f32>(tx, ty);
+    return split_skewed(vec2<i32>(int_x, int_y), vec2<f32>(tx, ty));
+}
+
+// split_skewed: floor and fract of the skewed coordinates whole + t (integer part, O(1) f32
+// part), with wrapping vertex ids.
+fn split_skewed(whole: vec2<i32>, t: vec2<f32>) -> SkewedCoord {
+    let int_x = whole.x;
+    let int_y = whole.y;
     let fl = floor(t);
     var f = t - fl;
     var base = vec2<i32>(int_x + i32(fl.x), int_y + i32(fl.y));
@@ -97,8 +104,11 @@ fn unskew(ds: vec2<f32>) -> vec2<f32> {
 // (Mikkelsen's branch-free form: s = step(0, -z), s2 = 2s - 1).
 fn triangle_grid(pos: PlanePoint) -> TriangleGrid {
     let sc = skewed_coord(pos);
-    let base_id = sc.base;
-    let f = sc.f;
+    return triangle_of(sc.base, sc.f);
+}
+
+// triangle_of: the triangle at skewed coordinates base_id + f (f in [0, 1)^2).
+fn triangle_of(base_id: vec2<i32>, f: vec2<f32>) -> TriangleGrid {
     let z = 1.0 - f.x - f.y;
     let s = select(0.0, 1.0, -z >= 0.0);
     let s2 = 2.0 * s - 1.0;

@@ -11,7 +11,8 @@
 //! |---|---|
 //! | `shaders/position.wgsl` | `btf_core::position` (`PlanePoint`) |
 //! | `shaders/hash.wgsl` | `btf_core::synth::hash` (`hash_u32`, `hash_vertex`, `vertex_random`) |
-//! | `shaders/triangle_grid.wgsl` | `btf_core::synth::triangle_grid` (`skewed_coord`, `triangle_grid`) |
+//! | `shaders/triangle_grid.wgsl` | `btf_core::synth::triangle_grid` (`skewed_coord`, `split_skewed`, `triangle_grid`, `triangle_of`) |
+//! | `shaders/period.wgsl` | `btf_core::synth::period` (`periodic_coord`, `canonical_vertex`, `periodic_grid`) |
 //! | `shaders/pyramid.wgsl` | `btf_core::synth::pyramid::Pyramid::{lod, fetch}` |
 //! | `shaders/tiling.wgsl` | `btf_core::synth::tiling::fetch` |
 //! | `shaders/patch.wgsl` | `btf_core::synth::patch::{patch_half_extent, patch_uv}` |
@@ -35,7 +36,7 @@
 //! | `shaders/tonemap.wgsl` | `btf_core::render::tonemap::tonemap_srgb8`, `btf_core::image::Tonemap` (the renderer's last pass, [`tonemap_shader`]) |
 //!
 //! The synthesis files (`pyramid`, `tiling`, `patch`, `linear_blend`, `histogram`, `hex_tile`,
-//! `quilt`) and `hash` / `triangle_grid` are composed into every evaluator and shading shader;
+//! `quilt`) and `hash` / `triangle_grid` / `period` are composed into every evaluator and shading shader;
 //! `lookup` and `pca` only into the PCA shader. A test (`every_shader_file_is_in_the_table`)
 //! checks that each file under `shaders/` is named here and composed somewhere.
 //!
@@ -151,6 +152,8 @@ pub const POSITION: Source = source!("position.wgsl");
 pub const HASH: Source = source!("hash.wgsl");
 /// `shaders/triangle_grid.wgsl`.
 pub const TRIANGLE_GRID: Source = source!("triangle_grid.wgsl");
+/// `shaders/period.wgsl`.
+pub const PERIOD: Source = source!("period.wgsl");
 /// `shaders/pyramid.wgsl`.
 pub const PYRAMID: Source = source!("pyramid.wgsl");
 /// `shaders/tiling.wgsl`.
@@ -189,10 +192,11 @@ pub const EVAL: Source = source!("eval.wgsl");
 pub const DEBUG_STAGES: Source = source!("debug_stages.wgsl");
 
 /// The evaluator's files in dependency order (after the generated prelude).
-pub const EVAL_SOURCES: [Source; 18] = [
+pub const EVAL_SOURCES: [Source; 19] = [
     POSITION,
     HASH,
     TRIANGLE_GRID,
+    PERIOD,
     RUSINKIEWICZ,
     CONCENTRIC,
     MLP,

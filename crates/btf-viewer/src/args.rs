@@ -42,6 +42,15 @@ pub(crate) fn parse_size(s: &str) -> Result<(u32, u32), String> {
     Ok((p(w)?, p(h)?))
 }
 
+/// Parses "U,V", a synthesis period in whole example widths (0 = not periodic along that axis).
+pub(crate) fn parse_period(s: &str) -> Result<btf_core::synth::Period, String> {
+    let (u, v) = s.split_once(',').ok_or_else(|| format!("'{s}': expected U,V in whole example widths, e.g. 15,0"))?;
+    let p = |x: &str| -> Result<u32, String> {
+        x.trim().parse().map_err(|_| format!("'{x}' is not a whole number of example widths (0 = not periodic)"))
+    };
+    btf_core::synth::Period::new(p(u)?, p(v)?).map_err(|e| e.to_string())
+}
+
 /// Parses "X,Y" in example widths into an exact plane point (|X|, |Y| < 2^30).
 pub(crate) fn parse_at(s: &str) -> Result<PlanePoint, String> {
     let (x, y) = s.split_once(',').ok_or_else(|| format!("'{s}': expected X,Y in example widths, e.g. 0,0"))?;

@@ -226,7 +226,13 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
         );
     }
     let synth = match a.method.0 {
-        Some(method) => Some(a.method_args.synthesizer(method, model.plane_u().clone())?),
+        Some(method) => {
+            let (surface, warnings) = mesh.synthesis_period(a.uv_scale);
+            for line in &warnings {
+                eprintln!("warning: {line}");
+            }
+            Some(a.method_args.synthesizer_on(method, model.plane_u().clone(), surface)?)
+        }
         None => None,
     };
     let img = if a.cpu {

@@ -11,10 +11,10 @@ use btf_core::image::Tonemap;
 use btf_core::model::file::{AnyModel, load_any};
 use btf_core::model::plane::FeaturePlane;
 use btf_core::position::PlanePoint;
-use btf_core::synth::{Filter, Placement, SynthMethod, SynthOptions, Synthesizer, Window, render_window};
+use btf_core::synth::{Filter, Period, Placement, SynthMethod, SynthOptions, Synthesizer, Window, render_window};
 use clap::Args;
 
-use crate::args::{parse_angles, parse_at, parse_size};
+use crate::args::{parse_angles, parse_at, parse_period, parse_size};
 
 /// One line per method, for `--help`.
 pub(crate) fn method_help() -> String {
@@ -49,12 +49,19 @@ pub(crate) struct MethodArgs {
     /// the square).
     #[arg(long, default_value_t = 3.0)]
     quilt_size: f32,
+    /// Synthesis period U,V in whole example widths (0 = not periodic along that axis): the
+    /// synthesized plane repeats after it, so a surface whose uv wraps shows no seam there.
+    /// `btf render` takes it from the scene by default (the built-in sphere's u wraps at uv
+    /// scale x 1); 0,0 turns that off. Not with quilting.
+    #[arg(long, value_parser = parse_period)]
+    period: Option<Period>,
 }
 
 impl MethodArgs {
     /// The synthesizer options these arguments select for `method`.
     pub(crate) fn options(&self, method: SynthMethod) -> SynthOptions {
         let mut o = SynthOptions::new(method);
+        o.period = self.period.unwrap_or(Period::NONE);
         o.seed = self.seed;
         o.placement = self.placement;
         o.filter = self.filter;
@@ -67,8 +74,30 @@ impl MethodArgs {
 
     /// Binds `method` to `example`, printing what was precomputed and how long it took.
     pub(crate) fn synthesizer(&self, method: SynthMethod, example: FeaturePlane) -> Result<Synthesizer> {
+        self.synthesizer_on(method, example, Period::NONE)
+    }
+
+    /// [`MethodArgs::synthesizer`] on a surface whose own period is `surface` (used unless
+    /// `--period` is given; not for quilting, which says so).
+    pub(crate) fn synthesizer_on(
+        &self,
+        method: SynthMethod,
+        example: FeaturePlane,
+        surface: Period,
+    ) -> Result<Synthesizer> {
         let t0 = Instant::now();
-        let s = Synthesizer::new(example, self.options(method))?;
+        let mut options = self.options(method);
+        if self.period.is_none() {
+            if method == SynthMethod::Quilt && !surface.is_none() {
+                eprintln!(
+                    "warning: the surface's uv wraps (period {surface} example widths) but quilting cannot be \
+                     periodic: a seam shows where the uv wraps"
+                );
+            } else {
+                options.period = surface;
+            }
+        }
+        let s = Synthesizer::new(example, options)?;
         eprintln!("[cpu] {} (derived in {:.2} s)", s.describe(), t0.elapsed().as_secs_f64());
         if let Some(q) = s.quilt() {
             let e = s.example();

@@ -248,3 +248,23 @@ fn mismatched_examples_are_errors() {
     let e = Evaluator::with_synthesis(&gpu, &m, &three).err().expect("3 channels for an 8-channel model");
     assert!(e.to_string().contains("3-channel"), "{e}");
 }
+
+/// Periodic synthesis (`shaders/period.wgsl`): the rescaled grid along u, the canonical vertex
+/// ids and the wrapped cells, for every blending method, at the far cells of the query image
+/// (which the period wraps back). The integer steps are exact on both sides and the f32 steps
+/// are products and sums in the CPU's order, so each method keeps its own tolerance.
+#[test]
+fn periodic_synthesis_far_from_the_origin() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    for (method, tolerance) in [
+        (SynthMethod::Linear, BLEND_QUERY_TOLERANCE),
+        (SynthMethod::Histogram, HISTOGRAM_QUERY_TOLERANCE),
+        (SynthMethod::Hex, HEX_QUERY_TOLERANCE),
+    ] {
+        for (u, v) in [(3, 2), (15, 0), (0, 7)] {
+            let period = btf_core::synth::Period::new(u, v).unwrap();
+            let options = SynthOptions { period, seed: 17, ..SynthOptions::new(method) };
+            check(&gpu, &format!("synth_{method}_period_{u}x{v}"), options, tolerance);
+        }
+    }
+}

@@ -6,6 +6,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::error::{Error, Result};
 use crate::model::PositionalFeatures;
 use crate::synth::decorrelate::Decorrelation;
+use crate::synth::period::Period;
 use crate::synth::pyramid::{Filter, Pyramid};
 use crate::synth::{Placement, SynthMethod, Synthesizer};
 
@@ -74,7 +75,28 @@ pub const PLACEMENT_INSIDE: u32 = 0;
 /// `shaders/patch.wgsl`.
 pub const PLACEMENT_WRAP: u32 = 1;
 
-/// A synthesis method's per-model data (320 bytes): its parameters and where its derived data
+/// A synthesis period (16 bytes): [`Period`]'s fields. Must match `GpuPeriod` in
+/// `shaders/period.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuPeriod {
+    /// Period along u, example widths (0: none).
+    pub u: u32,
+    /// Period along v, example widths (0: none).
+    pub v: u32,
+    /// Vertex steps of the grid per period along u ([`Period::ids_u`]).
+    pub ids_u: u32,
+    /// 1 / P_u ([`Period::inv_u`]).
+    pub inv_u: f32,
+}
+
+impl From<Period> for GpuPeriod {
+    fn from(p: Period) -> Self {
+        Self { u: p.u(), v: p.v(), ids_u: p.ids_u(), inv_u: p.inv_u() }
+    }
+}
+
+/// A synthesis method's per-model data (336 bytes): its parameters and where its derived data
 /// lies in the `planes` buffer. Must match `GpuSynth` in `shaders/eval.wgsl`. All zero when the
 /// evaluator fetches the plain tiled plane. Which method runs is fixed when the shader is
 /// composed (`btf_gpu::shaders::PositionalSource`), not read from here; fields of other methods
@@ -115,6 +137,8 @@ pub struct GpuSynth {
     pub quilt_example_width: u32,
     /// Quilting: height of the example in texels.
     pub quilt_example_height: u32,
+    /// The synthesis period ([`Period`](crate::synth::period::Period); zero: none).
+    pub period: GpuPeriod,
     /// The pyramid fetched (the example's; the Gaussianized example's for histogram blending;
     /// the quilt's for quilting).
     pub pyramid: GpuPyramid,
@@ -137,6 +161,7 @@ impl GpuSynth {
                 Placement::Wrap => PLACEMENT_WRAP,
             },
             channels: synth.channels() as u32,
+            period: o.period.into(),
             ..Self::default()
         };
         match synth.method() {

@@ -41,6 +41,10 @@ pub struct Mesh {
     pub indices: Vec<u32>,
     /// One entry per merged primitive: its name and its range of `indices`.
     pub primitives: Vec<(String, std::ops::Range<u32>)>,
+    /// Where the uv wraps on the surface, in uv units along u and v (0: it does not): the UV
+    /// sphere's and the cube sphere's u wraps at 1. [`Mesh::synthesis_period`] turns it into
+    /// the synthesis period that makes the wrap seamless.
+    pub uv_period: Vec2,
 }
 
 impl Mesh {
@@ -107,15 +111,17 @@ impl Mesh {
             uv0,
             primitives: vec![("plane".into(), 0..6)],
             indices,
+            uv_period: Vec2::ZERO,
         }
     }
 
     /// A UV sphere of `radius` at the origin with `segments` (>= 3) around and `rings` (>= 2)
-    /// from pole to pole. u in [0, 1] around +y (the seam duplicated), v in [0, 1/2] from the
-    /// north pole: one example unit spans the same arc length along both axes at the equator.
+    /// from pole to pole. u in [0, 1] around +y (the seam duplicated; u wraps at 1,
+    /// [`Mesh::uv_period`]), v in [0, 1/2] from the north pole: one example unit spans the same
+    /// arc length along both axes at the equator.
     pub fn sphere(radius: f32, segments: u32, rings: u32) -> Mesh {
         let (segments, rings) = (segments.max(3), rings.max(2));
-        let mut m = Mesh::default();
+        let mut m = Mesh { uv_period: Vec2::new(1.0, 0.0), ..Mesh::default() };
         for r in 0..=rings {
             let theta = std::f32::consts::PI * r as f32 / rings as f32;
             for s in 0..=segments {
@@ -144,21 +150,31 @@ impl Mesh {
 
     /// A cube sphere of `radius` at the origin: each face of a cube, an `n` x `n` grid
     /// (n >= 1) spaced by equal angles, pushed onto the sphere. No pole pinches (a UV sphere's
-    /// tangent frame turns a whole revolution around each pole, which shows as a star); the
-    /// price is a uv seam along the cube's 12 edges. Each face's uv is its own square of side
-    /// 1/4 in a 3 x 2 atlas (one uv unit spans four faces' arc, 2 pi r, as around the UV
-    /// sphere's equator), so the faces show different parts of the synthesized plane. Frames are
-    /// exact: the tangent is the face's u axis projected onto the tangent plane (the direction
-    /// of dP/du), the handedness that of dP/dv.
+    /// tangent frame turns a whole revolution around each pole, which shows as a star). Each
+    /// face's uv is a square of side 1/4 (one uv unit spans four faces' arc, 2 pi r, as around
+    /// the UV sphere's equator), laid out so that as many of the cube's 12 edges as a plane
+    /// layout allows are continuous in uv: the four side faces +Z, +X, -Z, -X form a belt
+    /// u in [0, 1), v in [1/4, 1/2) whose u wraps at 1 ([`Mesh::uv_period`], made seamless by a
+    /// synthesis period), the top face lies above +Z and the bottom face below it. The other six
+    /// edges (three around each cap) are uv seams: a closed cube layout cannot avoid them. Frames
+    /// are exact: the tangent is the face's u axis projected onto the tangent plane (the
+    /// direction of dP/du), the handedness that of dP/dv.
     pub fn cube_sphere(radius: f32, n: u32) -> Mesh {
         let n = n.max(1);
-        let mut m = Mesh::default();
-        let axes = [Vec3::X, Vec3::NEG_X, Vec3::Y, Vec3::NEG_Y, Vec3::Z, Vec3::NEG_Z];
-        for (k, &c) in axes.iter().enumerate() {
-            // e_u x e_v = c: the grid runs counter-clockwise seen from outside.
-            let e_v = if c.y.abs() > 0.5 { Vec3::Z } else { Vec3::Y };
-            let e_u = e_v.cross(c);
-            let offset = Vec2::new(0.25 * (k % 3) as f32, 0.25 * (k / 3) as f32);
+        let mut m = Mesh { uv_period: Vec2::new(1.0, 0.0), ..Mesh::default() };
+        // (face centre, u axis, v axis, uv corner): e_u x e_v = centre, so each grid runs
+        // counter-clockwise seen from outside; neighbours in the layout share their edge's
+        // points at the same uv.
+        let faces = [
+            (Vec3::Z, Vec3::X, Vec3::Y, Vec2::new(0.0, 0.25)),
+            (Vec3::X, Vec3::NEG_Z, Vec3::Y, Vec2::new(0.25, 0.25)),
+            (Vec3::NEG_Z, Vec3::NEG_X, Vec3::Y, Vec2::new(0.5, 0.25)),
+            (Vec3::NEG_X, Vec3::Z, Vec3::Y, Vec2::new(0.75, 0.25)),
+            (Vec3::Y, Vec3::X, Vec3::NEG_Z, Vec2::new(0.0, 0.5)),
+            (Vec3::NEG_Y, Vec3::X, Vec3::Z, Vec2::new(0.0, 0.0)),
+        ];
+        for (c, e_u, e_v, offset) in faces {
+            debug_assert!((e_u.cross(e_v) - c).length() < 1e-6);
             let base = m.positions.len() as u32;
             for j in 0..=n {
                 for i in 0..=n {
@@ -187,6 +203,14 @@ impl Mesh {
         }
         m.primitives.push(("cube sphere".into(), 0..m.indices.len() as u32));
         m
+    }
+
+    /// The synthesis period that makes this mesh's uv wrap seamless at `uv_scale` example
+    /// widths per uv unit: [`Mesh::uv_period`] times the scale, when that is a whole number of
+    /// example widths; otherwise no period along that axis and a warning saying what shows and
+    /// what to change.
+    pub fn synthesis_period(&self, uv_scale: f32) -> (crate::synth::Period, Vec<String>) {
+        synthesis_period(self.uv_period, uv_scale)
     }
 
     /// A draped cloth of side `size` over the xz plane: a heightfield with soft diagonal folds
@@ -337,6 +361,33 @@ impl bevy_mikktspace::Geometry for Unwelded<'_> {
     }
 }
 
+/// [`Mesh::synthesis_period`] of a mesh whose uv wraps every `uv_period` uv units.
+pub fn synthesis_period(uv_period: Vec2, uv_scale: f32) -> (crate::synth::Period, Vec<String>) {
+    let mut warnings = Vec::new();
+
+    let mut whole = [0u32; 2];
+    for (axis, (name, p)) in [("u", uv_period.x), ("v", uv_period.y)].into_iter().enumerate() {
+        if p <= 0.0 {
+            continue;
+        }
+        let widths = p as f64 * uv_scale as f64;
+        let rounded = widths.round();
+        if (widths - rounded).abs() < 1e-3 && rounded >= 1.0 && rounded <= crate::synth::period::MAX_PERIOD as f64 {
+            whole[axis] = rounded as u32;
+        } else {
+            warnings.push(format!(
+                "the mesh's uv wraps along {name} every {widths:.3} example widths (uv scale {uv_scale}), not a whole \
+                 number from 1 to {}: synthesis cannot be periodic there and a seam shows where {name} = 0 meets \
+                 {name} = {p}; a uv scale of {} makes it seamless",
+                crate::synth::period::MAX_PERIOD,
+                (rounded.max(1.0) / p as f64)
+            ));
+        }
+    }
+    let period = crate::synth::Period::new(whole[0], whole[1]).expect("invariant: checked against MAX_PERIOD");
+    (period, warnings)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -377,6 +428,43 @@ mod tests {
             assert!(t.truncate().dot(dpdu) > 0.0, "tangent against du at triangle {tri:?}");
             assert!(bt.dot(dpdv) > 0.0, "bitangent against dv at triangle {tri:?}");
         }
+    }
+
+    #[test]
+    fn cube_sphere_uv_is_continuous_but_for_three_edges_around_each_cap() {
+        let m = Mesh::cube_sphere(1.0, 8);
+        assert_eq!(m.uv_period, Vec2::new(1.0, 0.0));
+        // Coincident vertices (the faces' shared edges) must have the same uv modulo the period,
+        // except on the six edges a cube layout must cut: the caps' edges with +X, -Z, -X.
+        let wrap = |uv: Vec2| Vec2::new(uv.x - uv.x.floor(), uv.y);
+        let (mut continuous, mut cut) = (0, 0);
+        for i in 0..m.positions.len() {
+            for j in i + 1..m.positions.len() {
+                if (m.positions[i] - m.positions[j]).length() > 1e-5 {
+                    continue;
+                }
+                let d = wrap(m.uv0[i]) - wrap(m.uv0[j]);
+                let d = Vec2::new(d.x - d.x.round(), d.y);
+                if d.length() < 1e-5 {
+                    continuous += 1;
+                    continue;
+                }
+                cut += 1;
+                let q = m.positions[i];
+                let on_cap_edge = q.y.abs() >= q.x.abs().max(q.z.abs()) - 1e-5;
+                let on_plus_z = q.z >= q.x.abs() - 1e-5;
+                let corner = on_plus_z && (q.z - q.x.abs()).abs() < 1e-5;
+                assert!(on_cap_edge && (!on_plus_z || corner), "a uv seam off the caps' three cut edges at {q}");
+            }
+        }
+        // Six edges of 9 points are continuous (the belt's four, the caps' edges with +Z), six
+        // are cut (7 inner points each, and the corners).
+        assert!(continuous >= 6 * 9 && cut >= 6 * 7, "{continuous} continuous, {cut} cut");
+        let (p, w) = m.synthesis_period(15.0);
+        assert_eq!((p.u(), p.v(), w.len()), (15, 0, 0));
+        let (p, w) = m.synthesis_period(15.5);
+        assert!(p.is_none() && w.len() == 1 && w[0].contains("seam"), "{w:?}");
+        assert!(Mesh::plane(1.0).synthesis_period(7.3).0.is_none());
     }
 
     #[test]

@@ -29,8 +29,8 @@
 
 use super::decorrelate::Decorrelation;
 use super::patch::{Placement, patch_uv};
+use super::period::{Period, periodic_grid};
 use super::pyramid::Pyramid;
-use super::triangle_grid::triangle_grid;
 use crate::error::{Error, Result};
 use crate::model::plane::MAX_CHANNELS;
 use crate::position::PlanePoint;
@@ -122,10 +122,11 @@ pub fn fetch(
     footprint: f32,
     seed: u32,
     placement: Placement,
+    period: Period,
     out: &mut [f32],
 ) -> [f32; 3] {
     let c = pyramid.channels();
-    let grid = triangle_grid(pos);
+    let grid = periodic_grid(pos, period);
     let lod = pyramid.lod(footprint * side);
     let mut col = [[0.0f32; MAX_CHANNELS]; 3];
     let mut d = [0.0f32; 3];

@@ -52,8 +52,8 @@
 
 use super::decorrelate::Decorrelation;
 use super::patch::{Placement, patch_uv};
+use super::period::{Period, periodic_grid};
 use super::pyramid::{Pyramid, level_count, parent};
-use super::triangle_grid::triangle_grid;
 use crate::error::{Error, Result};
 use crate::model::plane::{FeaturePlane, MAX_CHANNELS};
 use crate::position::PlanePoint;
@@ -210,9 +210,17 @@ impl HistogramData {
 
     /// The synthesized features at `pos` (footprint in example widths) into `out[..channels]`.
     #[inline]
-    pub fn fetch(&self, pos: PlanePoint, footprint: f32, seed: u32, placement: Placement, out: &mut [f32]) {
+    pub fn fetch(
+        &self,
+        pos: PlanePoint,
+        footprint: f32,
+        seed: u32,
+        placement: Placement,
+        period: Period,
+        out: &mut [f32],
+    ) {
         let c = self.decorrelation.channels();
-        let grid = triangle_grid(pos);
+        let grid = periodic_grid(pos, period);
         let lod = self.gaussian.lod(footprint * self.side);
         let addressing = placement.addressing();
         let mut g = [[0.0f32; MAX_CHANNELS]; 3];
@@ -445,7 +453,7 @@ mod tests {
         let mut acc = 0.0;
         for i in 0..50 {
             let pos = PlanePoint::from_uv(Vec2::new(0.37 * i as f32, 0.53 * i as f32));
-            d.fetch(pos, 4.0, 1, Placement::Inside, &mut out);
+            d.fetch(pos, 4.0, 1, Placement::Inside, Period::NONE, &mut out);
             acc += out[0] as f64;
         }
         let got = acc / 50.0;

@@ -11,12 +11,13 @@
 //! histogram tests report its Wasserstein distance to the example next to histogram blending's.
 
 use super::patch::{Placement, patch_uv};
+use super::period::{Period, periodic_grid};
 use super::pyramid::Pyramid;
-use super::triangle_grid::triangle_grid;
 use crate::model::plane::MAX_CHANNELS;
 use crate::position::PlanePoint;
 
 /// The linear blend at `pos` into `out[..channels]` (`side` = max(width, height) of the example).
+#[allow(clippy::too_many_arguments, reason = "mirrors the shader entry's inputs")]
 #[inline]
 pub fn fetch(
     pyramid: &Pyramid,
@@ -25,10 +26,11 @@ pub fn fetch(
     footprint: f32,
     seed: u32,
     placement: Placement,
+    period: Period,
     out: &mut [f32],
 ) {
     let c = pyramid.channels();
-    let grid = triangle_grid(pos);
+    let grid = periodic_grid(pos, period);
     let lod = pyramid.lod(footprint * side);
     let mut x = [0.0f32; MAX_CHANNELS];
     out[..c].fill(0.0);

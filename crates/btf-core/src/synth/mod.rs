@@ -74,6 +74,7 @@ pub mod hex_tile;
 pub mod histogram;
 pub mod linear_blend;
 pub mod patch;
+pub mod period;
 pub mod pyramid;
 pub mod quilt;
 pub mod stats;
@@ -88,6 +89,7 @@ use rayon::prelude::*;
 
 pub use hex_tile::HexOptions;
 pub use patch::Placement;
+pub use period::Period;
 pub use pyramid::Filter;
 pub use quilt::QuiltOptions;
 pub use window::{Window, image_from_plane, plane_from_image, render_window};
@@ -185,6 +187,9 @@ pub struct SynthOptions {
     pub hex: HexOptions,
     /// Quilting's parameters.
     pub quilt: QuiltOptions,
+    /// The period of the synthesized plane in whole example widths ([`Period::NONE`] by
+    /// default): for closed surfaces whose uv wraps ([`period`]).
+    pub period: Period,
 }
 
 /// The most texels an example may have for synthesis: 2^24 (4096 x 4096; measured examples are
@@ -201,6 +206,13 @@ impl SynthOptions {
     pub fn validate(&self) -> Result<()> {
         self.hex.validate()?;
         self.quilt.validate()?;
+        if self.method == SynthMethod::Quilt && !self.period.is_none() {
+            return Err(Error::InvalidArgument(format!(
+                "quilting cannot be periodic (period {}): its quilt is a finite torus of its own size; \
+                 use tiling, linear, histogram or hex on a surface whose uv wraps",
+                self.period
+            )));
+        }
         if !(histogram::MIN_LUT_WIDTH..=histogram::MAX_LUT_WIDTH).contains(&self.lut_width) {
             return Err(Error::InvalidArgument(format!(
                 "LUT width {} outside {}..={}",
@@ -222,6 +234,7 @@ impl SynthOptions {
             lut_width: histogram::DEFAULT_LUT_WIDTH,
             hex: HexOptions::default(),
             quilt: QuiltOptions::default(),
+            period: Period::NONE,
         }
     }
 }
@@ -366,6 +379,9 @@ impl Synthesizer {
             self.options.seed,
             self.options.filter.name()
         );
+        if !self.options.period.is_none() {
+            s += &format!(", period {} example widths", self.options.period);
+        }
         match &self.prepared {
             Prepared::Tiling(_) => {}
             Prepared::Linear(_) => s += &format!(", placement {}", self.options.placement.name()),
@@ -417,14 +433,25 @@ impl Synthesizer {
             Prepared::Tiling(_) => single(pos.cell, pos.frac),
             Prepared::Quilt(q) => single(IVec2::ZERO, q.source_uv(pos)),
             _ => {
-                let g = triangle_grid::triangle_grid(pos);
+                let g = period::periodic_grid(pos, o.period);
                 let rotation = if o.method == SynthMethod::Hex { o.hex.rotation } else { 0.0 };
                 let uv = [0, 1, 2]
                     .map(|i| wrap(patch::patch_uv(g.vertex[i], g.rel[i], pos.frac, o.seed, rotation, o.placement)));
                 let weight = match &self.prepared {
                     Prepared::Hex(p, d) => {
                         let mut out = [0.0f32; crate::model::plane::MAX_CHANNELS];
-                        hex_tile::fetch(p, d, self.side, &o.hex, pos, footprint, o.seed, o.placement, &mut out)
+                        hex_tile::fetch(
+                            p,
+                            d,
+                            self.side,
+                            &o.hex,
+                            pos,
+                            footprint,
+                            o.seed,
+                            o.placement,
+                            o.period,
+                            &mut out,
+                        )
                     }
                     _ => g.w,
                 };
@@ -459,10 +486,12 @@ impl PositionalFeatures for Synthesizer {
         let o = &self.options;
         match &self.prepared {
             Prepared::Tiling(p) => tiling::fetch(p, self.side, pos, footprint, out),
-            Prepared::Linear(p) => linear_blend::fetch(p, self.side, pos, footprint, o.seed, o.placement, out),
-            Prepared::Histogram(h) => h.fetch(pos, footprint, o.seed, o.placement, out),
+            Prepared::Linear(p) => {
+                linear_blend::fetch(p, self.side, pos, footprint, o.seed, o.placement, o.period, out)
+            }
+            Prepared::Histogram(h) => h.fetch(pos, footprint, o.seed, o.placement, o.period, out),
             Prepared::Hex(p, d) => {
-                hex_tile::fetch(p, d, self.side, &o.hex, pos, footprint, o.seed, o.placement, out);
+                hex_tile::fetch(p, d, self.side, &o.hex, pos, footprint, o.seed, o.placement, o.period, out);
             }
             Prepared::Quilt(q) => q.fetch(pos, footprint, out),
         }

@@ -107,7 +107,14 @@ pub fn skewed_coord(pos: PlanePoint) -> (IVec2, Vec2) {
     let tx = lo_frac + GRID_SCALE * pos.frac.x - 2.0 * pos.frac.y;
     let int_y = pos.cell.y.wrapping_mul(4);
     let ty = 4.0 * pos.frac.y;
-    let t = Vec2::new(tx, ty);
+    split_skewed(IVec2::new(int_x, int_y), Vec2::new(tx, ty))
+}
+
+/// floor and fract of the skewed coordinates `whole + t` (integer part, O(1) f32 part), with
+/// wrapping vertex ids.
+#[inline]
+pub fn split_skewed(whole: IVec2, t: Vec2) -> (IVec2, Vec2) {
+    let (int_x, int_y) = (whole.x, whole.y);
     let fl = crate::num::floor2(t);
     let mut f = t - fl;
     let mut base = IVec2::new(int_x.wrapping_add(fl.x as i32), int_y.wrapping_add(fl.y as i32));
@@ -134,6 +141,12 @@ fn unskew(ds: Vec2) -> Vec2 {
 #[inline]
 pub fn triangle_grid(pos: PlanePoint) -> TriangleGrid {
     let (base_id, f) = skewed_coord(pos);
+    triangle_of(base_id, f)
+}
+
+/// The triangle at skewed coordinates `base_id + f` (`f` in [0, 1)^2).
+#[inline]
+pub fn triangle_of(base_id: IVec2, f: Vec2) -> TriangleGrid {
     let z = 1.0 - f.x - f.y;
     let s = if -z >= 0.0 { 1.0f32 } else { 0.0 };
     let s2 = 2.0 * s - 1.0;

@@ -189,3 +189,100 @@ fn no_seams_with_inside_placement_on_a_non_tileable_example() {
         }
     }
 }
+
+/// Periodic synthesis across the wrap (the seam a sphere shows at u = 0 = 1): the energy of the
+/// pixel pairs that meet across the wrap, over the interior pairs, is within this relative
+/// distance of the same figure on the continuous plane across 0 (the grid's phase there is the
+/// wrap's; hex-tiling's narrow transitions make that phase's own figure 1.28 rather than 1).
+const WRAP_VS_CONTINUOUS_MAX: f64 = 0.15;
+/// Without the period the same surface shows a seam above this (content from x = P and x = 0 of
+/// the aperiodic plane is unrelated: about twice the variance over the interior's neighbour
+/// difference; measured 3.8-5.4).
+const WRAP_APERIODIC_MIN: f64 = 2.0;
+
+/// The surface a closed mesh shows where its uv wraps, one pixel per texel, `rows` example
+/// widths tall from 0.25: `n` pixels ending at P, then `n` starting at 0 (along v when
+/// `along_v`); with `period` 0 the continuous plane from -n to n pixels instead. Returns the
+/// plane and the seam's column.
+fn wrapped_surface(s: &Synthesizer, period: u32, n: u32, rows: u32, along_v: bool) -> (FeaturePlane, u32) {
+    let texels = s.example().width();
+    let c = s.example().channels();
+    let dx = 1.0 / texels as f64;
+    let (w, h) = (2 * n, rows * texels);
+    let mut data = Vec::with_capacity((w * h) as usize * c);
+    let mut out = vec![0.0f32; c];
+    for j in 0..h {
+        for i in 0..w {
+            // Across the wrap: P - n dx .. P, then 0 .. n dx.
+            let along = if i < n { period as f64 - (n - i) as f64 * dx } else { (i - n) as f64 * dx } + 0.5 * dx;
+            // period 0: the continuous plane across 0 (the interior reference at the wrap's grid phase).
+            let along = if period == 0 && i < n { along - period as f64 } else { along };
+            let across = 0.25 + (j as f64 + 0.5) * dx;
+            let p = if along_v { DVec2::new(across, along) } else { DVec2::new(along, across) };
+            btf_core::model::PositionalFeatures::fetch(s, PlanePoint::from_f64(p), dx as f32, &mut out);
+            data.extend_from_slice(&out);
+        }
+    }
+    (FeaturePlane::from_data(w, h, c, data).unwrap(), n)
+}
+
+/// Per channel, the mean squared difference of horizontal neighbours at column pair (seam - 1,
+/// seam) over that of every other horizontal pair; the mean over channels.
+fn wrap_ratio(plane: &FeaturePlane, seam: u32) -> f64 {
+    let c = plane.channels();
+    let (mut at, mut rest) = (vec![0.0f64; c], vec![0.0f64; c]);
+    let (mut n_at, mut n_rest) = (0u64, 0u64);
+    for y in 0..plane.height() {
+        for x in 0..plane.width() - 1 {
+            let (a, b) = (plane.texel(x, y), plane.texel(x + 1, y));
+            let slot = if x + 1 == seam { &mut at } else { &mut rest };
+            for ch in 0..c {
+                slot[ch] += ((a[ch] - b[ch]) as f64).powi(2);
+            }
+            if x + 1 == seam { n_at += 1 } else { n_rest += 1 }
+        }
+    }
+    (0..c).map(|ch| (at[ch] / n_at as f64) / (rest[ch] / n_rest as f64).max(1e-30)).sum::<f64>() / c as f64
+}
+
+#[test]
+fn periodic_synthesis_has_no_seam_at_the_wrap() {
+    let dir = out_dir("periodic");
+    let example = feature_stack(&procedural(Material::Stone, 64, false, 4));
+    println!("energy across the wrap over the interior's (1 = no seam), 7-channel stone, one pixel per texel:");
+    println!("  method      axis  period  with the period  without  continuous plane across 0");
+    for m in [SynthMethod::Linear, SynthMethod::Histogram, SynthMethod::Hex] {
+        for (along_v, p) in [(false, 3u32), (true, 2u32)] {
+            let period = if along_v { btf_core::synth::Period::new(0, p) } else { btf_core::synth::Period::new(p, 0) };
+            let o = SynthOptions { seed: 5, period: period.unwrap(), ..SynthOptions::new(m) };
+            let periodic = Synthesizer::new(example.clone(), o).unwrap();
+            let plain =
+                Synthesizer::new(example.clone(), SynthOptions { period: btf_core::synth::Period::NONE, ..o }).unwrap();
+            // Exactly periodic: a query and its translate by the period agree to the bit.
+            let mut a = vec![0.0f32; 7];
+            let mut b = vec![0.0f32; 7];
+            for k in 0..50 {
+                let q = DVec2::new(0.137 * k as f64, 0.071 * k as f64 - 1.0);
+                let shift = if along_v { DVec2::new(0.0, -(p as f64)) } else { DVec2::new(4.0 * p as f64, 0.0) };
+                btf_core::model::PositionalFeatures::fetch(&periodic, PlanePoint::from_f64(q), 0.0, &mut a);
+                btf_core::model::PositionalFeatures::fetch(&periodic, PlanePoint::from_f64(q + shift), 0.0, &mut b);
+                if PlanePoint::from_f64(q).frac == PlanePoint::from_f64(q + shift).frac {
+                    assert_eq!(a, b, "{m}: not periodic at {q}");
+                }
+            }
+            let (with, seam) = wrapped_surface(&periodic, p, 96, 64, along_v);
+            let (without, _) = wrapped_surface(&plain, p, 96, 64, along_v);
+            let (across_zero, _) = wrapped_surface(&plain, 0, 96, 64, along_v);
+            let (rw, ro, r0) = (wrap_ratio(&with, seam), wrap_ratio(&without, seam), wrap_ratio(&across_zero, seam));
+            let axis = if along_v { "v" } else { "u" };
+            println!("  {:<10}  {axis:<4}  {p:>6}  {rw:15.3}  {ro:7.3}  {r0:25.3}", m.name());
+            save_preview(&with, &dir.join(format!("{m}-{axis}-periodic.png")));
+            save_preview(&without, &dir.join(format!("{m}-{axis}-aperiodic.png")));
+            assert!(
+                (rw / r0 - 1.0).abs() < WRAP_VS_CONTINUOUS_MAX,
+                "{m} along {axis}: the wrap ({rw}) differs from the continuous plane ({r0}) with the period"
+            );
+            assert!(ro > WRAP_APERIODIC_MIN, "{m} along {axis}: the control must show the seam: {ro}");
+        }
+    }
+}

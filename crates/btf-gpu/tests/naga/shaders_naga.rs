@@ -6,8 +6,8 @@ use crate::common::{
     HostLayout, bindings, check_layouts, f32_constant, host_layout, owned_bindings, u32_constant, validate,
 };
 use btf_core::gpu_layout::{
-    FILTER_LINEAR, FILTER_NEAREST, GpuEvalParams, GpuLayer, GpuMlpLayers, GpuNeural, GpuPca, GpuPcaParams, GpuPlane,
-    GpuPlanePoint, GpuPyramid, GpuQuery, GpuSynth, MLP_MAX_LAYERS, PLACEMENT_INSIDE, PLACEMENT_WRAP,
+    FILTER_LINEAR, FILTER_NEAREST, GpuEvalParams, GpuLayer, GpuMlpLayers, GpuNeural, GpuPca, GpuPcaParams, GpuPeriod,
+    GpuPlane, GpuPlanePoint, GpuPyramid, GpuQuery, GpuSynth, MLP_MAX_LAYERS, PLACEMENT_INSIDE, PLACEMENT_WRAP,
     PYRAMID_MAX_LEVELS, REPR_NEUMIP, REPR_TRIPLE_PLANE,
 };
 use btf_gpu::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, PositionalSource, ShaderOptions, binding};
@@ -64,8 +64,10 @@ fn host_layouts() -> Vec<HostLayout> {
             importance_max,
             quilt_example_width,
             quilt_example_height,
+            period,
             pyramid,
         }),
+        host_layout!(GpuPeriod { u, v, ids_u, inv_u }),
         host_layout!(GpuPyramid { n_levels, filter_mode, side, pad0, levels }),
     ]
 }

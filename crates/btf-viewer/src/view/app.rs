@@ -13,7 +13,7 @@ use btf_core::image::{Image, Tonemap, srgb_to_linear};
 use btf_core::position::PlanePoint;
 use btf_core::render::{Camera, Light, Mesh, RenderSettings};
 use btf_core::synth::decorrelate::Decorrelation;
-use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer, Window};
+use btf_core::synth::{Period, SynthMethod, SynthOptions, Synthesizer, Window};
 use btf_core::visualize;
 use egui::{Color32, Rect, Sense, Vec2};
 use glam::Vec3;
@@ -71,7 +71,8 @@ enum ModelSlot {
 #[derive(Default)]
 struct Applied {
     model: Option<u64>,
-    method: Option<SynthMethod>,
+    /// The method and its synthesis period (along u and v, example widths).
+    method: Option<(SynthMethod, [u32; 2])>,
     scene: Option<SceneKind>,
     /// The method the scene actually shows (None: none set yet).
     shown_method: Option<SynthMethod>,
@@ -104,7 +105,9 @@ pub(crate) struct ViewerApp {
     model_gen: u64,
     scene: SceneGpu,
     applied: Applied,
-    synths: HashMap<SynthMethod, Result<Arc<Synthesizer>, String>>,
+    synths: HashMap<(SynthMethod, [u32; 2]), Result<Arc<Synthesizer>, String>>,
+    /// Where the current mesh's uv wraps (`Mesh::uv_period`), for the synthesis period.
+    uv_period: glam::Vec2,
     basis: Option<(u64, Arc<Decorrelation>)>,
     /// Problems shown until they go away: model, method, scene, GPU model, rendering.
     problems: [Option<String>; 5],
@@ -209,6 +212,7 @@ impl ViewerApp {
             scene: SceneGpu::new(render_state),
             applied: Applied::default(),
             synths: HashMap::new(),
+            uv_period: glam::Vec2::ZERO,
             basis: None,
             problems: Default::default(),
             note: None,
@@ -301,16 +305,26 @@ impl ViewerApp {
         }
     }
 
-    /// The synthesizer of `method` on the current model's f_U (built on first use).
-    fn synth(&mut self, method: SynthMethod) -> Result<Arc<Synthesizer>, String> {
+    /// The synthesis period of `method` on the current mesh at the current uv scale (none for
+    /// quilting, which cannot be periodic), and why the wrap still shows where it does.
+    fn period(&self, method: SynthMethod) -> (Period, Vec<String>) {
+        if method == SynthMethod::Quilt {
+            return (Period::NONE, Vec::new());
+        }
+        btf_core::render::mesh::synthesis_period(self.uv_period, self.state.uv_scale)
+    }
+
+    /// The synthesizer of `method` with `period` on the current model's f_U (built on first
+    /// use).
+    fn synth(&mut self, method: SynthMethod, period: Period) -> Result<Arc<Synthesizer>, String> {
         let plane = match &self.model {
             ModelSlot::Ready(l) => l.model.plane_u().clone(),
             _ => return Err("no model".into()),
         };
         self.synths
-            .entry(method)
+            .entry((method, [period.u(), period.v()]))
             .or_insert_with(|| {
-                Synthesizer::new(plane, SynthOptions::new(method))
+                Synthesizer::new(plane, SynthOptions { period, ..SynthOptions::new(method) })
                     .map(Arc::new)
                     .map_err(|e| format!("preparing {method}: {e}"))
             })
@@ -336,30 +350,14 @@ impl ViewerApp {
         if self.problems[PROBLEM_GPU].is_some() {
             return;
         }
-        if self.applied.method != Some(method) {
-            self.applied.method = Some(method);
-            let synth = self.synth(method);
-            let scene = &mut self.scene;
-            let result = synth.and_then(|s| scene.set_synthesis(Some(&s)).map_err(|e| chain(&e)));
-            self.problems[PROBLEM_METHOD] = match result {
-                Ok(()) => {
-                    self.applied.shown_method = Some(method);
-                    None
-                }
-                Err(e) => Some(format!(
-                    "{method} cannot be shown on the GPU ({e}); the scene still shows {}. \
-                     The f_U view computes every method on the CPU.",
-                    self.applied.shown_method.map_or("nothing".to_string(), |m| m.to_string())
-                )),
-            };
-        }
         if self.applied.scene.as_ref() != Some(&scene_kind) {
             self.applied.scene = Some(scene_kind.clone());
             let scene = &mut self.scene;
             match mesh_of(&scene_kind)
-                .and_then(|(m, skipped)| scene.set_mesh(&m).map(|()| (m.triangle_count(), skipped)))
+                .and_then(|(m, skipped)| scene.set_mesh(&m).map(|()| (m.triangle_count(), m.uv_period, skipped)))
             {
-                Ok((triangles, skipped)) => {
+                Ok((triangles, uv_period, skipped)) => {
+                    self.uv_period = uv_period;
                     self.problems[PROBLEM_SCENE] = None;
                     if let SceneKind::Gltf(_) = scene_kind {
                         let mut note = format!("scene: {} ({triangles} triangles)", scene_kind.name());
@@ -373,6 +371,27 @@ impl ViewerApp {
                 }
                 Err(e) => self.problems[PROBLEM_SCENE] = Some(format!("scene {}: {}", scene_kind.name(), chain(&e))),
             }
+        }
+        let (period, warnings) = self.period(method);
+        if self.applied.method != Some((method, [period.u(), period.v()])) {
+            self.applied.method = Some((method, [period.u(), period.v()]));
+            if !warnings.is_empty() {
+                self.note = Some(warnings.join("\n"));
+            }
+            let synth = self.synth(method, period);
+            let scene = &mut self.scene;
+            let result = synth.and_then(|s| scene.set_synthesis(Some(&s)).map_err(|e| chain(&e)));
+            self.problems[PROBLEM_METHOD] = match result {
+                Ok(()) => {
+                    self.applied.shown_method = Some(method);
+                    None
+                }
+                Err(e) => Some(format!(
+                    "{method} cannot be shown on the GPU ({e}); the scene still shows {}. \
+                     The f_U view computes every method on the CPU.",
+                    self.applied.shown_method.map_or("nothing".to_string(), |m| m.to_string())
+                )),
+            };
         }
         self.auto_expose();
     }

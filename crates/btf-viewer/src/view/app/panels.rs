@@ -295,7 +295,7 @@ impl ViewerApp {
     fn compute_features(&mut self, ctx: &egui::Context) -> Result<Vec<(String, egui::TextureHandle)>, String> {
         let gen_ = self.model_gen;
         let method = self.state.method;
-        let synth = self.synth(method)?;
+        let synth = self.synth(method, Period::NONE)?;
         let basis = match &self.basis {
             Some((g, b)) if *g == gen_ => b.clone(),
             _ => {
