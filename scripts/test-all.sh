@@ -5,16 +5,19 @@
 #
 # - System packages: mesa-vulkan-drivers + libvulkan1 (the software Vulkan adapter, lavapipe, for
 #   GPU tests), xvfb + xauth (a virtual X server for viewer tests), fonts-dejavu-core (the
-#   TrueType font `btf chart` draws its text with), python3-venv when Python lacks venv.
+#   TrueType font `btf chart` draws its text with), chromium-headless-shell (the browser that loads
+#   `btf demo`'s report.html in a test: about 60 MB to download, 220 MB installed), python3-venv
+#   when Python lacks venv.
 #   Installed with apt-get when missing (as root, or through sudo).
 # - Python packages for cross-checks (safetensors, numpy, btf-extractor) in a private virtual environment
 #   under target/pyenv, created on first use.
-# - GPU tests fail, never skip, without an adapter; BTF_SKIP_GPU=1 skips them on purpose.
+# - GPU tests fail, never skip, without an adapter; BTF_SKIP_GPU=1 skips them on purpose. The
+#   browser check of report.html fails without a browser; BTF_SKIP_BROWSER=1 skips it on purpose.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 need=()
-for pkg in mesa-vulkan-drivers libvulkan1 xvfb xauth fonts-dejavu-core; do
+for pkg in mesa-vulkan-drivers libvulkan1 xvfb xauth fonts-dejavu-core chromium-headless-shell; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
 python3 -c 'import venv, ensurepip' >/dev/null 2>&1 || need+=(python3-venv)

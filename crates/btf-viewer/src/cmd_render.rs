@@ -274,11 +274,15 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
     };
     match truth_img {
         Some(t) => {
-            let (sheet, psnr, lit) = compare_sheet(&img.0, &t)?;
+            let c = render::reference::compare_with_truth(&img.0, &t)?;
+            let sheet = img.0.hconcat(&t)?.hconcat(&c.difference)?;
             eprintln!(
-                "model against the procedural truth: PSNR {psnr:.2} dB over {lit} pixels (linear radiance, peak 1); \
-                 {} is model | truth | |model - truth| x {DIFFERENCE_GAIN}",
-                a.output.display()
+                "model against the procedural truth: PSNR {:.2} dB over {} pixels (linear radiance, peak 1); \
+                 {} is model | truth | |model - truth| x {}",
+                c.psnr,
+                c.pixels,
+                a.output.display(),
+                render::reference::TRUTH_DIFFERENCE_GAIN
             );
             // One exposure for the three panels: the truth's own unless given.
             let exposure = Some(a.exposure.unwrap_or(Tonemap::auto(&t).exposure));
@@ -298,35 +302,12 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
     Ok(())
 }
 
-/// The gain of the difference panel of `--truth`.
-const DIFFERENCE_GAIN: f32 = 4.0;
-
 /// The generator a `procedural:...` name stands for.
 fn generator(spec: &str) -> Result<btf_core::generate::ProceduralBtf> {
     match btf_core::source::DataSpec::parse(spec)?.generator()? {
         Some(g) => Ok(g),
         None => bail!("'{spec}': expected procedural:MATERIAL[:SIZE[:DOME[:SEED]]] (a material to render as itself)"),
     }
-}
-
-/// model | truth | |model - truth| x [`DIFFERENCE_GAIN`], the PSNR over the pixels either
-/// covers (linear, peak 1) and their count.
-fn compare_sheet(
-    model: &btf_core::image::Image,
-    truth: &btf_core::image::Image,
-) -> Result<(btf_core::image::Image, f64, usize)> {
-    let mut diff = truth.clone();
-    let (mut se, mut n) = (0.0f64, 0usize);
-    for (d, (m, t)) in diff.pixels_mut().iter_mut().zip(model.pixels().iter().zip(truth.pixels())) {
-        let e = *m - *t;
-        if m.max_element() > 0.0 || t.max_element() > 0.0 {
-            se += e.dot(e) as f64;
-            n += 1;
-        }
-        *d = e.abs() * DIFFERENCE_GAIN;
-    }
-    let psnr = btf_core::metrics::psnr_from_mse(se / (3 * n.max(1)) as f64, 1.0);
-    Ok((model.hconcat(truth)?.hconcat(&diff)?, psnr, n))
 }
 
 /// Saves a render: EXR linear, PNG at the given exposure or the automatic one (printed).

@@ -131,6 +131,47 @@ pub fn render_mesh_with(eval: &EvalFn<'_>, mesh: &Mesh, settings: &RenderSetting
     Image::from_pixels(settings.width, settings.height, rgb)
 }
 
+/// The gain of [`TruthComparison::difference`].
+pub const TRUTH_DIFFERENCE_GAIN: f32 = 4.0;
+
+/// A render of a model against the same render of the material itself (a procedural
+/// material's ground truth: [`render_plane_with`] / [`render_mesh_with`] of its
+/// `eval_queries`), as `btf render --truth` and the viewer's compare view show it.
+#[derive(Clone, Debug)]
+pub struct TruthComparison {
+    /// |model - truth| x [`TRUTH_DIFFERENCE_GAIN`] per pixel (linear).
+    pub difference: Image,
+    /// PSNR over the pixels either render covers (linear radiance, peak 1), dB.
+    pub psnr: f64,
+    /// How many pixels either render covers.
+    pub pixels: usize,
+}
+
+/// Compares a model's render with the truth's (same size and settings).
+pub fn compare_with_truth(model: &Image, truth: &Image) -> Result<TruthComparison> {
+    if (model.width(), model.height()) != (truth.width(), truth.height()) {
+        return Err(crate::error::Error::InvalidArgument(format!(
+            "comparing a {}x{} render with a {}x{} truth: the same size is needed",
+            model.width(),
+            model.height(),
+            truth.width(),
+            truth.height()
+        )));
+    }
+    let mut difference = truth.clone();
+    let (mut se, mut pixels) = (0.0f64, 0usize);
+    for (d, (m, t)) in difference.pixels_mut().iter_mut().zip(model.pixels().iter().zip(truth.pixels())) {
+        let e = *m - *t;
+        if m.max_element() > 0.0 || t.max_element() > 0.0 {
+            se += e.dot(e) as f64;
+            pixels += 1;
+        }
+        *d = e.abs() * TRUTH_DIFFERENCE_GAIN;
+    }
+    let psnr = crate::metrics::psnr_from_mse(se / (3 * pixels.max(1)) as f64, 1.0);
+    Ok(TruthComparison { difference, psnr, pixels })
+}
+
 /// Triangles per leaf of the hierarchy at most.
 const LEAF_TRIANGLES: usize = 4;
 

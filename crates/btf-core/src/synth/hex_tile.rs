@@ -4,7 +4,7 @@
 //!
 //! # Per query
 //!
-//! 1. [`triangle_grid`] (Mikkelsen's branch-free form; his matrix is the correct, equilateral
+//! 1. [`periodic_grid`] (the [triangle grid](super::triangle_grid), periodic when asked; Mikkelsen's branch-free form; his matrix is the correct, equilateral
 //!    one): vertices v_i and barycentric weights w_i.
 //! 2. [`patch_uv`]: each vertex's hexagonal tile, optionally rotated about its centre by a
 //!    hashed angle ([`HexOptions::rotation`]); fetch the example there at the footprint's level

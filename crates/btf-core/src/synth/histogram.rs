@@ -4,7 +4,7 @@
 //!
 //! # Per query
 //!
-//! 1. [`triangle_grid`]: the triangle of the query, three vertices and barycentric weights w_i.
+//! 1. [`periodic_grid`] (the [triangle grid](super::triangle_grid), periodic when asked): the triangle of the query, three vertices and barycentric weights w_i.
 //! 2. [`patch_uv`]: each vertex's patch position in the example; fetch the *Gaussianized*,
 //!    decorrelated example there, trilinearly at the footprint's level of detail: G_i.
 //! 3. Variance-preserving blend in Gaussian space, per channel:

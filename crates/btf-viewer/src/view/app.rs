@@ -119,6 +119,10 @@ pub(crate) struct ViewerApp {
     measured: Option<(RenderSettings, Option<f64>)>,
     features: Option<Shown<(u64, SynthMethod, u32)>>,
     compare: Option<Shown<(u64, [u32; 6])>>,
+    /// The compare view's render against a procedural material itself (keyed by the settings).
+    truth_compare: Option<Shown<String>>,
+    /// The current scene's mesh (for the CPU renders of the compare view).
+    mesh: Option<Arc<Mesh>>,
     pending_shots: Vec<ShotSlot>,
     script: Option<ScriptRunner>,
     open_path: String,
@@ -135,6 +139,8 @@ const PROBLEM_METHOD: usize = 1;
 const PROBLEM_SCENE: usize = 2;
 const PROBLEM_GPU: usize = 3;
 const PROBLEM_RENDER: usize = 4;
+/// Size of the compare view's CPU renders against a procedural material itself (pixels).
+const TRUTH_RENDER_SIZE: (u32, u32) = (320, 240);
 /// Side of the render the automatic exposure is measured on (pixels).
 const AUTO_EXPOSURE_SIDE: u32 = 160;
 
@@ -213,6 +219,8 @@ impl ViewerApp {
             applied: Applied::default(),
             synths: HashMap::new(),
             uv_period: glam::Vec2::ZERO,
+            truth_compare: None,
+            mesh: None,
             basis: None,
             problems: Default::default(),
             note: None,
@@ -254,6 +262,7 @@ impl ViewerApp {
         self.synths.clear();
         self.features = None;
         self.compare = None;
+        self.truth_compare = None;
         self.applied = Applied::default();
         match loaded {
             Ok(l) => {
@@ -353,11 +362,11 @@ impl ViewerApp {
         if self.applied.scene.as_ref() != Some(&scene_kind) {
             self.applied.scene = Some(scene_kind.clone());
             let scene = &mut self.scene;
-            match mesh_of(&scene_kind)
-                .and_then(|(m, skipped)| scene.set_mesh(&m).map(|()| (m.triangle_count(), m.uv_period, skipped)))
-            {
-                Ok((triangles, uv_period, skipped)) => {
-                    self.uv_period = uv_period;
+            match mesh_of(&scene_kind).and_then(|(m, skipped)| scene.set_mesh(&m).map(|()| (m, skipped))) {
+                Ok((mesh, skipped)) => {
+                    let triangles = mesh.triangle_count();
+                    self.uv_period = mesh.uv_period;
+                    self.mesh = Some(Arc::new(mesh));
                     self.problems[PROBLEM_SCENE] = None;
                     if let SceneKind::Gltf(_) = scene_kind {
                         let mut note = format!("scene: {} ({triangles} triangles)", scene_kind.name());

@@ -127,6 +127,9 @@ pub(crate) struct Loaded {
     pub(crate) source_spec: Option<String>,
     /// The reference, opened on first use (`None` until then).
     pub(crate) reference: Option<Reference>,
+    /// The procedural material itself when the model was trained on one (`procedural:...`),
+    /// built on first use (`None` until then; `Some(None)`: not procedural).
+    pub(crate) truth: Option<Option<Arc<btf_core::generate::ProceduralBtf>>>,
 }
 
 impl Loaded {
@@ -143,7 +146,7 @@ impl Loaded {
         };
         let source_spec = info.source.and_then(|s| s.spec);
         let name = path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned());
-        Ok(Loaded { name, model: Arc::new(model), source_spec, reference: None })
+        Ok(Loaded { name, model: Arc::new(model), source_spec, reference: None, truth: None })
     }
 
     /// The reference (opened now if it was not yet): the procedural material for the demo, the
@@ -182,6 +185,21 @@ impl Loaded {
             self.reference = Some(r);
         }
         self.reference.as_ref().expect("invariant: set above")
+    }
+
+    /// The procedural material the model was trained on, at the model's size, evaluated
+    /// continuously in view and light (the ground truth of a render); `None` for measured data.
+    pub(crate) fn truth(&mut self) -> Option<Arc<btf_core::generate::ProceduralBtf>> {
+        if self.truth.is_none() {
+            let plane = self.model.plane_u();
+            let g = self
+                .source_spec
+                .as_deref()
+                .and_then(|spec| DataSpec::parse(spec).ok()?.generator().ok().flatten())
+                .filter(|g| (g.size(), g.size()) == (plane.width(), plane.height()));
+            self.truth = Some(g.map(Arc::new));
+        }
+        self.truth.clone().flatten()
     }
 }
 

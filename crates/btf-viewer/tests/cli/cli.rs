@@ -277,6 +277,9 @@ fn demo_writes_every_file_and_the_report() {
         assert!(html.contains(&format!("\"{f}\"")), "report.html does not show {f}");
     }
     assert!(links >= 8, "only {links} links in report.html");
+    // A real browser loads the page and decodes every image on it.
+    let shots = dir("demo-browser");
+    crate::browser::check_report(&d, 8, &shots.join("report.png"));
     // The tables: accuracy of the demo's model, the sweep, the synthesis statistics, the devices.
     for id in ["accuracy", "sweep", "synthesis", "steps"] {
         assert!(html.contains(&format!("<table id=\"{id}\"")), "report.html lacks the {id} table");

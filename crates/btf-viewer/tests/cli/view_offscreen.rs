@@ -161,6 +161,8 @@ fn errors_are_shown_in_the_window_and_failing_scripts_fail() {
          open {0}/broken.safetensors\nexpect-message broken.safetensors\n\
          scene {0}/broken.glb\nwait-frames 1\nexpect-message broken.glb\n\
          mode compare\nuv-scale 4\nwait-frames 1\nexpect-message at UV scale 1\n\
+         expect-message the scene against the procedural leather itself\nexpect-message model against truth PSNR\n\
+         screenshot {0}/compare-truth.png\nwait-frames 2\n\
          uv-scale 1\nwait-frames 1\nexpect-message PSNR\n\
          scene sphere\nmode shaded\nmethod quilt\nwait-frames 1\nsave-frame {0}/still-renders.png\n\
          drop {0}/cache/demo-leather-16px-300steps-seed1-softplus-pole-sm0.3-v1.safetensors\nwait-frames 1\n\

@@ -262,7 +262,9 @@ impl ViewerApp {
             for (label, tex) in images {
                 ui.vertical(|ui| {
                     ui.label(label);
-                    ui.add(egui::Image::new((tex.id(), Vec2::splat(side))));
+                    // The longer side fills `side`; the aspect stays the image's.
+                    let size = tex.size_vec2();
+                    ui.add(egui::Image::new((tex.id(), size * (side / size.x.max(size.y).max(1.0)))));
                 });
             }
         });
@@ -316,6 +318,10 @@ impl ViewerApp {
     }
 
     fn compare_view(&mut self, ui: &mut egui::Ui) {
+        if self.loaded().and_then(|l| l.truth()).is_some() {
+            self.truth_view(ui);
+            ui.separator();
+        }
         if !self.state.at_compare_scale() {
             let text = format!(
                 "The comparison with the measured reference is made at UV scale {} (one example across); \
@@ -363,6 +369,69 @@ impl ViewerApp {
                 }
             }
         }
+    }
+
+    /// The scene as the model renders it beside the procedural material itself (CPU ray-cast,
+    /// f_U tiled as the material is), their difference and PSNR: at any UV scale.
+    fn truth_view(&mut self, ui: &mut egui::Ui) {
+        let (w, h) = TRUTH_RENDER_SIZE;
+        let settings = self.settings(w, h);
+        let key = format!("{} {:?} {:?}", self.model_gen, self.state.scene, settings);
+        if self.truth_compare.as_ref().is_none_or(|c| c.key != key) {
+            let ctx = ui.ctx().clone();
+            let (result, caption) = match self.compute_truth(&ctx, &settings) {
+                Ok(x) => x,
+                Err(e) => (Err(e), String::new()),
+            };
+            self.truth_compare = Some(Shown { key, result, caption });
+        }
+        if let Some(c) = &self.truth_compare {
+            match &c.result {
+                Ok(images) => {
+                    Self::show_images(ui, images, &c.caption);
+                    self.note = Some(c.caption.clone());
+                }
+                Err(e) => {
+                    ui.colored_label(Color32::LIGHT_RED, e);
+                    self.note = Some(e.clone());
+                }
+            }
+        }
+    }
+
+    #[allow(clippy::type_complexity, reason = "a result and its caption, used once")]
+    fn compute_truth(
+        &mut self,
+        ctx: &egui::Context,
+        settings: &RenderSettings,
+    ) -> Result<(Result<Vec<(String, egui::TextureHandle)>, String>, String), String> {
+        let mesh = self.mesh.clone().ok_or("no scene loaded yet")?;
+        let loaded = self.loaded().ok_or("no model")?;
+        let model = loaded.model.clone();
+        let truth = loaded.truth().ok_or("the model was not trained on a procedural material")?;
+        let eval = |q: &[btf_core::model::Query], o: &mut [Vec3]| truth.eval_queries(q, o);
+        let t = btf_core::render::reference::render_mesh_with(&eval, &mesh, settings).map_err(|e| e.to_string())?;
+        let tiled = btf_core::render::tiled(&model);
+        let m = btf_core::render::reference::render_mesh(&model, &tiled, &mesh, settings).map_err(|e| e.to_string())?;
+        let c = btf_core::render::reference::compare_with_truth(&m, &t).map_err(|e| e.to_string())?;
+        let exposure = settings.exposure;
+        let caption = format!(
+            "[cpu] the scene against the procedural {} itself (its ground truth, continuous in view and light; CPU \
+             ray-cast at {}x{}, f_U tiled as the material is): model against truth PSNR {:.2} dB over {} pixels (linear \
+             radiance, peak 1); difference |model - truth| x {}.",
+            truth.material().name(),
+            settings.width,
+            settings.height,
+            c.psnr,
+            c.pixels,
+            btf_core::render::reference::TRUTH_DIFFERENCE_GAIN
+        );
+        let images = vec![
+            ("model".to_string(), texture(ctx, "truth-model", &exposed(&m, exposure))),
+            ("procedural truth".to_string(), texture(ctx, "truth-truth", &exposed(&t, exposure))),
+            ("difference".to_string(), texture(ctx, "truth-diff", &exposed(&c.difference, exposure))),
+        ];
+        Ok((Ok(images), caption))
     }
 
     #[allow(clippy::type_complexity, reason = "a result and its caption, used once")]
