@@ -11,7 +11,7 @@ struct GpuQuery {
     light: vec4<f32>,
 }
 
-// Must match `GpuSynth` in crates/btf-core/src/gpu_layout/synth.rs (336 bytes): a synthesis method's
+// Must match `GpuSynth` in crates/btf-core/src/gpu_layout/synth.rs (352 bytes): a synthesis method's
 // parameters and where its derived data lies in `planes` (fields of other methods are zero).
 struct GpuSynth {
     seed: u32,
@@ -31,10 +31,14 @@ struct GpuSynth {
     quilt_example_width: u32,
     quilt_example_height: u32,
     period: GpuPeriod,
+    lag_prob_offset: u32,
+    lag_alias_offset: u32,
+    acf_offset: u32,
+    pad0: u32,
     pyramid: GpuPyramid,
 }
 
-// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout/mod.rs (432 bytes).
+// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout/mod.rs (448 bytes).
 struct GpuEvalParams {
     n_queries: u32,
     pad0: u32,

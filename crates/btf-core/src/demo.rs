@@ -195,7 +195,8 @@ pub fn heldout_comparison(
 }
 
 /// The synthesis sheet's methods (columns).
-pub const SHEET_METHODS: [SynthMethod; 3] = [SynthMethod::Tiling, SynthMethod::Hex, SynthMethod::Histogram];
+pub const SHEET_METHODS: [SynthMethod; 4] =
+    [SynthMethod::Tiling, SynthMethod::Hex, SynthMethod::Histogram, SynthMethod::Structure];
 /// Example widths across each method's window, at one texel per pixel: enough copies of the
 /// example for repetition, or its absence, to show.
 pub const SHEET_EXAMPLES: u32 = 8;

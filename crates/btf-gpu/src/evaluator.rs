@@ -212,6 +212,7 @@ fn positional_source(method: SynthMethod) -> Option<PositionalSource> {
         SynthMethod::Histogram => Some(PositionalSource::Histogram),
         SynthMethod::Hex => Some(PositionalSource::Hex),
         SynthMethod::Quilt => Some(PositionalSource::Quilt),
+        SynthMethod::Structure => Some(PositionalSource::Structure),
     }
 }
 

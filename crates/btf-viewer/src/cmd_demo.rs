@@ -200,13 +200,13 @@ pub(crate) fn run(a: DemoArgs) -> Result<()> {
     let files = vec![demo.save(&sheet, "synthesis.png")?];
     let n_synth = (sheet.width() * sheet.height()) as u64;
     eprintln!(
-        "[cpu] synthesis.png: columns tiling / hex / histogram, {SHEET_EXAMPLES} x {SHEET_EXAMPLES} example widths on top, their corner's {SHEET_ZOOM_EXAMPLES} x {SHEET_ZOOM_EXAMPLES} below ({n_synth} queries in {:.1} s)",
+        "[cpu] synthesis.png: columns tiling / hex / histogram / structure, {SHEET_EXAMPLES} x {SHEET_EXAMPLES} example widths on top, their corner's {SHEET_ZOOM_EXAMPLES} x {SHEET_ZOOM_EXAMPLES} below ({n_synth} queries in {:.1} s)",
         t_synth.elapsed().as_secs_f64()
     );
     demo.step(format!("dynamic synthesis of the trained f_U, {n_synth} full BTF queries"), &cpu, t_synth, files);
     figures.push(Figure {
         file: "synthesis.png".into(),
-        caption: format!("The trained Triple Plane's positional plane synthesized on the infinite plane (view at the normal, light 50 deg), columns tiling, hex-tiling, histogram-preserving blending: on top {SHEET_EXAMPLES} x {SHEET_EXAMPLES} example widths at one texel per pixel (tiling repeats the example on a visible grid; the blends do not), below the top-left {SHEET_ZOOM_EXAMPLES} x {SHEET_ZOOM_EXAMPLES} example widths (outlined in red) magnified, where the blends' seams and contrast show."),
+        caption: format!("The trained Triple Plane's positional plane synthesized on the infinite plane (view at the normal, light 50 deg), columns tiling, hex-tiling, histogram-preserving blending and the structure-preserving blend (offsets drawn from the autocovariance; on a stochastic material such as the demo's leather it finds no layout and blends like histogram blending): on top {SHEET_EXAMPLES} x {SHEET_EXAMPLES} example widths at one texel per pixel (tiling repeats the example on a visible grid; the blends do not), below the top-left {SHEET_ZOOM_EXAMPLES} x {SHEET_ZOOM_EXAMPLES} example widths (outlined in red) magnified, where the blends' seams and contrast show."),
     });
 
     // 5b. Large renders on the CPU reference: a plane to the horizon and the draped cloth.

@@ -49,6 +49,15 @@ pub(crate) struct MethodArgs {
     /// the square).
     #[arg(long, default_value_t = 3.0)]
     quilt_size: f32,
+    /// Structure: autocovariance below which a lag counts as unrelated content, in [0, 1)
+    /// (lower finds fainter layouts; on a stochastic example nothing exceeds it and lags are
+    /// uniform, as histogram blending's offsets).
+    #[arg(long, default_value_t = btf_core::synth::structure::DEFAULT_THRESHOLD)]
+    structure_threshold: f32,
+    /// Structure: the curve's exponent on (autocovariance - threshold), in (0, 16]: larger keeps
+    /// only the strongest lags (more structure, fewer distinct offsets).
+    #[arg(long, default_value_t = btf_core::synth::structure::DEFAULT_POWER)]
+    structure_power: f32,
     /// Synthesis period U,V in whole example widths (0 = not periodic along that axis): the
     /// synthesized plane repeats after it, so a surface whose uv wraps shows no seam there.
     /// `btf render` takes it from the scene by default (the built-in sphere's u wraps at uv
@@ -69,6 +78,8 @@ impl MethodArgs {
         o.hex.contrast = self.contrast;
         o.hex.rotation = self.rotation;
         o.quilt.size = self.quilt_size;
+        o.structure.threshold = self.structure_threshold;
+        o.structure.power = self.structure_power;
         o
     }
 

@@ -146,7 +146,18 @@ fn check_with(gpu: &btf_gpu::Gpu, stage: &str, options: SynthOptions, tolerance:
         // Heights of about a model texel (channel 0 is PARALLAX_HEIGHT_SCALE texels per unit).
         ex.data_mut().iter_mut().step_by(c).for_each(|v| *v /= PARALLAX_HEIGHT_SCALE);
     }
+    if options.method == SynthMethod::Structure {
+        // A layout for the lags to find: the noise repeated every 6 x 5 texels.
+        let values: Vec<f32> = (0..ex.height())
+            .flat_map(|y| (0..ex.width()).map(move |x| (x, y)))
+            .flat_map(|(x, y)| ex.texel(x % 6, y % 5).to_vec())
+            .collect();
+        ex = FeaturePlane::from_data(ex.width(), ex.height(), c, values).unwrap();
+    }
     let synth = Synthesizer::new(ex, options).unwrap();
+    if let Some(s) = synth.structure() {
+        assert!(s.weighted_fraction() > 0.0, "{stage}: the example's layout must give weighted lags");
+    }
     let mut cpu = vec![Vec3::ZERO; q.len()];
     m.eval_batch_with(&synth, &q, &mut cpu);
     let eval = Evaluator::with_synthesis(gpu, &m, &synth).unwrap_or_else(|e| panic!("{stage}: uploading: {e}"));
@@ -266,5 +277,20 @@ fn periodic_synthesis_far_from_the_origin() {
             let options = SynthOptions { period, seed: 17, ..SynthOptions::new(method) };
             check(&gpu, &format!("synth_{method}_period_{u}x{v}"), options, tolerance);
         }
+    }
+}
+
+/// Structure-preserving blending (`shaders/structure.wgsl`): the lags' alias draws (from the
+/// hash's exact 24-bit fractions: the same cell on both sides), rho at their differences (exact
+/// multiples of 1/64) and histogram blending's steps, so [`HISTOGRAM_QUERY_TOLERANCE`]'s causes
+/// and nothing more; with both filters and a period.
+#[test]
+fn structure_blending_far_from_the_origin() {
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    for (filter, period) in [(Filter::Linear, (0, 0)), (Filter::Nearest, (0, 0)), (Filter::Linear, (3, 2))] {
+        let period = btf_core::synth::Period::new(period.0, period.1).unwrap();
+        let options = SynthOptions { filter, period, seed: 19, ..SynthOptions::new(SynthMethod::Structure) };
+        let stage = format!("synth_structure_{}_period_{}x{}", filter.name(), period.u(), period.v());
+        check(&gpu, &stage, options, HISTOGRAM_QUERY_TOLERANCE);
     }
 }

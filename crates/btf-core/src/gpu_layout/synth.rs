@@ -96,7 +96,7 @@ impl From<Period> for GpuPeriod {
     }
 }
 
-/// A synthesis method's per-model data (336 bytes): its parameters and where its derived data
+/// A synthesis method's per-model data (352 bytes): its parameters and where its derived data
 /// lies in the `planes` buffer. Must match `GpuSynth` in `shaders/eval.wgsl`. All zero when the
 /// evaluator fetches the plain tiled plane. Which method runs is fixed when the shader is
 /// composed (`btf_gpu::shaders::PositionalSource`), not read from here; fields of other methods
@@ -139,6 +139,14 @@ pub struct GpuSynth {
     pub quilt_example_height: u32,
     /// The synthesis period ([`Period`](crate::synth::period::Period); zero: none).
     pub period: GpuPeriod,
+    /// Structure: index in `planes` of the alias table's keep probabilities (LAG_GRID^2).
+    pub lag_prob_offset: u32,
+    /// Structure: index in `planes` of the alias table's aliases (cell indices as f32, exact).
+    pub lag_alias_offset: u32,
+    /// Structure: index in `planes` of the autocovariance on the lag grid.
+    pub acf_offset: u32,
+    /// Padding to 16 bytes.
+    pub pad0: u32,
     /// The pyramid fetched (the example's; the Gaussianized example's for histogram blending;
     /// the quilt's for quilting).
     pub pyramid: GpuPyramid,
@@ -192,6 +200,21 @@ impl GpuSynth {
                 out.hex_exponent = o.hex.exponent;
                 out.importance_min = d.axis_min()[0];
                 out.importance_max = d.axis_max()[0];
+            }
+            SynthMethod::Structure => {
+                let s = synth.structure().expect("invariant: a structure synthesizer has its data");
+                let h = s.histogram();
+                out.pyramid = GpuPyramid::pack(h.gaussian(), planes)?;
+                out.lut_width = h.lut_width();
+                out.lut_rows = h.lut_rows();
+                out.lut_offset = push_values(planes, h.lut())?;
+                out.mean_offset = push_values(planes, h.decorrelation().mean())?;
+                out.basis_offset = push_values(planes, h.decorrelation().basis())?;
+                let (prob, alias) = s.alias();
+                out.lag_prob_offset = push_values(planes, prob)?;
+                let alias: Vec<f32> = alias.iter().map(|&a| a as f32).collect();
+                out.lag_alias_offset = push_values(planes, &alias)?;
+                out.acf_offset = push_values(planes, s.acf())?;
             }
             SynthMethod::Quilt => {
                 let q = synth.quilt().expect("invariant: a quilt synthesizer has its quilt");

@@ -32,8 +32,9 @@ pub const SH_FUNCTIONS: usize = 9;
 pub const SH_COEFFS: usize = 3 * SH_FUNCTIONS;
 /// The most coefficients a model may hold (2^29 f32 values, 2 GiB).
 pub const MAX_SH_VALUES: u64 = 1 << 29;
-/// Ridges (relative to the mean diagonal of `B^T B`) the fit chooses among on validation.
-pub const RIDGE_CANDIDATES: [f32; 5] = [1e-5, 1e-4, 1e-3, 1e-2, 1e-1];
+/// Ridges (relative to the mean diagonal of `B^T B`) the fit chooses among on validation (1 and
+/// 10 added after 0.1, the largest before, was chosen on leather and wood).
+pub const RIDGE_CANDIDATES: [f32; 7] = [1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0];
 /// Texels (evenly strided) whose validation pairs score each ridge.
 pub const CHOICE_TEXELS: usize = 256;
 

@@ -175,6 +175,11 @@ impl HistogramData {
     pub fn lut(&self) -> &[f32] {
         &self.lut
     }
+    /// max(width, height) of the example in texels (for the level of detail).
+    pub fn side(&self) -> f32 {
+        self.side
+    }
+
     /// Within-window variance of row r, channel c, at `r * channels + c`.
     pub fn row_variance(&self) -> &[f32] {
         &self.row_variance

@@ -13,6 +13,7 @@
 //! | [`SynthMethod::Linear`] | 3 fetches, barycentric blend | pyramid | [`linear_blend`] |
 //! | [`SynthMethod::Histogram`] | 3 fetches of the Gaussianized example, variance-preserving blend, LUT, PCA back | PCA basis, Gaussianized pyramid, LUT rows | [`histogram`] |
 //! | [`SynthMethod::Hex`] | 3 fetches, importance-weighted w^7 blend | PCA basis (importance), pyramid | [`hex_tile`] |
+//! | [`SynthMethod::Structure`] | histogram blending's, with offsets drawn from the autocovariance and the blend normalised by it | histogram blending's, the autocovariance, its alias table | [`structure`] |
 //! | [`SynthMethod::Quilt`] | 1 fetch of the quilt | the quilt itself (offline, finite) | [`quilt`] |
 //!
 //! Shared pieces, each the CPU twin of a future WGSL file with the same stem: the equilateral
@@ -78,6 +79,7 @@ pub mod period;
 pub mod pyramid;
 pub mod quilt;
 pub mod stats;
+pub mod structure;
 pub mod tiling;
 pub mod triangle_grid;
 mod window;
@@ -92,6 +94,7 @@ pub use patch::Placement;
 pub use period::Period;
 pub use pyramid::Filter;
 pub use quilt::QuiltOptions;
+pub use structure::StructureOptions;
 pub use window::{Window, image_from_plane, plane_from_image, render_window};
 
 use crate::error::{Error, Result};
@@ -118,12 +121,21 @@ pub enum SynthMethod {
     Hex,
     /// Image quilting (Efros and Freeman 2001), offline and finite.
     Quilt,
+    /// Histogram-preserving blending with offsets drawn from the example's autocovariance
+    /// (Lutz et al. 2023; Xu et al. 2025's curved ACF): keeps structured layouts.
+    Structure,
 }
 
 impl SynthMethod {
     /// Every method, in a fixed order.
-    pub const ALL: [SynthMethod; 5] =
-        [SynthMethod::Tiling, SynthMethod::Linear, SynthMethod::Histogram, SynthMethod::Hex, SynthMethod::Quilt];
+    pub const ALL: [SynthMethod; 6] = [
+        SynthMethod::Tiling,
+        SynthMethod::Linear,
+        SynthMethod::Histogram,
+        SynthMethod::Hex,
+        SynthMethod::Quilt,
+        SynthMethod::Structure,
+    ];
 
     /// The command-line name.
     pub fn name(self) -> &'static str {
@@ -133,6 +145,7 @@ impl SynthMethod {
             SynthMethod::Histogram => "histogram",
             SynthMethod::Hex => "hex",
             SynthMethod::Quilt => "quilt",
+            SynthMethod::Structure => "structure",
         }
     }
 
@@ -144,6 +157,9 @@ impl SynthMethod {
             SynthMethod::Histogram => "histogram-preserving blending (Heitz-Neyret 2018), the paper's choice",
             SynthMethod::Hex => "hex-tiling (Mikkelsen 2022): sharper transitions, importance from PC1",
             SynthMethod::Quilt => "image quilting (Efros-Freeman 2001): offline, finite, memory-hungry",
+            SynthMethod::Structure => {
+                "histogram blending with offsets drawn from the autocovariance (Lutz et al. 2023): keeps layouts such as bricks"
+            }
         }
     }
 
@@ -187,6 +203,8 @@ pub struct SynthOptions {
     pub hex: HexOptions,
     /// Quilting's parameters.
     pub quilt: QuiltOptions,
+    /// The structure method's parameters.
+    pub structure: StructureOptions,
     /// The period of the synthesized plane in whole example widths ([`Period::NONE`] by
     /// default): for closed surfaces whose uv wraps ([`period`]).
     pub period: Period,
@@ -206,6 +224,7 @@ impl SynthOptions {
     pub fn validate(&self) -> Result<()> {
         self.hex.validate()?;
         self.quilt.validate()?;
+        self.structure.validate()?;
         if self.method == SynthMethod::Quilt && !self.period.is_none() {
             return Err(Error::InvalidArgument(format!(
                 "quilting cannot be periodic (period {}): its quilt is a finite torus of its own size; \
@@ -234,6 +253,7 @@ impl SynthOptions {
             lut_width: histogram::DEFAULT_LUT_WIDTH,
             hex: HexOptions::default(),
             quilt: QuiltOptions::default(),
+            structure: StructureOptions::default(),
             period: Period::NONE,
         }
     }
@@ -247,6 +267,7 @@ enum Prepared {
     Histogram(Box<HistogramData>),
     Hex(Pyramid, Decorrelation),
     Quilt(Box<Quilt>),
+    Structure(Box<structure::StructureData>),
 }
 
 /// A synthesis method bound to an example, with its precomputed data: a source of positional
@@ -303,6 +324,9 @@ impl Synthesizer {
             SynthMethod::Quilt => {
                 Prepared::Quilt(Box::new(Quilt::build(&example, &options.quilt, options.seed)?.with_filter(f)))
             }
+            SynthMethod::Structure => Prepared::Structure(Box::new(
+                structure::StructureData::new(&example, options.lut_width, &options.structure)?.with_filter(f),
+            )),
         };
         Ok(Self { example, options, side, prepared })
     }
@@ -316,6 +340,7 @@ impl Synthesizer {
             Prepared::Histogram(h) => Prepared::Histogram(Box::new(h.with_filter(filter))),
             Prepared::Hex(p, d) => Prepared::Hex(p.with_filter(filter), d),
             Prepared::Quilt(q) => Prepared::Quilt(Box::new(q.with_filter(filter))),
+            Prepared::Structure(s) => Prepared::Structure(Box::new(s.with_filter(filter))),
         };
         self
     }
@@ -348,10 +373,20 @@ impl Synthesizer {
         }
     }
 
-    /// The histogram method's data, for [`SynthMethod::Histogram`].
+    /// The histogram method's data, for [`SynthMethod::Histogram`] (and the histogram part of
+    /// [`SynthMethod::Structure`]).
     pub fn histogram(&self) -> Option<&HistogramData> {
         match &self.prepared {
             Prepared::Histogram(h) => Some(h),
+            Prepared::Structure(s) => Some(s.histogram()),
+            _ => None,
+        }
+    }
+
+    /// The structure method's data, for [`SynthMethod::Structure`].
+    pub fn structure(&self) -> Option<&structure::StructureData> {
+        match &self.prepared {
+            Prepared::Structure(s) => Some(s),
             _ => None,
         }
     }
@@ -364,6 +399,7 @@ impl Synthesizer {
             Prepared::Histogram(h) => h.bytes(),
             Prepared::Hex(p, d) => p.added_bytes() + d.bytes(),
             Prepared::Quilt(q) => q.bytes(),
+            Prepared::Structure(s) => s.bytes(),
         }
     }
 
@@ -404,6 +440,17 @@ impl Synthesizer {
                     o.exponent
                 )
             }
+            Prepared::Structure(st) => {
+                let o = &self.options.structure;
+                s += &format!(
+                    ", threshold {}, power {}, {:.1} % of lags weighted{}, LUT {} entries",
+                    o.threshold,
+                    o.power,
+                    100.0 * st.weighted_fraction(),
+                    if st.weighted_fraction() == 0.0 { " (no structure found: uniform lags)" } else { "" },
+                    st.histogram().lut_width()
+                )
+            }
             Prepared::Quilt(q) => {
                 let p = q.plane();
                 let (b, o) = q.block_and_overlap();
@@ -432,6 +479,11 @@ impl Synthesizer {
         match &self.prepared {
             Prepared::Tiling(_) => single(pos.cell, pos.frac),
             Prepared::Quilt(q) => single(IVec2::ZERO, q.source_uv(pos)),
+            Prepared::Structure(s) => {
+                let g = period::periodic_grid(pos, o.period);
+                let uv = [0, 1, 2].map(|i| wrap(pos.frac + s.lag(g.vertex[i], o.seed)));
+                Patches { count: 3, vertex: g.vertex, weight: g.w, uv }
+            }
             _ => {
                 let g = period::periodic_grid(pos, o.period);
                 let rotation = if o.method == SynthMethod::Hex { o.hex.rotation } else { 0.0 };
@@ -494,6 +546,7 @@ impl PositionalFeatures for Synthesizer {
                 hex_tile::fetch(p, d, self.side, &o.hex, pos, footprint, o.seed, o.placement, o.period, out);
             }
             Prepared::Quilt(q) => q.fetch(pos, footprint, out),
+            Prepared::Structure(s) => s.fetch(pos, footprint, o.seed, o.period, out),
         }
     }
 }

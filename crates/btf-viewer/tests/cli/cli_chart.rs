@@ -11,7 +11,8 @@ const REPRESENTATIONS: [&str; 14] = [
     "pca-24", "sh",
 ];
 /// The synthesis methods.
-const SYNTHESIS: [&str; 5] = ["synth-tiling", "synth-linear", "synth-histogram", "synth-hex", "synth-quilt"];
+const SYNTHESIS: [&str; 6] =
+    ["synth-tiling", "synth-linear", "synth-histogram", "synth-hex", "synth-quilt", "synth-structure"];
 /// The charts, each as SVG and PNG.
 const CHARTS: [&str; 3] = ["psnr-vs-ns", "psnr-vs-bytes", "synthesis-repetition-vs-ns"];
 /// A trained or fitted model, however briefly, is far better than noise on held-out pairs of

@@ -1,0 +1,69 @@
+// Structure-preserving synthesis: histogram-preserving blending whose patch offsets are lags drawn
+// from the example's autocovariance (Lutz et al. 2023), the blend normalised by the patches'
+// correlation.
+// CPU twin: crates/btf-core/src/synth/structure.rs (`lag_of`, `acf_at`, `StructureData::fetch`);
+// same names, same step order. The alias table (keep probabilities, aliases as exact f32 cell
+// indices) and rho on the LAG_GRID x LAG_GRID lag grid are f32 arrays in `planes` located by
+// `GpuSynth` (computed on the CPU at load time, never here); the LUT, PCA and Gaussianized
+// pyramid are histogram blending's (histogram.wgsl).
+
+// Side of the lag grid (structure::LAG_GRID).
+const LAG_GRID: u32 = 64u;
+// Bits of the hash that pick a cell: log2(LAG_GRID^2) (structure::LAG_BITS).
+const LAG_BITS: u32 = 12u;
+// Added to the seed for the lags' hash chain (structure::LAG_SALT).
+const LAG_SALT: u32 = 0x5bd1e995u;
+// The smallest blend variance divided by (structure::MIN_BLEND_VARIANCE).
+const MIN_BLEND_VARIANCE: f32 = 0x1.555556p-2f;
+
+// lag_of: the lag drawn for vertex from the alias table: cell = the top 12 bits of the vertex's
+// hash (under the salted seed), kept with the probability of the chain's next round's uniform or
+// replaced by its alias.
+fn lag_of(synth: GpuSynth, vertex: vec2<i32>, seed: u32) -> vec2<f32> {
+    let h0 = hash_vertex(vertex, seed + LAG_SALT);
+    let keep = unit_f32(hash_u32(h0 + GOLDEN));
+    var cell = h0 >> (32u - LAG_BITS);
+    if !(keep < planes[synth.lag_prob_offset + cell]) {
+        cell = u32(planes[synth.lag_alias_offset + cell]);
+    }
+    return vec2<f32>(f32(cell % LAG_GRID), f32(cell / LAG_GRID)) * (1.0 / f32(LAG_GRID));
+}
+
+// acf_at: rho at lag d on the torus, nearest cell.
+fn acf_at(synth: GpuSynth, d: vec2<f32>) -> f32 {
+    let g = f32(LAG_GRID);
+    let x = u32((d.x - floor(d.x)) * g + 0.5) % LAG_GRID;
+    let y = u32((d.y - floor(d.y)) * g + 0.5) % LAG_GRID;
+    return planes[synth.acf_offset + y * LAG_GRID + x];
+}
+
+// StructureData::fetch: the synthesized features at pos into out[out_offset .. + channels].
+fn structure_fetch(synth: GpuSynth, pos: PlanePoint, footprint: f32, out: ptr<function, Activation>, out_offset: u32) {
+    let pyramid = synth.pyramid;
+    let c = synth.channels;
+    let grid = periodic_grid(pos, synth.period);
+    let lod = pyramid_lod(pyramid, footprint * pyramid.side);
+    var g0: Activation;
+    var g1: Activation;
+    var g2: Activation;
+    let lag0 = lag_of(synth, grid.vertex[0], synth.seed);
+    let lag1 = lag_of(synth, grid.vertex[1], synth.seed);
+    let lag2 = lag_of(synth, grid.vertex[2], synth.seed);
+    pyramid_fetch(pyramid, pos.frac + lag0, lod, ADDRESSING_WRAP, &g0, 0u);
+    pyramid_fetch(pyramid, pos.frac + lag1, lod, ADDRESSING_WRAP, &g1, 0u);
+    pyramid_fetch(pyramid, pos.frac + lag2, lod, ADDRESSING_WRAP, &g2, 0u);
+    let w1 = grid.w.x;
+    let w2 = grid.w.y;
+    let w3 = grid.w.z;
+    let r12 = acf_at(synth, lag0 - lag1);
+    let r13 = acf_at(synth, lag0 - lag2);
+    let r23 = acf_at(synth, lag1 - lag2);
+    let v = w1 * w1 + w2 * w2 + w3 * w3 + 2.0 * (w1 * w2 * r12 + w1 * w3 * r13 + w2 * w3 * r23);
+    let norm = 1.0 / sqrt(max(v, MIN_BLEND_VARIANCE));
+    var y: Activation;
+    for (var ch = 0u; ch < c; ch++) {
+        let blended = (w1 * (g0[ch] - GAUSS_MEAN) + w2 * (g1[ch] - GAUSS_MEAN) + w3 * (g2[ch] - GAUSS_MEAN)) * norm + GAUSS_MEAN;
+        y[ch] = histogram_lut_lookup(synth, ch, blended, lod);
+    }
+    decorrelation_unproject(synth, &y, out, out_offset);
+}
