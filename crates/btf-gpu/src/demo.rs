@@ -72,16 +72,20 @@ pub struct RenderSheet {
 }
 
 /// Renders every scene under every light with the model's f_U synthesized by
-/// histogram-preserving blending, at `exposure`.
+/// histogram-preserving blending (periodic where the scene's uv wraps: the sphere), at
+/// `exposure`.
 pub fn renders(gpu: &Gpu, model: &NeuralModel, exposure: f32) -> Result<RenderSheet, GpuError> {
-    let synth = Synthesizer::new(model.plane_u().clone(), SynthOptions::new(SynthMethod::Histogram))?;
     let mut renderer = Renderer::new(gpu, model)?;
-    renderer.set_synthesis(Some(&synth))?;
     let (w, h) = RENDER_SIZE;
     let lights = demo_lights();
     let mut rows: Vec<Image> = Vec::new();
     let mut gpu_seconds = 0.0;
     for scene in demo_scenes() {
+        // The demo's uv scales make every wrap a whole number of example widths.
+        let (period, _) = scene.mesh.synthesis_period(scene.uv_scale);
+        let options = SynthOptions { period, ..SynthOptions::new(SynthMethod::Histogram) };
+        let synth = Synthesizer::new(model.plane_u().clone(), options)?;
+        renderer.set_synthesis(Some(&synth))?;
         renderer.set_mesh(&scene.mesh)?;
         let mut row: Option<Image> = None;
         for (_, light) in &lights {
