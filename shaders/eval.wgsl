@@ -11,7 +11,7 @@ struct GpuQuery {
     light: vec4<f32>,
 }
 
-// Must match `GpuSynth` in crates/btf-core/src/gpu_layout/synth.rs (352 bytes): a synthesis method's
+// Must match `GpuSynth` in crates/btf-core/src/gpu_layout/synth.rs (400 bytes): a synthesis method's
 // parameters and where its derived data lies in `planes` (fields of other methods are zero).
 struct GpuSynth {
     seed: u32,
@@ -35,10 +35,22 @@ struct GpuSynth {
     lag_alias_offset: u32,
     acf_offset: u32,
     pad0: u32,
+    crop_w: u32,
+    crop_h: u32,
+    size_w: u32,
+    size_h: u32,
+    inv_size_w: f32,
+    inv_size_h: f32,
+    crop_period_w: f32,
+    crop_period_h: f32,
+    inv_crop_period_w: f32,
+    inv_crop_period_h: f32,
+    pad1: u32,
+    pad2: u32,
     pyramid: GpuPyramid,
 }
 
-// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout/mod.rs (448 bytes).
+// Must match `GpuEvalParams` in crates/btf-core/src/gpu_layout/mod.rs (496 bytes).
 struct GpuEvalParams {
     n_queries: u32,
     pad0: u32,

@@ -37,6 +37,43 @@ fn acf_at(synth: GpuSynth, d: vec2<f32>) -> f32 {
     return planes[synth.acf_offset + y * LAG_GRID + x];
 }
 
+// crop_coord's axis: the texel coordinate cell * n + frac * n modulo the crop c, the cell's part
+// in integers, the fraction's by at most two subtractions, times 1 / n.
+fn crop_axis(cell: i32, frac: f32, n: u32, c: u32, inv: f32) -> f32 {
+    let k = u32(rem_floor(cell, i32(c)));
+    let whole = (k * (n % c)) % c;
+    var t = f32(whole) + frac * f32(n);
+    if t >= f32(c) {
+        t -= f32(c);
+    }
+    if t >= f32(c) {
+        t -= f32(c);
+    }
+    return t * inv;
+}
+
+// crop_coord: the query's position on the crop torus, example uv in [0, crop / size).
+fn crop_coord(synth: GpuSynth, pos: PlanePoint) -> vec2<f32> {
+    return vec2<f32>(
+        crop_axis(pos.cell.x, pos.frac.x, synth.size_w, synth.crop_w, synth.inv_size_w),
+        crop_axis(pos.cell.y, pos.frac.y, synth.size_h, synth.crop_h, synth.inv_size_h),
+    );
+}
+
+// wrap_crop: uv (in [0, period + 1)) on the crop torus: at most two subtractions per axis.
+fn wrap_crop(uv: vec2<f32>, period: vec2<f32>) -> vec2<f32> {
+    var u = uv;
+    for (var i = 0; i < 2; i++) {
+        if u.x >= period.x {
+            u.x -= period.x;
+        }
+        if u.y >= period.y {
+            u.y -= period.y;
+        }
+    }
+    return u;
+}
+
 // StructureData::fetch: the synthesized features at pos into out[out_offset .. + channels].
 fn structure_fetch(synth: GpuSynth, pos: PlanePoint, footprint: f32, out: ptr<function, Activation>, out_offset: u32) {
     let pyramid = synth.pyramid;
@@ -46,18 +83,21 @@ fn structure_fetch(synth: GpuSynth, pos: PlanePoint, footprint: f32, out: ptr<fu
     var g0: Activation;
     var g1: Activation;
     var g2: Activation;
-    let lag0 = lag_of(synth, grid.vertex[0], synth.seed);
-    let lag1 = lag_of(synth, grid.vertex[1], synth.seed);
-    let lag2 = lag_of(synth, grid.vertex[2], synth.seed);
-    pyramid_fetch(pyramid, pos.frac + lag0, lod, ADDRESSING_WRAP, &g0, 0u);
-    pyramid_fetch(pyramid, pos.frac + lag1, lod, ADDRESSING_WRAP, &g1, 0u);
-    pyramid_fetch(pyramid, pos.frac + lag2, lod, ADDRESSING_WRAP, &g2, 0u);
+    let base = crop_coord(synth, pos);
+    let period = vec2<f32>(synth.crop_period_w, synth.crop_period_h);
+    let inv_period = vec2<f32>(synth.inv_crop_period_w, synth.inv_crop_period_h);
+    let lag0 = lag_of(synth, grid.vertex[0], synth.seed) * period;
+    let lag1 = lag_of(synth, grid.vertex[1], synth.seed) * period;
+    let lag2 = lag_of(synth, grid.vertex[2], synth.seed) * period;
+    pyramid_fetch(pyramid, wrap_crop(base + lag0, period), lod, ADDRESSING_WRAP, &g0, 0u);
+    pyramid_fetch(pyramid, wrap_crop(base + lag1, period), lod, ADDRESSING_WRAP, &g1, 0u);
+    pyramid_fetch(pyramid, wrap_crop(base + lag2, period), lod, ADDRESSING_WRAP, &g2, 0u);
     let w1 = grid.w.x;
     let w2 = grid.w.y;
     let w3 = grid.w.z;
-    let r12 = acf_at(synth, lag0 - lag1);
-    let r13 = acf_at(synth, lag0 - lag2);
-    let r23 = acf_at(synth, lag1 - lag2);
+    let r12 = acf_at(synth, (lag0 - lag1) * inv_period);
+    let r13 = acf_at(synth, (lag0 - lag2) * inv_period);
+    let r23 = acf_at(synth, (lag1 - lag2) * inv_period);
     let v = w1 * w1 + w2 * w2 + w3 * w3 + 2.0 * (w1 * w2 * r12 + w1 * w3 * r13 + w2 * w3 * r23);
     let norm = 1.0 / sqrt(max(v, MIN_BLEND_VARIANCE));
     var y: Activation;

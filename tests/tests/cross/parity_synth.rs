@@ -157,6 +157,7 @@ fn check_with(gpu: &btf_gpu::Gpu, stage: &str, options: SynthOptions, tolerance:
     let synth = Synthesizer::new(ex, options).unwrap();
     if let Some(s) = synth.structure() {
         assert!(s.weighted_fraction() > 0.0, "{stage}: the example's layout must give weighted lags");
+        assert_eq!(s.crop(), [18, 15], "{stage}: reads wrap on whole layout periods (6 x 5 texels)");
     }
     let mut cpu = vec![Vec3::ZERO; q.len()];
     m.eval_batch_with(&synth, &q, &mut cpu);

@@ -116,7 +116,7 @@ pub(crate) fn push_plane(planes: &mut Vec<f32>, p: &FeaturePlane) -> Result<GpuP
     Ok(GpuPlane { width: p.width(), height: p.height(), channels: p.channels() as u32, offset })
 }
 
-/// The uniform of one dispatch of the evaluator (448 bytes). Must match `GpuEvalParams` in
+/// The uniform of one dispatch of the evaluator (496 bytes). Must match `GpuEvalParams` in
 /// `shaders/eval.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -237,8 +237,8 @@ mod tests {
         assert_eq!(size_of::<GpuMlpLayers>(), 16 * MLP_MAX_LAYERS);
         assert_eq!(size_of::<GpuNeural>(), 80);
         assert_eq!(size_of::<GpuPyramid>(), 256);
-        assert_eq!(size_of::<GpuSynth>(), 352);
-        assert_eq!(size_of::<GpuEvalParams>(), 448);
+        assert_eq!(size_of::<GpuSynth>(), 400);
+        assert_eq!(size_of::<GpuEvalParams>(), 496);
         assert_eq!(size_of::<GpuPca>(), 64);
         assert_eq!(size_of::<GpuPcaParams>(), 80);
     }

@@ -96,7 +96,7 @@ impl From<Period> for GpuPeriod {
     }
 }
 
-/// A synthesis method's per-model data (352 bytes): its parameters and where its derived data
+/// A synthesis method's per-model data (400 bytes): its parameters and where its derived data
 /// lies in the `planes` buffer. Must match `GpuSynth` in `shaders/eval.wgsl`. All zero when the
 /// evaluator fetches the plain tiled plane. Which method runs is fixed when the shader is
 /// composed (`btf_gpu::shaders::PositionalSource`), not read from here; fields of other methods
@@ -147,6 +147,30 @@ pub struct GpuSynth {
     pub acf_offset: u32,
     /// Padding to 16 bytes.
     pub pad0: u32,
+    /// Structure: the crop torus the reads wrap on, texels (`StructureData::crop`).
+    pub crop_w: u32,
+    /// Structure: see `crop_w`.
+    pub crop_h: u32,
+    /// Structure: the example's size, texels.
+    pub size_w: u32,
+    /// Structure: see `size_w`.
+    pub size_h: u32,
+    /// Structure: 1 / size (`StructureData::inv_size`).
+    pub inv_size_w: f32,
+    /// Structure: see `inv_size_w`.
+    pub inv_size_h: f32,
+    /// Structure: the crop torus's period in example widths (`StructureData::crop_period`).
+    pub crop_period_w: f32,
+    /// Structure: see `crop_period_w`.
+    pub crop_period_h: f32,
+    /// Structure: 1 / crop period (`StructureData::inv_crop_period`).
+    pub inv_crop_period_w: f32,
+    /// Structure: see `inv_crop_period_w`.
+    pub inv_crop_period_h: f32,
+    /// Padding to 16 bytes.
+    pub pad1: u32,
+    /// Padding to 16 bytes.
+    pub pad2: u32,
     /// The pyramid fetched (the example's; the Gaussianized example's for histogram blending;
     /// the quilt's for quilting).
     pub pyramid: GpuPyramid,
@@ -215,6 +239,11 @@ impl GpuSynth {
                 let alias: Vec<f32> = alias.iter().map(|&a| a as f32).collect();
                 out.lag_alias_offset = push_values(planes, &alias)?;
                 out.acf_offset = push_values(planes, s.acf())?;
+                [out.crop_w, out.crop_h] = s.crop();
+                [out.size_w, out.size_h] = s.size();
+                [out.inv_size_w, out.inv_size_h] = s.inv_size();
+                [out.crop_period_w, out.crop_period_h] = s.crop_period();
+                [out.inv_crop_period_w, out.inv_crop_period_h] = s.inv_crop_period();
             }
             SynthMethod::Quilt => {
                 let q = synth.quilt().expect("invariant: a quilt synthesizer has its quilt");

@@ -442,12 +442,16 @@ impl Synthesizer {
             }
             Prepared::Structure(st) => {
                 let o = &self.options.structure;
+                let (c, n) = (st.crop(), st.size());
                 s += &format!(
-                    ", threshold {}, power {}, {:.1} % of lags weighted{}, LUT {} entries",
+                    ", threshold {}, power {}, {:.1} % of lags weighted{}, reads on a {}x{}-texel torus{}, LUT {} entries",
                     o.threshold,
                     o.power,
                     100.0 * st.weighted_fraction(),
                     if st.weighted_fraction() == 0.0 { " (no structure found: uniform lags)" } else { "" },
+                    c[0],
+                    c[1],
+                    if c == n { " (the example's)" } else { " (whole layout periods)" },
                     st.histogram().lut_width()
                 )
             }

@@ -39,9 +39,20 @@
 //! decorrelated example box-averaged onto the grid, every lag summed directly: 64^4 x C
 //! multiply-adds, well under a second), the weights above, and their alias table (Walker's
 //! method: one cell from 12 bits of the hash and one comparison, O(1) on CPU and GPU). Lags are
-//! the grid's corners (1/64 example width apart; no jitter, so a lag of a lattice vector stays
-//! one). Offsets read the example as a torus (like tiling and wrap placement: a non-tileable
-//! example's border shows inside the patches that straddle it, softened by the blend).
+//! the grid's corners (1/64 of the torus apart; no jitter, so a lag of a lattice vector stays
+//! one).
+//!
+//! # The torus the reads wrap on
+//!
+//! Reads wrap on a torus, and the example's own is wrong for a layout whose period does not
+//! divide it (bricks' 20-texel courses in 96 texels): wherever a patch straddles the border the
+//! courses jump, and so does every lag that wraps. So the reads wrap on [`layout_crop`]: along
+//! each axis the layout's period (the peak of rho nearest the axis, refined to the whole texel
+//! shift, or a multiple of it, that correlates best) times the most periods that fit, and rho
+//! and the lags are computed on that crop. The query's position on it is formed in integers
+//! from the cell ([`crop_coord`]), exact at any distance. Without a layout (no peak) the crop is
+//! the example, read as a torus like tiling and wrap placement (a non-tileable example's border
+//! shows inside the patches that straddle it, softened by the blend).
 //!
 //! # Cost per query
 //!
@@ -126,6 +137,17 @@ pub struct StructureData {
     alias_index: Vec<u32>,
     /// The fraction of cells with weight (0: uniform lags, as histogram blending).
     weighted_fraction: f32,
+    /// The torus the reads wrap on, texels: the largest whole number of layout periods inside
+    /// the example along each axis (the example's size where no layout period was found).
+    crop: [u32; 2],
+    /// The example's size, texels.
+    size: [u32; 2],
+    /// 1 / size in f32 (the GPU reads the same values).
+    inv_size: [f32; 2],
+    /// crop / size in f32: the crop torus's period in example widths.
+    crop_period: [f32; 2],
+    /// 1 / crop_period in f32.
+    inv_crop_period: [f32; 2],
 }
 
 impl StructureData {
@@ -134,11 +156,55 @@ impl StructureData {
     pub fn new(example: &FeaturePlane, lut_width: u32, options: &StructureOptions) -> Result<Self> {
         options.validate()?;
         let histogram = HistogramData::new(example, lut_width, Placement::Wrap)?;
-        let acf = autocovariance(&histogram.gaussian().levels()[0]);
-        let weights = lag_weights(&acf, options);
+        let level0 = &histogram.gaussian().levels()[0];
+        let size = [level0.width(), level0.height()];
+        // The layout's torus from the example's own, then the lags on that torus.
+        let mut acf = autocovariance(level0);
+        let mut weights = lag_weights(&acf, options);
+        let crop = layout_crop(level0, &acf, options.threshold);
+        if crop != size {
+            let c = level0.channels();
+            let data = (0..crop[1]).flat_map(|y| (0..crop[0]).flat_map(move |x| level0.texel(x, y)[..c].to_vec()));
+            acf = autocovariance(&FeaturePlane::from_data(crop[0], crop[1], c, data.collect())?);
+            weights = lag_weights(&acf, options);
+        }
         let weighted_fraction = weights.iter().filter(|w| **w > 0.0).count() as f32 / weights.len() as f32;
         let (alias_prob, alias_index) = alias_table(&weights);
-        Ok(Self { histogram, acf, alias_prob, alias_index, weighted_fraction })
+        let inv_size = size.map(|n| 1.0 / n as f32);
+        let crop_period = [crop[0] as f32 * inv_size[0], crop[1] as f32 * inv_size[1]];
+        let inv_crop_period = crop_period.map(|p| 1.0 / p);
+        Ok(Self {
+            histogram,
+            acf,
+            alias_prob,
+            alias_index,
+            weighted_fraction,
+            crop,
+            size,
+            inv_size,
+            crop_period,
+            inv_crop_period,
+        })
+    }
+
+    /// The torus the reads wrap on, texels ([`layout_crop`]).
+    pub fn crop(&self) -> [u32; 2] {
+        self.crop
+    }
+
+    /// The example's size, texels.
+    pub fn size(&self) -> [u32; 2] {
+        self.size
+    }
+
+    /// 1 / size, f32.
+    pub fn inv_size(&self) -> [f32; 2] {
+        self.inv_size
+    }
+
+    /// The crop torus's period in example widths (crop x inv_size, f32).
+    pub fn crop_period(&self) -> [f32; 2] {
+        self.crop_period
     }
 
     /// The same data with the Gaussianized example sampled through `filter`.
@@ -176,13 +242,18 @@ impl StructureData {
     /// The lag of `vertex`'s patch, example widths in [0, 1)^2.
     #[inline]
     pub fn lag(&self, vertex: IVec2, seed: u32) -> Vec2 {
-        lag_of(&self.alias_prob, &self.alias_index, vertex, seed)
+        lag_of(&self.alias_prob, &self.alias_index, vertex, seed) * Vec2::from_array(self.crop_period)
     }
 
-    /// rho at the lag `d` (example widths, any value: taken on the torus, nearest cell).
+    /// rho at the lag `d` (example widths, any value: taken on the crop torus, nearest cell).
     #[inline]
     pub fn rho(&self, d: Vec2) -> f32 {
-        acf_at(&self.acf, d)
+        acf_at(&self.acf, d * Vec2::from_array(self.inv_crop_period))
+    }
+
+    /// 1 / the crop torus's period, f32.
+    pub fn inv_crop_period(&self) -> [f32; 2] {
+        self.inv_crop_period
     }
 
     /// The synthesized features at `pos` (footprint in example widths) into `out[..channels]`.
@@ -195,9 +266,11 @@ impl StructureData {
         let lod = gaussian.lod(footprint * h.side());
         let mut g = [[0.0f32; MAX_CHANNELS]; 3];
         let mut lag = [Vec2::ZERO; 3];
+        let base = crop_coord(pos, self.size, self.crop, self.inv_size);
+        let period = Vec2::from_array(self.crop_period);
         for i in 0..3 {
             lag[i] = self.lag(grid.vertex[i], seed);
-            gaussian.fetch(pos.frac + lag[i], lod, Addressing::Wrap, &mut g[i]);
+            gaussian.fetch(wrap_crop(base + lag[i], period), lod, Addressing::Wrap, &mut g[i]);
         }
         let [w1, w2, w3] = grid.w;
         let r12 = self.rho(lag[0] - lag[1]);
@@ -214,6 +287,113 @@ impl StructureData {
         }
         h.decorrelation().unproject(&y, out);
     }
+}
+
+/// The query's position on the crop torus, example uv in [0, crop / size): the texel coordinate
+/// cell * size + frac * size modulo the crop, the cell's part in integers (exact at any
+/// distance; crop < size only for sides up to [`MAX_CROP_SIDE`], so the product stays in u32),
+/// the fraction's by at most two subtractions (the crop is at least half the example), then
+/// times 1 / size.
+#[inline]
+pub fn crop_coord(pos: PlanePoint, size: [u32; 2], crop: [u32; 2], inv_size: [f32; 2]) -> Vec2 {
+    let axis = |cell: i32, frac: f32, n: u32, c: u32, inv: f32| -> f32 {
+        let k = cell.rem_euclid(c as i32) as u32;
+        let whole = (k * (n % c)) % c;
+        let mut t = whole as f32 + frac * n as f32;
+        if t >= c as f32 {
+            t -= c as f32;
+        }
+        if t >= c as f32 {
+            t -= c as f32;
+        }
+        t * inv
+    };
+    Vec2::new(
+        axis(pos.cell.x, pos.frac.x, size[0], crop[0], inv_size[0]),
+        axis(pos.cell.y, pos.frac.y, size[1], crop[1], inv_size[1]),
+    )
+}
+
+/// How much better a multiple of the nearest peak's shift must correlate to be the period.
+const MULTIPLE_MARGIN: f64 = 0.05;
+
+/// A layout period's peak of rho must exceed this fraction of the lags' threshold.
+pub const CROP_THRESHOLD_FRACTION: f32 = 0.5;
+
+/// The longest example side a crop is looked for on (k * (size mod crop) < crop^2 < 2^32).
+pub const MAX_CROP_SIDE: u32 = 65535;
+
+/// `uv` (in [0, period + 1)) on the crop torus of `period` example widths (at least 1/2):
+/// at most two subtractions per axis.
+#[inline]
+pub fn wrap_crop(uv: Vec2, period: Vec2) -> Vec2 {
+    let mut u = uv;
+    for _ in 0..2 {
+        if u.x >= period.x {
+            u.x -= period.x;
+        }
+        if u.y >= period.y {
+            u.y -= period.y;
+        }
+    }
+    u
+}
+
+/// The torus the structure method's reads wrap on: along each axis, the layout's period p (the
+/// weighted lag nearest that axis, refined to the whole texel count with the largest
+/// autocorrelation of `plane` within 2 texels of it) times the most periods that fit in the
+/// example, or the example's size where there is none or p exceeds half the example. Reads
+/// on the example's own torus would misalign the layout wherever a patch straddles its border
+/// when p does not divide the example (bricks' 20-texel courses in 96 texels); on the crop's
+/// torus the layout continues across the wrap.
+pub fn layout_crop(plane: &FeaturePlane, acf: &[f32], threshold: f32) -> [u32; 2] {
+    let g = LAG_GRID as usize;
+    let size = [plane.width(), plane.height()];
+    let mut crop = size;
+    // A layout period is a peak of rho outside the central one above half the lags' threshold
+    // (the period is geometry: fainter than what a lag needs to be drawn).
+    let floor = CROP_THRESHOLD_FRACTION * threshold;
+    let central = central_peak(acf, floor);
+    let counts = |i: usize| !central[i] && acf[i] > floor && is_peak(acf, i);
+    for axis in 0..2 {
+        // The smallest positive shift along the axis among such peaks within a cell of it.
+        let nearest = (1..=g / 2).find(|&k| {
+            [g - 1, 0, 1].iter().any(|&o| {
+                let (x, y) = if axis == 0 { (k, o) } else { (o, k) };
+                counts(y * g + x)
+            })
+        });
+        let Some(k) = nearest else { continue };
+        let n = size[axis];
+        if n > MAX_CROP_SIDE {
+            continue;
+        }
+        let estimate = k as f32 * n as f32 / g as f32;
+        let rho = |p: i32| {
+            let shift = if axis == 0 { IVec2::new(p, 0) } else { IVec2::new(0, p) };
+            super::stats::autocorrelation(plane, shift)
+        };
+        // The peak nearest the axis may be a sub-lattice vector (a running bond's one course,
+        // shifted half a brick): its multiples are tried too, a larger one kept only when it
+        // correlates clearly better.
+        let mut best: Option<(i32, f64)> = None;
+        for m in 1..=3 {
+            let centre = (m as f32 * estimate).round() as i32;
+            let found = (centre - 2..=centre + 2)
+                .filter(|&p| p >= 1 && (p as u32) <= n / 2)
+                .map(|p| (p, rho(p)))
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((p, r)) = found
+                && best.is_none_or(|(_, b)| r > b + MULTIPLE_MARGIN)
+            {
+                best = Some((p, r));
+            }
+        }
+        if let Some((p, _)) = best {
+            crop[axis] = (n / p as u32) * p as u32;
+        }
+    }
+    crop
 }
 
 /// The smallest blend variance divided by (anticorrelated lags could make it vanish).
@@ -304,6 +484,16 @@ pub fn autocovariance(plane: &FeaturePlane) -> Vec<f32> {
 /// [`PEAK_WINDOW`] neighbourhood) outside the central peak (the cells around lag 0 connected
 /// to it through cells above the threshold); 0 elsewhere.
 pub fn lag_weights(acf: &[f32], options: &StructureOptions) -> Vec<f32> {
+    let central = central_peak(acf, options.threshold);
+    (0..acf.len())
+        .map(|i| {
+            if central[i] || !is_peak(acf, i) { 0.0 } else { (acf[i] - options.threshold).max(0.0).powf(options.power) }
+        })
+        .collect()
+}
+
+/// The cells around lag 0 connected to it through cells whose rho exceeds `threshold`.
+fn central_peak(acf: &[f32], threshold: f32) -> Vec<bool> {
     let g = LAG_GRID as usize;
     let mut central = vec![false; g * g];
     let mut stack = vec![0usize];
@@ -312,23 +502,24 @@ pub fn lag_weights(acf: &[f32], options: &StructureOptions) -> Vec<f32> {
         let (x, y) = (i % g, i / g);
         for (nx, ny) in [((x + 1) % g, y), ((x + g - 1) % g, y), (x, (y + 1) % g), (x, (y + g - 1) % g)] {
             let j = ny * g + nx;
-            if !central[j] && acf[j] > options.threshold {
+            if !central[j] && acf[j] > threshold {
                 central[j] = true;
                 stack.push(j);
             }
         }
     }
-    let peak = |i: usize| {
-        let (x, y) = (i % g, i / g);
-        (0..PEAK_WINDOW * PEAK_WINDOW).all(|k| {
-            let (dx, dy) = (k % PEAK_WINDOW, k / PEAK_WINDOW);
-            let (nx, ny) = ((x + g + dx - PEAK_WINDOW / 2) % g, (y + g + dy - PEAK_WINDOW / 2) % g);
-            acf[ny * g + nx] <= acf[i]
-        })
-    };
-    (0..g * g)
-        .map(|i| if central[i] || !peak(i) { 0.0 } else { (acf[i] - options.threshold).max(0.0).powf(options.power) })
-        .collect()
+    central
+}
+
+/// Whether cell `i`'s rho is the largest in its [`PEAK_WINDOW`] neighbourhood (on the torus).
+fn is_peak(acf: &[f32], i: usize) -> bool {
+    let g = LAG_GRID as usize;
+    let (x, y) = (i % g, i / g);
+    (0..PEAK_WINDOW * PEAK_WINDOW).all(|k| {
+        let (dx, dy) = (k % PEAK_WINDOW, k / PEAK_WINDOW);
+        let (nx, ny) = ((x + g + dx - PEAK_WINDOW / 2) % g, (y + g + dy - PEAK_WINDOW / 2) % g);
+        acf[ny * g + nx] <= acf[i]
+    })
 }
 
 /// Side of the neighbourhood a lag must be the largest rho of to be drawn (cells): only the
