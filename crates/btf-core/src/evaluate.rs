@@ -164,7 +164,7 @@ pub fn check_finite_outputs(out: &[Vec3], what: &str) -> Result<()> {
 /// record: the library's default split). `what` and `data` name the model and the data in
 /// messages.
 pub fn evaluate_model(
-    model: &crate::model::file::AnyModel,
+    model: &dyn BtfModel,
     info: &crate::model::file::ModelInfo,
     src: &dyn SampleSource,
     set: crate::split::PairSet,
@@ -202,7 +202,7 @@ pub fn evaluate_model(
             "{what}'s held-out pair {bad} does not exist in {data} ({n_pairs} pairs): is it the data it was trained on?"
         )));
     }
-    let mut acc = evaluate(model.as_model(), src, &heldout, opts)?;
+    let mut acc = evaluate(model, src, &heldout, opts)?;
     acc.set = set.name();
     acc.upper_bound = info.training.fitted_on_all;
     Ok(acc)

@@ -48,10 +48,42 @@ pub(crate) struct EvalArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// The MLP's arithmetic: f32 (the model as trained) or int8 (weights per output neuron and
+    /// each layer's input per query in 8 bits, sums in i32: the accuracy the int8 path costs;
+    /// neural models only; scalar on the CPU, so its time per query is not the fast path's).
+    #[arg(long, value_enum, default_value_t = MlpArith::F32)]
+    mlp: MlpArith,
+}
+
+/// `--mlp`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum MlpArith {
+    /// f32, as trained.
+    F32,
+    /// 8-bit weights and inputs, i32 sums (`btf_core::model::mlp::int8`).
+    Int8,
 }
 
 pub(crate) fn run(a: EvalArgs) -> Result<()> {
     let (model, info) = load_any(&a.model)?;
+    let int8 = match (&model, a.mlp) {
+        (_, MlpArith::F32) => None,
+        (btf_core::model::file::AnyModel::Neural(m), MlpArith::Int8) => {
+            Some(btf_core::model::neural::Int8Neural::new(m))
+        }
+        (m, MlpArith::Int8) => {
+            anyhow::bail!("--mlp int8 needs a neural model; {} is a {}", a.model.display(), m.as_model().repr().name())
+        }
+    };
+    let judged: &dyn btf_core::model::BtfModel = match &int8 {
+        Some(q) => {
+            eprintln!(
+                "the MLP in int8 (8-bit weights per output neuron and inputs per query, i32 sums; scalar CPU path)"
+            );
+            q
+        }
+        None => model.as_model(),
+    };
     let src = DataSpec::parse(&a.data)?.open()?;
     let opts = EvalOptions {
         slices: a.slices,
@@ -60,7 +92,7 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
         timing_repeats: 1,
         pole_rings: true,
     };
-    let mut r = evaluate_model(&model, &info, src.as_ref(), a.set, &a.model.display().to_string(), &a.data, &opts)?;
+    let mut r = evaluate_model(judged, &info, src.as_ref(), a.set, &a.model.display().to_string(), &a.data, &opts)?;
     r.file_bytes = std::fs::metadata(&a.model).ok().map(|m| m.len());
     let off = if a.off_dome > 0 {
         let spec = a.truth.as_deref().unwrap_or(&a.data);
@@ -77,7 +109,7 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
         let truth = btf_core::generate::ProceduralBtf::new(material, size, dirs.clone(), dirs, seed)?;
         // The off-dome pairs follow the model's split seed: another seed, other pairs.
         let split_seed = info.training.split.as_ref().map_or(1, |s| s.seed);
-        Some(evaluate_off_dome(model.as_model(), &truth, a.off_dome, split_seed, &opts)?)
+        Some(evaluate_off_dome(judged, &truth, a.off_dome, split_seed, &opts)?)
     } else {
         None
     };

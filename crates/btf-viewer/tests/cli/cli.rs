@@ -135,6 +135,20 @@ fn eval_query_and_pca() {
         let shares: Vec<f64> = worst.iter().map(|p| p["se_share"].as_f64().unwrap()).collect();
         assert!(shares.windows(2).all(|w| w[0] >= w[1]) && shares.iter().sum::<f64>() <= 1.0 + 1e-9, "{shares:?}");
     }
+    // The MLP in int8: the same pairs, a PSNR within a few tenths of a dB of f32's (the
+    // quantization's cost; measured on the protocol's models in docs/BENCHMARKS.md), smaller
+    // MLP bytes; refused on a model without an MLP.
+    let json = |extra: &[&str]| -> serde_json::Value {
+        let mut args = vec!["eval", s(&m), data, "--json", "--slices", "0"];
+        args.extend_from_slice(extra);
+        serde_json::from_str(&ok(&args)).unwrap()
+    };
+    let (f32_eval, int8_eval) = (json(&[]), json(&["--mlp", "int8"]));
+    let (a, b) = (f32_eval["psnr_db"].as_f64().unwrap(), int8_eval["psnr_db"].as_f64().unwrap());
+    assert!((a - b).abs() < 0.5, "int8 MLP: {b} dB against f32's {a}");
+    assert_eq!(f32_eval["heldout_pairs"], int8_eval["heldout_pairs"]);
+    assert!(int8_eval["model_bytes"].as_u64().unwrap() < f32_eval["model_bytes"].as_u64().unwrap());
+    fails(&["eval", s(&pca), data, "--mlp", "int8"], "needs a neural model");
     let text = ok(&["eval", s(&m), data, "--slices", "0"]);
     assert!(text.contains("worst test pairs") && text.contains("% of the squared error"), "{text}");
     assert!(!text.contains("UPPER BOUND"), "{text}");

@@ -431,6 +431,7 @@ mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 mod baseline;
+pub mod int8;
 
 impl Mlp {
     /// Forward pass over one block: reads `a.acts[0]`, fills every later row.

@@ -16,6 +16,7 @@
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
+use super::mlp::int8::QuantizedMlp;
 use super::mlp::{Activations, Kernel, LANES, Mlp, Output};
 use super::plane::{Addressing, FeaturePlane, Taps};
 use super::{BtfModel, PositionalFeatures, Query, Repr};
@@ -643,6 +644,12 @@ impl NeuralModel {
 
     /// One query, scalar path (tests, the GPU twin's reference).
     pub fn eval_one(&self, q: &Query) -> Vec3 {
+        let o = self.mlp.eval_one(&self.mlp_input(q));
+        Vec3::new(o[0], o[1], o[2])
+    }
+
+    /// The MLP's input for one query (f_U, then f_H and f_D or the raw directions), scalar path.
+    pub fn mlp_input(&self, q: &Query) -> Vec<f32> {
         let mut input = vec![0.0f32; self.config.mlp_inputs()];
         self.positional_features(&TiledPlane(&self.plane_u), q, &mut input);
         let code = self.direction_code(q.view, q.light);
@@ -659,8 +666,40 @@ impl NeuralModel {
             }
             _ => input[cu..cu + 4].copy_from_slice(&[code.a.x, code.a.y, code.b.x, code.b.y]),
         }
-        let o = self.mlp.eval_one(&input);
-        Vec3::new(o[0], o[1], o[2])
+        input
+    }
+}
+
+/// A neural model evaluated with its MLP in 8-bit integers ([`QuantizedMlp`]; planes and
+/// encodings as the f32 model): what the int8 path costs in accuracy (`btf eval --mlp int8`).
+/// Scalar per query on the CPU, in parallel over queries.
+pub struct Int8Neural<'a> {
+    model: &'a NeuralModel,
+    mlp: QuantizedMlp,
+}
+
+impl<'a> Int8Neural<'a> {
+    /// `model` with its MLP quantized.
+    pub fn new(model: &'a NeuralModel) -> Self {
+        Self { model, mlp: QuantizedMlp::from_mlp(&model.mlp) }
+    }
+}
+
+impl BtfModel for Int8Neural<'_> {
+    fn eval_batch(&self, queries: &[Query], out: &mut [Vec3]) {
+        out.par_iter_mut().zip(queries.par_iter()).for_each(|(o, q)| {
+            let y = self.mlp.eval_one(&self.model.mlp_input(q));
+            *o = Vec3::new(y[0], y[1], y[2]);
+        });
+    }
+    fn stored_bytes(&self) -> u64 {
+        self.model.stored_bytes() - 4 * self.model.mlp.param_count() as u64 + self.mlp.bytes() as u64
+    }
+    fn repr(&self) -> Repr {
+        self.model.repr()
+    }
+    fn macs_per_query(&self) -> usize {
+        self.model.macs_per_query()
     }
 }
 
