@@ -203,14 +203,27 @@ impl GpuSynth {
                 let pyramid = Pyramid::new(synth.example().clone())?.with_filter(o.filter);
                 out.pyramid = GpuPyramid::pack(&pyramid, planes)?;
             }
-            SynthMethod::Histogram => {
-                let h = synth.histogram().expect("invariant: a histogram synthesizer has its data");
+            SynthMethod::Histogram | SynthMethod::Structure => {
+                // The structure method is histogram blending's data plus its lags.
+                let h = synth.histogram().expect("invariant: a histogram or structure synthesizer has its data");
                 out.pyramid = GpuPyramid::pack(h.gaussian(), planes)?;
                 out.lut_width = h.lut_width();
                 out.lut_rows = h.lut_rows();
                 out.lut_offset = push_values(planes, h.lut())?;
                 out.mean_offset = push_values(planes, h.decorrelation().mean())?;
                 out.basis_offset = push_values(planes, h.decorrelation().basis())?;
+                if let Some(s) = synth.structure() {
+                    let (prob, alias) = s.alias();
+                    out.lag_prob_offset = push_values(planes, prob)?;
+                    let alias: Vec<f32> = alias.iter().map(|&a| a as f32).collect();
+                    out.lag_alias_offset = push_values(planes, &alias)?;
+                    out.acf_offset = push_values(planes, s.acf())?;
+                    [out.crop_w, out.crop_h] = s.crop();
+                    [out.size_w, out.size_h] = s.size();
+                    [out.inv_size_w, out.inv_size_h] = s.inv_size();
+                    [out.crop_period_w, out.crop_period_h] = s.crop_period();
+                    [out.inv_crop_period_w, out.inv_crop_period_h] = s.inv_crop_period();
+                }
             }
             SynthMethod::Hex => {
                 let pyramid = Pyramid::new(synth.example().clone())?.with_filter(o.filter);
@@ -224,26 +237,6 @@ impl GpuSynth {
                 out.hex_exponent = o.hex.exponent;
                 out.importance_min = d.axis_min()[0];
                 out.importance_max = d.axis_max()[0];
-            }
-            SynthMethod::Structure => {
-                let s = synth.structure().expect("invariant: a structure synthesizer has its data");
-                let h = s.histogram();
-                out.pyramid = GpuPyramid::pack(h.gaussian(), planes)?;
-                out.lut_width = h.lut_width();
-                out.lut_rows = h.lut_rows();
-                out.lut_offset = push_values(planes, h.lut())?;
-                out.mean_offset = push_values(planes, h.decorrelation().mean())?;
-                out.basis_offset = push_values(planes, h.decorrelation().basis())?;
-                let (prob, alias) = s.alias();
-                out.lag_prob_offset = push_values(planes, prob)?;
-                let alias: Vec<f32> = alias.iter().map(|&a| a as f32).collect();
-                out.lag_alias_offset = push_values(planes, &alias)?;
-                out.acf_offset = push_values(planes, s.acf())?;
-                [out.crop_w, out.crop_h] = s.crop();
-                [out.size_w, out.size_h] = s.size();
-                [out.inv_size_w, out.inv_size_h] = s.inv_size();
-                [out.crop_period_w, out.crop_period_h] = s.crop_period();
-                [out.inv_crop_period_w, out.inv_crop_period_h] = s.inv_crop_period();
             }
             SynthMethod::Quilt => {
                 let q = synth.quilt().expect("invariant: a quilt synthesizer has its quilt");
