@@ -110,3 +110,33 @@ fn far_from_the_origin_nothing_changes() {
         }
     }
 }
+
+/// The structure method on a layout (bricks: its reads wrap on a crop of whole layout periods,
+/// whose position is formed from the cell in integers): the layout's autocorrelation and the
+/// histogram stay what they are at the origin, at every distance.
+const FAR_LAYOUT_DIFF_MAX: f64 = 0.05;
+
+#[test]
+fn the_structure_method_keeps_its_layout_far_from_the_origin() {
+    let src = procedural(Material::Bricks, 96, false, 1);
+    let p = src.layout_period().expect("bricks have a layout");
+    let (px, py) = (p.x.round() as i32, p.y.round() as i32);
+    let example = feature_stack(&src);
+    let s = synth(&example, SynthMethod::Structure, 11);
+    assert_ne!(s.structure().unwrap().crop(), [96, 96], "bricks' 20-texel courses do not divide 96 texels");
+    let mut origin = None;
+    println!("  distance      rho at the layout period (x, y)   W1/std");
+    for d in DISTANCES {
+        let at = PlanePoint::new(IVec2::splat(d as i32), Vec2::new(0.37, 0.61));
+        let out = s.render(&Window::new(at, 3.0, 288, 288).unwrap()).unwrap();
+        let r = (stats::autocorrelation(&out, IVec2::new(px, 0)), stats::autocorrelation(&out, IVec2::new(0, py)));
+        let w1 = w1_in_std(&out, &example);
+        println!("  {d:10.3e}  {:6.3} {:6.3}                      {w1:7.4}", r.0, r.1);
+        let (r0, w0) = *origin.get_or_insert((r, w1));
+        assert!(
+            (r.0 - r0.0).abs() < FAR_LAYOUT_DIFF_MAX && (r.1 - r0.1).abs() < FAR_LAYOUT_DIFF_MAX,
+            "layout at {d}: {r:?} vs {r0:?} at the origin"
+        );
+        assert!((w1 - w0).abs() < FAR_W1_DIFF_MAX, "W1 at {d}: {w1} vs {w0}");
+    }
+}
