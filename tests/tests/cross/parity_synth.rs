@@ -288,7 +288,8 @@ fn periodic_synthesis_far_from_the_origin() {
 #[test]
 fn structure_blending_far_from_the_origin() {
     let Some(gpu) = btf_tests::software_gpu() else { return };
-    for (filter, period) in [(Filter::Linear, (0, 0)), (Filter::Nearest, (0, 0)), (Filter::Linear, (3, 2))] {
+    // A period the 18 x 15 crop divides (36 x 23 and 15 x 17 texels: the example is 23 x 17).
+    for (filter, period) in [(Filter::Linear, (0, 0)), (Filter::Nearest, (0, 0)), (Filter::Linear, (36, 15))] {
         let period = btf_core::synth::Period::new(period.0, period.1).unwrap();
         let options = SynthOptions { filter, period, seed: 19, ..SynthOptions::new(SynthMethod::Structure) };
         let stage = format!("synth_structure_{}_period_{}x{}", filter.name(), period.u(), period.v());

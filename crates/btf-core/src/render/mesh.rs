@@ -372,7 +372,8 @@ pub fn synthesis_period(uv_period: Vec2, uv_scale: f32) -> (crate::synth::Period
         }
         let widths = p as f64 * uv_scale as f64;
         let rounded = widths.round();
-        if (widths - rounded).abs() < 1e-3 && rounded >= 1.0 && rounded <= crate::synth::period::MAX_PERIOD as f64 {
+        // f32 uv scales of whole numbers are exact; 1e-6 leaves a residual seam of at most that.
+        if (widths - rounded).abs() < 1e-6 && rounded >= 1.0 && rounded <= crate::synth::period::MAX_PERIOD as f64 {
             whole[axis] = rounded as u32;
         } else {
             warnings.push(format!(
@@ -380,7 +381,7 @@ pub fn synthesis_period(uv_period: Vec2, uv_scale: f32) -> (crate::synth::Period
                  number from 1 to {}: synthesis cannot be periodic there and a seam shows where {name} = 0 meets \
                  {name} = {p}; a uv scale of {} makes it seamless",
                 crate::synth::period::MAX_PERIOD,
-                (rounded.max(1.0) / p as f64)
+                (rounded.clamp(1.0, crate::synth::period::MAX_PERIOD as f64) / p as f64)
             ));
         }
     }

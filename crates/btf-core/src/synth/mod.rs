@@ -325,7 +325,8 @@ impl Synthesizer {
                 Prepared::Quilt(Box::new(Quilt::build(&example, &options.quilt, options.seed)?.with_filter(f)))
             }
             SynthMethod::Structure => Prepared::Structure(Box::new(
-                structure::StructureData::new(&example, options.lut_width, &options.structure)?.with_filter(f),
+                structure::StructureData::new(&example, options.lut_width, &options.structure, options.period)?
+                    .with_filter(f),
             )),
         };
         Ok(Self { example, options, side, prepared })
@@ -485,7 +486,8 @@ impl Synthesizer {
             Prepared::Quilt(q) => single(IVec2::ZERO, q.source_uv(pos)),
             Prepared::Structure(s) => {
                 let g = period::periodic_grid(pos, o.period);
-                let uv = [0, 1, 2].map(|i| wrap(pos.frac + s.lag(g.vertex[i], o.seed)));
+                let base = s.base(pos);
+                let uv = [0, 1, 2].map(|i| s.read_uv(base, s.lag(g.vertex[i], o.seed)));
                 Patches { count: 3, vertex: g.vertex, weight: g.w, uv }
             }
             _ => {

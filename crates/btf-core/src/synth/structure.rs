@@ -50,7 +50,11 @@
 //! each axis the layout's period (the peak of rho nearest the axis, refined to the whole texel
 //! shift, or a multiple of it, that correlates best) times the most periods that fit, and rho
 //! and the lags are computed on that crop. The query's position on it is formed in integers
-//! from the cell ([`crop_coord`]), exact at any distance. Without a layout (no peak) the crop is
+//! from the cell ([`crop_coord`]), exact at any distance. Under a synthesis period the crop
+//! also divides the period's texels, so the reads repeat with it. Two approximations remain at
+//! the crop's wrap: a bilinear tap within half a texel of its origin reads the example's last
+//! texel rather than the crop's, and minified levels wrap at the example's size (both cost at
+//! most one texel's blend at the wrap). Without a layout (no peak) the crop is
 //! the example, read as a torus like tiling and wrap placement (a non-tileable example's border
 //! shows inside the patches that straddle it, softened by the blend).
 //!
@@ -152,8 +156,9 @@ pub struct StructureData {
 
 impl StructureData {
     /// Precomputes histogram blending's data (wrap placement: lags read the example as a torus),
-    /// the autocovariance and the lags' alias table.
-    pub fn new(example: &FeaturePlane, lut_width: u32, options: &StructureOptions) -> Result<Self> {
+    /// the autocovariance, the torus the reads wrap on (compatible with the synthesis `period`)
+    /// and the lags' alias table.
+    pub fn new(example: &FeaturePlane, lut_width: u32, options: &StructureOptions, period: Period) -> Result<Self> {
         options.validate()?;
         let histogram = HistogramData::new(example, lut_width, Placement::Wrap)?;
         let level0 = &histogram.gaussian().levels()[0];
@@ -161,7 +166,7 @@ impl StructureData {
         // The layout's torus from the example's own, then the lags on that torus.
         let mut acf = autocovariance(level0);
         let mut weights = lag_weights(&acf, options);
-        let crop = layout_crop(level0, &acf, options.threshold);
+        let crop = layout_crop(level0, &acf, options.threshold, period);
         if crop != size {
             let c = level0.channels();
             let data = (0..crop[1]).flat_map(|y| (0..crop[0]).flat_map(move |x| level0.texel(x, y)[..c].to_vec()));
@@ -239,7 +244,19 @@ impl StructureData {
         self.histogram.bytes() + (self.acf.len() + self.alias_prob.len() + self.alias_index.len()) as u64 * 4
     }
 
-    /// The lag of `vertex`'s patch, example widths in [0, 1)^2.
+    /// The query's position on the crop torus ([`crop_coord`]).
+    #[inline]
+    pub fn base(&self, pos: PlanePoint) -> Vec2 {
+        crop_coord(pos, self.size, self.crop, self.inv_size)
+    }
+
+    /// Where a patch with `lag` reads for a query at `base` (example uv on the crop torus).
+    #[inline]
+    pub fn read_uv(&self, base: Vec2, lag: Vec2) -> Vec2 {
+        wrap_crop(base + lag, Vec2::from_array(self.crop_period))
+    }
+
+    /// The lag of `vertex`'s patch, example widths in [0, crop period)^2.
     #[inline]
     pub fn lag(&self, vertex: IVec2, seed: u32) -> Vec2 {
         lag_of(&self.alias_prob, &self.alias_index, vertex, seed) * Vec2::from_array(self.crop_period)
@@ -266,11 +283,10 @@ impl StructureData {
         let lod = gaussian.lod(footprint * h.side());
         let mut g = [[0.0f32; MAX_CHANNELS]; 3];
         let mut lag = [Vec2::ZERO; 3];
-        let base = crop_coord(pos, self.size, self.crop, self.inv_size);
-        let period = Vec2::from_array(self.crop_period);
+        let base = self.base(pos);
         for i in 0..3 {
             lag[i] = self.lag(grid.vertex[i], seed);
-            gaussian.fetch(wrap_crop(base + lag[i], period), lod, Addressing::Wrap, &mut g[i]);
+            gaussian.fetch(self.read_uv(base, lag[i]), lod, Addressing::Wrap, &mut g[i]);
         }
         let [w1, w2, w3] = grid.w;
         let r12 = self.rho(lag[0] - lag[1]);
@@ -314,6 +330,15 @@ pub fn crop_coord(pos: PlanePoint, size: [u32; 2], crop: [u32; 2], inv_size: [f3
     )
 }
 
+/// The crop along an axis of `n` texels with layout period `p` texels: the most periods that
+/// fit; under a synthesis period of `widths` example widths (0: none) the crop must also divide
+/// `widths * n` texels, or the reads would not repeat with the synthesis (the largest multiple
+/// of `p` from n / 2 to n that does; the whole axis when none does).
+fn crop_for(n: u32, p: u32, widths: u32) -> u32 {
+    let fits = |c: u32| widths == 0 || (widths as u64 * n as u64).is_multiple_of(c as u64);
+    (1..=n / p).rev().map(|m| m * p).filter(|&c| 2 * c >= n).find(|&c| fits(c)).unwrap_or(n)
+}
+
 /// How much better a multiple of the nearest peak's shift must correlate to be the period.
 const MULTIPLE_MARGIN: f64 = 0.05;
 
@@ -346,7 +371,7 @@ pub fn wrap_crop(uv: Vec2, period: Vec2) -> Vec2 {
 /// on the example's own torus would misalign the layout wherever a patch straddles its border
 /// when p does not divide the example (bricks' 20-texel courses in 96 texels); on the crop's
 /// torus the layout continues across the wrap.
-pub fn layout_crop(plane: &FeaturePlane, acf: &[f32], threshold: f32) -> [u32; 2] {
+pub fn layout_crop(plane: &FeaturePlane, acf: &[f32], threshold: f32, period: Period) -> [u32; 2] {
     let g = LAG_GRID as usize;
     let size = [plane.width(), plane.height()];
     let mut crop = size;
@@ -390,7 +415,7 @@ pub fn layout_crop(plane: &FeaturePlane, acf: &[f32], threshold: f32) -> [u32; 2
             }
         }
         if let Some((p, _)) = best {
-            crop[axis] = (n / p as u32) * p as u32;
+            crop[axis] = crop_for(n, p as u32, [period.u(), period.v()][axis]);
         }
     }
     crop
@@ -467,11 +492,13 @@ pub fn autocovariance(plane: &FeaturePlane) -> Vec<f32> {
         })
         .collect();
     let zero = acf[0];
+    // A constant example has no covariance: rho is 1 at lag 0 and 0 elsewhere.
     acf.iter()
-        .map(|v| {
+        .enumerate()
+        .map(|(i, v)| {
             if zero > 0.0 {
                 (v / zero) as f32
-            } else if v == &acf[0] {
+            } else if i == 0 {
                 1.0
             } else {
                 0.0

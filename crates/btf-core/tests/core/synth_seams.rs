@@ -251,11 +251,24 @@ fn periodic_synthesis_has_no_seam_at_the_wrap() {
     let example = feature_stack(&procedural(Material::Stone, 64, false, 4));
     println!("energy across the wrap over the interior's (1 = no seam), 7-channel stone, one pixel per texel:");
     println!("  method      axis  period  with the period  without  continuous plane across 0");
-    for m in [SynthMethod::Linear, SynthMethod::Histogram, SynthMethod::Hex] {
-        for (along_v, p) in [(false, 3u32), (true, 2u32)] {
+    // The structure method on bricks (its reads wrap on a crop of whole layout periods, which
+    // must also repeat with the synthesis period: 5 example widths of 96 texels are 6 crops of
+    // 80 along v).
+    let bricks = feature_stack(&procedural(Material::Bricks, 64, false, 1));
+    for (m, example, periods) in [
+        (SynthMethod::Linear, &example, [3u32, 2]),
+        (SynthMethod::Histogram, &example, [3, 2]),
+        (SynthMethod::Hex, &example, [3, 2]),
+        (SynthMethod::Structure, &bricks, [3, 5]),
+    ] {
+        for (along_v, p) in [(false, periods[0]), (true, periods[1])] {
             let period = if along_v { btf_core::synth::Period::new(0, p) } else { btf_core::synth::Period::new(p, 0) };
             let o = SynthOptions { seed: 5, period: period.unwrap(), ..SynthOptions::new(m) };
             let periodic = Synthesizer::new(example.clone(), o).unwrap();
+            if let Some(st) = periodic.structure() {
+                println!("    {}", periodic.describe());
+                let _ = st;
+            }
             let plain =
                 Synthesizer::new(example.clone(), SynthOptions { period: btf_core::synth::Period::NONE, ..o }).unwrap();
             // Exactly periodic: a query and its translate by the period agree to the bit.

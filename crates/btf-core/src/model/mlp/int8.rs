@@ -80,7 +80,11 @@ impl QuantizedMlp {
     }
 
     /// One input vector through the quantized layers (the f32 [`Mlp::eval_one`]'s semantics).
+    /// A non-finite input gives NaN outputs (as the f32 MLP's would be), never finite codes.
     pub fn eval_one(&self, input: &[f32]) -> Vec<f32> {
+        if input.iter().any(|v| !v.is_finite()) {
+            return vec![f32::NAN; self.layers.last().map_or(0, |l| l.n_out)];
+        }
         let mut x = input.to_vec();
         let n = self.layers.len();
         let mut codes = Vec::new();
@@ -173,8 +177,11 @@ mod tests {
         // About 1 % relative RMS through four layers of 8-bit codes (each layer adds ~0.3 %).
         let rel = (err / mag).sqrt();
         assert!(rel < 0.03, "relative RMS error {rel}");
-        // Zero input: the codes are zero and only the biases pass.
+        // Zero input: the codes are zero and only the biases pass; a NaN input is not hidden.
         let z = q.eval_one(&[0.0; 24]);
         assert!(z.iter().all(|v| v.is_finite()));
+        let mut nan = [0.0f32; 24];
+        nan[3] = f32::NAN;
+        assert!(q.eval_one(&nan).iter().all(|v| v.is_nan()));
     }
 }

@@ -687,6 +687,7 @@ impl<'a> Int8Neural<'a> {
 
 impl BtfModel for Int8Neural<'_> {
     fn eval_batch(&self, queries: &[Query], out: &mut [Vec3]) {
+        assert_eq!(queries.len(), out.len(), "one output per query");
         out.par_iter_mut().zip(queries.par_iter()).for_each(|(o, q)| {
             let y = self.mlp.eval_one(&self.model.mlp_input(q));
             *o = Vec3::new(y[0], y[1], y[2]);
