@@ -22,8 +22,11 @@
 # dome), OFF_DOME (random off-dome pairs per model, default 200; 0 = none), COMPONENTS (PCA
 # components per channel, default 5: PCA-15), TRAIN_ARGS (extra `btf train` flags of both
 # neural representations, e.g. "--hidden 64,64,64 --parallax"), TAG (suffix of the file names,
-# so that a variant keeps its own files) and BTF (a `btf` binary to use instead of building
-# target/release/btf, so that a long run is not changed by a rebuild under it).
+# so that a variant keeps its own files), BTF (a `btf` binary to use instead of building
+# target/release/btf, so that a long run is not changed by a rebuild under it) and ON_THE_FLY=1
+# (train and judge on the generator itself, `procedural:MATERIAL:SIZE:DOME:1`, instead of a dense
+# f16 copy: what the larger scales need, where a 128^2 copy on UBO2014's dome is 2.2 GB per
+# material; the neural representations only, as PCA and SH would read every sample).
 #
 # The default run (7 materials x 3 seeds x 5 representations at 48^2, 1,000 steps) takes about
 # 20 minutes on a 2-core machine.
@@ -54,8 +57,12 @@ for m in $materials; do
   # and the initialisation. Every representation reads the same dense f16 copy; the generator
   # is the ground truth off the dome.
   truth="procedural:$m:$size:$dirs:1"
-  data="$out/$m.safetensors"
-  [ -f "$data" ] || $btf generate --material "$m" --size "$size" --dirs "$dirs" --seed 1 -o "$data" 2>/dev/null
+  if [ "${ON_THE_FLY:-0}" = 1 ]; then
+    data=$truth
+  else
+    data="$out/$m.safetensors"
+    [ -f "$data" ] || $btf generate --material "$m" --size "$size" --dirs "$dirs" --seed 1 -o "$data" 2>/dev/null
+  fi
   for seed in $seeds; do
     for repr in $reprs; do
       base="$out/$m-$repr-s$seed$tag"
