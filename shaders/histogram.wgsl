@@ -1,6 +1,6 @@
 // Histogram-preserving blending (Heitz and Neyret 2018) over the exact triangle grid.
 // CPU twin: crates/btf-core/src/synth/histogram.rs (`HistogramData::{lut_row, lut_lookup,
-// fetch}`) and `Decorrelation::unproject` of crates/btf-core/src/synth/decorrelate.rs; same
+// fetch, blend}`) and `Decorrelation::unproject` of crates/btf-core/src/synth/decorrelate.rs; same
 // names, same step order. The Gaussianized, decorrelated example is a pyramid in `planes`; the
 // LUT rows (T^-1 per channel, prefiltered per level), the PCA mean and basis are f32 arrays in
 // `planes` too, located by `GpuSynth` (computed on the CPU at load time, never here).
@@ -49,7 +49,6 @@ fn decorrelation_unproject(synth: GpuSynth, y: ptr<function, Activation>, out: p
 // HistogramData::fetch: the synthesized features at pos into out[out_offset .. + channels].
 fn histogram_fetch(synth: GpuSynth, pos: PlanePoint, footprint: f32, out: ptr<function, Activation>, out_offset: u32) {
     let pyramid = synth.pyramid;
-    let c = synth.channels;
     let grid = periodic_grid(pos, synth.period);
     let lod = pyramid_lod(pyramid, footprint * pyramid.side);
     let addressing = placement_addressing(synth.placement);
@@ -63,9 +62,29 @@ fn histogram_fetch(synth: GpuSynth, pos: PlanePoint, footprint: f32, out: ptr<fu
     let w2 = grid.w.y;
     let w3 = grid.w.z;
     let norm = 1.0 / sqrt(w1 * w1 + w2 * w2 + w3 * w3);
+    histogram_blend(synth, &g0, &g1, &g2, grid.w, norm, lod, out, out_offset);
+}
+
+// HistogramData::blend: the variance-preserving blend of three Gaussianized fetches with
+// weights w, scaled by norm, through T^-1 and back from PCA space into out[out_offset ..];
+// shared with structure.wgsl.
+fn histogram_blend(
+    synth: GpuSynth,
+    g0: ptr<function, Activation>,
+    g1: ptr<function, Activation>,
+    g2: ptr<function, Activation>,
+    w: vec3<f32>,
+    norm: f32,
+    lod: f32,
+    out: ptr<function, Activation>,
+    out_offset: u32,
+) {
+    let w1 = w.x;
+    let w2 = w.y;
+    let w3 = w.z;
     var y: Activation;
-    for (var ch = 0u; ch < c; ch++) {
-        let blended = (w1 * (g0[ch] - GAUSS_MEAN) + w2 * (g1[ch] - GAUSS_MEAN) + w3 * (g2[ch] - GAUSS_MEAN)) * norm + GAUSS_MEAN;
+    for (var ch = 0u; ch < synth.channels; ch++) {
+        let blended = (w1 * ((*g0)[ch] - GAUSS_MEAN) + w2 * ((*g1)[ch] - GAUSS_MEAN) + w3 * ((*g2)[ch] - GAUSS_MEAN)) * norm + GAUSS_MEAN;
         y[ch] = histogram_lut_lookup(synth, ch, blended, lod);
     }
     decorrelation_unproject(synth, &y, out, out_offset);

@@ -77,7 +77,6 @@ fn wrap_crop(uv: vec2<f32>, period: vec2<f32>) -> vec2<f32> {
 // StructureData::fetch: the synthesized features at pos into out[out_offset .. + channels].
 fn structure_fetch(synth: GpuSynth, pos: PlanePoint, footprint: f32, out: ptr<function, Activation>, out_offset: u32) {
     let pyramid = synth.pyramid;
-    let c = synth.channels;
     let grid = periodic_grid(pos, synth.period);
     let lod = pyramid_lod(pyramid, footprint * pyramid.side);
     var g0: Activation;
@@ -100,10 +99,5 @@ fn structure_fetch(synth: GpuSynth, pos: PlanePoint, footprint: f32, out: ptr<fu
     let r23 = acf_at(synth, (lag1 - lag2) * inv_period);
     let v = w1 * w1 + w2 * w2 + w3 * w3 + 2.0 * (w1 * w2 * r12 + w1 * w3 * r13 + w2 * w3 * r23);
     let norm = 1.0 / sqrt(max(v, MIN_BLEND_VARIANCE));
-    var y: Activation;
-    for (var ch = 0u; ch < c; ch++) {
-        let blended = (w1 * (g0[ch] - GAUSS_MEAN) + w2 * (g1[ch] - GAUSS_MEAN) + w3 * (g2[ch] - GAUSS_MEAN)) * norm + GAUSS_MEAN;
-        y[ch] = histogram_lut_lookup(synth, ch, blended, lod);
-    }
-    decorrelation_unproject(synth, &y, out, out_offset);
+    histogram_blend(synth, &g0, &g1, &g2, grid.w, norm, lod, out, out_offset);
 }

@@ -17,7 +17,7 @@
 //! | `shaders/tiling.wgsl` | `btf_core::synth::tiling::fetch` |
 //! | `shaders/patch.wgsl` | `btf_core::synth::patch::{patch_half_extent, patch_uv}` |
 //! | `shaders/linear_blend.wgsl` | `btf_core::synth::linear_blend::fetch` |
-//! | `shaders/histogram.wgsl` | `btf_core::synth::histogram::HistogramData::fetch`, `Decorrelation::unproject` |
+//! | `shaders/histogram.wgsl` | `btf_core::synth::histogram::HistogramData::{fetch, blend}`, `Decorrelation::unproject` |
 //! | `shaders/hex_tile.wgsl` | `btf_core::synth::hex_tile::{gain, hex_weights, fetch}`, `Decorrelation::importance` |
 //! | `shaders/quilt.wgsl` | `btf_core::synth::quilt::Quilt::{texel_coord, fetch}` (the quilt itself is built on the CPU) |
 //! | `shaders/structure.wgsl` | `btf_core::synth::structure::{lag_of, acf_at, StructureData::fetch}` (the autocovariance and its alias table are built on the CPU) |

@@ -224,7 +224,6 @@ impl HistogramData {
         period: Period,
         out: &mut [f32],
     ) {
-        let c = self.decorrelation.channels();
         let grid = periodic_grid(pos, period);
         let lod = self.gaussian.lod(footprint * self.side);
         let addressing = placement.addressing();
@@ -235,8 +234,18 @@ impl HistogramData {
         }
         let [w1, w2, w3] = grid.w;
         let norm = 1.0 / (w1 * w1 + w2 * w2 + w3 * w3).sqrt();
+        self.blend(&g, grid.w, norm, lod, out);
+    }
+
+    /// The variance-preserving blend of three Gaussianized fetches `g` with weights `w`, scaled
+    /// by `norm` (1 / the blend's standard deviation), through T^-1 and back from PCA space into
+    /// `out[..channels]`; shared with the structure method, which normalises by its patches'
+    /// correlation.
+    #[inline]
+    pub fn blend(&self, g: &[[f32; MAX_CHANNELS]; 3], w: [f32; 3], norm: f32, lod: f32, out: &mut [f32]) {
+        let [w1, w2, w3] = w;
         let mut y = [0.0f32; MAX_CHANNELS];
-        for ch in 0..c {
+        for ch in 0..self.decorrelation.channels() {
             let blended = (w1 * (g[0][ch] - GAUSS_MEAN) + w2 * (g[1][ch] - GAUSS_MEAN) + w3 * (g[2][ch] - GAUSS_MEAN))
                 * norm
                 + GAUSS_MEAN;

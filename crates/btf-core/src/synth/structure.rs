@@ -80,7 +80,7 @@
 use glam::{IVec2, Vec2};
 
 use super::hash::{GOLDEN, hash_u32, hash_vertex, unit_f32};
-use super::histogram::{GAUSS_MEAN, HistogramData};
+use super::histogram::HistogramData;
 use super::patch::Placement;
 use super::period::{Period, periodic_grid};
 use crate::error::{Error, Result};
@@ -165,14 +165,13 @@ impl StructureData {
         let size = [level0.width(), level0.height()];
         // The layout's torus from the example's own, then the lags on that torus.
         let mut acf = autocovariance(level0);
-        let mut weights = lag_weights(&acf, options);
         let crop = layout_crop(level0, &acf, options.threshold, period);
         if crop != size {
             let c = level0.channels();
             let data = (0..crop[1]).flat_map(|y| (0..crop[0]).flat_map(move |x| level0.texel(x, y)[..c].to_vec()));
             acf = autocovariance(&FeaturePlane::from_data(crop[0], crop[1], c, data.collect())?);
-            weights = lag_weights(&acf, options);
         }
+        let weights = lag_weights(&acf, options);
         let weighted_fraction = weights.iter().filter(|w| **w > 0.0).count() as f32 / weights.len() as f32;
         let (alias_prob, alias_index) = alias_table(&weights);
         let inv_size = size.map(|n| 1.0 / n as f32);
@@ -277,7 +276,6 @@ impl StructureData {
     #[inline]
     pub fn fetch(&self, pos: PlanePoint, footprint: f32, seed: u32, period: Period, out: &mut [f32]) {
         let h = &self.histogram;
-        let c = h.decorrelation().channels();
         let grid = periodic_grid(pos, period);
         let gaussian = h.gaussian();
         let lod = gaussian.lod(footprint * h.side());
@@ -294,14 +292,7 @@ impl StructureData {
         let r23 = self.rho(lag[1] - lag[2]);
         let var = w1 * w1 + w2 * w2 + w3 * w3 + 2.0 * (w1 * w2 * r12 + w1 * w3 * r13 + w2 * w3 * r23);
         let norm = 1.0 / var.max(MIN_BLEND_VARIANCE).sqrt();
-        let mut y = [0.0f32; MAX_CHANNELS];
-        for ch in 0..c {
-            let blended = (w1 * (g[0][ch] - GAUSS_MEAN) + w2 * (g[1][ch] - GAUSS_MEAN) + w3 * (g[2][ch] - GAUSS_MEAN))
-                * norm
-                + GAUSS_MEAN;
-            y[ch] = h.lut_lookup(ch, blended, lod);
-        }
-        h.decorrelation().unproject(&y, out);
+        h.blend(&g, grid.w, norm, lod, out);
     }
 }
 
