@@ -7,7 +7,11 @@
 //! - **Inference**: [`BtfModel::eval_batch`] of `queries` random queries (uniform positions,
 //!   views and lights up to 74.5 degrees, seed 5) through the paper's Triple Plane
 //!   (8 + 8 + 8 -> 32 -> 32 -> 32 -> 3 on a 64 x 64 positional plane, randomly initialised:
-//!   the cost depends on the shape, not the weights), fastest of `repeat`.
+//!   the cost depends on the shape, not the weights), fastest of `repeat`; then the same
+//!   queries with the MLP in 8 bits ([`Int8Neural`], the best [`Int8Kernel`] here), with its
+//!   relative RMS difference from the f32 outputs on these queries (the accuracy cost on
+//!   trained models, in dB on test pairs, is measured by `btf eval --mlp int8` and tabled in
+//!   docs/BENCHMARKS.md).
 //! - **Training**: one Adam step (sample, forward, loss, backward, plane scatter, update; no
 //!   blur) of `batch` samples of the procedural leather on the UBO2003 dome, after one warm-up
 //!   step, fastest of `repeat`.
@@ -32,7 +36,8 @@ use serde::{Deserialize, Serialize};
 use crate::direction::{Direction, DirectionSet};
 use crate::error::Result;
 use crate::model::mlp::Kernel;
-use crate::model::neural::NeuralModel;
+use crate::model::mlp::int8::Int8Kernel;
+use crate::model::neural::{Int8Neural, NeuralModel};
 use crate::model::pca::PcaModel;
 use crate::model::plane::FeaturePlane;
 use crate::model::train::{TrainConfig, Trainer};
@@ -157,6 +162,8 @@ pub struct BenchReport {
     pub machine: Machine,
     /// CPU inference.
     pub inference: InferenceBench,
+    /// CPU inference with the int8 MLP.
+    pub inference_int8: InferenceBench,
     /// CPU training.
     pub training: TrainingBench,
 }
@@ -174,8 +181,13 @@ pub struct InferenceBench {
     pub seconds: f64,
     /// Queries per second.
     pub queries_per_s: f64,
-    /// MLP GFLOP/s (2 per multiply-add).
+    /// MLP GFLOP/s (2 per multiply-add; int8 rows: operations, 2 per multiply-add).
     pub mlp_gflops: f64,
+    /// The MLP's arithmetic and kernel, e.g. `f32 (Avx512)`, `int8 (Vnni)`.
+    pub mlp: String,
+    /// Int8 rows: the relative RMS difference of the outputs from the f32 row's, on these
+    /// queries.
+    pub relative_rms_vs_f32: Option<f64>,
 }
 
 /// CPU training throughput.
@@ -193,8 +205,8 @@ pub struct TrainingBench {
     pub mlp_gflops_fwd_bwd: f64,
 }
 
-/// The CPU half of [`BenchReport`].
-pub fn cpu_bench(cfg: &CpuBenchConfig) -> Result<(InferenceBench, TrainingBench)> {
+/// The CPU half of [`BenchReport`]: f32 inference, int8 inference, training.
+pub fn cpu_bench(cfg: &CpuBenchConfig) -> Result<(InferenceBench, InferenceBench, TrainingBench)> {
     let model = bench_model(cfg.parallax)?;
     let with = if cfg.parallax { " with the parallax offset (2 positional fetches)" } else { "" };
     let macs = model.mlp().macs() as f64;
@@ -208,6 +220,20 @@ pub fn cpu_bench(cfg: &CpuBenchConfig) -> Result<(InferenceBench, TrainingBench)
         best_inf = best_inf.min(t.elapsed().as_secs_f64());
     }
     let qps = cfg.queries as f64 / best_inf;
+    let int8 = Int8Neural::new(&model);
+    let mut out8 = vec![Vec3::ZERO; queries.len()];
+    let mut best_int8 = f64::MAX;
+    for _ in 0..repeat {
+        let t = Instant::now();
+        int8.eval_batch(&queries, &mut out8);
+        best_int8 = best_int8.min(t.elapsed().as_secs_f64());
+    }
+    let (err, mag) = out.iter().zip(&out8).fold((0.0f64, 0.0f64), |(e, m), (a, b)| {
+        (e + (*a - *b).length_squared() as f64, m + a.length_squared() as f64)
+    });
+    let qps8 = cfg.queries as f64 / best_int8;
+    let int8_kernel: Int8Kernel = int8.kernel();
+    drop(int8);
 
     let src = crate::generate::ProceduralBtf::new(
         crate::generate::Material::Leather,
@@ -228,16 +254,28 @@ pub fn cpu_bench(cfg: &CpuBenchConfig) -> Result<(InferenceBench, TrainingBench)
         best_train = best_train.min(t.elapsed().as_secs_f64());
     }
     let sps = cfg.batch as f64 / best_train;
+    let what =
+        format!("Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3{with}, full query (Rusinkiewicz, plane fetches, MLP)");
     Ok((
         InferenceBench {
-            what: format!(
-                "Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3{with}, full query (Rusinkiewicz, plane fetches, MLP)"
-            ),
+            what: what.clone(),
             parallax: cfg.parallax,
             queries: cfg.queries,
             seconds: best_inf,
             queries_per_s: qps,
             mlp_gflops: qps * macs * 2.0 / 1e9,
+            mlp: format!("f32 ({:?})", Kernel::detect()),
+            relative_rms_vs_f32: None,
+        },
+        InferenceBench {
+            what,
+            parallax: cfg.parallax,
+            queries: cfg.queries,
+            seconds: best_int8,
+            queries_per_s: qps8,
+            mlp_gflops: qps8 * macs * 2.0 / 1e9,
+            mlp: format!("int8 ({int8_kernel:?})"),
+            relative_rms_vs_f32: Some((err / mag.max(f64::MIN_POSITIVE)).sqrt()),
         },
         TrainingBench {
             what: "one Adam step: sample, forward, L1, backward, plane scatter, update (no blur)".into(),

@@ -61,7 +61,7 @@ pub(crate) fn run(a: BenchArgs) -> Result<()> {
         repeat: a.repeat as usize,
         parallax: a.parallax,
     };
-    let (inference, training) = cpu_bench(&cfg)?;
+    let (inference, inference_int8, training) = cpu_bench(&cfg)?;
     let gpu = if a.gpu {
         let choice =
             if a.software { btf_gpu::AdapterChoice::Software } else { btf_gpu::AdapterChoice::HighPerformance };
@@ -69,7 +69,7 @@ pub(crate) fn run(a: BenchArgs) -> Result<()> {
     } else {
         None
     };
-    let r = BenchReport { gpu, machine: Machine::detect(), inference, training };
+    let r = BenchReport { gpu, machine: Machine::detect(), inference, inference_int8, training };
     if a.json {
         return crate::print_stdout(&format!("{}\n", serde_json::to_string_pretty(&r)?));
     }
@@ -77,14 +77,21 @@ pub(crate) fn run(a: BenchArgs) -> Result<()> {
         print_gpu(g);
     }
     crate::print_stdout(&format!(
-        "[cpu] {} ({} threads, kernel {})\n  inference: {:.2} M queries/s ({} queries in {:.3} s; MLP {:.1} GFLOP/s)\n  training:  {:.2} M samples/s (batch {} in {:.3} s; MLP fwd+bwd {:.1} GFLOP/s)\n",
+        "[cpu] {} ({} threads, kernel {})\n  inference: {:.2} M queries/s ({} queries in {:.3} s; MLP {} {:.1} GFLOP/s)\n  inference: {:.2} M queries/s ({} queries in {:.3} s; MLP {} {:.1} GOP/s; outputs {:.2} % RMS from f32's)\n  training:  {:.2} M samples/s (batch {} in {:.3} s; MLP fwd+bwd {:.1} GFLOP/s)\n",
         r.machine.cpu,
         r.machine.threads,
         r.machine.kernel,
         r.inference.queries_per_s / 1e6,
         r.inference.queries,
         r.inference.seconds,
+        r.inference.mlp,
         r.inference.mlp_gflops,
+        r.inference_int8.queries_per_s / 1e6,
+        r.inference_int8.queries,
+        r.inference_int8.seconds,
+        r.inference_int8.mlp,
+        r.inference_int8.mlp_gflops,
+        100.0 * r.inference_int8.relative_rms_vs_f32.unwrap_or(f64::NAN),
         r.training.samples_per_s / 1e6,
         r.training.batch,
         r.training.seconds_per_step,

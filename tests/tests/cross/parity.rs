@@ -428,11 +428,17 @@ fn check_query_parity_on(stage: &str, m: &NeuralModel, queries: &[Query], w: u32
         _ => vec![0.0; 3 * queries.len()],
     };
     compare_rgb(stage, &c, &g).with_allowance(allowance.clone()).assert_within_image(QUERY_TOLERANCE, w, h);
-    // The CPU's batched (SIMD) path agrees with its scalar twin within the same tolerance
-    // (blocked FMA kernels: rounding only).
+    // The CPU's batched (SIMD) path agrees with its scalar twin within the same tolerance and
+    // allowance: blocked FMA kernels (rounding only), and the block encoder's concentric map
+    // (`model/neural/simd.rs`: a polynomial atan, within 7e-7 of a plane coordinate, inside
+    // PLANE_COORD_TOLERANCE).
     let mut batch = vec![Vec3::ZERO; queries.len()];
     m.eval_batch(&queries, &mut batch);
-    compare_rgb(&format!("{stage}_cpu_batch"), &c, &batch).assert_within_image(QUERY_TOLERANCE, w, h);
+    compare_rgb(&format!("{stage}_cpu_batch"), &c, &batch).with_allowance(allowance).assert_within_image(
+        QUERY_TOLERANCE,
+        w,
+        h,
+    );
 }
 
 #[test]

@@ -55,6 +55,11 @@ pub trait PositionalFeatures: Sync {
     fn channels(&self) -> usize;
     /// Writes the features at `pos` (footprint in example units) into `out[..channels]`.
     fn fetch(&self, pos: PlanePoint, footprint: f32, out: &mut [f32]);
+    /// The plane, where this source is a plane tiled over the infinite plane (the block
+    /// encoder then fetches it 16 queries at a time).
+    fn tiled_plane(&self) -> Option<&plane::FeaturePlane> {
+        None
+    }
 }
 
 /// Which representation.

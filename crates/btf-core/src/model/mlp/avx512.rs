@@ -247,3 +247,39 @@ pub(super) fn backward(mlp: &Mlp, a: &Activations, g: &mut MlpGrads) {
         );
     }
 }
+
+/// [`super::softplus`] of every value of `rows`, 16 at a time: the same operations in the same
+/// order (no fused multiply-adds; the divisions by 5040 and 17 stay divisions), so the same bits.
+#[target_feature(enable = "avx512f")]
+pub(super) fn softplus_rows(rows: &mut [Lane]) {
+    let c = _mm512_set1_ps;
+    const MAGIC: f32 = 12_582_912.0;
+    for row in rows {
+        let x = load(row);
+        let ax = _mm512_abs_ps(x);
+        // exp_nonpositive(-|x|)
+        let e = {
+            let x = _mm512_max_ps(_mm512_sub_ps(_mm512_setzero_ps(), ax), c(-87.0));
+            let t = _mm512_add_ps(_mm512_mul_ps(x, c(std::f32::consts::LOG2_E)), c(MAGIC));
+            let k = _mm512_sub_ps(t, c(MAGIC));
+            let r =
+                _mm512_sub_ps(_mm512_sub_ps(x, _mm512_mul_ps(k, c(0.693_145_75))), _mm512_mul_ps(k, c(1.428_606_8e-6)));
+            let mut p = _mm512_add_ps(c(1.0 / 720.0), _mm512_div_ps(r, c(5040.0)));
+            for k in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+                p = _mm512_add_ps(c(k), _mm512_mul_ps(r, p));
+            }
+            let ki = _mm512_sub_epi32(_mm512_castps_si512(t), _mm512_set1_epi32(MAGIC.to_bits() as i32));
+            let scale = _mm512_slli_epi32::<23>(_mm512_add_epi32(ki, _mm512_set1_epi32(127)));
+            _mm512_mul_ps(p, _mm512_castsi512_ps(scale))
+        };
+        // ln_1p_unit(e)
+        let s = _mm512_div_ps(e, _mm512_add_ps(c(2.0), e));
+        let s2 = _mm512_mul_ps(s, s);
+        let mut q = _mm512_add_ps(c(1.0 / 15.0), _mm512_div_ps(s2, c(17.0)));
+        for k in [1.0 / 13.0, 1.0 / 11.0, 1.0 / 9.0, 1.0 / 7.0, 1.0 / 5.0, 1.0 / 3.0, 1.0] {
+            q = _mm512_add_ps(c(k), _mm512_mul_ps(s2, q));
+        }
+        let ln = _mm512_mul_ps(_mm512_mul_ps(c(2.0), s), q);
+        store(row, _mm512_add_ps(_mm512_max_ps(x, _mm512_setzero_ps()), ln));
+    }
+}

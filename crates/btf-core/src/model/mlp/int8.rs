@@ -1,8 +1,19 @@
 //! The MLP in 8-bit integers: weights quantized per output neuron, each layer's input per query,
 //! products summed exactly in i32 (what `dot4I8Packed` on the GPU and VNNI's `vpdpbusd` on the
-//! CPU compute four at a time), one f32 rescale per output. The CPU reference of the int8
-//! path (scalar; the fast kernels are to be checked against it) and the accuracy cost it
-//! carries (`btf eval --mlp int8`).
+//! CPU compute four at a time), one f32 rescale per output. The scalar reference of the int8
+//! path ([`QuantizedMlp::eval_one`]), its blocked form over [`LANES`] queries
+//! ([`QuantizedMlp::forward`], the VNNI kernel in `vnni.rs` where the CPU has it) and the
+//! accuracy cost it carries (`btf eval --mlp int8`).
+//!
+//! # Kernels
+//!
+//! [`Int8Kernel::detect`] picks `Vnni` (AVX-512F/BW + AVX512_VNNI) or `Scalar` (every lane
+//! through [`QuantizedMlp::eval_one`]). Both give the same bits: the sums are exact integers and
+//! every floating-point step (the lane's max, its scale, the rounding to codes, the rescale and
+//! bias as one fused multiply-add, ReLU, softplus) is the same IEEE operation in the same order. The VNNI kernel holds 16 queries per register; `vpdpbusd` multiplies unsigned
+//! by signed bytes, so each symmetric input code r is stored as r + 128 (in 1..=255) and
+//! 128 sum_i q_ji is subtracted from each row's sum once (`offset`), which keeps the codes
+//! those of the reference and of the GPU's signed `dot4I8Packed`.
 //!
 //! # Quantization
 //!
@@ -11,13 +22,14 @@
 //! - Activations, per query and layer: the input vector x is scaled by t = max_i |x_i| / 127 and
 //!   rounded the same way (symmetric: the ReLU layers' inputs are non-negative, so half the
 //!   codes go unused there; an unsigned code for them is the VNNI kernel's business).
-//! - Output j = b_j + (s_j t) sum_i q_ji r_i, then ReLU / softplus as the f32 MLP.
+//! - Output j = b_j + (s_j t) sum_i q_ji r_i (one fused multiply-add), then ReLU / softplus as
+//!   the f32 MLP.
 //!
 //! Rejected: per-tensor weight scales (one large weight in a layer costs every other row its
 //! precision), an f32 input to the first layer (the features are the query's information: they
 //! are quantized like every other layer's input, and the accuracy figures include it).
 
-use super::{Mlp, Output, softplus};
+use super::{Activations, LANES, Mlp, Output, softplus};
 
 /// The largest code of a symmetric 8-bit quantization.
 pub const QMAX: f32 = 127.0;
@@ -32,6 +44,12 @@ pub struct QuantizedLayer {
     /// Per output neuron: the weights' scale s_j.
     scale: Vec<f32>,
     bias: Vec<f32>,
+    /// Codes four inputs to a little-endian i32, `[n_out][groups]` (`groups` = n_in / 4
+    /// rounded up, the tail padded with zero codes): the word `vpdpbusd` broadcasts.
+    packed: Vec<i32>,
+    /// Per output neuron: 128 sum_i q_ji, what the kernels' unsigned input codes r + 128 add
+    /// to each sum.
+    offset: Vec<i32>,
 }
 
 /// An [`Mlp`] with 8-bit weights.
@@ -63,7 +81,17 @@ impl QuantizedMlp {
                     weight.extend(row.iter().map(|&w| quantize(w, inv)));
                     scale.push(s);
                 }
-                QuantizedLayer { n_in: l.n_in, n_out: l.n_out, weight, scale, bias: l.bias.clone() }
+                let groups = l.n_in.div_ceil(4);
+                let mut packed = Vec::with_capacity(l.n_out * groups);
+                let mut offset = Vec::with_capacity(l.n_out);
+                for row in weight.chunks_exact(l.n_in) {
+                    for g in 0..groups {
+                        let b = |i: usize| row.get(4 * g + i).map_or(0, |&q| q as u8 as u32);
+                        packed.push((b(0) | b(1) << 8 | b(2) << 16 | b(3) << 24) as i32);
+                    }
+                    offset.push(128 * row.iter().map(|&q| q as i32).sum::<i32>());
+                }
+                QuantizedLayer { n_in: l.n_in, n_out: l.n_out, weight, scale, bias: l.bias.clone(), packed, offset }
             })
             .collect();
         Self { layers, output: mlp.output() }
@@ -72,6 +100,65 @@ impl QuantizedMlp {
     /// The layers.
     pub fn layers(&self) -> &[QuantizedLayer] {
         &self.layers
+    }
+
+    /// What the output layer applies.
+    pub fn output(&self) -> Output {
+        self.output
+    }
+
+    /// Whether ReLU follows layer `k`.
+    pub(super) fn relu_after(&self, k: usize) -> bool {
+        k + 1 < self.layers.len() || self.output == Output::Relu
+    }
+
+    /// One block of [`LANES`] queries: reads `a.acts[0]` (buffers of the f32 [`Mlp`] this was
+    /// quantized from, [`Activations::new`]), fills the output rows, bit for bit what
+    /// [`QuantizedMlp::eval_one`] gives each lane.
+    ///
+    /// # Panics
+    /// If `kernel` is a variant this CPU lacks (take it from [`Int8Kernel::detect`]), or `a`
+    /// has other widths.
+    pub fn forward(&self, kernel: Int8Kernel, a: &mut Activations) {
+        assert!(kernel.is_supported(), "int8 kernel {kernel:?} needs instructions this CPU lacks");
+        assert_eq!(a.acts.len(), self.layers.len() + 1, "activations of another MLP");
+        match kernel {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the assertion above checked that this CPU has AVX-512F/BW, VNNI and FMA.
+            Int8Kernel::Vnni => {
+                let finite = unsafe { super::vnni::forward(self, a) };
+                self.finish(a, finite);
+            }
+            _ => {
+                let n_in = self.layers[0].n_in;
+                let mut x = vec![0.0f32; n_in];
+                for l in 0..LANES {
+                    for (xi, row) in x.iter_mut().zip(&a.acts[0]) {
+                        *xi = row[l];
+                    }
+                    let y = self.eval_one(&x);
+                    let out = a.acts.last_mut().expect("invariant: at least input and output");
+                    for (row, v) in out.iter_mut().zip(y) {
+                        row[l] = v;
+                    }
+                }
+            }
+        }
+    }
+
+    /// A kernel's last steps: the output activation, then NaN outputs in every lane that is
+    /// not in `finite` (a lane with a non-finite input, as the reference).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    fn finish(&self, a: &mut Activations, finite: u16) {
+        let out = a.acts.last_mut().expect("invariant: at least input and output");
+        if self.output == Output::Softplus {
+            super::softplus_rows(out);
+        }
+        if finite != u16::MAX {
+            for l in (0..LANES).filter(|l| finite & (1 << l) == 0) {
+                out.iter_mut().for_each(|row| row[l] = f32::NAN);
+            }
+        }
     }
 
     /// Bytes of the quantized parameters (codes, scales, biases).
@@ -98,7 +185,7 @@ impl QuantizedMlp {
             for j in 0..l.n_out {
                 let row = &l.weight[j * l.n_in..(j + 1) * l.n_in];
                 let acc: i32 = row.iter().zip(&codes).map(|(&w, &c)| w as i32 * c).sum();
-                let mut v = l.bias[j] + acc as f32 * (l.scale[j] * t);
+                let mut v = (acc as f32).mul_add(l.scale[j] * t, l.bias[j]);
                 if k + 1 < n || self.output == Output::Relu {
                     v = v.max(0.0);
                 }
@@ -110,6 +197,38 @@ impl QuantizedMlp {
             x.iter_mut().for_each(|v| *v = softplus(*v));
         }
         x
+    }
+}
+
+/// Which variant of the int8 forward runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Int8Kernel {
+    /// AVX-512F/BW with AVX512_VNNI and FMA (`vpdpbusd`: 64 byte products per instruction).
+    Vnni,
+    /// Every lane through the scalar reference.
+    Scalar,
+}
+
+impl Int8Kernel {
+    /// The best variant this CPU supports.
+    pub fn detect() -> Int8Kernel {
+        if Int8Kernel::Vnni.is_supported() { Int8Kernel::Vnni } else { Int8Kernel::Scalar }
+    }
+
+    /// Whether this CPU has the variant's instructions.
+    pub fn is_supported(self) -> bool {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Int8Kernel::Vnni => {
+                std::is_x86_feature_detected!("avx512f")
+                    && std::is_x86_feature_detected!("avx512bw")
+                    && std::is_x86_feature_detected!("avx512vnni")
+                    && std::is_x86_feature_detected!("fma")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            Int8Kernel::Vnni => false,
+            Int8Kernel::Scalar => true,
+        }
     }
 }
 
@@ -133,6 +252,14 @@ impl QuantizedLayer {
     /// Biases (f32).
     pub fn bias(&self) -> &[f32] {
         &self.bias
+    }
+    /// Four codes per little-endian i32, `[n_out][n_in / 4 rounded up]`, zero-padded.
+    pub fn packed(&self) -> &[i32] {
+        &self.packed
+    }
+    /// Per output neuron: 128 times the sum of its codes.
+    pub fn offset(&self) -> &[i32] {
+        &self.offset
     }
 }
 
@@ -183,5 +310,48 @@ mod tests {
         let mut nan = [0.0f32; 24];
         nan[3] = f32::NAN;
         assert!(q.eval_one(&nan).iter().all(|v| v.is_nan()));
+    }
+
+    #[test]
+    fn every_kernel_gives_the_reference_bits() {
+        let kernels: Vec<Int8Kernel> =
+            [Int8Kernel::Scalar, Int8Kernel::Vnni].into_iter().filter(|k| k.is_supported()).collect();
+        eprintln!("int8 kernels on this CPU: {kernels:?}");
+        let cases: [(&[usize], Output); 4] = [
+            (&[24, 32, 32, 32, 3], Output::Softplus),
+            (&[13, 31, 17, 7, 5], Output::Relu),
+            (&[9, 1, 22, 3], Output::Linear),
+            (&[40, 64, 3], Output::Softplus),
+        ];
+        for (widths, output) in cases {
+            let mlp = Mlp::new(widths, output, &vec![0.05; *widths.last().unwrap()], 11).unwrap();
+            let q = QuantizedMlp::from_mlp(&mlp);
+            let mut r = Rng::new(widths.len() as u64);
+            let mut a = Activations::new(&mlp);
+            let mut lanes: Vec<Vec<f32>> =
+                (0..LANES).map(|l| (0..widths[0]).map(|_| r.normal() * (1.0 + l as f32)).collect()).collect();
+            lanes[1].fill(0.0); // every code 0: only the biases pass
+            lanes[2][0] = f32::NAN;
+            lanes[3][widths[0] - 1] = f32::INFINITY;
+            lanes[4][1] = 1e30; // one huge input: every other code rounds to 0
+            lanes[5].iter_mut().for_each(|v| *v = v.abs() * 1e-30); // tiny but positive
+            for (l, x) in lanes.iter().enumerate() {
+                for (row, v) in a.acts[0].iter_mut().zip(x) {
+                    row[l] = *v;
+                }
+            }
+            for &k in &kernels {
+                q.forward(k, &mut a);
+                for (l, x) in lanes.iter().enumerate() {
+                    let want = q.eval_one(x);
+                    let got: Vec<f32> = a.output().iter().map(|row| row[l]).collect();
+                    assert_eq!(
+                        want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                        got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                        "{k:?} {widths:?} lane {l}: {want:?} vs {got:?}"
+                    );
+                }
+            }
+        }
     }
 }

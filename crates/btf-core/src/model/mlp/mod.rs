@@ -130,6 +130,16 @@ pub fn softplus(x: f32) -> f32 {
     x.max(0.0) + ln_1p_unit(exp_nonpositive(-x.abs()))
 }
 
+/// [`softplus`] of every value of `rows` (AVX-512 where the CPU has it: the same bits).
+pub(crate) fn softplus_rows(rows: &mut [Lane]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F (checked on the line above).
+        return unsafe { avx512::softplus_rows(rows) };
+    }
+    rows.iter_mut().flatten().for_each(|v| *v = softplus(*v));
+}
+
 /// How far [`softplus`] may be from `ln(1 + e^x)`, relative (a few f32 roundings of the
 /// polynomials below).
 pub const SOFTPLUS_RELATIVE_ERROR: f32 = 2e-6;
@@ -432,6 +442,8 @@ mod avx2;
 mod avx512;
 mod baseline;
 pub mod int8;
+#[cfg(target_arch = "x86_64")]
+mod vnni;
 
 impl Mlp {
     /// Forward pass over one block: reads `a.acts[0]`, fills every later row.
@@ -451,8 +463,7 @@ impl Mlp {
             _ => baseline::forward::<false>(self, a),
         }
         if self.output == Output::Softplus {
-            let out = a.acts.last_mut().expect("invariant: at least input and output");
-            out.iter_mut().flatten().for_each(|v| *v = softplus(*v));
+            softplus_rows(a.acts.last_mut().expect("invariant: at least input and output"));
         }
     }
 
@@ -569,6 +580,18 @@ mod tests {
                 row[l] = inputs[l][i];
             }
         }
+    }
+
+    #[test]
+    fn softplus_rows_give_softplus_bits() {
+        let mut r = Rng::new(3);
+        let mut rows: Vec<Lane> =
+            (0..64).map(|k| std::array::from_fn(|_| r.normal() * (k as f32).exp2().min(1e9))).collect();
+        rows[0][..6].copy_from_slice(&[0.0, -0.0, -87.5, 88.0, f32::NAN, -1e30]);
+        let want: Vec<u32> = rows.iter().flatten().map(|&v| softplus(v).to_bits()).collect();
+        softplus_rows(&mut rows);
+        let got: Vec<u32> = rows.iter().flatten().map(|v| v.to_bits()).collect();
+        assert_eq!(want, got);
     }
 
     #[test]

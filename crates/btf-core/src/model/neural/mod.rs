@@ -16,7 +16,7 @@
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 
-use super::mlp::int8::QuantizedMlp;
+use super::mlp::int8::{Int8Kernel, QuantizedMlp};
 use super::mlp::{Activations, Kernel, LANES, Mlp, Output};
 use super::plane::{Addressing, FeaturePlane, Taps};
 use super::{BtfModel, PositionalFeatures, Query, Repr};
@@ -27,6 +27,8 @@ use crate::rusinkiewicz::half_diff;
 
 mod backward;
 pub mod pole;
+#[cfg(target_arch = "x86_64")]
+pub mod simd;
 
 pub use backward::TrainSample;
 
@@ -359,6 +361,9 @@ impl PositionalFeatures for TiledPlane<'_> {
     fn fetch(&self, pos: PlanePoint, _footprint: f32, out: &mut [f32]) {
         self.0.fetch(&self.0.taps(pos.frac, Addressing::Wrap), out)
     }
+    fn tiled_plane(&self) -> Option<&FeaturePlane> {
+        Some(self.0)
+    }
 }
 
 /// Taps of one block, kept for the backward pass.
@@ -600,15 +605,38 @@ impl NeuralModel {
 
     /// Evaluates `queries` with positional features from `source`, multi-threaded.
     pub fn eval_batch_with(&self, source: &dyn PositionalFeatures, queries: &[Query], out: &mut [Vec3]) {
+        let kernel = Kernel::detect();
+        self.eval_blocks(source, queries, out, &|acts| self.mlp.forward(kernel, acts));
+    }
+
+    /// Evaluates `queries` block by block ([`LANES`] at a time, multi-threaded): the encoder
+    /// fills each block's MLP input, `forward` fills its output rows.
+    fn eval_blocks(
+        &self,
+        source: &dyn PositionalFeatures,
+        queries: &[Query],
+        out: &mut [Vec3],
+        forward: &(dyn Fn(&mut Activations) + Sync),
+    ) {
         assert_eq!(queries.len(), out.len(), "eval_batch: one output per query");
         assert_eq!(source.channels(), self.config.u_channels, "positional source channel count");
-        let kernel = Kernel::detect();
         const CHUNK: usize = 64 * LANES;
+        #[cfg(target_arch = "x86_64")]
+        let simd = simd::supported();
         queries.par_chunks(CHUNK).zip(out.par_chunks_mut(CHUNK)).for_each_init(
             || (Activations::new(&self.mlp), BlockTaps::default()),
             |(acts, taps), (qs, os)| {
                 for (qb, ob) in qs.chunks(LANES).zip(os.chunks_mut(LANES)) {
-                    self.eval_block(kernel, source, qb, acts, taps);
+                    #[cfg(target_arch = "x86_64")]
+                    if simd {
+                        // SAFETY: `simd::supported()` checked AVX-512F and FMA.
+                        unsafe { simd::fill_block(self, source, qb, acts) };
+                    } else {
+                        self.fill_block(source, qb, acts, taps);
+                    }
+                    #[cfg(not(target_arch = "x86_64"))]
+                    self.fill_block(source, qb, acts, taps);
+                    forward(acts);
                     let o = acts.output();
                     for (l, dst) in ob.iter_mut().enumerate() {
                         *dst = Vec3::new(o[0][l], o[1][l], o[2][l]);
@@ -618,14 +646,8 @@ impl NeuralModel {
         );
     }
 
-    fn eval_block(
-        &self,
-        kernel: Kernel,
-        source: &dyn PositionalFeatures,
-        qs: &[Query],
-        acts: &mut Activations,
-        taps: &mut BlockTaps,
-    ) {
+    /// The MLP input rows of one block.
+    fn fill_block(&self, source: &dyn PositionalFeatures, qs: &[Query], acts: &mut Activations, taps: &mut BlockTaps) {
         let cu = self.config.u_channels;
         let mut f = [0.0f32; super::plane::MAX_CHANNELS];
         for l in 0..LANES {
@@ -639,7 +661,6 @@ impl NeuralModel {
             let code = self.direction_code(q.view, q.light);
             self.encode_directions(l, code, acts, taps);
         }
-        self.mlp.forward(kernel, acts);
     }
 
     /// One query, scalar path (tests, the GPU twin's reference).
@@ -671,27 +692,46 @@ impl NeuralModel {
 }
 
 /// A neural model evaluated with its MLP in 8-bit integers ([`QuantizedMlp`]; planes and
-/// encodings as the f32 model): what the int8 path costs in accuracy (`btf eval --mlp int8`).
-/// Scalar per query on the CPU, in parallel over queries.
+/// encodings as the f32 model): what the int8 path costs in accuracy (`btf eval --mlp int8`)
+/// and how fast it runs (`btf bench`). Blocks of [`LANES`] queries through the best
+/// [`Int8Kernel`] this CPU has (every kernel gives the scalar reference's bits).
 pub struct Int8Neural<'a> {
     model: &'a NeuralModel,
     mlp: QuantizedMlp,
+    kernel: Int8Kernel,
 }
 
 impl<'a> Int8Neural<'a> {
     /// `model` with its MLP quantized.
     pub fn new(model: &'a NeuralModel) -> Self {
-        Self { model, mlp: QuantizedMlp::from_mlp(&model.mlp) }
+        Self::with_kernel(model, Int8Kernel::detect())
+    }
+
+    /// `model` with its MLP quantized, evaluated with `kernel`.
+    ///
+    /// # Panics
+    /// If this CPU lacks `kernel`'s instructions.
+    pub fn with_kernel(model: &'a NeuralModel, kernel: Int8Kernel) -> Self {
+        assert!(kernel.is_supported(), "int8 kernel {kernel:?} needs instructions this CPU lacks");
+        Self { model, mlp: QuantizedMlp::from_mlp(&model.mlp), kernel }
+    }
+
+    /// The kernel that runs.
+    pub fn kernel(&self) -> Int8Kernel {
+        self.kernel
+    }
+
+    /// One query through the scalar reference.
+    pub fn eval_one(&self, q: &Query) -> Vec3 {
+        let y = self.mlp.eval_one(&self.model.mlp_input(q));
+        Vec3::new(y[0], y[1], y[2])
     }
 }
 
 impl BtfModel for Int8Neural<'_> {
     fn eval_batch(&self, queries: &[Query], out: &mut [Vec3]) {
-        assert_eq!(queries.len(), out.len(), "one output per query");
-        out.par_iter_mut().zip(queries.par_iter()).for_each(|(o, q)| {
-            let y = self.mlp.eval_one(&self.model.mlp_input(q));
-            *o = Vec3::new(y[0], y[1], y[2]);
-        });
+        let m = self.model;
+        m.eval_blocks(&TiledPlane(&m.plane_u), queries, out, &|acts| self.mlp.forward(self.kernel, acts));
     }
     fn stored_bytes(&self) -> u64 {
         self.model.stored_bytes() - 4 * self.model.mlp.param_count() as u64 + self.mlp.bytes() as u64
@@ -749,6 +789,41 @@ mod tests {
                 let s = m.eval_one(q);
                 assert!((s - *o).abs().max_element() < BATCH_VS_SCALAR, "{:?}: {s} vs {o}", m.config.repr);
             }
+        }
+    }
+
+    /// The int8 model's blocked batch (the block encoder and the best int8 kernel here) against
+    /// its scalar reference per query. The kernels give the reference's bits on the same inputs
+    /// (`int8::tests`); the block encoder's inputs differ by up to `simd::ENCODER_TOLERANCE`,
+    /// which moves outputs by as much (BATCH_VS_SCALAR) except where an input sits on a
+    /// rounding boundary between two codes: one code step of one input moves an output by up
+    /// to max |W| max |x| / 127 per layer (~0.01 for these N(0, 1) planes), so a few outputs
+    /// may differ by that much, and the RMS stays at the encoder's level.
+    #[test]
+    fn int8_batch_matches_its_scalar_reference() {
+        for cfg in [NeuralConfig::triple_plane(), NeuralConfig::neumip()] {
+            let mut m = NeuralModel::new(cfg, 8, 6, Vec3::splat(0.3), 4).unwrap();
+            let mut rng = crate::rng::Rng::new(5);
+            m.edit_plane_values(|p| p.iter_mut().for_each(|v| *v = rng.normal()));
+            let qs: Vec<Query> = (0..400)
+                .map(|_| {
+                    let v = Direction::from_spherical(rng.f32() * 1.5, rng.f32() * 6.0).unwrap();
+                    let l = Direction::from_spherical(rng.f32() * 1.5, rng.f32() * 6.0).unwrap();
+                    Query::new(PlanePoint::from_uv(Vec2::new(rng.f32() * 3.0 - 1.0, rng.f32())), v, l)
+                })
+                .collect();
+            let q8 = Int8Neural::new(&m);
+            let mut out = vec![Vec3::ZERO; qs.len()];
+            q8.eval_batch(&qs, &mut out);
+            let (mut sq, mut far) = (0.0f64, 0);
+            for (q, o) in qs.iter().zip(&out) {
+                let e = (q8.eval_one(q) - *o).abs().max_element();
+                assert!(e < 0.05, "{:?} {:?}: {e}", m.config.repr, q8.kernel());
+                far += usize::from(e > BATCH_VS_SCALAR);
+                sq += (e as f64).powi(2);
+            }
+            let rms = (sq / qs.len() as f64).sqrt();
+            assert!(far * 20 <= qs.len() && rms < 5e-3, "{far} of {} beyond {BATCH_VS_SCALAR}, RMS {rms}", qs.len());
         }
     }
 
