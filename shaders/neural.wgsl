@@ -99,6 +99,7 @@ fn neural_eval_one(model: GpuNeural, pos: PlanePoint, footprint: f32, view: vec3
         input[cu + 2u] = code.b.x;
         input[cu + 3u] = code.b.y;
     }
-    mlp_eval_one(&input, model.n_layers, model.output);
+    // Generated (crates/btf-gpu/src/shaders.rs): the f32 `mlp_eval_one` or `int8_eval_one`.
+    mlp_eval(&input, model.n_layers, model.output);
     return vec3<f32>(input[0], input[1], input[2]);
 }

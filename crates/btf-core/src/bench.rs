@@ -382,6 +382,8 @@ pub struct EvalRow {
     pub method: String,
     /// `f32` or `f16` planes.
     pub precision: String,
+    /// The MLP's arithmetic: `f32` or `int8` (`MlpArith::name`).
+    pub mlp: String,
     /// `exact` (4-tap fetch weighted in f32) or `hardware` (texture sampler; `tiled` only).
     pub fetch: String,
     /// The texture format of a hardware row.
@@ -391,7 +393,7 @@ pub struct EvalRow {
     pub times: RowTimes,
     /// Dispatches per batch.
     pub dispatches: usize,
-    /// f16 and hardware rows: against the same method's exact f32 row.
+    /// f16, int8 and hardware rows: against the same method's exact f32 row.
     pub max_abs_diff_vs_f32: Option<f32>,
 }
 
@@ -402,6 +404,8 @@ pub struct RenderRow {
     pub method: String,
     /// `f32` or `f16` planes.
     pub precision: String,
+    /// The MLP's arithmetic: `f32` or `int8`.
+    pub mlp: String,
     /// The scene.
     pub scene: String,
     /// The times of the three passes.

@@ -4,7 +4,7 @@
 //! - `eval` rows: [`Evaluator::eval_timed`] for every positional source (the tiled plane and
 //!   each synthesis method), exact f32 and the f16 fast path ([`PlanePrecision::F16`]), the
 //!   hardware-filtered fast path of the tiled plane ([`FetchPath::Hardware`], f32 and f16
-//!   planes), and PCA. One warm-up call, then `repeat` timed calls: median and min. `ms` is the
+//!   planes), the int8 MLP (`MlpArith::Int8`, f32 planes) of every source, and PCA. One warm-up call, then `repeat` timed calls: median and min. `ms` is the
 //!   sum of the compute passes by device timestamps; `wall_ms` adds the upload of the queries,
 //!   the readback and the host's conversions.
 //! - `render` rows: [`Renderer::render`] of the plane scene (the 2 x 2 plane seen from 55
@@ -26,6 +26,7 @@ use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer};
 use glam::Vec3;
 
 use crate::{AdapterChoice, EvalOptions, Evaluator, FetchPath, Gpu, GpuError, PlanePrecision, Renderer};
+use btf_core::model::mlp::MlpArith;
 
 /// The schema of [`GpuBench`].
 pub const GPU_BENCH_SCHEMA: &str = "btf.bench.gpu/1";
@@ -84,6 +85,7 @@ pub fn run(
     let row = |method: &str, precision: PlanePrecision, fetch: FetchPath, format: Option<String>| EvalRow {
         method: method.into(),
         precision: precision.name().into(),
+        mlp: MlpArith::F32.name().into(),
         fetch: fetch.name().into(),
         texture_format: format,
         times: RowTimes::from_seconds(&mut [0.0], &mut [0.0], n),
@@ -113,6 +115,17 @@ pub fn run(
                 exact = Some(rgb);
             }
         }
+        // The int8 MLP (f32 planes): every method, against its f32 row.
+        let opts = EvalOptions::with_precision(PlanePrecision::F32).with_mlp(MlpArith::Int8);
+        let e = Evaluator::with_options(&gpu, model, synth.as_ref(), opts)?;
+        let (t, rgb, dispatches) = time_eval(&e)?;
+        eval_rows.push(EvalRow {
+            times: t.row(n),
+            dispatches,
+            max_abs_diff_vs_f32: exact.as_ref().map(|x| max_abs_diff(x, &rgb)),
+            mlp: MlpArith::Int8.name().into(),
+            ..row(name, PlanePrecision::F32, FetchPath::Exact, None)
+        });
         if synth.is_none() {
             // The hardware-filtered fast path: the tiled plane only (synthesis has none).
             for precision in precisions {
@@ -138,7 +151,7 @@ pub fn run(
     };
     let histogram = eval_rows
         .iter()
-        .find(|r| r.method == "histogram" && r.precision == "f32" && r.fetch == "exact")
+        .find(|r| r.method == "histogram" && r.precision == "f32" && r.mlp == "f32" && r.fetch == "exact")
         .map(|r| r.times.ms_per_1920x1080_median);
     let judged = !gpu.is_software() && timestamps;
     let mut note = String::new();
@@ -189,8 +202,8 @@ pub fn run(
     })
 }
 
-/// The plane scene rendered once per method and precision, `repeat` timed frames each after a
-/// warm-up frame.
+/// The plane scene rendered once per method and precision (f32 and f16 planes with the f32 MLP,
+/// f32 planes with the int8 MLP), `repeat` timed frames each after a warm-up frame.
 fn render_rows(
     gpu: &Gpu,
     model: &NeuralModel,
@@ -210,8 +223,13 @@ fn render_rows(
     let mut renderer = Renderer::new(gpu, model)?;
     let mut rows = Vec::new();
     for (name, synth) in methods {
-        for precision in [PlanePrecision::F32, PlanePrecision::F16] {
-            renderer.set_source(synth.as_ref(), EvalOptions::with_precision(precision))?;
+        let variants = [
+            EvalOptions::with_precision(PlanePrecision::F32),
+            EvalOptions::with_precision(PlanePrecision::F16),
+            EvalOptions::with_precision(PlanePrecision::F32).with_mlp(MlpArith::Int8),
+        ];
+        for options in variants {
+            renderer.set_source(synth.as_ref(), options)?;
             let frame = renderer.render(&settings)?; // warm-up: targets, driver caches
             let covered = frame.hdr.pixels().iter().filter(|p| p.max_element() > 0.0).count();
             let mut t = Times { device: Vec::new(), wall: Vec::new() };
@@ -224,7 +242,8 @@ fn render_rows(
             }
             rows.push(RenderRow {
                 method: name.to_string(),
-                precision: precision.name().into(),
+                precision: options.precision.name().into(),
+                mlp: options.mlp.name().into(),
                 scene: "plane".into(),
                 times: t.row(w as usize * h as usize),
                 covered_fraction: covered as f64 / (w as f64 * h as f64),

@@ -66,6 +66,7 @@ use crate::shaders::{
     self, Composed, EVAL_WORKGROUP_SIZE, FetchPath, PlanePrecision, PositionalSource, ShaderOptions, binding,
 };
 use crate::{Gpu, GpuError, scoped};
+use btf_core::model::mlp::MlpArith;
 
 /// Queries per dispatch at most (12 MiB of queries, 4 MiB of output).
 const MAX_CHUNK: usize = 1 << 18;
@@ -83,17 +84,26 @@ pub struct EvalOptions {
     /// default) or [`FetchPath::Hardware`] (textures and a linear sampler, tiled f_U only; see
     /// the module docs).
     pub fetch: FetchPath,
+    /// The MLP's arithmetic: [`MlpArith::F32`] (default) or [`MlpArith::Int8`]
+    /// (`shaders/int8.wgsl`: `dot4I8Packed` over 8-bit weights and per-query 8-bit inputs, the
+    /// twin of `btf_core::model::mlp::int8::QuantizedMlp::eval_one`; neural models only).
+    pub mlp: MlpArith,
 }
 
 impl EvalOptions {
     /// The default options with `precision`.
     pub fn with_precision(precision: PlanePrecision) -> Self {
-        Self { precision, fetch: FetchPath::Exact }
+        Self { precision, fetch: FetchPath::Exact, mlp: MlpArith::F32 }
     }
 
     /// Options with `precision` and `fetch`.
     pub fn new(precision: PlanePrecision, fetch: FetchPath) -> Self {
-        Self { precision, fetch }
+        Self { precision, fetch, mlp: MlpArith::F32 }
+    }
+
+    /// These options with the MLP in `mlp`.
+    pub fn with_mlp(self, mlp: MlpArith) -> Self {
+        Self { mlp, ..self }
     }
 }
 
@@ -560,10 +570,11 @@ impl Evaluator {
         synth: Option<(&Synthesizer, PositionalSource)>,
         eval_options: EvalOptions,
     ) -> Result<Self, GpuError> {
-        let mut data = GpuNeuralData::from_model(model)?;
+        let mut data = GpuNeuralData::from_model_with(model, eval_options.mlp)?;
         let mut options = ShaderOptions::for_width(data.max_width)?;
         options.precision = eval_options.precision;
         options.fetch = eval_options.fetch;
+        options.mlp = eval_options.mlp;
         let textures = match eval_options.fetch {
             FetchPath::Exact => None,
             FetchPath::Hardware => {

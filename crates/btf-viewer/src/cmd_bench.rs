@@ -27,8 +27,8 @@ pub(crate) struct BenchArgs {
     /// median and min).
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=1000))]
     repeat: u64,
-    /// Also time the GPU evaluator (every synthesis method, f32 and f16, PCA) and the renderer
-    /// (plane scene) on the high-performance adapter.
+    /// Also time the GPU evaluator (every synthesis method: f32 and f16 planes, the int8 MLP;
+    /// PCA) and the renderer (plane scene, the same variants) on the high-performance adapter.
     #[arg(long)]
     gpu: bool,
     /// With --gpu: queries per evaluator batch and renderer frame size, WxH (at most 16384 a
@@ -122,10 +122,12 @@ fn print_gpu(g: &GpuBench) {
     for r in &g.eval {
         let extra = r.max_abs_diff_vs_f32.map_or(String::new(), |d| format!(", vs f32 {d:.1e}"));
         let fetch = r.texture_format.as_ref().map_or(String::new(), |f| format!(" hw {f}"));
-        line("eval", &r.method, &r.precision, fetch, &r.times, extra);
+        let precision = if r.mlp == "f32" { r.precision.clone() } else { format!("{} mlp {}", r.precision, r.mlp) };
+        line("eval", &r.method, &precision, fetch, &r.times, extra);
     }
     for r in &g.render {
-        line("render", &r.method, &r.precision, String::new(), &r.times, String::new());
+        let precision = if r.mlp == "f32" { r.precision.clone() } else { format!("{} mlp {}", r.precision, r.mlp) };
+        line("render", &r.method, &precision, String::new(), &r.times, String::new());
     }
     if let Some(e) = &g.render_error {
         eprintln!("  renderer: {e}");

@@ -8,6 +8,7 @@ use anyhow::Result;
 use btf_core::evaluate::{EvalOptions, evaluate_model, evaluate_off_dome};
 use btf_core::image::Tonemap;
 use btf_core::model::file::load_any;
+use btf_core::model::mlp::MlpArith;
 use btf_core::source::DataSpec;
 use btf_core::split::PairSet;
 use clap::Args;
@@ -50,18 +51,10 @@ pub(crate) struct EvalArgs {
     json: bool,
     /// The MLP's arithmetic: f32 (the model as trained) or int8 (weights per output neuron and
     /// each layer's input per query in 8 bits, sums in i32: the accuracy the int8 path costs;
-    /// neural models only; scalar on the CPU, so its time per query is not the fast path's).
+    /// neural models only; the VNNI kernel where the CPU has it, the same bits as the scalar
+    /// reference).
     #[arg(long, value_enum, default_value_t = MlpArith::F32)]
     mlp: MlpArith,
-}
-
-/// `--mlp`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub(crate) enum MlpArith {
-    /// f32, as trained.
-    F32,
-    /// 8-bit weights and inputs, i32 sums (`btf_core::model::mlp::int8`).
-    Int8,
 }
 
 pub(crate) fn run(a: EvalArgs) -> Result<()> {
@@ -78,7 +71,8 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
     let judged: &dyn btf_core::model::BtfModel = match &int8 {
         Some(q) => {
             eprintln!(
-                "the MLP in int8 (8-bit weights per output neuron and inputs per query, i32 sums; scalar CPU path)"
+                "the MLP in int8 (8-bit weights per output neuron and inputs per query, i32 sums; {:?} kernel)",
+                q.kernel()
             );
             q
         }

@@ -9,6 +9,7 @@ use anyhow::{Result, bail};
 use btf_core::fs::{OutputKind, check_output};
 use btf_core::image::Tonemap;
 use btf_core::model::file::{AnyModel, load_any};
+use btf_core::model::mlp::MlpArith;
 use btf_core::render::scene::{PLANE_SIZE, Scene};
 use btf_core::render::{self, Camera, Light, RenderSettings};
 use clap::Args;
@@ -125,6 +126,11 @@ pub(crate) struct RenderArgs {
     /// Use the software GPU adapter (Mesa lavapipe) instead of the high-performance one.
     #[arg(long, conflicts_with = "cpu")]
     software: bool,
+    /// The MLP's arithmetic on the GPU: f32 (as trained) or int8 (`shaders/int8.wgsl`: 8-bit
+    /// weights per output neuron and inputs per query, `dot4I8Packed` sums; its accuracy cost on
+    /// test pairs: `btf eval --mlp int8`). The CPU reference renders the f32 MLP.
+    #[arg(long, value_enum, default_value_t = MlpArith::F32, conflicts_with = "cpu")]
+    mlp: MlpArith,
     /// Output image (.png or .exr).
     #[arg(short, long)]
     output: PathBuf,
@@ -258,7 +264,10 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
             if gpu.is_software() { " (software: timings are CPU time, not GPU performance)" } else { "" }
         );
         let mut renderer = btf_gpu::Renderer::new(&gpu, &model)?;
-        renderer.set_synthesis(synth.as_ref())?;
+        renderer.set_source(synth.as_ref(), btf_gpu::EvalOptions::default().with_mlp(a.mlp))?;
+        if a.mlp == MlpArith::Int8 {
+            eprintln!("[gpu] the MLP in int8 (dot4I8Packed)");
+        }
         renderer.set_mesh(&mesh)?;
         let t0 = Instant::now();
         let frame = renderer.render(&settings)?;

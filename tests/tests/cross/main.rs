@@ -6,6 +6,7 @@ mod gpu_adapter;
 mod gpu_eval;
 mod gpu_f16;
 mod gpu_hw_filter;
+mod gpu_int8;
 mod parity;
 mod parity_pca;
 mod parity_render;

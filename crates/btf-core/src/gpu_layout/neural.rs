@@ -1,5 +1,12 @@
 //! The neural models' layouts: the model shape, the MLP layer table, and the packing of a
 //! [`NeuralModel`] into the evaluator's buffers.
+//!
+//! `mlp_params` per layer, f32 ([`MlpArith::F32`], `shaders/mlp.wgsl`): the weights
+//! `[n_out][n_in]` at `weight_offset`, the biases at `bias_offset`. Int8 ([`MlpArith::Int8`],
+//! `shaders/int8.wgsl`, the twin of [`QuantizedMlp::eval_one`]): at `weight_offset` the codes,
+//! four inputs per little-endian word (`QuantizedLayer::packed`: `[n_out][ceil(n_in / 4)]`, the
+//! words' bits stored in the f32 buffer and read back by `bitcast<u32>`), at `bias_offset` the
+//! biases, then the n_out weight scales.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -8,7 +15,8 @@ use crate::model::neural::NeuralModel;
 use crate::model::plane::FeaturePlane;
 use crate::model::{
     Repr,
-    mlp::{Layer, Output},
+    mlp::int8::QuantizedMlp,
+    mlp::{Layer, MlpArith, Output},
 };
 
 use super::{GpuPlane, push_plane, u32_index};
@@ -94,9 +102,15 @@ pub struct GpuNeuralData {
 }
 
 impl GpuNeuralData {
-    /// Packs a validated model. Errors when the model is inconsistent ([`NeuralModel::validate`])
-    /// or a buffer would not be addressable with u32 element indices.
+    /// Packs a validated model with its f32 MLP. Errors when the model is inconsistent
+    /// ([`NeuralModel::validate`]) or a buffer would not be addressable with u32 element indices.
     pub fn from_model(model: &NeuralModel) -> Result<Self> {
+        Self::from_model_with(model, MlpArith::F32)
+    }
+
+    /// Packs a validated model with its MLP in `arith` (see the module docs for the int8
+    /// layout). Errors as [`GpuNeuralData::from_model`].
+    pub fn from_model_with(model: &NeuralModel, arith: MlpArith) -> Result<Self> {
         model.validate()?;
         let repr = match model.config.repr() {
             Repr::TriplePlane => REPR_TRIPLE_PLANE,
@@ -122,12 +136,28 @@ impl GpuNeuralData {
         }
         let mut layers = GpuMlpLayers::default();
         let mut mlp_params = Vec::with_capacity(model.mlp.param_count());
-        for (k, Layer { n_in, n_out, weight, bias }) in model.mlp.layers.iter().enumerate() {
-            let weight_offset = u32_index(mlp_params.len(), "MLP parameters")?;
-            mlp_params.extend_from_slice(weight);
-            let bias_offset = u32_index(mlp_params.len(), "MLP parameters")?;
-            mlp_params.extend_from_slice(bias);
-            layers.layers[k] = GpuLayer { n_in: *n_in as u32, n_out: *n_out as u32, weight_offset, bias_offset };
+        match arith {
+            MlpArith::F32 => {
+                for (k, Layer { n_in, n_out, weight, bias }) in model.mlp.layers.iter().enumerate() {
+                    let weight_offset = u32_index(mlp_params.len(), "MLP parameters")?;
+                    mlp_params.extend_from_slice(weight);
+                    let bias_offset = u32_index(mlp_params.len(), "MLP parameters")?;
+                    mlp_params.extend_from_slice(bias);
+                    layers.layers[k] =
+                        GpuLayer { n_in: *n_in as u32, n_out: *n_out as u32, weight_offset, bias_offset };
+                }
+            }
+            MlpArith::Int8 => {
+                for (k, l) in QuantizedMlp::from_mlp(&model.mlp).layers().iter().enumerate() {
+                    let weight_offset = u32_index(mlp_params.len(), "MLP parameters")?;
+                    mlp_params.extend(l.packed().iter().map(|&w| f32::from_bits(w as u32)));
+                    let bias_offset = u32_index(mlp_params.len(), "MLP parameters")?;
+                    mlp_params.extend_from_slice(l.bias());
+                    mlp_params.extend_from_slice(l.scale());
+                    layers.layers[k] =
+                        GpuLayer { n_in: l.n_in() as u32, n_out: l.n_out() as u32, weight_offset, bias_offset };
+                }
+            }
         }
         let max_width = model.mlp.widths().into_iter().max().unwrap_or(0) as u32;
         let gpu = GpuNeural {

@@ -21,7 +21,9 @@ fn composed() -> Vec<Composed> {
         .flat_map(|&w| PositionalSource::ALL.map(|p| (w, p)))
         .flat_map(|(w, positional)| {
             let o = ShaderOptions { positional, ..ShaderOptions::for_width(w).unwrap() };
-            [shaders::eval_shader(o), shaders::stage_debug_shader(o)]
+            // The int8 MLP (`shaders/int8.wgsl`, `dot4I8Packed`) beside the f32 one.
+            let o8 = ShaderOptions { mlp: btf_core::model::mlp::MlpArith::Int8, ..o };
+            [shaders::eval_shader(o), shaders::stage_debug_shader(o), shaders::eval_shader(o8)]
         })
         .collect()
 }

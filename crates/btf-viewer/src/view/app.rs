@@ -72,8 +72,8 @@ enum ModelSlot {
 #[derive(Default)]
 struct Applied {
     model: Option<u64>,
-    /// The method and its synthesis period (along u and v, example widths).
-    method: Option<(SynthMethod, [u32; 2])>,
+    /// The method, its synthesis period (along u and v, example widths) and the precision.
+    method: Option<(SynthMethod, [u32; 2], state::GpuPrecision)>,
     scene: Option<SceneKind>,
     /// The method the scene actually shows (None: none set yet).
     shown_method: Option<SynthMethod>,
@@ -428,6 +428,7 @@ impl ViewerApp {
             match cmd {
                 Command::Method(m) => self.state.method = m,
                 Command::UvScale(s) => self.state.set_uv_scale(s).map_err(at)?,
+                Command::Precision(p) => self.state.precision = p,
                 Command::Light(az, el) => self.state.set_light(az, el).map_err(at)?,
                 Command::Camera(az, el, d) => self.state.set_camera(az, el, d).map_err(at)?,
                 Command::Scene(s) => self.state.scene = s,

@@ -121,9 +121,10 @@ impl SceneGpu {
         })
     }
 
-    /// The synthesis method of the positional plane (None: the tiled plane).
-    pub(crate) fn set_synthesis(&mut self, synth: Option<&Synthesizer>) -> Result<()> {
-        self.renderer(|r| Ok(r.set_synthesis(synth)?))
+    /// The synthesis method of the positional plane (None: the tiled plane) and the
+    /// evaluator's options (plane precision, MLP arithmetic).
+    pub(crate) fn set_source(&mut self, synth: Option<&Synthesizer>, options: btf_gpu::EvalOptions) -> Result<()> {
+        self.renderer(|r| Ok(r.set_source(synth, options)?))
     }
 
     /// The mesh.

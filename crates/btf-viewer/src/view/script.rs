@@ -6,6 +6,7 @@
 //! # comments and blank lines are ignored
 //! method histogram        # tiling | linear | histogram | hex | quilt
 //! uv-scale 15             # 0.25 ..= 100
+//! precision int8          # f32 | f16 (planes) | int8 (MLP)
 //! light 45 30             # azimuth, elevation in degrees
 //! camera 20 55 2.2        # azimuth, elevation in degrees, distance
 //! scene sphere            # plane | sphere | cloth | FILE.gltf | FILE.glb
@@ -29,13 +30,14 @@ use std::path::{Path, PathBuf};
 
 use btf_core::synth::SynthMethod;
 
-use super::state::{SceneKind, ViewMode};
+use super::state::{GpuPrecision, SceneKind, ViewMode};
 
 /// The script language, for `btf view --help-script`.
 pub(crate) const HELP: &str = "\
 btf view --script FILE: one command a line; '#' starts a comment.
   method tiling|linear|histogram|hex|quilt
   uv-scale S              0.25 ..= 100
+  precision f32|f16|int8  the GPU evaluator: f32, binary16 planes, or the MLP in int8
   light AZIMUTH ELEVATION degrees (elevation 1 ..= 90)
   camera AZIMUTH ELEVATION DISTANCE
   scene plane|sphere|cloth|FILE.gltf|FILE.glb
@@ -59,6 +61,8 @@ pub(crate) enum Command {
     Method(SynthMethod),
     /// Set the UV scale.
     UvScale(f32),
+    /// Set the GPU evaluator's precision.
+    Precision(GpuPrecision),
     /// Move the light: azimuth, elevation (degrees).
     Light(f32, f32),
     /// Move the camera: azimuth, elevation (degrees), distance.
@@ -141,6 +145,10 @@ impl Script {
                 "uv-scale" => {
                     want(1)?;
                     Command::UvScale(number(line, args[0], "UV scale")?)
+                }
+                "precision" => {
+                    want(1)?;
+                    Command::Precision(GpuPrecision::by_name(args[0]).map_err(|e| format!("line {line}: {e}"))?)
                 }
                 "light" => {
                     want(2)?;

@@ -137,6 +137,58 @@ pub(crate) struct LightState {
     pub(crate) irradiance: f32,
 }
 
+/// The GPU evaluator's arithmetic, as the viewer's Precision switch offers it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub(crate) enum GpuPrecision {
+    /// f32 planes, f32 MLP: the exact path.
+    #[default]
+    F32,
+    /// Binary16 planes (`PlanePrecision::F16`), f32 MLP.
+    F16Planes,
+    /// f32 planes, the MLP in 8-bit integers (`MlpArith::Int8`, `dot4I8Packed`).
+    Int8Mlp,
+}
+
+impl GpuPrecision {
+    /// Every choice, in the panel's order.
+    pub(crate) const ALL: [GpuPrecision; 3] = [GpuPrecision::F32, GpuPrecision::F16Planes, GpuPrecision::Int8Mlp];
+
+    /// The panel's and the script's name.
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            GpuPrecision::F32 => "f32",
+            GpuPrecision::F16Planes => "f16",
+            GpuPrecision::Int8Mlp => "int8",
+        }
+    }
+
+    /// What the panel's hover text says.
+    pub(crate) fn description(self) -> &'static str {
+        match self {
+            GpuPrecision::F32 => "f32 planes and MLP: the exact path",
+            GpuPrecision::F16Planes => "feature planes stored in binary16 (half the memory traffic), f32 MLP",
+            GpuPrecision::Int8Mlp => "f32 planes, the MLP in 8-bit integers (dot4I8Packed sums)",
+        }
+    }
+
+    /// The choice named `name`.
+    pub(crate) fn by_name(name: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == name)
+            .ok_or_else(|| format!("unknown precision {name:?} (one of {})", Self::ALL.map(|p| p.name()).join(", ")))
+    }
+
+    /// The evaluator's options.
+    pub(crate) fn options(self) -> btf_gpu::EvalOptions {
+        match self {
+            GpuPrecision::F32 => btf_gpu::EvalOptions::default(),
+            GpuPrecision::F16Planes => btf_gpu::EvalOptions::with_precision(btf_gpu::PlanePrecision::F16),
+            GpuPrecision::Int8Mlp => btf_gpu::EvalOptions::default().with_mlp(btf_core::model::mlp::MlpArith::Int8),
+        }
+    }
+}
+
 /// Everything the user controls.
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct ViewState {
@@ -144,6 +196,8 @@ pub(crate) struct ViewState {
     pub(crate) method: SynthMethod,
     /// Example widths per unit of the mesh's uv.
     pub(crate) uv_scale: f32,
+    /// The GPU evaluator's arithmetic.
+    pub(crate) precision: GpuPrecision,
     /// The light.
     pub(crate) light: LightState,
     /// The camera.
@@ -164,6 +218,7 @@ impl Default for ViewState {
         Self {
             method: SynthMethod::Histogram,
             uv_scale: 4.0,
+            precision: GpuPrecision::F32,
             light: LightState { azimuth_deg: 30.0, elevation_deg: 50.0, irradiance: 1.0 },
             camera: Orbit { azimuth_deg: 20.0, elevation_deg: 55.0, distance: 3.0, fov_y_deg: 40.0 },
             scene: SceneKind::Plane,

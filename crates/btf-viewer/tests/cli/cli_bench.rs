@@ -28,6 +28,11 @@ const F16_VS_F32_MAX: f64 = 1e-2;
 /// what a wrong texel or layer gives (~0.1 through the MLP).
 const HW_VS_EXACT_MAX: f64 = 1e-2;
 
+/// The int8 MLP against the f32 one on the bench's model: each of the four layers rounds its
+/// inputs and weights to 8 bits (half a step of 1/127 of the largest each), about 1 % of an
+/// output of order 0.2-1 through four layers at worst (`btf bench` prints the RMS: 0.1 %).
+const INT8_VS_F32_MAX: f64 = 2e-2;
+
 /// The plane scene fills the frame: every pixel but a few at the far corners sees the lit plane.
 const MIN_COVERED_FRACTION: f64 = 0.9;
 
@@ -59,7 +64,7 @@ fn find<'a>(rows: &'a [EvalRow], method: &str, precision: &str) -> &'a EvalRow {
 /// The eval row of `method`, `precision` and `fetch`.
 fn find_fetch<'a>(rows: &'a [EvalRow], method: &str, precision: &str, fetch: &str) -> &'a EvalRow {
     rows.iter()
-        .find(|r| r.method == method && r.precision == precision && r.fetch == fetch)
+        .find(|r| r.method == method && r.precision == precision && r.fetch == fetch && r.mlp == "f32")
         .unwrap_or_else(|| panic!("no {method} {precision} {fetch} row in {rows:?}"))
 }
 
@@ -99,8 +104,8 @@ fn bench_gpu_software_reports_every_method() {
     assert!(diff < GPU_CPU_MAX_DIFF, "GPU differs from CPU by {diff}");
 
     let eval = &g.eval;
-    // f32 and f16 per method, the tiled plane's two hardware rows, PCA.
-    assert_eq!(eval.len(), 2 * METHODS.len() + 2 + 1, "{eval:?}");
+    // f32 and f16 planes and the int8 MLP per method, the tiled plane's two hardware rows, PCA.
+    assert_eq!(eval.len(), 3 * METHODS.len() + 2 + 1, "{eval:?}");
     for m in METHODS {
         check_times(&find(eval, m, "f32").times, queries);
         let f16 = find(eval, m, "f16");
@@ -109,6 +114,10 @@ fn bench_gpu_software_reports_every_method() {
         assert!(d < F16_VS_F32_MAX, "{m}: f16 differs from f32 by {d}");
         assert!(find(eval, m, "f32").max_abs_diff_vs_f32.is_none());
         assert_eq!(find(eval, m, "f32").dispatches, 1);
+        let int8 = eval.iter().find(|r| r.method == m && r.mlp == "int8").unwrap_or_else(|| panic!("no {m} int8 row"));
+        check_times(&int8.times, queries);
+        let d = positive(int8.max_abs_diff_vs_f32.unwrap() as f64, "int8 max_abs_diff_vs_f32");
+        assert!(d < INT8_VS_F32_MAX, "{m}: the int8 MLP differs from f32 by {d}");
     }
     check_times(&find(eval, "pca", "f32").times, queries);
     for row in eval {
@@ -128,10 +137,10 @@ fn bench_gpu_software_reports_every_method() {
     }
 
     assert!(g.render_error.is_none(), "{:?}", g.render_error);
-    assert_eq!(g.render.len(), 2 * METHODS.len(), "{:?}", g.render);
+    assert_eq!(g.render.len(), 3 * METHODS.len(), "{:?}", g.render);
     for m in METHODS {
-        for p in ["f32", "f16"] {
-            let row = g.render.iter().find(|r| r.method == m && r.precision == p).unwrap();
+        for (p, mlp) in [("f32", "f32"), ("f16", "f32"), ("f32", "int8")] {
+            let row = g.render.iter().find(|r| r.method == m && r.precision == p && r.mlp == mlp).unwrap();
             check_times(&row.times, queries);
             assert_eq!(row.scene, "plane");
             let covered = positive(row.covered_fraction, "covered_fraction");

@@ -48,8 +48,8 @@ fn methods_and_uv_scales_render_differently_and_deterministically() {
     let script = format!(
         "exposure 16\nmethod tiling\nuv-scale 1\nsave-frame {}\nsave-frame {}\nscreenshot {}\n\
          uv-scale 15\nsave-frame {}\nmethod histogram\nsave-frame {}\nuv-scale 1\nsave-frame {}\n\
-         method tiling\nuv-scale 15\nsave-frame {}\nwait-frames 1\nscreenshot {}\n\
-         mode features\nwait-frames 1\nscreenshot {}\nquit\n",
+         method tiling\nuv-scale 15\nsave-frame {}\nprecision int8\nsave-frame {}\nprecision f32\n\
+         wait-frames 1\nscreenshot {}\nmode features\nwait-frames 1\nscreenshot {}\nquit\n",
         d("tiling-1.png"),
         d("tiling-1.exr"),
         d("window-tiling-1.png"),
@@ -57,6 +57,7 @@ fn methods_and_uv_scales_render_differently_and_deterministically() {
         d("histogram-15.png"),
         d("histogram-1.png"),
         d("tiling-15-again.png"),
+        d("tiling-15-int8.png"),
         d("window-tiling-15.png"),
         d("window-features.png"),
     );
@@ -92,6 +93,11 @@ fn methods_and_uv_scales_render_differently_and_deterministically() {
     }
     let again = mean_diff_levels(get("tiling-15"), get("tiling-15-again"));
     assert_eq!(again, 0.0, "the same state rendered again after switching away must be identical");
+    // The precision switch: the int8 MLP renders the same picture within its quantization
+    // error (0.1 % RMS on trained models: a fraction of a level), and is a different path.
+    let int8 = mean_diff_levels(get("tiling-15"), &load(&dir.join("tiling-15-int8.png")));
+    eprintln!("tiling-15 f32 vs int8 MLP: mean difference {int8:.3} levels");
+    assert!(int8 > 0.0 && int8 < 2.0, "the int8 MLP's frame: mean difference {int8:.3} levels from f32's");
 
     // The HDR frame is the same picture: tonemapped on the CPU at the script's exposure (16; the leather is dark) it
     // matches the PNG, which holds the GPU's own tonemap.

@@ -191,6 +191,30 @@ pub struct Mlp {
     pub(crate) output: Output,
 }
 
+/// The MLP's arithmetic at evaluation: f32 as trained, or 8-bit integers ([`int8`]: weights per
+/// output neuron and each layer's input per query in 8 bits, sums in i32). `btf eval --mlp`,
+/// `btf render --mlp`, the GPU evaluator's `EvalOptions::mlp`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum MlpArith {
+    /// f32, as trained.
+    #[default]
+    F32,
+    /// 8-bit weights and inputs, i32 sums ([`int8`]).
+    Int8,
+}
+
+impl MlpArith {
+    /// `"f32"` or `"int8"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            MlpArith::F32 => "f32",
+            MlpArith::Int8 => "int8",
+        }
+    }
+}
+
 /// Which compiled variant of the kernels runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kernel {

@@ -86,6 +86,14 @@ impl ViewerApp {
         .on_hover_text("example widths per unit of the mesh's uv");
 
         ui.separator();
+        ui.heading("Precision");
+        ui.horizontal(|ui| {
+            for p in state::GpuPrecision::ALL {
+                ui.radio_value(&mut self.state.precision, p, p.name()).on_hover_text(p.description());
+            }
+        });
+
+        ui.separator();
         ui.heading("Light");
         ui.add(egui::Slider::new(&mut self.state.light.azimuth_deg, 0.0..=360.0).text("azimuth °"));
         ui.add(

@@ -89,14 +89,15 @@ impl ViewerApp {
             }
         }
         let (period, warnings) = self.period(method);
-        if self.applied.method != Some((method, [period.u(), period.v()])) {
-            self.applied.method = Some((method, [period.u(), period.v()]));
+        let precision = self.state.precision;
+        if self.applied.method != Some((method, [period.u(), period.v()], precision)) {
+            self.applied.method = Some((method, [period.u(), period.v()], precision));
             if !warnings.is_empty() {
                 self.note = Some(warnings.join("\n"));
             }
             let synth = self.synth(method, period);
             let scene = &mut self.scene;
-            let result = synth.and_then(|s| scene.set_synthesis(Some(&s)).map_err(|e| chain(&e)));
+            let result = synth.and_then(|s| scene.set_source(Some(&s), precision.options()).map_err(|e| chain(&e)));
             self.problems[PROBLEM_METHOD] = match result {
                 Ok(()) => {
                     self.applied.shown_method = Some(method);
