@@ -20,7 +20,8 @@ struct GpuGBufferParams {
     pad1: u32,
 }
 
-@group(0) @binding(0) var<uniform> gbuffer_params: GpuGBufferParams;
+// `gbuffer_params: GpuGBufferParams` is declared by the composer (crates/btf-gpu/src/shaders.rs):
+// group 0 binding 0 in the G-buffer pass, group 1 binding 0 in the forward pass.
 
 // `GpuVertex` in crates/btf-core/src/render/mod.rs (48 bytes a vertex).
 struct VertexIn {
@@ -69,12 +70,10 @@ fn fallback_tangent(n: vec3<f32>) -> vec3<f32> {
     return normalize(a - n * dot(n, a));
 }
 
-// gbuffer_texel: the BTF query of the surface point this pixel sees.
-@fragment
-fn gbuffer_fs(s: SurfacePoint) -> GBufferTexel {
+// gbuffer_texel: the BTF query of the surface point this pixel sees, `footprint` example widths
+// per pixel (taken where control flow is uniform, see gbuffer_fs).
+fn surface_query(s: SurfacePoint, footprint: f32) -> GBufferTexel {
     let uvs = s.uv * gbuffer_params.uv_scale;
-    // Example widths per pixel: the longer screen-axis derivative (in uniform control flow).
-    let footprint = max(length(dpdxFine(uvs)), length(dpdyFine(uvs)));
     let n = normalize(s.normal);
     let t0 = s.tangent.xyz - n * dot(n, s.tangent.xyz);
     var t = fallback_tangent(n);
@@ -101,4 +100,16 @@ fn gbuffer_fs(s: SurfacePoint) -> GBufferTexel {
     o.view = vec4<f32>(dot(v, t), dot(v, b), dot(v, n), footprint);
     o.light = vec4<f32>(dot(l, t), dot(l, b), dot(l, n), light_scale);
     return o;
+}
+
+// Example widths per pixel: the longer screen-axis derivative of uv * uv_scale (in uniform
+// control flow).
+fn surface_footprint(s: SurfacePoint) -> f32 {
+    let uvs = s.uv * gbuffer_params.uv_scale;
+    return max(length(dpdxFine(uvs)), length(dpdyFine(uvs)));
+}
+
+@fragment
+fn gbuffer_fs(s: SurfacePoint) -> GBufferTexel {
+    return surface_query(s, surface_footprint(s));
 }

@@ -406,6 +406,9 @@ pub struct RenderRow {
     pub precision: String,
     /// The MLP's arithmetic: `f32` or `int8`.
     pub mlp: String,
+    /// The renderer's path: `deferred` (G-buffer, compute shading) or `forward` (the query in
+    /// the fragment shader).
+    pub path: String,
     /// The scene.
     pub scene: String,
     /// The times of the three passes.

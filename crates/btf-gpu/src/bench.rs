@@ -9,8 +9,9 @@
 //!   the readback and the host's conversions.
 //! - `render` rows: [`Renderer::render`] of the plane scene (the 2 x 2 plane seen from 55
 //!   degrees of elevation and 1.1 units away, filling 99 % of a 16:9 frame; 4 example widths
-//!   per plane side) at the same size, per method and precision: `ms` is the three passes by
-//!   device timestamps, `wall_ms` adds submission and the readback.
+//!   per plane side) at the same size, per method and precision, deferred (`ms`: the three passes
+//!   by device timestamps) and, for the tiled plane and histogram blending, forward (`ms`: the
+//!   forward pass and the tonemap); `wall_ms` adds submission and the readback.
 //!
 //! Without timestamp queries `timing` is wall clock. On a software adapter every figure is CPU
 //! time of a driver, never GPU performance; the report says so and judges no target.
@@ -25,7 +26,7 @@ use btf_core::render::{Camera, Light, RenderSettings};
 use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer};
 use glam::Vec3;
 
-use crate::{AdapterChoice, EvalOptions, Evaluator, FetchPath, Gpu, GpuError, PlanePrecision, Renderer};
+use crate::{AdapterChoice, EvalOptions, Evaluator, FetchPath, Gpu, GpuError, PlanePrecision, RenderPath, Renderer};
 use btf_core::model::mlp::MlpArith;
 
 /// The schema of [`GpuBench`].
@@ -203,7 +204,8 @@ pub fn run(
 }
 
 /// The plane scene rendered once per method and precision (f32 and f16 planes with the f32 MLP,
-/// f32 planes with the int8 MLP), `repeat` timed frames each after a warm-up frame.
+/// f32 planes with the int8 MLP) by the deferred renderer, and by the forward path for the
+/// tiled plane and histogram blending (f32), `repeat` timed frames each after a warm-up frame.
 fn render_rows(
     gpu: &Gpu,
     model: &NeuralModel,
@@ -224,11 +226,18 @@ fn render_rows(
     let mut rows = Vec::new();
     for (name, synth) in methods {
         let variants = [
-            EvalOptions::with_precision(PlanePrecision::F32),
-            EvalOptions::with_precision(PlanePrecision::F16),
-            EvalOptions::with_precision(PlanePrecision::F32).with_mlp(MlpArith::Int8),
+            (EvalOptions::with_precision(PlanePrecision::F32), RenderPath::Deferred),
+            (EvalOptions::with_precision(PlanePrecision::F16), RenderPath::Deferred),
+            (EvalOptions::with_precision(PlanePrecision::F32).with_mlp(MlpArith::Int8), RenderPath::Deferred),
+            (EvalOptions::with_precision(PlanePrecision::F32), RenderPath::Forward),
         ];
-        for options in variants {
+        for (options, path) in variants {
+            // The forward path beside the deferred one for the tiled plane and histogram
+            // blending (each forward pipeline costs a shader compile; the others add nothing).
+            if path == RenderPath::Forward && !matches!(*name, "tiled" | "histogram") {
+                continue;
+            }
+            renderer.set_path(path);
             renderer.set_source(synth.as_ref(), options)?;
             let frame = renderer.render(&settings)?; // warm-up: targets, driver caches
             let covered = frame.hdr.pixels().iter().filter(|p| p.max_element() > 0.0).count();
@@ -244,11 +253,13 @@ fn render_rows(
                 method: name.to_string(),
                 precision: options.precision.name().into(),
                 mlp: options.mlp.name().into(),
+                path: path.name().into(),
                 scene: "plane".into(),
                 times: t.row(w as usize * h as usize),
                 covered_fraction: covered as f64 / (w as f64 * h as f64),
             });
         }
+        renderer.set_path(RenderPath::Deferred);
     }
     Ok(rows)
 }

@@ -81,6 +81,7 @@ use std::sync::{Arc, Mutex};
 pub mod bench;
 pub mod demo;
 mod evaluator;
+pub mod forward;
 pub mod renderer;
 mod resources;
 pub mod shaders;
@@ -89,7 +90,8 @@ pub mod stages;
 pub mod timing;
 
 pub use evaluator::{EvalOptions, Evaluator, Timed, hardware_texture_format};
-pub use renderer::{Frame, Renderer};
+pub use forward::{ForwardMaterial, forward_layout};
+pub use renderer::{Frame, RenderPath, Renderer};
 pub use shaders::{FetchPath, PlanePrecision};
 
 /// The features this crate uses when the adapter has them: GPU timestamps

@@ -10,6 +10,8 @@
 //! Renderer::set_synthesis(&mut self, Option<&Synthesizer>) -> Result<(), GpuError>  // None = tiled plane
 //! Renderer::set_source(&mut self, Option<&Synthesizer>, EvalOptions) -> Result<(), GpuError>  // + f16 planes
 //! Renderer::set_mesh(&mut self, &btf_core::render::Mesh) -> Result<(), GpuError>
+//! Renderer::set_path(&mut self, RenderPath)                  // Deferred (default) | Forward
+//! btf_gpu::ForwardMaterial::new(&gpu, &model, synth, EvalOptions) // the material in a pipeline of one's own
 //! Renderer::encode(&mut self, &mut wgpu::CommandEncoder, &RenderSettings) -> Result<(), GpuError>
 //! Renderer::ldr_view(&self) -> Option<&wgpu::TextureView>   // Rgba8Unorm, sRGB-encoded values
 //! Renderer::hdr_view(&self) -> Option<&wgpu::TextureView>   // Rgba32Float, linear radiance
@@ -36,15 +38,26 @@
 //! 3. **Tonemap** (compute, `shaders/tonemap.wgsl`): HDR -> 8-bit sRGB in an Rgba8Unorm
 //!    texture (`ldr_view`, what a viewer shows), the twin of `btf_core::image::Tonemap`.
 //!
-//! Why deferred: the MLP runs once per visible pixel, never for occluded fragments, and the
-//! G-buffer can be read back and evaluated on the CPU, which is how the parity tests check the
-//! shading without reproducing rasterisation. What it costs: 48 bytes a pixel of G-buffer
-//! (100 MB at 1920 x 1080) written once and read once, plus the 16-byte HDR target. Rejected:
-//! (a) forward shading in the fragment shader (the MLP for every fragment, overdraw and the
-//! helper invocations of partly covered 2 x 2 quads included, and no G-buffer to check on the
-//! CPU); (b) packing the query into 32 bytes (16-bit directions) to fit WebGPU's default
+//! Why deferred by default: the MLP runs once per visible pixel, never for occluded fragments,
+//! and the G-buffer can be read back and evaluated on the CPU, which is how the parity tests
+//! check the shading without reproducing rasterisation. What it costs: 48 bytes a pixel of
+//! G-buffer (100 MB at 1920 x 1080) written once and read once, plus the 16-byte HDR target.
+//! Rejected: packing the query into 32 bytes (16-bit directions) to fit WebGPU's default
 //! attachment budget: every desktop adapter allows 48, and exact bits keep the CPU/GPU
 //! comparison exact at the query.
+//!
+//! # The forward path ([`RenderPath::Forward`])
+//!
+//! One render pass: the mesh drawn with `shaders/forward.wgsl`, whose fragment shader computes
+//! the surface's query with the G-buffer's own code (`surface_query`) and calls `btf_radiance`
+//! (the whole query: synthesis, fetches, MLP) directly, then the same tonemap pass. What the
+//! seed's runtime does, and how the material goes into a pipeline of one's own: compose
+//! [`shaders::forward_shader`] (or call `btf_radiance` from one's own fragment shader composed
+//! after it), bind the material's buffers in group 0 ([`crate::ForwardMaterial`], the bindings
+//! listed in `shaders/forward.wgsl`) and one's scene in group 1
+//! (`crates/btf-gpu/examples/forward_material.rs`). It gives the deferred image to the bit (`tests/tests/cross/parity_render.rs`); it
+//! runs the MLP for every fragment the depth test passes at the time (overdraw) and for the
+//! helper invocations of partly covered 2 x 2 quads, and needs no G-buffer memory.
 //!
 //! Every wgpu call runs inside error scopes (`crate::scoped`); validation errors, out of
 //! memory and a lost device are [`GpuError`]s. GPU timestamps (when the adapter has them)
@@ -64,6 +77,7 @@ use btf_core::synth::Synthesizer;
 use glam::Vec3;
 
 use crate::evaluator::EvalOptions;
+use crate::forward::{forward_bind_group, forward_layout};
 use crate::resources::{
     Timestamps, check_size, compute_pipeline, create_module, entry, map_read, storage_entry, storage_texture_entry,
     texture_entry, uniform_entry,
@@ -80,6 +94,26 @@ const GBUFFER_FORMATS: [wgpu::TextureFormat; 3] =
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 const HDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
 const LDR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
+
+/// How [`Renderer`] renders a frame (see the module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum RenderPath {
+    /// G-buffer, then the query per pixel in a compute pass (the default).
+    #[default]
+    Deferred,
+    /// The query in the mesh's fragment shader (`shaders/forward.wgsl`), one pass.
+    Forward,
+}
+
+impl RenderPath {
+    /// `"deferred"` or `"forward"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            RenderPath::Deferred => "deferred",
+            RenderPath::Forward => "forward",
+        }
+    }
+}
 
 /// One rendered frame, read back.
 #[derive(Clone, Debug, PartialEq)]
@@ -139,6 +173,11 @@ pub struct Renderer {
     shade_params: wgpu::Buffer,
     gbuffer_bind_group: wgpu::BindGroup,
     gbuffer_pipeline: wgpu::RenderPipeline,
+    gbuffer_layout: wgpu::BindGroupLayout,
+    forward_layout: wgpu::BindGroupLayout,
+    forward_pipeline: wgpu::RenderPipeline,
+    forward_bind_group: wgpu::BindGroup,
+    path: RenderPath,
     shade_layout: wgpu::BindGroupLayout,
     shade_pipeline: wgpu::ComputePipeline,
     tonemap_layout: wgpu::BindGroupLayout,
@@ -170,6 +209,7 @@ impl Renderer {
         let gbuffer_module = create_module(device, &gpu.lost, &shaders::gbuffer_shader())?;
         let tonemap_module = create_module(device, &gpu.lost, &shaders::tonemap_shader())?;
         let shade_module = create_module(device, &gpu.lost, &shaders::shade_shader(evaluator.shader_options()))?;
+        let forward_module = create_module(device, &gpu.lost, &shaders::forward_shader(evaluator.shader_options()))?;
         let mesh = upload_mesh(gpu, &Mesh::plane(2.0))?;
         scoped(device, &gpu.lost, "btf.render: creating pipelines", move || {
             use wgpu::BufferUsages as U;
@@ -194,6 +234,10 @@ impl Renderer {
                 entries: &[entry(0, &gbuffer_params)],
             });
             let gbuffer_pipeline = gbuffer_pipeline(device, &gbuffer_layout, &gbuffer_module);
+            let forward_layout = forward_layout(device);
+            let forward_pipeline = forward_pipeline(device, &forward_layout, &gbuffer_layout, &forward_module);
+            let forward_bind_group =
+                forward_bind_group(device, &forward_layout, &evaluator, &eval_params, &shade_params);
             let shade_layout = shade_layout(device);
             let shade_pipeline = compute_pipeline(device, "btf.shade", &shade_layout, &shade_module, "shade_main");
             let tonemap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -219,6 +263,11 @@ impl Renderer {
                 shade_params,
                 gbuffer_bind_group,
                 gbuffer_pipeline,
+                gbuffer_layout,
+                forward_layout,
+                forward_pipeline,
+                forward_bind_group,
+                path: RenderPath::Deferred,
                 shade_layout,
                 shade_pipeline,
                 tonemap_layout,
@@ -228,6 +277,19 @@ impl Renderer {
                 last_gpu_seconds: None,
             }
         })
+    }
+
+    /// Chooses how frames are rendered: [`RenderPath::Deferred`] (the default: G-buffer, then
+    /// the query per pixel in a compute pass) or [`RenderPath::Forward`] (the query in the
+    /// mesh's fragment shader, `shaders/forward.wgsl`). Both give the same image; the
+    /// tonemap pass follows either.
+    pub fn set_path(&mut self, path: RenderPath) {
+        self.path = path;
+    }
+
+    /// The current [`RenderPath`].
+    pub fn path(&self) -> RenderPath {
+        self.path
     }
 
     /// Switches the positional source: `None` = the model's f_U tiled, `Some(synth)` = f_U
@@ -259,6 +321,16 @@ impl Renderer {
         let pipeline = scoped(&self.gpu.device, &self.gpu.lost, "btf.shade: pipeline", || {
             compute_pipeline(&self.gpu.device, "btf.shade", &self.shade_layout, &module, "shade_main")
         })?;
+        let forward_module =
+            create_module(&self.gpu.device, &self.gpu.lost, &shaders::forward_shader(evaluator.shader_options()))?;
+        let (forward_pipeline, forward_bind_group) =
+            scoped(&self.gpu.device, &self.gpu.lost, "btf.forward: pipeline", || {
+                let d = &self.gpu.device;
+                (
+                    forward_pipeline(d, &self.forward_layout, &self.gbuffer_layout, &forward_module),
+                    forward_bind_group(d, &self.forward_layout, &evaluator, &self.eval_params, &self.shade_params),
+                )
+            })?;
         let old = std::mem::replace(&mut self.evaluator, evaluator);
         // The shading bind group refers to the evaluator's buffers; the targets (and so the
         // views a viewer registered) stay.
@@ -274,6 +346,8 @@ impl Renderer {
             }
         }
         self.shade_pipeline = pipeline;
+        self.forward_pipeline = forward_pipeline;
+        self.forward_bind_group = forward_bind_group;
         self.options = options;
         Ok(())
     }
@@ -303,10 +377,15 @@ impl Renderer {
         scoped(&g.device, &g.lost, "btf.render: encoding", || {
             self.write_uniforms(settings);
             let t = self.targets.as_ref().expect("invariant: ensure_targets made them");
-            self.encode_gbuffer(encoder, t);
             let groups =
                 (settings.width.div_ceil(RENDER_WORKGROUP_SIDE), settings.height.div_ceil(RENDER_WORKGROUP_SIDE));
-            self.encode_shade(encoder, t, groups);
+            match self.path {
+                RenderPath::Deferred => {
+                    self.encode_gbuffer(encoder, t);
+                    self.encode_shade(encoder, t, groups);
+                }
+                RenderPath::Forward => self.encode_forward(encoder, t),
+            }
             self.encode_tonemap(encoder, t, groups);
             if let Some(ft) = &self.timestamps {
                 encoder.resolve_query_set(&ft.ts.set, 0..2, &ft.ts.resolve, 0);
@@ -385,6 +464,42 @@ impl Renderer {
         });
         pass.set_pipeline(&self.gbuffer_pipeline);
         pass.set_bind_group(0, &self.gbuffer_bind_group, &[]);
+        pass.set_vertex_buffer(0, self.mesh.vertices.slice(..));
+        pass.set_index_buffer(self.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
+        pass.draw_indexed(0..self.mesh.index_count, 0, 0..1);
+    }
+
+    /// The forward path's one pass: the mesh rasterised with the whole query in its fragment
+    /// shader, into the HDR target (the first timestamp at its start).
+    fn encode_forward(&self, encoder: &mut wgpu::CommandEncoder, t: &Targets) {
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("btf.forward"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view: &t.hdr_view,
+                depth_slice: None,
+                resolve_target: None,
+                // Uncovered pixels: black, alpha 1 (as the shading pass writes them).
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color { r: 0.0, g: 0.0, b: 0.0, a: 1.0 }),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &t.depth_view,
+                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: self.timestamps.as_ref().map(|ft| wgpu::RenderPassTimestampWrites {
+                query_set: &ft.ts.set,
+                beginning_of_pass_write_index: Some(0),
+                end_of_pass_write_index: None,
+            }),
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        pass.set_pipeline(&self.forward_pipeline);
+        pass.set_bind_group(0, &self.forward_bind_group, &[]);
+        pass.set_bind_group(1, &self.gbuffer_bind_group, &[]);
         pass.set_vertex_buffer(0, self.mesh.vertices.slice(..));
         pass.set_index_buffer(self.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
         pass.draw_indexed(0..self.mesh.index_count, 0, 0..1);
@@ -599,7 +714,8 @@ impl Renderer {
             let gbuffer_views = [0, 1, 2].map(|i| gbuffer[i].create_view(&Default::default()));
             let depth = texture("btf.gbuffer.depth", DEPTH_FORMAT, U::RENDER_ATTACHMENT);
             let out_usage = U::STORAGE_BINDING | U::TEXTURE_BINDING | U::COPY_SRC;
-            let hdr = texture("btf.hdr", HDR_FORMAT, out_usage);
+            // The forward path draws into the HDR target.
+            let hdr = texture("btf.hdr", HDR_FORMAT, out_usage | U::RENDER_ATTACHMENT);
             let ldr = texture("btf.ldr", LDR_FORMAT, out_usage);
             let hdr_view = hdr.create_view(&Default::default());
             let ldr_view = ldr.create_view(&Default::default());
@@ -647,6 +763,22 @@ fn shade_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
     })
 }
 
+/// The forward path's pipeline: the G-buffer's vertex stage, `forward_fs` into the HDR target.
+fn forward_pipeline(
+    device: &wgpu::Device,
+    material: &wgpu::BindGroupLayout,
+    scene: &wgpu::BindGroupLayout,
+    module: &wgpu::ShaderModule,
+) -> wgpu::RenderPipeline {
+    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("btf.forward"),
+        bind_group_layouts: &[Some(material), Some(scene)],
+        immediate_size: 0,
+    });
+    let target = [Some(wgpu::ColorTargetState { format: HDR_FORMAT, blend: None, write_mask: wgpu::ColorWrites::ALL })];
+    mesh_pipeline(device, "btf.forward", &pipeline_layout, module, "forward_fs", &target)
+}
+
 fn gbuffer_pipeline(
     device: &wgpu::Device,
     layout: &wgpu::BindGroupLayout,
@@ -657,12 +789,25 @@ fn gbuffer_pipeline(
         bind_group_layouts: &[Some(layout)],
         immediate_size: 0,
     });
-    let attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x4, 3 => Float32x2];
     let targets = GBUFFER_FORMATS
         .map(|format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL }));
+    mesh_pipeline(device, "btf.gbuffer", &pipeline_layout, module, "gbuffer_fs", &targets)
+}
+
+/// A pipeline that draws the mesh (`GpuVertex`, `gbuffer_vs`, depth test, no culling) with
+/// fragment entry `fragment` into `targets`.
+fn mesh_pipeline(
+    device: &wgpu::Device,
+    label: &str,
+    layout: &wgpu::PipelineLayout,
+    module: &wgpu::ShaderModule,
+    fragment: &str,
+    targets: &[Option<wgpu::ColorTargetState>],
+) -> wgpu::RenderPipeline {
+    let attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x4, 3 => Float32x2];
     device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-        label: Some("btf.gbuffer"),
-        layout: Some(&pipeline_layout),
+        label: Some(label),
+        layout: Some(layout),
         vertex: wgpu::VertexState {
             module,
             entry_point: Some("gbuffer_vs"),
@@ -690,9 +835,9 @@ fn gbuffer_pipeline(
         multisample: Default::default(),
         fragment: Some(wgpu::FragmentState {
             module,
-            entry_point: Some("gbuffer_fs"),
+            entry_point: Some(fragment),
             compilation_options: Default::default(),
-            targets: &targets,
+            targets,
         }),
         multiview_mask: None,
         cache: None,

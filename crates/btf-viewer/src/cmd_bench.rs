@@ -127,7 +127,7 @@ fn print_gpu(g: &GpuBench) {
     }
     for r in &g.render {
         let precision = if r.mlp == "f32" { r.precision.clone() } else { format!("{} mlp {}", r.precision, r.mlp) };
-        line("render", &r.method, &precision, String::new(), &r.times, String::new());
+        line("render", &r.method, &precision, format!(" {}", r.path), &r.times, String::new());
     }
     if let Some(e) = &g.render_error {
         eprintln!("  renderer: {e}");

@@ -131,9 +131,23 @@ pub(crate) struct RenderArgs {
     /// test pairs: `btf eval --mlp int8`). The CPU reference renders the f32 MLP.
     #[arg(long, value_enum, default_value_t = MlpArith::F32, conflicts_with = "cpu")]
     mlp: MlpArith,
+    /// The GPU renderer's path: deferred (G-buffer, then the query per pixel in a compute pass)
+    /// or forward (the whole query in the mesh's fragment shader, `shaders/forward.wgsl`: what a
+    /// wgpu pipeline of your own would call). Both give the same image.
+    #[arg(long, value_enum, default_value_t = PathArg::Deferred, conflicts_with = "cpu")]
+    path: PathArg,
     /// Output image (.png or .exr).
     #[arg(short, long)]
     output: PathBuf,
+}
+
+/// `--path`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum PathArg {
+    /// G-buffer, then compute shading.
+    Deferred,
+    /// The query in the fragment shader.
+    Forward,
 }
 
 pub(crate) fn run(a: RenderArgs) -> Result<()> {
@@ -268,13 +282,18 @@ pub(crate) fn run(a: RenderArgs) -> Result<()> {
         if a.mlp == MlpArith::Int8 {
             eprintln!("[gpu] the MLP in int8 (dot4I8Packed)");
         }
+        renderer.set_path(match a.path {
+            PathArg::Deferred => btf_gpu::RenderPath::Deferred,
+            PathArg::Forward => btf_gpu::RenderPath::Forward,
+        });
         renderer.set_mesh(&mesh)?;
         let t0 = Instant::now();
         let frame = renderer.render(&settings)?;
         eprintln!(
-            "[gpu] {}x{} in {:.2} s wall{}",
+            "[gpu] {}x{} ({}) in {:.2} s wall{}",
             frame.width,
             frame.height,
+            renderer.path().name(),
             t0.elapsed().as_secs_f64(),
             frame.gpu_seconds.map_or(String::new(), |s| format!(", {:.2} ms by device timestamps", s * 1e3))
         );

@@ -21,11 +21,12 @@
 use std::path::Path;
 
 use btf_core::image::{Image, Tonemap};
+use btf_core::model::mlp::MlpArith;
 use btf_core::model::neural::{NeuralConfig, NeuralConfigBuilder, NeuralModel};
 use btf_core::render::gltf::{GltfWriteOptions, NodeTransform, write_gltf};
 use btf_core::render::{self, Camera, GBufferTexel, Light, Mesh, RenderSettings, load_gltf, reference};
 use btf_core::synth::{SynthMethod, SynthOptions, Synthesizer};
-use btf_gpu::Renderer;
+use btf_gpu::{RenderPath, Renderer};
 use btf_tests::parity::{Tolerance, compare_rgb};
 use glam::Vec3;
 use serde_json::json;
@@ -657,6 +658,27 @@ fn crate_example_renders_a_png_on_the_software_adapter() {
     assert!(r.lit_pixels > 48 * 36 / 4, "{} lit pixels", r.lit_pixels);
 }
 
+#[path = "../../../crates/btf-gpu/examples/forward_material.rs"]
+#[allow(dead_code, reason = "the example's main is not called here; run() is")]
+mod forward_material;
+
+/// The forward material in a pipeline of one's own (the example): it renders, and the
+/// patches of histogram blending show (N(0, 1) features: a luminance spread far above a flat
+/// image's).
+#[test]
+fn forward_material_example_renders_in_its_own_pipeline() {
+    if btf_tests::skip_requested("BTF_SKIP_GPU") {
+        return;
+    }
+    let d = btf_tests::output_dir("render-example");
+    let out = d.join("forward_material.png");
+    let r = forward_material::run(&out, 48).expect("the example runs");
+    println!("example: {} on {}, mean {:?}, luminance std {:.3}", out.display(), r.adapter, r.mean, r.std);
+    assert_eq!(Image::load(&out).unwrap().width(), 48);
+    assert!(r.mean.min_element() > 0.0 && r.mean.is_finite(), "{:?}", r.mean);
+    assert!(r.std > 0.02, "a flat image: luminance std {}", r.std);
+}
+
 /// The viewer's path: a device made by the application (`Gpu::from_wgpu`), the renderer's
 /// passes recorded into the application's encoder (`Renderer::encode`). Without
 /// `required_limits` the G-buffer does not fit WebGPU's default attachment budget and the
@@ -724,4 +746,53 @@ fn an_application_device_with_the_required_limits_renders_through_encode() {
     assert!(r.encode(&mut encoder, &bad).is_err());
     let again = r.render(&s).unwrap();
     assert!(again.hdr == rendered.hdr && again.srgb8 == rendered.srgb8, "the same settings render the same frame");
+}
+
+/// The forward path (the whole query in the mesh's fragment shader, `shaders/forward.wgsl`)
+/// against the deferred one: the same rasterisation, the same per-pixel query (`surface_query`
+/// for both, the footprint from the same derivatives) and the same model code, so the same
+/// radiance to f32 rounding (FORWARD_VS_DEFERRED), on the plane with a synthesis method and on
+/// the sphere with a point light, with the int8 MLP too; and the device time of each.
+#[test]
+fn forward_path_renders_the_deferred_image() {
+    /// Both paths run the same operations on the same inputs; the compiler may schedule the
+    /// fragment and compute variants differently (fused multiply-adds): 1e-5 relative of
+    /// outputs of order 0.1-1.
+    const FORWARD_VS_DEFERRED: Tolerance = Tolerance { abs: 1e-5, rel: 1e-5 };
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    let m = model();
+    let synth = Synthesizer::new(m.plane_u().clone(), SynthOptions::new(SynthMethod::Histogram)).unwrap();
+    let mut r = Renderer::new(&gpu, &m).unwrap();
+    let cases: [(&str, Mesh, Light, Option<&Synthesizer>, MlpArith); 3] = [
+        ("plane_histogram", Mesh::plane(2.0), sun(), Some(&synth), MlpArith::F32),
+        (
+            "sphere_point",
+            Mesh::sphere(1.0, 48, 24),
+            Light::Point { position: Vec3::new(1.5, 2.0, 2.5), intensity: Vec3::splat(6.0) },
+            None,
+            MlpArith::F32,
+        ),
+        ("plane_int8", Mesh::plane(2.0), sun(), None, MlpArith::Int8),
+    ];
+    for (name, mesh, light, synth, mlp) in cases {
+        r.set_mesh(&mesh).unwrap();
+        r.set_source(synth, btf_gpu::EvalOptions::default().with_mlp(mlp)).unwrap();
+        let s = settings(Camera::orbit(Vec3::ZERO, 3.0, 20.0, 45.0, 40.0), light, 4.0);
+        r.set_path(RenderPath::Deferred);
+        let deferred = r.render(&s).unwrap();
+        r.set_path(RenderPath::Forward);
+        let forward = r.render(&s).unwrap();
+        assert_eq!(r.path(), RenderPath::Forward);
+        save(&format!("forward_{name}"), &forward.hdr);
+        let lit = deferred.hdr.pixels().iter().filter(|p| p.max_element() > 0.0).count();
+        assert!(lit * 4 > deferred.hdr.pixels().len(), "{name}: {lit} lit pixels: the case tests little");
+        compare_rgb(&format!("forward_vs_deferred_{name}"), deferred.hdr.pixels(), forward.hdr.pixels())
+            .assert_within_image(FORWARD_VS_DEFERRED, WIDTH, HEIGHT);
+        assert_eq!(deferred.srgb8.len(), forward.srgb8.len());
+        println!(
+            "{name}: deferred {:?} s, forward {:?} s by device timestamps (software adapter: CPU time)",
+            deferred.gpu_seconds, forward.gpu_seconds
+        );
+        r.set_path(RenderPath::Deferred);
+    }
 }

@@ -50,6 +50,43 @@ fn shade_shader_validates_for_every_positional_source() {
     }
 }
 
+/// The forward path's shader for every positional source and both MLP arithmetics: its entry
+/// points, the material's bindings in group 0 (the numbers `shaders/forward.wgsl` documents and
+/// `forward_layout` binds; `planes_f16` is declared for f16 planes only) and the scene's uniforms alone in group 1.
+#[test]
+fn forward_shader_validates_with_the_documented_bindings() {
+    for positional in PositionalSource::ALL {
+        for mlp in [btf_core::model::mlp::MlpArith::F32, btf_core::model::mlp::MlpArith::Int8] {
+            let o = ShaderOptions { positional, mlp, ..ShaderOptions::for_width(32).unwrap() };
+            let m = validate(&shaders::forward_shader(o));
+            for entry in ["gbuffer_vs", "forward_fs"] {
+                assert!(m.entry_points.iter().any(|e| e.name == entry), "{positional:?}: no {entry}");
+            }
+            let groups: Vec<(String, u32, u32)> = m
+                .global_variables
+                .iter()
+                .filter_map(|(_, g)| {
+                    g.binding.as_ref().map(|b| (g.name.clone().unwrap_or_default(), b.group, b.binding))
+                })
+                .collect();
+            for (name, group, n) in [
+                ("params", 0, binding::PARAMS),
+                ("planes", 0, binding::PLANES),
+                ("mlp_layers", 0, binding::MLP_LAYERS),
+                ("mlp_params", 0, binding::MLP_PARAMS),
+                ("shade_params", 0, render_binding::SHADE_PARAMS),
+                ("gbuffer_params", 1, 0),
+            ] {
+                assert!(
+                    groups.contains(&(name.to_string(), group, n)),
+                    "{positional:?}: {name} not at ({group}, {n}): {groups:?}"
+                );
+            }
+            assert_eq!(groups.iter().filter(|(_, g, _)| *g == 1).count(), 1, "group 1 is the scene's: {groups:?}");
+        }
+    }
+}
+
 #[test]
 fn tonemap_shader_validates_and_matches_the_host() {
     let m = validate(&shaders::tonemap_shader());

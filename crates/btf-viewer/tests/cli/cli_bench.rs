@@ -137,10 +137,20 @@ fn bench_gpu_software_reports_every_method() {
     }
 
     assert!(g.render_error.is_none(), "{:?}", g.render_error);
-    assert_eq!(g.render.len(), 3 * METHODS.len(), "{:?}", g.render);
+    // Deferred: f32 and f16 planes and the int8 MLP per method; forward: tiled and histogram.
+    assert_eq!(g.render.len(), 3 * METHODS.len() + 2, "{:?}", g.render);
+    for m in ["tiled", "histogram"] {
+        let row = g.render.iter().find(|r| r.method == m && r.path == "forward").unwrap();
+        check_times(&row.times, queries);
+        assert!((MIN_COVERED_FRACTION..=1.0).contains(&row.covered_fraction), "{row:?}");
+    }
     for m in METHODS {
         for (p, mlp) in [("f32", "f32"), ("f16", "f32"), ("f32", "int8")] {
-            let row = g.render.iter().find(|r| r.method == m && r.precision == p && r.mlp == mlp).unwrap();
+            let row = g
+                .render
+                .iter()
+                .find(|r| r.method == m && r.precision == p && r.mlp == mlp && r.path == "deferred")
+                .unwrap();
             check_times(&row.times, queries);
             assert_eq!(row.scene, "plane");
             let covered = positive(row.covered_fraction, "covered_fraction");

@@ -90,6 +90,29 @@ fn renders_the_built_in_scenes_and_the_plane_on_the_cpu() {
     // coverage rules at the plane's edge; the means agree within 2%.
     let (a, b) = (cpu_img.mean(), gpu_img.mean());
     assert!(a.min_element() > 0.0 && ((a - b).abs() / a).max_element() < 0.02, "cpu mean {a}, gpu mean {b}");
+    // The forward path and the int8 MLP from the command line: the forward image is the
+    // deferred one (`parity_render.rs` checks it to the bit), int8 within its quantization error.
+    let forward = d.join("plane-gpu-forward-int8.exr");
+    let log = ok_all(&[
+        "render",
+        s(&m),
+        "--scene",
+        "plane",
+        "--method",
+        "tiling",
+        "--size",
+        "24x16",
+        "--software",
+        "--path",
+        "forward",
+        "--mlp",
+        "int8",
+        "-o",
+        s(&forward),
+    ]);
+    assert!(log.contains("(forward)") && log.contains("int8"), "{log}");
+    let c = Image::load(&forward).unwrap().mean();
+    assert!(((c - b).abs() / b).max_element() < 0.02, "forward int8 mean {c}, deferred f32 mean {b}");
     for (scene, light) in [("sphere", "dir:30,50"), ("cloth", "point:0.5,1.5,0.5")] {
         let out = d.join(format!("{scene}.png"));
         let render = |device: &str, out: &Path| {
