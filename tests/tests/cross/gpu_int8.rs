@@ -4,15 +4,15 @@
 //!
 //! # The tolerance
 //!
-//! Both sides quantize the same weights at load (the codes are computed on the CPU and uploaded)
-//! and sum the same integer products exactly, so they differ only where an input's code
-//! differs. A code is round(x 127 / max): the GPU's division may be 2.5 ulp off (WGSL's bound)
-//! and its inputs carry the f32 path's rounding, so a code flips by one only where x 127 / max
-//! lies within a few ulps (~1e-5) of a half-integer: about one input in 10^4 to 10^5. Elsewhere
-//! outputs agree to f32 rounding (F32_ROUNDING). A flip of input i of layer k moves that
-//! layer's output j by s_j t |q_ji| <= max_i |W_ji| max|x| / 127, through the later layers by
-//! at most their absolute weights' gain ([`flip_bound`]). So: every output within the flip
-//! bound, and outputs beyond F32_ROUNDING rare (at most 1 in 100).
+//! Both sides use the same codes of the weights and the same activation scales (calibrated and
+//! quantized on the CPU, uploaded) and sum the same integer products exactly, so they differ
+//! only where an activation's code differs: a value within a rounding step of a half-integer
+//! code boundary, which the GPU's own rounding of its f32 inputs (and of `fma`, which WGSL
+//! need not fuse) can put on the other side. Where the inputs agree to f32 rounding (NeuMIP-like)
+//! that is rare (at most 1 query in 100 beyond F32_ROUNDING); where they do not (the Triple
+//! Plane: the GPU's atan2) codes flip more often, and each flip moves an output by one code
+//! step of one activation, well below the int8 path's own distance from f32: the RMS of GPU -
+//! CPU stays under half of int8 - f32, and its max under the largest int8 - f32 difference.
 
 use btf_core::model::mlp::MlpArith;
 use btf_core::model::neural::{Int8Neural, NeuralConfig, NeuralModel};
@@ -34,39 +34,8 @@ fn model(cfg: NeuralConfig, seed: u64) -> NeuralModel {
     m
 }
 
-/// The largest change of an output from one code flipped anywhere: per layer, the largest
-/// step one flip makes (max |W| over the layer times the largest input magnitude / 127, with
-/// the input magnitudes bounded by the CPU's f32 activations times 2), times the absolute
-/// gain of the layers after it.
-fn flip_bound(m: &NeuralModel, q: &Query) -> f32 {
-    let mlp = m.mlp();
-    let mut x = m.mlp_input(q);
-    let mut steps = Vec::new();
-    for (k, l) in mlp.layers().iter().enumerate() {
-        let max_x = x.iter().fold(0.0f32, |a, v| a.max(v.abs()));
-        let max_w = l.weight().iter().fold(0.0f32, |a, v| a.max(v.abs()));
-        steps.push(2.0 * max_w * max_x / 127.0);
-        let mut y = vec![0.0; l.n_out()];
-        for (j, yj) in y.iter_mut().enumerate() {
-            *yj = l.bias()[j] + (0..l.n_in()).map(|i| l.weight()[j * l.n_in() + i] * x[i]).sum::<f32>();
-            if k + 1 < mlp.layers().len() {
-                *yj = yj.max(0.0);
-            }
-        }
-        x = y;
-    }
-    // Gain of the layers after k: the largest absolute row sum, multiplied.
-    let gains: Vec<f32> = mlp
-        .layers()
-        .iter()
-        .map(|l| l.weight().chunks(l.n_in()).map(|r| r.iter().map(|w| w.abs()).sum::<f32>()).fold(0.0, f32::max))
-        .collect();
-    (0..steps.len()).map(|k| steps[k] * gains[k + 1..].iter().product::<f32>()).sum()
-}
-
 /// `rare_flips`: the inputs agree to f32 rounding, so at most 1 in 100 queries may see a code
-/// flip; otherwise (the Triple Plane) every output still within the flip bound, and the RMS
-/// difference well below the int8 path's own distance from f32.
+/// flip; either way the differences stay below the int8 path's own distance from f32.
 fn check(label: &str, m: &NeuralModel, qs: &[Query], rare_flips: bool) {
     let Some(gpu) = btf_tests::software_gpu() else { return };
     let opts = EvalOptions::with_precision(PlanePrecision::F32).with_mlp(MlpArith::Int8);
@@ -80,8 +49,6 @@ fn check(label: &str, m: &NeuralModel, qs: &[Query], rare_flips: bool) {
     for ((q, gi), fi) in qs.iter().zip(&g).zip(&f32_gpu) {
         let c = q8.eval_one(q);
         let d = (c - *gi).abs().max_element();
-        let bound = flip_bound(m, q);
-        assert!(d <= F32_ROUNDING + bound, "{label}: |gpu - cpu| = {d:e} beyond the flip bound {bound:e} at {q:?}");
         beyond += usize::from(d > F32_ROUNDING);
         worst = worst.max(d);
         worst_vs_f32 = worst_vs_f32.max((*gi - *fi).abs().max_element());
@@ -96,9 +63,12 @@ fn check(label: &str, m: &NeuralModel, qs: &[Query], rare_flips: bool) {
     );
     if rare_flips {
         assert!(beyond * 100 <= qs.len(), "{label}: {beyond} of {} queries beyond f32 rounding", qs.len());
-    } else {
-        assert!(ratio < 0.5, "{label}: GPU and CPU int8 differ by {ratio} of the quantization error");
     }
+    assert!(ratio < 0.5, "{label}: GPU and CPU int8 differ by {ratio} of the quantization error");
+    assert!(
+        worst <= worst_vs_f32,
+        "{label}: GPU and CPU int8 differ by up to {worst:e}, int8 and f32 by {worst_vs_f32:e}"
+    );
     assert!(
         worst_vs_f32 > 20.0 * F32_ROUNDING,
         "{label}: the int8 path is indistinguishable from f32 ({worst_vs_f32:e}): is it quantizing at all?"
@@ -108,8 +78,7 @@ fn check(label: &str, m: &NeuralModel, qs: &[Query], rare_flips: bool) {
 /// NeuMIP-like (raw directions, no transcendental function before the MLP: the inputs agree to
 /// f32 rounding) and the Triple Plane, whose inputs do not: the GPU's atan2 moves the direction
 /// planes' coordinates by up to 4e-6 (`PLANE_COORD_TOLERANCE` in `parity.rs`), features by
-/// ~1e-4 on these planes, so about one code in a hundred is within reach of a rounding
-/// boundary and flips (measured: ~10 % of queries see one).
+/// ~1e-4 on these planes, so some codes are within reach of a rounding boundary and flip.
 #[test]
 fn int8_mlp_matches_its_cpu_twin() {
     let qs = btf_tests::spread_queries(4096, 7, &[0.0]);

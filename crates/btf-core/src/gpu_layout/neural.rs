@@ -3,10 +3,11 @@
 //!
 //! `mlp_params` per layer, f32 ([`MlpArith::F32`], `shaders/mlp.wgsl`): the weights
 //! `[n_out][n_in]` at `weight_offset`, the biases at `bias_offset`. Int8 ([`MlpArith::Int8`],
-//! `shaders/int8.wgsl`, the twin of [`QuantizedMlp::eval_one`]): at `weight_offset` the codes,
-//! four inputs per little-endian word (`QuantizedLayer::packed`: `[n_out][ceil(n_in / 4)]`, the
-//! words' bits stored in the f32 buffer and read back by `bitcast<u32>`), at `bias_offset` the
-//! biases, then the n_out weight scales.
+//! `shaders/int8.wgsl`, the twin of [`QuantizedMlp::eval_one`], calibrated by
+//! `NeuralModel::int8_mlp`): at `weight_offset` the codes, four inputs per little-endian word
+//! (`QuantizedLayer::packed`: `[n_out][ceil(n_in / 4)]`, the words' bits stored in the f32
+//! buffer and read back by `bitcast<u32>`), at `bias_offset` the n_out values `beta`, then the
+//! n_out `alpha`, and after the first layer's, its n_in input scales' inverses.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -15,7 +16,6 @@ use crate::model::neural::NeuralModel;
 use crate::model::plane::FeaturePlane;
 use crate::model::{
     Repr,
-    mlp::int8::QuantizedMlp,
     mlp::{Layer, MlpArith, Output},
 };
 
@@ -148,12 +148,16 @@ impl GpuNeuralData {
                 }
             }
             MlpArith::Int8 => {
-                for (k, l) in QuantizedMlp::from_mlp(&model.mlp).layers().iter().enumerate() {
+                let q = model.int8_mlp();
+                for (k, l) in q.layers().iter().enumerate() {
                     let weight_offset = u32_index(mlp_params.len(), "MLP parameters")?;
                     mlp_params.extend(l.packed().iter().map(|&w| f32::from_bits(w as u32)));
                     let bias_offset = u32_index(mlp_params.len(), "MLP parameters")?;
-                    mlp_params.extend_from_slice(l.bias());
-                    mlp_params.extend_from_slice(l.scale());
+                    mlp_params.extend_from_slice(l.beta());
+                    mlp_params.extend_from_slice(l.alpha());
+                    if k == 0 {
+                        mlp_params.extend_from_slice(q.input_inv());
+                    }
                     layers.layers[k] =
                         GpuLayer { n_in: l.n_in() as u32, n_out: l.n_out() as u32, weight_offset, bias_offset };
                 }

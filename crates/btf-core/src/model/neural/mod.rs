@@ -691,6 +691,43 @@ impl NeuralModel {
     }
 }
 
+/// Queries the int8 MLP's activation scales are calibrated on ([`NeuralModel::int8_mlp`]).
+pub const INT8_CALIBRATION_QUERIES: usize = 8192;
+
+impl NeuralModel {
+    /// The MLP in 8 bits, its activation scales calibrated on this model's own MLP inputs at
+    /// [`INT8_CALIBRATION_QUERIES`] seeded queries: positions uniform over the example, lights
+    /// uniform in solid angle up to 80 degrees, views either uniform the same way or (every
+    /// second query) within 5 degrees of the light's mirror direction, where highlights put the
+    /// largest activations. Deterministic: the CPU kernels and the GPU get the same codes.
+    pub fn int8_mlp(&self) -> QuantizedMlp {
+        let mut rng = crate::rng::Rng::new(0x1178_ca1b);
+        // A direction uniform in solid angle within `theta_max` of the pole: (theta, phi).
+        fn cone(rng: &mut crate::rng::Rng, theta_max: f32) -> (f32, f32) {
+            let z = 1.0 - rng.f32() * (1.0 - theta_max.cos());
+            (z.clamp(-1.0, 1.0).acos(), rng.f32() * std::f32::consts::TAU)
+        }
+        let mut queries = Vec::with_capacity(INT8_CALIBRATION_QUERIES);
+        for k in 0..INT8_CALIBRATION_QUERIES {
+            let (tl, pl) = cone(&mut rng, 80f32.to_radians());
+            let (tv, pv) = if k % 2 == 0 {
+                cone(&mut rng, 80f32.to_radians())
+            } else {
+                // Within 5 degrees of the mirror direction (theta_l, phi_l + pi).
+                let (d, a) = cone(&mut rng, 5f32.to_radians());
+                ((tl + d * a.cos()).clamp(0.0, 1.45), pl + std::f32::consts::PI + d * a.sin())
+            };
+            let (Ok(l), Ok(v)) = (crate::Direction::from_spherical(tl, pl), crate::Direction::from_spherical(tv, pv))
+            else {
+                continue;
+            };
+            queries.push(Query::new(PlanePoint::from_uv(Vec2::new(rng.f32(), rng.f32())), v, l));
+        }
+        let inputs: Vec<Vec<f32>> = queries.iter().map(|q| self.mlp_input(q)).collect();
+        QuantizedMlp::calibrated(&self.mlp, &inputs)
+    }
+}
+
 /// A neural model evaluated with its MLP in 8-bit integers ([`QuantizedMlp`]; planes and
 /// encodings as the f32 model): what the int8 path costs in accuracy (`btf eval --mlp int8`)
 /// and how fast it runs (`btf bench`). Blocks of [`LANES`] queries through the best
@@ -713,7 +750,7 @@ impl<'a> Int8Neural<'a> {
     /// If this CPU lacks `kernel`'s instructions.
     pub fn with_kernel(model: &'a NeuralModel, kernel: Int8Kernel) -> Self {
         assert!(kernel.is_supported(), "int8 kernel {kernel:?} needs instructions this CPU lacks");
-        Self { model, mlp: QuantizedMlp::from_mlp(&model.mlp), kernel }
+        Self { model, mlp: model.int8_mlp(), kernel }
     }
 
     /// The kernel that runs.
