@@ -407,6 +407,28 @@ impl ProceduralBtf {
         }
     }
 
+    /// [`shading::view_hit`] through the grid when its lookups lie inside it, else the field
+    /// (the two agree to the bit); `p` finite.
+    fn view_hit(&self, s: &Setup, p: Vec2) -> shading::ViewHit {
+        let (lo, hi) = self.grid.interior();
+        if p.min_element() - s.view_reach >= lo && p.max_element() + s.view_reach <= hi {
+            shading::view_hit(&self.grid, s, p)
+        } else {
+            shading::view_hit(&OnDemand { field: &self.field, relief: self.relief }, s, p)
+        }
+    }
+
+    /// [`shading::shade_hit`] (with the early out) of the hit `h` of texel position `p`, through
+    /// the grid or the field as [`ProceduralBtf::trace`] chooses.
+    fn shade_hit(&self, s: &Setup, p: Vec2, h: &shading::ViewHit) -> Vec3 {
+        let (lo, hi) = self.grid.interior();
+        if p.min_element() - s.reach >= lo && p.max_element() + s.reach <= hi {
+            shading::shade_hit(&self.grid, s, h, true).value
+        } else {
+            shading::shade_hit(&OnDemand { field: &self.field, relief: self.relief }, s, h, true).value
+        }
+    }
+
     /// The node grid's value of `what` at every texel centre of the patch.
     fn map(&self, what: impl Fn(usize, usize) -> Vec3) -> Result<Image> {
         let mut img = Image::new(self.size, self.size)?;
@@ -459,7 +481,8 @@ impl SampleSource for ProceduralBtf {
 }
 
 /// Materialises every (view, light, texel) sample of `src` into a dense container, in parallel
-/// over (view, light) slices. `progress(done, total)` is called once per finished slice, from
+/// over views (each view's hits at every texel computed once, `size^2` x 56 bytes per worker,
+/// and shared by its lights). `progress(done, total)` is called once per finished slice, from
 /// worker threads but one call at a time (under a lock, so keep it short) and with `done`
 /// increasing by one, ending at (total, total).
 pub fn generate(src: &ProceduralBtf, precision: Precision, progress: Progress) -> Result<BtfSamples> {
@@ -475,27 +498,33 @@ pub fn generate(src: &ProceduralBtf, precision: Precision, progress: Progress) -
         *d += 1;
         progress(*d, total);
     };
-    let fill = |i: usize, put: &mut dyn FnMut(usize, Vec3)| {
-        let s = Setup::new(src.views.directions()[i / nl], src.lights.directions()[i % nl], src.relief);
-        for y in 0..src.size {
-            for x in 0..src.size {
-                let v = src.trace(&s, Vec2::new(x as f32 + 0.5, y as f32 + 0.5), true).value;
-                put((y * src.size + x) as usize * 3, v);
+    // Per view, the view ray's hit at every texel (position, attributes, normal) is computed
+    // once and shared by every light: the shadow march and the BRDF are all a light adds
+    // (`trace` = `view_hit` + `shade_hit`, the same operations, so the same values).
+    let n = src.size as usize;
+    let fill = |vi: usize, put: &mut dyn FnMut(usize, usize, Vec3)| {
+        let view = src.views.directions()[vi];
+        let sv = Setup::new(view, src.lights.directions()[0], src.relief);
+        let centre = |t: usize| Vec2::new((t % n) as f32 + 0.5, (t / n) as f32 + 0.5);
+        let hits: Vec<shading::ViewHit> = (0..n * n).map(|t| src.view_hit(&sv, centre(t))).collect();
+        for li in 0..nl {
+            let s = Setup::new(view, src.lights.directions()[li], src.relief);
+            for (t, h) in hits.iter().enumerate() {
+                put(li, t * 3, src.shade_hit(&s, centre(t), h));
             }
+            finish();
         }
     };
     match out.values_mut() {
-        SampleValues::F32(values) => values.par_chunks_mut(slice).enumerate().for_each(|(i, chunk)| {
-            fill(i, &mut |o, v| chunk[o..o + 3].copy_from_slice(&v.to_array()));
-            finish();
+        SampleValues::F32(values) => values.par_chunks_mut(slice * nl).enumerate().for_each(|(vi, chunk)| {
+            fill(vi, &mut |li, o, v| chunk[li * slice + o..li * slice + o + 3].copy_from_slice(&v.to_array()));
         }),
-        SampleValues::F16(values) => values.par_chunks_mut(slice).enumerate().for_each(|(i, chunk)| {
-            fill(i, &mut |o, v| {
+        SampleValues::F16(values) => values.par_chunks_mut(slice * nl).enumerate().for_each(|(vi, chunk)| {
+            fill(vi, &mut |li, o, v| {
                 for c in 0..3 {
-                    chunk[o + c] = f16::from_f32(v[c]);
+                    chunk[li * slice + o + c] = f16::from_f32(v[c]);
                 }
             });
-            finish();
         }),
     }
     Ok(out)

@@ -252,6 +252,8 @@ pub(crate) struct Setup {
     dl: Vec2,
     /// The farthest any lookup of one evaluation lies from p, texels (per axis and overall).
     pub(crate) reach: f32,
+    /// The same for the view's half alone ([`view_hit`]).
+    pub(crate) view_reach: f32,
     relief: f32,
 }
 
@@ -261,7 +263,8 @@ impl Setup {
         let slope = |d: Vec3| d.truncate() / d.z.max(MIN_TRACE_Z);
         let (dv, dl) = (slope(v), slope(l));
         let reach = (dv.length() + dl.length()) * (relief + 2.0 * EPS + SHADOW_BIAS) + 1e-3;
-        Self { v, l, dv, dl, reach, relief }
+        let view_reach = dv.length() * (relief + 2.0 * EPS + SHADOW_BIAS) + 1e-3;
+        Self { v, l, dv, dl, reach, view_reach, relief }
     }
 
     /// Grid padding (texels) that holds every lookup of an evaluation inside the patch for
@@ -372,15 +375,37 @@ pub(crate) fn brdf_cos(a: &Attr, n: Vec3, v: Vec3, l: Vec3) -> Vec3 {
     f * nl
 }
 
-/// One full evaluation at texel position `p`. With `early_out`, points facing away from the
-/// light skip the shadow march (their value is zero either way).
+/// The view's half of an evaluation at texel position `p`: the hit point of the view ray, its
+/// attributes and normal. It does not depend on the light, so a dense generation computes it
+/// once per (view, texel) and shares it between the lights ([`shade_hit`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct ViewHit {
+    pub(crate) position: Vec3,
+    pub(crate) attr: Attr,
+    pub(crate) normal: Vec3,
+}
+
+/// [`ViewHit`] at `p` (only `s`'s view and relief are read).
 #[inline]
-pub(crate) fn trace<N: Nodes>(nodes: &N, s: &Setup, p: Vec2, early_out: bool) -> Trace {
+pub(crate) fn view_hit<N: Nodes>(nodes: &N, s: &Setup, p: Vec2) -> ViewHit {
     let q = hit_point(nodes, s, p);
-    let a = nodes.attr(q.truncate());
-    let n = a.normal();
+    let attr = nodes.attr(q.truncate());
+    ViewHit { position: q, attr, normal: attr.normal() }
+}
+
+/// The light's half: shadow and BRDF at the view's hit. With `early_out`, points facing away
+/// from the light skip the shadow march (their value is zero either way).
+#[inline]
+pub(crate) fn shade_hit<N: Nodes>(nodes: &N, s: &Setup, h: &ViewHit, early_out: bool) -> Trace {
+    let (q, a, n) = (h.position, &h.attr, h.normal);
     let facing = n.dot(s.l) > 0.0;
     let visibility = if early_out && !facing { 0.0 } else { visibility(nodes, s, q) };
-    let value = if facing && visibility > 0.0 { brdf_cos(&a, n, s.v, s.l) * visibility } else { Vec3::ZERO };
+    let value = if facing && visibility > 0.0 { brdf_cos(a, n, s.v, s.l) * visibility } else { Vec3::ZERO };
     Trace { position: q, normal: n, visibility, albedo: a.albedo(), value }
+}
+
+/// One full evaluation at texel position `p`: [`view_hit`] then [`shade_hit`].
+#[inline]
+pub(crate) fn trace<N: Nodes>(nodes: &N, s: &Setup, p: Vec2, early_out: bool) -> Trace {
+    shade_hit(nodes, s, &view_hit(nodes, s, p), early_out)
 }
