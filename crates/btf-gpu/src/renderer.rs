@@ -446,44 +446,41 @@ impl Renderer {
                 })
             })
             .collect();
-        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("btf.gbuffer"),
-            color_attachments: &attachments,
-            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: &t.depth_view,
-                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
-                stencil_ops: None,
-            }),
-            timestamp_writes: self.timestamps.as_ref().map(|ft| wgpu::RenderPassTimestampWrites {
-                query_set: &ft.ts.set,
-                beginning_of_pass_write_index: Some(0),
-                end_of_pass_write_index: None,
-            }),
-            occlusion_query_set: None,
-            multiview_mask: None,
-        });
-        pass.set_pipeline(&self.gbuffer_pipeline);
-        pass.set_bind_group(0, &self.gbuffer_bind_group, &[]);
-        pass.set_vertex_buffer(0, self.mesh.vertices.slice(..));
-        pass.set_index_buffer(self.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
-        pass.draw_indexed(0..self.mesh.index_count, 0, 0..1);
+        let groups = [&self.gbuffer_bind_group];
+        self.draw_mesh(encoder, "btf.gbuffer", &attachments, t, &self.gbuffer_pipeline, &groups);
     }
 
     /// The forward path's one pass: the mesh rasterised with the whole query in its fragment
     /// shader, into the HDR target (the first timestamp at its start).
     fn encode_forward(&self, encoder: &mut wgpu::CommandEncoder, t: &Targets) {
+        let target = [Some(wgpu::RenderPassColorAttachment {
+            view: &t.hdr_view,
+            depth_slice: None,
+            resolve_target: None,
+            // Uncovered pixels: black, alpha 1 (as the shading pass writes them).
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(wgpu::Color { r: 0.0, g: 0.0, b: 0.0, a: 1.0 }),
+                store: wgpu::StoreOp::Store,
+            },
+        })];
+        let groups = [&self.forward_bind_group, &self.gbuffer_bind_group];
+        self.draw_mesh(encoder, "btf.forward", &target, t, &self.forward_pipeline, &groups);
+    }
+
+    /// A render pass drawing the mesh with `pipeline` and bind groups `groups` (0, 1, ...) into
+    /// `attachments` and the depth target (cleared), the frame's first timestamp at its start.
+    fn draw_mesh(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        label: &str,
+        attachments: &[Option<wgpu::RenderPassColorAttachment<'_>>],
+        t: &Targets,
+        pipeline: &wgpu::RenderPipeline,
+        groups: &[&wgpu::BindGroup],
+    ) {
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("btf.forward"),
-            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                view: &t.hdr_view,
-                depth_slice: None,
-                resolve_target: None,
-                // Uncovered pixels: black, alpha 1 (as the shading pass writes them).
-                ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(wgpu::Color { r: 0.0, g: 0.0, b: 0.0, a: 1.0 }),
-                    store: wgpu::StoreOp::Store,
-                },
-            })],
+            label: Some(label),
+            color_attachments: attachments,
             depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                 view: &t.depth_view,
                 depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
@@ -497,9 +494,10 @@ impl Renderer {
             occlusion_query_set: None,
             multiview_mask: None,
         });
-        pass.set_pipeline(&self.forward_pipeline);
-        pass.set_bind_group(0, &self.forward_bind_group, &[]);
-        pass.set_bind_group(1, &self.gbuffer_bind_group, &[]);
+        pass.set_pipeline(pipeline);
+        for (i, g) in groups.iter().enumerate() {
+            pass.set_bind_group(i as u32, *g, &[]);
+        }
         pass.set_vertex_buffer(0, self.mesh.vertices.slice(..));
         pass.set_index_buffer(self.mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
         pass.draw_indexed(0..self.mesh.index_count, 0, 0..1);

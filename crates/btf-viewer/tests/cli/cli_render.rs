@@ -70,20 +70,15 @@ fn renders_the_built_in_scenes_and_the_plane_on_the_cpu() {
     if gpu_skipped() {
         return;
     }
+    // The plane on the software GPU, with extra arguments, into `out`: the log.
+    let plane_gpu = |out: &Path, extra: &[&str]| {
+        let mut a = vec!["render", s(&m), "--scene", "plane", "--method", "tiling", "--size", "24x16", "--software"];
+        a.extend_from_slice(extra);
+        a.extend(["-o", s(out)]);
+        ok_all(&a)
+    };
     let gpu = d.join("plane-gpu.exr");
-    let log = ok_all(&[
-        "render",
-        s(&m),
-        "--scene",
-        "plane",
-        "--method",
-        "tiling",
-        "--size",
-        "24x16",
-        "--software",
-        "-o",
-        s(&gpu),
-    ]);
+    let log = plane_gpu(&gpu, &[]);
     assert!(log.contains("adapter") && log.contains("software"), "{log}");
     let gpu_img = Image::load(&gpu).unwrap();
     // The same scene on both: raster vs ray differ by float rounding in the interior and by
@@ -93,23 +88,7 @@ fn renders_the_built_in_scenes_and_the_plane_on_the_cpu() {
     // The forward path and the int8 MLP from the command line: the forward image is the
     // deferred one (`parity_render.rs` checks it to the bit), int8 within its quantization error.
     let forward = d.join("plane-gpu-forward-int8.exr");
-    let log = ok_all(&[
-        "render",
-        s(&m),
-        "--scene",
-        "plane",
-        "--method",
-        "tiling",
-        "--size",
-        "24x16",
-        "--software",
-        "--path",
-        "forward",
-        "--mlp",
-        "int8",
-        "-o",
-        s(&forward),
-    ]);
+    let log = plane_gpu(&forward, &["--path", "forward", "--mlp", "int8"]);
     assert!(log.contains("(forward)") && log.contains("int8"), "{log}");
     let c = Image::load(&forward).unwrap().mean();
     assert!(((c - b).abs() / b).max_element() < 0.02, "forward int8 mean {c}, deferred f32 mean {b}");

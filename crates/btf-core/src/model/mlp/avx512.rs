@@ -19,16 +19,18 @@ use super::{Activations, LANES, Lane, Layer, Mlp, MlpGrads};
 
 const _: () = assert!(LANES == 16, "one zmm register holds one Lane");
 
+/// One [`Lane`] into a register (shared by the int8 kernel and the block encoder).
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn load(l: &Lane) -> __m512 {
+pub(crate) fn load(l: &Lane) -> __m512 {
     // SAFETY: `l` is 16 readable f32 (64 bytes) and `loadu` has no alignment requirement.
     unsafe { _mm512_loadu_ps(l.as_ptr()) }
 }
 
+/// A register into one [`Lane`].
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn store(l: &mut Lane, v: __m512) {
+pub(crate) fn store(l: &mut Lane, v: __m512) {
     // SAFETY: `l` is 16 writable f32 (64 bytes) and `storeu` has no alignment requirement.
     unsafe { _mm512_storeu_ps(l.as_mut_ptr(), v) }
 }

@@ -464,6 +464,9 @@ fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
 mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
+/// A [`Lane`] to and from an AVX-512 register.
+#[cfg(target_arch = "x86_64")]
+pub(crate) use avx512::{load as load_lane, store as store_lane};
 mod baseline;
 pub mod int8;
 #[cfg(target_arch = "x86_64")]

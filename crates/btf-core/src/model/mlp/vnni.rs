@@ -19,21 +19,9 @@ use std::arch::x86_64::*;
 use super::int8::{QMAX, QuantizedLayer, QuantizedMlp};
 use super::{Activations, LANES, Lane};
 
+use super::{load_lane as load, store_lane as store};
+
 const _: () = assert!(LANES == 16, "one zmm register holds one Lane");
-
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn load(l: &Lane) -> __m512 {
-    // SAFETY: `l` is 16 readable f32 (64 bytes) and `loadu` has no alignment requirement.
-    unsafe { _mm512_loadu_ps(l.as_ptr()) }
-}
-
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn store(l: &mut Lane, v: __m512) {
-    // SAFETY: `l` is 16 writable f32 (64 bytes) and `storeu` has no alignment requirement.
-    unsafe { _mm512_storeu_ps(l.as_mut_ptr(), v) }
-}
 
 /// `v` clamped to [lo, hi] (a NaN becomes `lo`, as the reference's NaN codes become 0 only
 /// in lanes whose outputs are NaN in the end, or in hidden codes, where `max` gives 0 as the

@@ -31,6 +31,8 @@ use crate::model::plane::FeaturePlane;
 use crate::model::{PositionalFeatures, Query};
 use crate::rusinkiewicz::{DEGENERATE_HALF_LENGTH, POLE_SIN_THETA_H};
 
+use crate::model::mlp::{load_lane as load, store_lane as store};
+
 const _: () = assert!(LANES == 16, "one zmm register holds one Lane");
 
 /// How far the block encoder's MLP inputs may be from the scalar encoder's, absolute, for
@@ -56,20 +58,6 @@ const ATAN: [f32; 9] = [
     -0.016_282_322,
     0.002_903_422,
 ];
-
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn load(l: &Lane) -> __m512 {
-    // SAFETY: `l` is 16 readable f32 (64 bytes) and `loadu` has no alignment requirement.
-    unsafe { _mm512_loadu_ps(l.as_ptr()) }
-}
-
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn store(l: &mut Lane, v: __m512) {
-    // SAFETY: `l` is 16 writable f32 (64 bytes) and `storeu` has no alignment requirement.
-    unsafe { _mm512_storeu_ps(l.as_mut_ptr(), v) }
-}
 
 #[target_feature(enable = "avx512f")]
 #[inline]
