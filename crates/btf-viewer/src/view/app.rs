@@ -75,6 +75,8 @@ struct Applied {
     /// The method, its synthesis period (along u and v, example widths) and the precision.
     method: Option<(SynthMethod, [u32; 2], state::GpuPrecision)>,
     scene: Option<SceneKind>,
+    /// The renderer's path.
+    path: Option<btf_gpu::RenderPath>,
     /// The method the scene actually shows (None: none set yet).
     shown_method: Option<SynthMethod>,
 }
@@ -429,6 +431,7 @@ impl ViewerApp {
                 Command::Method(m) => self.state.method = m,
                 Command::UvScale(s) => self.state.set_uv_scale(s).map_err(at)?,
                 Command::Precision(p) => self.state.precision = p,
+                Command::Path(p) => self.state.path = p,
                 Command::Light(az, el) => self.state.set_light(az, el).map_err(at)?,
                 Command::Camera(az, el, d) => self.state.set_camera(az, el, d).map_err(at)?,
                 Command::Scene(s) => self.state.scene = s,

@@ -127,6 +127,14 @@ impl SceneGpu {
         self.renderer(|r| Ok(r.set_source(synth, options)?))
     }
 
+    /// The renderer's path.
+    pub(crate) fn set_path(&mut self, path: btf_gpu::RenderPath) -> Result<()> {
+        self.renderer(|r| {
+            r.set_path(path);
+            Ok(())
+        })
+    }
+
     /// The mesh.
     pub(crate) fn set_mesh(&mut self, mesh: &Mesh) -> Result<()> {
         self.renderer(|r| Ok(r.set_mesh(mesh)?))

@@ -7,6 +7,7 @@
 //! method histogram        # tiling | linear | histogram | hex | quilt
 //! uv-scale 15             # 0.25 ..= 100
 //! precision int8          # f32 | f16 (planes) | int8 (MLP)
+//! path forward            # deferred | forward (the same image)
 //! light 45 30             # azimuth, elevation in degrees
 //! camera 20 55 2.2        # azimuth, elevation in degrees, distance
 //! scene sphere            # plane | sphere | cloth | FILE.gltf | FILE.glb
@@ -38,6 +39,7 @@ btf view --script FILE: one command a line; '#' starts a comment.
   method tiling|linear|histogram|hex|quilt
   uv-scale S              0.25 ..= 100
   precision f32|f16|int8  the GPU evaluator: f32, binary16 planes, or the MLP in int8
+  path deferred|forward   the GPU renderer's path (the same image)
   light AZIMUTH ELEVATION degrees (elevation 1 ..= 90)
   camera AZIMUTH ELEVATION DISTANCE
   scene plane|sphere|cloth|FILE.gltf|FILE.glb
@@ -63,6 +65,8 @@ pub(crate) enum Command {
     UvScale(f32),
     /// Set the GPU evaluator's precision.
     Precision(GpuPrecision),
+    /// Set the GPU renderer's path.
+    Path(btf_gpu::RenderPath),
     /// Move the light: azimuth, elevation (degrees).
     Light(f32, f32),
     /// Move the camera: azimuth, elevation (degrees), distance.
@@ -145,6 +149,14 @@ impl Script {
                 "uv-scale" => {
                     want(1)?;
                     Command::UvScale(number(line, args[0], "UV scale")?)
+                }
+                "path" => {
+                    want(1)?;
+                    Command::Path(match args[0] {
+                        "deferred" => btf_gpu::RenderPath::Deferred,
+                        "forward" => btf_gpu::RenderPath::Forward,
+                        other => return Err(format!("line {line}: unknown path {other:?} (deferred or forward)")),
+                    })
                 }
                 "precision" => {
                     want(1)?;

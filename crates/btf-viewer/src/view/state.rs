@@ -198,6 +198,8 @@ pub(crate) struct ViewState {
     pub(crate) uv_scale: f32,
     /// The GPU evaluator's arithmetic.
     pub(crate) precision: GpuPrecision,
+    /// The GPU renderer's path (deferred or forward: the same image).
+    pub(crate) path: btf_gpu::RenderPath,
     /// The light.
     pub(crate) light: LightState,
     /// The camera.
@@ -219,6 +221,7 @@ impl Default for ViewState {
             method: SynthMethod::Histogram,
             uv_scale: 4.0,
             precision: GpuPrecision::F32,
+            path: btf_gpu::RenderPath::Deferred,
             light: LightState { azimuth_deg: 30.0, elevation_deg: 50.0, irradiance: 1.0 },
             camera: Orbit { azimuth_deg: 20.0, elevation_deg: 55.0, distance: 3.0, fov_y_deg: 40.0 },
             scene: SceneKind::Plane,

@@ -49,6 +49,7 @@ fn methods_and_uv_scales_render_differently_and_deterministically() {
         "exposure 16\nmethod tiling\nuv-scale 1\nsave-frame {}\nsave-frame {}\nscreenshot {}\n\
          uv-scale 15\nsave-frame {}\nmethod histogram\nsave-frame {}\nuv-scale 1\nsave-frame {}\n\
          method tiling\nuv-scale 15\nsave-frame {}\nprecision int8\nsave-frame {}\nprecision f32\n\
+         path forward\nsave-frame {}\npath deferred\n\
          wait-frames 1\nscreenshot {}\nmode features\nwait-frames 1\nscreenshot {}\nquit\n",
         d("tiling-1.png"),
         d("tiling-1.exr"),
@@ -58,6 +59,7 @@ fn methods_and_uv_scales_render_differently_and_deterministically() {
         d("histogram-1.png"),
         d("tiling-15-again.png"),
         d("tiling-15-int8.png"),
+        d("tiling-15-forward.png"),
         d("window-tiling-15.png"),
         d("window-features.png"),
     );
@@ -98,6 +100,10 @@ fn methods_and_uv_scales_render_differently_and_deterministically() {
     let int8 = mean_diff_levels(get("tiling-15"), &load(&dir.join("tiling-15-int8.png")));
     eprintln!("tiling-15 f32 vs int8 MLP: mean difference {int8:.3} levels");
     assert!(int8 > 0.0 && int8 < 2.0, "the int8 MLP's frame: mean difference {int8:.3} levels from f32's");
+    // The path switch: the forward renderer draws the deferred image (so the switch cannot show
+    // here beyond not breaking the frame; `parity_render.rs` checks the two paths agree).
+    let forward = mean_diff_levels(get("tiling-15"), &load(&dir.join("tiling-15-forward.png")));
+    assert_eq!(forward, 0.0, "the forward path's frame differs from the deferred one by {forward} levels");
 
     // The HDR frame is the same picture: tonemapped on the CPU at the script's exposure (16; the leather is dark) it
     // matches the PNG, which holds the GPU's own tonemap.

@@ -92,6 +92,13 @@ impl ViewerApp {
                 ui.radio_value(&mut self.state.precision, p, p.name()).on_hover_text(p.description());
             }
         });
+        ui.horizontal(|ui| {
+            use btf_gpu::RenderPath;
+            ui.radio_value(&mut self.state.path, RenderPath::Deferred, "deferred")
+                .on_hover_text("G-buffer, then the query per pixel in a compute pass");
+            ui.radio_value(&mut self.state.path, RenderPath::Forward, "forward")
+                .on_hover_text("the whole query in the mesh's fragment shader (shaders/forward.wgsl): the same image");
+        });
 
         ui.separator();
         ui.heading("Light");

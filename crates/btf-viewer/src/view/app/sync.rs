@@ -88,6 +88,12 @@ impl ViewerApp {
                 Err(e) => self.problems[PROBLEM_SCENE] = Some(format!("scene {}: {}", scene_kind.name(), chain(&e))),
             }
         }
+        if self.applied.path != Some(self.state.path) {
+            self.applied.path = Some(self.state.path);
+            if let Err(e) = self.scene.set_path(self.state.path) {
+                self.problems[PROBLEM_METHOD] = Some(format!("render path: {}", chain(&e)));
+            }
+        }
         let (period, warnings) = self.period(method);
         let precision = self.state.precision;
         if self.applied.method != Some((method, [period.u(), period.v()], precision)) {
