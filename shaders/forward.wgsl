@@ -1,7 +1,8 @@
 // The forward path: the whole BTF query (synthesis, fetches, MLP) in the fragment shader of the
 // mesh's own draw, one function a user's pipeline can call (`btf_radiance`). CPU twin: the same
 // rule as the deferred path, `gbuffer_texel` then `shade` in crates/btf-core/src/render/mod.rs;
-// host side crates/btf-gpu/src/renderer.rs (`RenderPath::Forward`, `forward_layout`).
+// host side crates/btf-gpu/src/forward.rs (`forward_layout`, `ForwardMaterial`) and
+// crates/btf-gpu/src/renderer.rs (`RenderPath::Forward`).
 //
 // Composed after the evaluator's files, shaders/shade.wgsl and shaders/gbuffer.wgsl
 // (`shaders::forward_shader`). Bindings (the material's, group 0, visible to the fragment stage;

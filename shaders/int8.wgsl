@@ -1,11 +1,14 @@
 // The MLP in 8-bit integers, one query per invocation: weights quantized per output neuron
 // with the activation scales folded in, static activation codes, four byte products summed at
 // a time by `dot4I8Packed`. CPU twin: crates/btf-core/src/model/mlp/int8.rs
-// (`QuantizedMlp::eval_one`: the same codes, the same i32 sums, the same fused multiply-adds;
-// the scales are calibrated on the CPU, `NeuralModel::int8_mlp`, and uploaded).
+// (`QuantizedMlp::eval_one`: the same codes, the same i32 sums and the same multiply-adds, which
+// WGSL's `fma` need not fuse; the scales are calibrated on the CPU, `NeuralModel::int8_mlp`, and
+// uploaded).
 //
 // Layout of a layer in `mlp_params` (btf_core::gpu_layout::neural): at `weight_offset` the
-// codes, four inputs per little-endian word ([n_out][ceil(n_in / 4)], read by bitcast), at
+// codes, four inputs per little-endian word ([n_out][ceil(n_in / 4)], read by bitcast: the
+// words' bits pass through the f32 buffer untouched on lavapipe; a driver that flushed subnormal
+// or canonicalised NaN f32 loads would need a u32 view of the buffer instead), at
 // `bias_offset` the n_out values beta, then the n_out values alpha, and after the first
 // layer's, its n_in input scales' inverses.
 

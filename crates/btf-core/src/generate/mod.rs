@@ -506,7 +506,14 @@ pub fn generate(src: &ProceduralBtf, precision: Precision, progress: Progress) -
         let view = src.views.directions()[vi];
         let sv = Setup::new(view, src.lights.directions()[0], src.relief);
         let centre = |t: usize| Vec2::new((t % n) as f32 + 0.5, (t / n) as f32 + 0.5);
-        let hits: Vec<shading::ViewHit> = (0..n * n).map(|t| src.view_hit(&sv, centre(t))).collect();
+        let mut hits: Vec<shading::ViewHit> = Vec::new();
+        hits.try_reserve_exact(n * n).map_err(|_| {
+            Error::InvalidSize(format!(
+                "{n}x{n} view hits ({} MB) for one view",
+                (n * n * size_of::<shading::ViewHit>()) >> 20
+            ))
+        })?;
+        hits.extend((0..n * n).map(|t| src.view_hit(&sv, centre(t))));
         for li in 0..nl {
             let s = Setup::new(view, src.lights.directions()[li], src.relief);
             for (t, h) in hits.iter().enumerate() {
@@ -514,18 +521,19 @@ pub fn generate(src: &ProceduralBtf, precision: Precision, progress: Progress) -
             }
             finish();
         }
+        Ok::<(), Error>(())
     };
     match out.values_mut() {
-        SampleValues::F32(values) => values.par_chunks_mut(slice * nl).enumerate().for_each(|(vi, chunk)| {
-            fill(vi, &mut |li, o, v| chunk[li * slice + o..li * slice + o + 3].copy_from_slice(&v.to_array()));
-        }),
-        SampleValues::F16(values) => values.par_chunks_mut(slice * nl).enumerate().for_each(|(vi, chunk)| {
+        SampleValues::F32(values) => values.par_chunks_mut(slice * nl).enumerate().try_for_each(|(vi, chunk)| {
+            fill(vi, &mut |li, o, v| chunk[li * slice + o..li * slice + o + 3].copy_from_slice(&v.to_array()))
+        })?,
+        SampleValues::F16(values) => values.par_chunks_mut(slice * nl).enumerate().try_for_each(|(vi, chunk)| {
             fill(vi, &mut |li, o, v| {
                 for c in 0..3 {
                     chunk[li * slice + o + c] = f16::from_f32(v[c]);
                 }
-            });
-        }),
+            })
+        })?,
     }
     Ok(out)
 }

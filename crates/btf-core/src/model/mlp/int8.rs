@@ -1,5 +1,5 @@
-//! The MLP in 8-bit integers: weights quantized per output neuron, each layer's input per query,
-//! products summed exactly in i32 (what `dot4I8Packed` on the GPU and VNNI's `vpdpbusd` on the
+//! The MLP in 8-bit integers: weights quantized per output neuron, activations with static
+//! per-channel / per-neuron scales calibrated at load, products summed exactly in i32 (what `dot4I8Packed` on the GPU and VNNI's `vpdpbusd` on the
 //! CPU compute four at a time), one f32 rescale per output. The scalar reference of the int8
 //! path ([`QuantizedMlp::eval_one`]), its blocked form over [`LANES`] queries
 //! ([`QuantizedMlp::forward`], the VNNI kernel in `vnni.rs` where the CPU has it) and the
@@ -97,10 +97,13 @@ pub fn hidden_code(acc: i32, alpha: f32, beta: f32) -> i32 {
     (acc as f32).mul_add(alpha, beta).clamp(0.0, QMAX).round_ties_even() as i32
 }
 
-/// `max / 127` with the margin, and its inverse (0 for 0).
+/// `max / 127` with the margin, and its inverse (0 for 0, and for a scale so small that its
+/// inverse overflows: otherwise 0 x inf would make NaN codes from finite inputs, which the
+/// kernels and the reference need not round alike).
 fn scale_of(max: f32) -> (f32, f32) {
     let t = max * CALIBRATION_MARGIN / QMAX;
-    (t, if t > 0.0 { 1.0 / t } else { 0.0 })
+    let inv = 1.0 / t;
+    (t, if t > 0.0 && inv.is_finite() { inv } else { 0.0 })
 }
 
 impl QuantizedMlp {
@@ -434,7 +437,12 @@ mod tests {
         ];
         for (widths, output) in cases {
             let mlp = Mlp::new(widths, output, &vec![0.05; *widths.last().unwrap()], 11).unwrap();
-            let q = QuantizedMlp::calibrated(&mlp, &normal_inputs(widths[0], 512, 2));
+            // Channel 0 is tiny in calibration: its scale is subnormal and its inverse
+            // overflows (treated as a dead channel, not 0 x inf = NaN codes).
+            let mut calibration = normal_inputs(widths[0], 512, 2);
+            calibration.iter_mut().for_each(|x| x[0] *= 1e-38);
+            let q = QuantizedMlp::calibrated(&mlp, &calibration);
+            assert_eq!(q.input_inv()[0], 0.0);
             let mut r = Rng::new(widths.len() as u64);
             let mut a = Activations::new(&mlp);
             let mut lanes: Vec<Vec<f32>> =

@@ -192,7 +192,7 @@ pub struct Mlp {
 }
 
 /// The MLP's arithmetic at evaluation: f32 as trained, or 8-bit integers ([`int8`]: weights per
-/// output neuron and each layer's input per query in 8 bits, sums in i32). `btf eval --mlp`,
+/// output neuron, activations with static scales calibrated at load, sums in i32). `btf eval --mlp`,
 /// `btf render --mlp`, the GPU evaluator's `EvalOptions::mlp`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]

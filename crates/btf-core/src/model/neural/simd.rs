@@ -38,7 +38,8 @@ const _: () = assert!(LANES == 16, "one zmm register holds one Lane");
 /// How far the block encoder's MLP inputs may be from the scalar encoder's, absolute, for
 /// features of order 1 on planes of up to 64 texels a side: up to 7e-7 of a plane coordinate
 /// (see the module doc) times the side (64) times the plane's slope (a few units per texel);
-/// measured 4.3e-5 on 12 x 16 texel N(0, 1) planes.
+/// measured 4.3e-5 on 12 x 16 texel N(0, 1) planes. Larger direction planes (up to 1024 a side)
+/// scale the difference with their side.
 pub const ENCODER_TOLERANCE: f32 = 1e-4;
 
 /// Whether this CPU runs the block encoder (AVX-512F and FMA).
@@ -163,7 +164,7 @@ fn taps(plane: &FeaturePlane, u: __m512, v: __m512, wrap: bool) -> Taps16 {
 fn fetch(plane: &FeaturePlane, t: &Taps16, rows: &mut [Lane]) {
     let data = plane.data();
     assert!(data.len() == plane.width() as usize * plane.height() as usize * plane.channels());
-    assert!(data.len() <= i32::MAX as usize, "plane offsets fit i32 (sides <= 16384, <= 64 channels)");
+    assert!(data.len() <= i32::MAX as usize, "plane offsets must fit i32 for the gathers");
     if plane.channels() == 8 {
         return fetch8(data, t, rows);
     }
@@ -172,8 +173,9 @@ fn fetch(plane: &FeaturePlane, t: &Taps16, rows: &mut [Lane]) {
         let mut acc = _mm512_setzero_ps();
         for k in 0..4 {
             let idx = _mm512_add_epi32(t.offsets[k], ci);
-            // SAFETY: every offset is (y w + x) C with 0 <= x < w, 0 <= y < h (clamped in
-            // `taps`), plus c < C: below w h C = data.len() (asserted above).
+            // SAFETY: `t` comes from `taps` on this plane (every caller in this file), whose
+            // offsets are (y w + x) C with 0 <= x < w, 0 <= y < h (clamped there; w, h >= 1 by
+            // `FeaturePlane::check`), plus c < C: below w h C = data.len() (asserted above).
             let v = unsafe { _mm512_i32gather_ps::<4>(idx, data.as_ptr()) };
             acc = _mm512_add_ps(acc, _mm512_mul_ps(t.weights[k], v));
         }
