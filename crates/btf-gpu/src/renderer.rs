@@ -175,8 +175,9 @@ pub struct Renderer {
     gbuffer_pipeline: wgpu::RenderPipeline,
     gbuffer_layout: wgpu::BindGroupLayout,
     forward_layout: wgpu::BindGroupLayout,
-    forward_pipeline: wgpu::RenderPipeline,
-    forward_bind_group: wgpu::BindGroup,
+    /// The forward path's pipeline and bind group for the current source, built on its first
+    /// forward frame (a pipeline compile that deferred rendering never pays).
+    forward: Option<(wgpu::RenderPipeline, wgpu::BindGroup)>,
     path: RenderPath,
     shade_layout: wgpu::BindGroupLayout,
     shade_pipeline: wgpu::ComputePipeline,
@@ -209,7 +210,6 @@ impl Renderer {
         let gbuffer_module = create_module(device, &gpu.lost, &shaders::gbuffer_shader())?;
         let tonemap_module = create_module(device, &gpu.lost, &shaders::tonemap_shader())?;
         let shade_module = create_module(device, &gpu.lost, &shaders::shade_shader(evaluator.shader_options()))?;
-        let forward_module = create_module(device, &gpu.lost, &shaders::forward_shader(evaluator.shader_options()))?;
         let mesh = upload_mesh(gpu, &Mesh::plane(2.0))?;
         scoped(device, &gpu.lost, "btf.render: creating pipelines", move || {
             use wgpu::BufferUsages as U;
@@ -235,9 +235,6 @@ impl Renderer {
             });
             let gbuffer_pipeline = gbuffer_pipeline(device, &gbuffer_layout, &gbuffer_module);
             let forward_layout = forward_layout(device);
-            let forward_pipeline = forward_pipeline(device, &forward_layout, &gbuffer_layout, &forward_module);
-            let forward_bind_group =
-                forward_bind_group(device, &forward_layout, &evaluator, &eval_params, &shade_params);
             let shade_layout = shade_layout(device);
             let shade_pipeline = compute_pipeline(device, "btf.shade", &shade_layout, &shade_module, "shade_main");
             let tonemap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -265,8 +262,7 @@ impl Renderer {
                 gbuffer_pipeline,
                 gbuffer_layout,
                 forward_layout,
-                forward_pipeline,
-                forward_bind_group,
+                forward: None,
                 path: RenderPath::Deferred,
                 shade_layout,
                 shade_pipeline,
@@ -321,16 +317,6 @@ impl Renderer {
         let pipeline = scoped(&self.gpu.device, &self.gpu.lost, "btf.shade: pipeline", || {
             compute_pipeline(&self.gpu.device, "btf.shade", &self.shade_layout, &module, "shade_main")
         })?;
-        let forward_module =
-            create_module(&self.gpu.device, &self.gpu.lost, &shaders::forward_shader(evaluator.shader_options()))?;
-        let (forward_pipeline, forward_bind_group) =
-            scoped(&self.gpu.device, &self.gpu.lost, "btf.forward: pipeline", || {
-                let d = &self.gpu.device;
-                (
-                    forward_pipeline(d, &self.forward_layout, &self.gbuffer_layout, &forward_module),
-                    forward_bind_group(d, &self.forward_layout, &evaluator, &self.eval_params, &self.shade_params),
-                )
-            })?;
         let old = std::mem::replace(&mut self.evaluator, evaluator);
         // The shading bind group refers to the evaluator's buffers; the targets (and so the
         // views a viewer registered) stay.
@@ -346,8 +332,7 @@ impl Renderer {
             }
         }
         self.shade_pipeline = pipeline;
-        self.forward_pipeline = forward_pipeline;
-        self.forward_bind_group = forward_bind_group;
+        self.forward = None;
         self.options = options;
         Ok(())
     }
@@ -373,6 +358,9 @@ impl Renderer {
         settings.validate()?;
         self.read_timestamps(false)?;
         self.ensure_targets(settings.width, settings.height)?;
+        if self.path == RenderPath::Forward {
+            self.ensure_forward()?;
+        }
         let g = &self.gpu;
         scoped(&g.device, &g.lost, "btf.render: encoding", || {
             self.write_uniforms(settings);
@@ -392,6 +380,23 @@ impl Renderer {
             }
         })?;
         self.copy_timestamps(encoder)
+    }
+
+    /// Builds the forward path's pipeline and bind group for the current source, once.
+    fn ensure_forward(&mut self) -> Result<(), GpuError> {
+        if self.forward.is_some() {
+            return Ok(());
+        }
+        let (d, lost) = (&self.gpu.device, &self.gpu.lost);
+        let module = create_module(d, lost, &shaders::forward_shader(self.evaluator.shader_options()))?;
+        let built = scoped(d, lost, "btf.forward: pipeline", || {
+            (
+                forward_pipeline(d, &self.forward_layout, &self.gbuffer_layout, &module),
+                forward_bind_group(d, &self.forward_layout, &self.evaluator, &self.eval_params, &self.shade_params),
+            )
+        })?;
+        self.forward = Some(built);
+        Ok(())
     }
 
     /// (Re)creates the targets when the size changes; errors on a size over the device's
@@ -463,8 +468,8 @@ impl Renderer {
                 store: wgpu::StoreOp::Store,
             },
         })];
-        let groups = [&self.forward_bind_group, &self.gbuffer_bind_group];
-        self.draw_mesh(encoder, "btf.forward", &target, t, &self.forward_pipeline, &groups);
+        let (pipeline, group) = self.forward.as_ref().expect("invariant: encode built the forward pipeline");
+        self.draw_mesh(encoder, "btf.forward", &target, t, pipeline, &[group, &self.gbuffer_bind_group]);
     }
 
     /// A render pass drawing the mesh with `pipeline` and bind groups `groups` (0, 1, ...) into
