@@ -8,7 +8,7 @@
 //!   views and lights up to 74.5 degrees, seed 5) through the paper's Triple Plane
 //!   (8 + 8 + 8 -> 32 -> 32 -> 32 -> 3 on a 64 x 64 positional plane, randomly initialised:
 //!   the cost depends on the shape, not the weights), fastest of `repeat`; then the same
-//!   queries with the MLP in 8 bits ([`Int8Neural`], the best [`Int8Kernel`] here), with its
+//!   queries with the MLP in 8 bits ([`Int8Neural`], the best [`Int8Kernel`](crate::model::mlp::int8::Int8Kernel) here), with its
 //!   relative RMS difference from the f32 outputs on these queries (the accuracy cost on
 //!   trained models, in dB on test pairs, is measured by `btf eval --mlp int8` and tabled in
 //!   docs/BENCHMARKS.md).
@@ -36,7 +36,6 @@ use serde::{Deserialize, Serialize};
 use crate::direction::{Direction, DirectionSet};
 use crate::error::Result;
 use crate::model::mlp::Kernel;
-use crate::model::mlp::int8::Int8Kernel;
 use crate::model::neural::{Int8Neural, NeuralModel};
 use crate::model::pca::PcaModel;
 use crate::model::plane::FeaturePlane;
@@ -205,34 +204,55 @@ pub struct TrainingBench {
     pub mlp_gflops_fwd_bwd: f64,
 }
 
+/// The fastest of `repeat` (at least one) timed calls of `f`, seconds.
+fn fastest(repeat: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    let mut best = f64::MAX;
+    for _ in 0..repeat.max(1) {
+        let t = Instant::now();
+        f()?;
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    Ok(best)
+}
+
 /// The CPU half of [`BenchReport`]: f32 inference, int8 inference, training.
 pub fn cpu_bench(cfg: &CpuBenchConfig) -> Result<(InferenceBench, InferenceBench, TrainingBench)> {
     let model = bench_model(cfg.parallax)?;
     let with = if cfg.parallax { " with the parallax offset (2 positional fetches)" } else { "" };
     let macs = model.mlp().macs() as f64;
-    let repeat = cfg.repeat.max(1);
     let queries = random_queries(cfg.queries, 5);
+    let what =
+        format!("Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3{with}, full query (Rusinkiewicz, plane fetches, MLP)");
+    let inference = |seconds: f64, mlp: String, relative_rms_vs_f32: Option<f64>| {
+        let qps = cfg.queries as f64 / seconds;
+        InferenceBench {
+            what: what.clone(),
+            parallax: cfg.parallax,
+            queries: cfg.queries,
+            seconds,
+            queries_per_s: qps,
+            mlp_gflops: qps * macs * 2.0 / 1e9,
+            mlp,
+            relative_rms_vs_f32,
+        }
+    };
     let mut out = vec![Vec3::ZERO; queries.len()];
-    let mut best_inf = f64::MAX;
-    for _ in 0..repeat {
-        let t = Instant::now();
+    let best_inf = fastest(cfg.repeat, || {
         model.eval_batch(&queries, &mut out);
-        best_inf = best_inf.min(t.elapsed().as_secs_f64());
-    }
-    let qps = cfg.queries as f64 / best_inf;
+        Ok(())
+    })?;
+    let f32_row = inference(best_inf, format!("f32 ({:?})", Kernel::detect()), None);
     let int8 = Int8Neural::new(&model);
     let mut out8 = vec![Vec3::ZERO; queries.len()];
-    let mut best_int8 = f64::MAX;
-    for _ in 0..repeat {
-        let t = Instant::now();
+    let best_int8 = fastest(cfg.repeat, || {
         int8.eval_batch(&queries, &mut out8);
-        best_int8 = best_int8.min(t.elapsed().as_secs_f64());
-    }
+        Ok(())
+    })?;
     let (err, mag) = out.iter().zip(&out8).fold((0.0f64, 0.0f64), |(e, m), (a, b)| {
         (e + (*a - *b).length_squared() as f64, m + a.length_squared() as f64)
     });
-    let qps8 = cfg.queries as f64 / best_int8;
-    let int8_kernel: Int8Kernel = int8.kernel();
+    let int8_row =
+        inference(best_int8, format!("int8 ({:?})", int8.kernel()), Some((err / mag.max(f64::MIN_POSITIVE)).sqrt()));
     drop(int8);
 
     let src = crate::generate::ProceduralBtf::new(
@@ -247,36 +267,11 @@ pub fn cpu_bench(cfg: &CpuBenchConfig) -> Result<(InferenceBench, InferenceBench
         TrainConfig { steps: 1 << 30, batch: cfg.batch, blur_start: 0.0, validate_every: 0, ..TrainConfig::default() };
     let mut trainer = Trainer::new(&dense, model, train_cfg, None)?;
     trainer.train_step()?; // warm-up
-    let mut best_train = f64::MAX;
-    for _ in 0..repeat {
-        let t = Instant::now();
-        trainer.train_step()?;
-        best_train = best_train.min(t.elapsed().as_secs_f64());
-    }
+    let best_train = fastest(cfg.repeat, || trainer.train_step().map(|_| ()))?;
     let sps = cfg.batch as f64 / best_train;
-    let what =
-        format!("Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3{with}, full query (Rusinkiewicz, plane fetches, MLP)");
     Ok((
-        InferenceBench {
-            what: what.clone(),
-            parallax: cfg.parallax,
-            queries: cfg.queries,
-            seconds: best_inf,
-            queries_per_s: qps,
-            mlp_gflops: qps * macs * 2.0 / 1e9,
-            mlp: format!("f32 ({:?})", Kernel::detect()),
-            relative_rms_vs_f32: None,
-        },
-        InferenceBench {
-            what,
-            parallax: cfg.parallax,
-            queries: cfg.queries,
-            seconds: best_int8,
-            queries_per_s: qps8,
-            mlp_gflops: qps8 * macs * 2.0 / 1e9,
-            mlp: format!("int8 ({int8_kernel:?})"),
-            relative_rms_vs_f32: Some((err / mag.max(f64::MIN_POSITIVE)).sqrt()),
-        },
+        f32_row,
+        int8_row,
         TrainingBench {
             what: "one Adam step: sample, forward, L1, backward, plane scatter, update (no blur)".into(),
             batch: cfg.batch,

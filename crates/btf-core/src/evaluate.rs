@@ -216,10 +216,9 @@ pub fn off_dome_directions(max_theta: f32, n: usize, seed: u64) -> Result<(crate
         return Err(Error::InvalidArgument(format!("{n} off-dome pairs up to {max_theta} rad")));
     }
     let mut rng = crate::rng::Rng::new(seed ^ 0x0FFD);
-    let cos_max = max_theta.cos();
     let draw = |rng: &mut crate::rng::Rng| -> Result<crate::Direction> {
-        let cos_t = 1.0 - rng.f32() * (1.0 - cos_max);
-        crate::Direction::from_spherical(cos_t.clamp(-1.0, 1.0).acos(), rng.f32() * std::f32::consts::TAU)
+        let (theta, phi) = rng.cone(max_theta);
+        crate::Direction::from_spherical(theta, phi)
     };
     let mut views = Vec::with_capacity(n);
     let mut lights = Vec::with_capacity(n);

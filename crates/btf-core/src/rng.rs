@@ -40,6 +40,13 @@ impl Rng {
         (((self.next_u64() >> 32) * n as u64) >> 32) as u32
     }
 
+    /// A direction uniform in solid angle within `theta_max` of the pole, as (theta, phi): the
+    /// cosine drawn first, then the azimuth.
+    pub fn cone(&mut self, theta_max: f32) -> (f32, f32) {
+        let cos_t = 1.0 - self.f32() * (1.0 - theta_max.cos());
+        (cos_t.clamp(-1.0, 1.0).acos(), self.f32() * std::f32::consts::TAU)
+    }
+
     /// Standard normal (Box-Muller).
     pub fn normal(&mut self) -> f32 {
         let u1 = (self.f32() + 1.0 / (1u64 << 25) as f32).min(1.0);

@@ -101,6 +101,19 @@ impl EvalOptions {
         Self { precision, fetch, mlp: MlpArith::F32 }
     }
 
+    /// `Ok` unless these options ask for [`FetchPath::Hardware`], which only the evaluator has
+    /// (the renderer's and a forward material's shaders read the planes from buffers):
+    /// [`GpuError::Unsupported`] naming `user`.
+    pub(crate) fn require_exact_fetch(self, user: &str) -> Result<(), GpuError> {
+        if self.fetch == FetchPath::Hardware {
+            return Err(GpuError::Unsupported(format!(
+                "hardware-filtered fetches (FetchPath::Hardware) in {user}: only the evaluator has the texture \
+                 path; use FetchPath::Exact"
+            )));
+        }
+        Ok(())
+    }
+
     /// These options with the MLP in `mlp`.
     pub fn with_mlp(self, mlp: MlpArith) -> Self {
         Self { mlp, ..self }

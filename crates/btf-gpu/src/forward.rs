@@ -85,11 +85,7 @@ impl ForwardMaterial {
         synth: Option<&Synthesizer>,
         options: EvalOptions,
     ) -> Result<Self, GpuError> {
-        if options.fetch == shaders::FetchPath::Hardware {
-            return Err(GpuError::Unsupported(
-                "hardware-filtered fetches (FetchPath::Hardware) in a forward material: use FetchPath::Exact".into(),
-            ));
-        }
+        options.require_exact_fetch("a forward material")?;
         let evaluator = Evaluator::with_options(gpu, model, synth, options)?;
         let device = &gpu.device;
         scoped(device, &gpu.lost, "btf.forward: material", || {

@@ -304,13 +304,7 @@ impl Renderer {
     /// [`GpuError::Unsupported`] for `FetchPath::Hardware` (the evaluator's fast path only); the
     /// renderer keeps its previous source and options on error.
     pub fn set_source(&mut self, synth: Option<&Synthesizer>, options: EvalOptions) -> Result<(), GpuError> {
-        if options.fetch == crate::shaders::FetchPath::Hardware {
-            return Err(GpuError::Unsupported(
-                "hardware-filtered fetches (FetchPath::Hardware) in the renderer: only the evaluator has the \
-                 texture path; use FetchPath::Exact"
-                    .into(),
-            ));
-        }
+        options.require_exact_fetch("the renderer")?;
         let evaluator = Evaluator::with_options(&self.gpu, &self.model, synth, options)?;
         let module =
             create_module(&self.gpu.device, &self.gpu.lost, &shaders::shade_shader(evaluator.shader_options()))?;
@@ -773,13 +767,7 @@ fn forward_pipeline(
     scene: &wgpu::BindGroupLayout,
     module: &wgpu::ShaderModule,
 ) -> wgpu::RenderPipeline {
-    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("btf.forward"),
-        bind_group_layouts: &[Some(material), Some(scene)],
-        immediate_size: 0,
-    });
-    let target = [Some(wgpu::ColorTargetState { format: HDR_FORMAT, blend: None, write_mask: wgpu::ColorWrites::ALL })];
-    mesh_pipeline(device, "btf.forward", &pipeline_layout, module, "forward_fs", &target)
+    mesh_pipeline(device, "btf.forward", &[material, scene], module, "forward_fs", &[HDR_FORMAT])
 }
 
 fn gbuffer_pipeline(
@@ -787,30 +775,34 @@ fn gbuffer_pipeline(
     layout: &wgpu::BindGroupLayout,
     module: &wgpu::ShaderModule,
 ) -> wgpu::RenderPipeline {
-    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("btf.gbuffer"),
-        bind_group_layouts: &[Some(layout)],
-        immediate_size: 0,
-    });
-    let targets = GBUFFER_FORMATS
-        .map(|format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL }));
-    mesh_pipeline(device, "btf.gbuffer", &pipeline_layout, module, "gbuffer_fs", &targets)
+    mesh_pipeline(device, "btf.gbuffer", &[layout], module, "gbuffer_fs", &GBUFFER_FORMATS)
 }
 
 /// A pipeline that draws the mesh (`GpuVertex`, `gbuffer_vs`, depth test, no culling) with
-/// fragment entry `fragment` into `targets`.
+/// bind groups of `groups` (0, 1, ...) and fragment entry `fragment` into targets of `formats`
+/// (no blending).
 fn mesh_pipeline(
     device: &wgpu::Device,
     label: &str,
-    layout: &wgpu::PipelineLayout,
+    groups: &[&wgpu::BindGroupLayout],
     module: &wgpu::ShaderModule,
     fragment: &str,
-    targets: &[Option<wgpu::ColorTargetState>],
+    formats: &[wgpu::TextureFormat],
 ) -> wgpu::RenderPipeline {
+    let bind_group_layouts: Vec<Option<&wgpu::BindGroupLayout>> = groups.iter().map(|g| Some(*g)).collect();
+    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(label),
+        bind_group_layouts: &bind_group_layouts,
+        immediate_size: 0,
+    });
+    let targets: Vec<Option<wgpu::ColorTargetState>> = formats
+        .iter()
+        .map(|&format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL }))
+        .collect();
     let attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x4, 3 => Float32x2];
     device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
         label: Some(label),
-        layout: Some(layout),
+        layout: Some(&layout),
         vertex: wgpu::VertexState {
             module,
             entry_point: Some("gbuffer_vs"),
@@ -840,7 +832,7 @@ fn mesh_pipeline(
             module,
             entry_point: Some(fragment),
             compilation_options: Default::default(),
-            targets,
+            targets: &targets,
         }),
         multiview_mask: None,
         cache: None,

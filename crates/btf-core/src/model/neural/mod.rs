@@ -702,19 +702,14 @@ impl NeuralModel {
     /// largest activations. Deterministic: the CPU kernels and the GPU get the same codes.
     pub fn int8_mlp(&self) -> QuantizedMlp {
         let mut rng = crate::rng::Rng::new(0x1178_ca1b);
-        // A direction uniform in solid angle within `theta_max` of the pole: (theta, phi).
-        fn cone(rng: &mut crate::rng::Rng, theta_max: f32) -> (f32, f32) {
-            let z = 1.0 - rng.f32() * (1.0 - theta_max.cos());
-            (z.clamp(-1.0, 1.0).acos(), rng.f32() * std::f32::consts::TAU)
-        }
         let mut queries = Vec::with_capacity(INT8_CALIBRATION_QUERIES);
         for k in 0..INT8_CALIBRATION_QUERIES {
-            let (tl, pl) = cone(&mut rng, 80f32.to_radians());
+            let (tl, pl) = rng.cone(80f32.to_radians());
             let (tv, pv) = if k % 2 == 0 {
-                cone(&mut rng, 80f32.to_radians())
+                rng.cone(80f32.to_radians())
             } else {
                 // Within 5 degrees of the mirror direction (theta_l, phi_l + pi).
-                let (d, a) = cone(&mut rng, 5f32.to_radians());
+                let (d, a) = rng.cone(5f32.to_radians());
                 ((tl + d * a.cos()).clamp(0.0, 1.45), pl + std::f32::consts::PI + d * a.sin())
             };
             let (Ok(l), Ok(v)) = (crate::Direction::from_spherical(tl, pl), crate::Direction::from_spherical(tv, pv))
@@ -808,18 +803,23 @@ mod tests {
     /// layers: 1e-4 absolute on outputs of order 0.1-1.
     const BATCH_VS_SCALAR: f32 = 1e-4;
 
+    /// `n` seeded queries: views and lights up to 1.5 rad, positions across three example widths.
+    fn random_queries(rng: &mut crate::rng::Rng, n: usize) -> Vec<Query> {
+        (0..n)
+            .map(|_| {
+                let v = Direction::from_spherical(rng.f32() * 1.5, rng.f32() * 6.0).unwrap();
+                let l = Direction::from_spherical(rng.f32() * 1.5, rng.f32() * 6.0).unwrap();
+                Query::new(PlanePoint::from_uv(Vec2::new(rng.f32() * 3.0 - 1.0, rng.f32())), v, l)
+            })
+            .collect()
+    }
+
     #[test]
     fn batch_matches_scalar_for_both_reprs() {
         for cfg in [NeuralConfig::triple_plane(), NeuralConfig::neumip()] {
             let m = NeuralModel::new(cfg, 8, 6, Vec3::splat(0.3), 4).unwrap();
             let mut rng = crate::rng::Rng::new(2);
-            let qs: Vec<Query> = (0..37)
-                .map(|_| {
-                    let v = Direction::from_spherical(rng.f32() * 1.5, rng.f32() * 6.0).unwrap();
-                    let l = Direction::from_spherical(rng.f32() * 1.5, rng.f32() * 6.0).unwrap();
-                    Query::new(PlanePoint::from_uv(Vec2::new(rng.f32() * 3.0 - 1.0, rng.f32())), v, l)
-                })
-                .collect();
+            let qs = random_queries(&mut rng, 37);
             let mut out = vec![Vec3::ZERO; qs.len()];
             m.eval_batch(&qs, &mut out);
             for (q, o) in qs.iter().zip(&out) {
@@ -842,13 +842,7 @@ mod tests {
             let mut m = NeuralModel::new(cfg, 8, 6, Vec3::splat(0.3), 4).unwrap();
             let mut rng = crate::rng::Rng::new(5);
             m.edit_plane_values(|p| p.iter_mut().for_each(|v| *v = rng.normal()));
-            let qs: Vec<Query> = (0..400)
-                .map(|_| {
-                    let v = Direction::from_spherical(rng.f32() * 1.5, rng.f32() * 6.0).unwrap();
-                    let l = Direction::from_spherical(rng.f32() * 1.5, rng.f32() * 6.0).unwrap();
-                    Query::new(PlanePoint::from_uv(Vec2::new(rng.f32() * 3.0 - 1.0, rng.f32())), v, l)
-                })
-                .collect();
+            let qs = random_queries(&mut rng, 400);
             let q8 = Int8Neural::new(&m);
             let mut out = vec![Vec3::ZERO; qs.len()];
             q8.eval_batch(&qs, &mut out);
