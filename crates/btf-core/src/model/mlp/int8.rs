@@ -2,13 +2,16 @@
 //! per-channel / per-neuron scales calibrated at load, products summed exactly in i32 (what `dot4I8Packed` on the GPU and VNNI's `vpdpbusd` on the
 //! CPU compute four at a time), one f32 rescale per output. The scalar reference of the int8
 //! path ([`QuantizedMlp::eval_one`]), its blocked form over [`LANES`] queries
-//! ([`QuantizedMlp::forward`], the VNNI kernel in `vnni.rs` where the CPU has it) and the
+//! ([`QuantizedMlp::forward`]: the VNNI kernel in `vnni.rs` or the AVX2 one in `int8_avx2.rs`
+//! where the CPU has them) and the
 //! accuracy cost it carries (`btf eval --mlp int8`).
 //!
 //! # Kernels
 //!
-//! [`Int8Kernel::detect`] picks `Vnni` (AVX-512F/BW + AVX512_VNNI + FMA) or `Scalar` (every
-//! lane through [`QuantizedMlp::eval_one`]). Both give the same bits: the sums are exact
+//! [`Int8Kernel::detect`] picks `Vnni` (AVX-512F/BW + AVX512_VNNI + FMA), else `Avx2` (AVX2 +
+//! FMA: `vpmaddubsw` and `vpmaddwd`, 16 queries in two ymm registers, signed first-layer codes by
+//! `vpsignb`: see `int8_avx2.rs`), else `Scalar` (every lane through
+//! [`QuantizedMlp::eval_one`]). All give the same bits: the sums are exact
 //! integers and every floating-point step (the input's scaling and rounding, each layer's
 //! fused multiply-add, ReLU, softplus) is the same IEEE operation in the same order. The VNNI
 //! kernel holds 16 queries per register; `vpdpbusd` multiplies unsigned by signed bytes: the
@@ -226,6 +229,12 @@ impl QuantizedMlp {
                 let finite = unsafe { super::vnni::forward(self, a) };
                 self.finish(a, finite);
             }
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the assertion above checked that this CPU has AVX2 and FMA.
+            Int8Kernel::Avx2 => {
+                let finite = unsafe { super::int8_avx2::forward(self, a) };
+                self.finish(a, finite);
+            }
             _ => {
                 let n_in = self.layers[0].n_in;
                 let mut x = vec![0.0f32; n_in];
@@ -292,6 +301,9 @@ impl QuantizedMlp {
 pub enum Int8Kernel {
     /// AVX-512F/BW with AVX512_VNNI and FMA (`vpdpbusd`: 64 byte products per instruction).
     Vnni,
+    /// AVX2 with FMA (`vpmaddubsw` + `vpmaddwd`: 32 byte products per pair of instructions), for
+    /// CPUs without VNNI.
+    Avx2,
     /// Every lane through the scalar reference.
     Scalar,
 }
@@ -299,7 +311,7 @@ pub enum Int8Kernel {
 impl Int8Kernel {
     /// The best variant this CPU supports.
     pub fn detect() -> Int8Kernel {
-        if Int8Kernel::Vnni.is_supported() { Int8Kernel::Vnni } else { Int8Kernel::Scalar }
+        [Int8Kernel::Vnni, Int8Kernel::Avx2].into_iter().find(|k| k.is_supported()).unwrap_or(Int8Kernel::Scalar)
     }
 
     /// Whether this CPU has the variant's instructions.
@@ -312,8 +324,10 @@ impl Int8Kernel {
                     && std::is_x86_feature_detected!("avx512vnni")
                     && std::is_x86_feature_detected!("fma")
             }
+            #[cfg(target_arch = "x86_64")]
+            Int8Kernel::Avx2 => std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma"),
             #[cfg(not(target_arch = "x86_64"))]
-            Int8Kernel::Vnni => false,
+            Int8Kernel::Vnni | Int8Kernel::Avx2 => false,
             Int8Kernel::Scalar => true,
         }
     }
@@ -427,7 +441,7 @@ mod tests {
     #[test]
     fn every_kernel_gives_the_reference_bits() {
         let kernels: Vec<Int8Kernel> =
-            [Int8Kernel::Scalar, Int8Kernel::Vnni].into_iter().filter(|k| k.is_supported()).collect();
+            [Int8Kernel::Scalar, Int8Kernel::Avx2, Int8Kernel::Vnni].into_iter().filter(|k| k.is_supported()).collect();
         eprintln!("int8 kernels on this CPU: {kernels:?}");
         let cases: [(&[usize], Output); 4] = [
             (&[24, 32, 32, 32, 3], Output::Softplus),
@@ -452,6 +466,9 @@ mod tests {
             lanes[3][widths[0] - 1] = f32::INFINITY;
             lanes[4][1] = 1e30; // far beyond calibration: saturates
             lanes[5].iter_mut().for_each(|v| *v = v.abs() * 1e-30); // tiny but positive
+            // Every input saturated at +-127: the largest byte products (the AVX2 kernel's
+            // pair sums must not saturate their i16).
+            lanes[6].iter_mut().enumerate().for_each(|(i, v)| *v = if i % 3 == 0 { -1e30 } else { 1e30 });
             for (l, x) in lanes.iter().enumerate() {
                 for (row, v) in a.acts[0].iter_mut().zip(x) {
                     row[l] = *v;

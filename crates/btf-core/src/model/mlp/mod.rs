@@ -476,6 +476,8 @@ mod baseline;
 pub mod f16;
 pub mod int8;
 #[cfg(target_arch = "x86_64")]
+mod int8_avx2;
+#[cfg(target_arch = "x86_64")]
 mod vnni;
 
 impl Mlp {
