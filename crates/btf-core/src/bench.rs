@@ -36,7 +36,7 @@ use serde::{Deserialize, Serialize};
 use crate::direction::{Direction, DirectionSet};
 use crate::error::Result;
 use crate::model::mlp::Kernel;
-use crate::model::neural::{Int8Neural, NeuralModel};
+use crate::model::neural::{BlockEncoder, Int8Neural, NeuralModel};
 use crate::model::pca::PcaModel;
 use crate::model::plane::FeaturePlane;
 use crate::model::train::{TrainConfig, Trainer};
@@ -53,12 +53,21 @@ pub struct Machine {
     pub threads: usize,
     /// The MLP kernel this CPU runs ([`Kernel::detect`]).
     pub kernel: String,
+    /// The neural query's block encoder this CPU runs ([`BlockEncoder::detect`]; empty in
+    /// reports written before it was recorded).
+    #[serde(default)]
+    pub encoder: String,
 }
 
 impl Machine {
     /// This machine, now.
     pub fn detect() -> Self {
-        Self { cpu: cpu_name(), threads: rayon::current_num_threads(), kernel: format!("{:?}", Kernel::detect()) }
+        Self {
+            cpu: cpu_name(),
+            threads: rayon::current_num_threads(),
+            kernel: format!("{:?}", Kernel::detect()),
+            encoder: format!("{:?}", BlockEncoder::detect()),
+        }
     }
 }
 

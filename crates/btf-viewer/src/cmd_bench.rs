@@ -77,10 +77,11 @@ pub(crate) fn run(a: BenchArgs) -> Result<()> {
         print_gpu(g);
     }
     crate::print_stdout(&format!(
-        "[cpu] {} ({} threads, kernel {})\n  inference: {:.2} M queries/s ({} queries in {:.3} s; MLP {} {:.1} GFLOP/s)\n  inference: {:.2} M queries/s ({} queries in {:.3} s; MLP {} {:.1} GOP/s; outputs {:.2} % RMS from f32's)\n  training:  {:.2} M samples/s (batch {} in {:.3} s; MLP fwd+bwd {:.1} GFLOP/s)\n",
+        "[cpu] {} ({} threads, MLP kernel {}, encoder {})\n  inference: {:.2} M queries/s ({} queries in {:.3} s; MLP {} {:.1} GFLOP/s)\n  inference: {:.2} M queries/s ({} queries in {:.3} s; MLP {} {:.1} GOP/s; outputs {:.2} % RMS from f32's)\n  training:  {:.2} M samples/s (batch {} in {:.3} s; MLP fwd+bwd {:.1} GFLOP/s)\n",
         r.machine.cpu,
         r.machine.threads,
         r.machine.kernel,
+        r.machine.encoder,
         r.inference.queries_per_s / 1e6,
         r.inference.queries,
         r.inference.seconds,

@@ -124,10 +124,11 @@ pub(crate) fn write(report: &Report, path: &Path) -> Result<()> {
     // Machine and devices.
     let _ = write!(
         h,
-        "<h2>Machine</h2>\n<table><tr><th class=\"l\">CPU</th><td class=\"l\">{}</td></tr><tr><th class=\"l\">threads</th><td class=\"l\">{}</td></tr><tr><th class=\"l\">MLP kernel</th><td class=\"l\">{}</td></tr><tr><th class=\"l\">GPU adapter</th><td class=\"l\">{}</td></tr></table>\n",
+        "<h2>Machine</h2>\n<table><tr><th class=\"l\">CPU</th><td class=\"l\">{}</td></tr><tr><th class=\"l\">threads</th><td class=\"l\">{}</td></tr><tr><th class=\"l\">MLP kernel</th><td class=\"l\">{}</td></tr><tr><th class=\"l\">block encoder</th><td class=\"l\">{}</td></tr><tr><th class=\"l\">GPU adapter</th><td class=\"l\">{}</td></tr></table>\n",
         esc(&report.machine.cpu),
         report.machine.threads,
         esc(&report.machine.kernel),
+        esc(&report.machine.encoder),
         esc(&report.adapter)
     );
     h.push_str("<h2>Steps and devices</h2>\n<table id=\"steps\"><tr><th class=\"l\">step</th><th class=\"l\">device</th><th>seconds</th><th class=\"l\">wrote</th></tr>\n");

@@ -267,3 +267,11 @@ pub(super) fn backward(mlp: &Mlp, a: &Activations, g: &mut MlpGrads) {
         );
     }
 }
+
+/// [`super::softplus`] of every value of `rows`: the scalar function compiled for AVX2, which
+/// LLVM vectorises 8 values at a time (Rust never contracts a multiply and an add into a fused
+/// one, and FMA is not enabled here anyway: the same operations, so the same bits).
+#[target_feature(enable = "avx2")]
+pub(super) fn softplus_rows(rows: &mut [Lane]) {
+    rows.iter_mut().flatten().for_each(|v| *v = super::softplus(*v));
+}

@@ -130,12 +130,15 @@ pub fn softplus(x: f32) -> f32 {
     x.max(0.0) + ln_1p_unit(exp_nonpositive(-x.abs()))
 }
 
-/// [`softplus`] of every value of `rows` (AVX-512 where the CPU has it: the same bits).
+/// [`softplus`] of every value of `rows` (AVX-512 or AVX2 where the CPU has it: the same bits).
 pub(crate) fn softplus_rows(rows: &mut [Lane]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has AVX-512F (checked on the line above).
         return unsafe { avx512::softplus_rows(rows) };
+    } else if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked on the line above).
+        return unsafe { avx2::softplus_rows(rows) };
     }
     rows.iter_mut().flatten().for_each(|v| *v = softplus(*v));
 }

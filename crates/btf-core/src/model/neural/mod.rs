@@ -30,6 +30,8 @@ mod backward;
 pub mod pole;
 #[cfg(target_arch = "x86_64")]
 pub mod simd;
+#[cfg(target_arch = "x86_64")]
+mod simd_avx2;
 
 pub use backward::TrainSample;
 
@@ -398,6 +400,43 @@ impl Default for BlockTaps {
     }
 }
 
+/// Which encoder fills the MLP inputs of a block of [`LANES`] queries in a batch: the
+/// AVX-512 one (`simd.rs`), its AVX2 twin (`simd_avx2.rs`), or the scalar one (the reference
+/// and the fallback). The SIMD encoders' inputs agree with the scalar one's within
+/// `simd::ENCODER_TOLERANCE`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BlockEncoder {
+    /// AVX-512F and FMA: 16 queries per zmm register.
+    Avx512,
+    /// AVX2 and FMA: 16 queries in pairs of ymm registers.
+    Avx2,
+    /// One query at a time.
+    Scalar,
+}
+
+impl BlockEncoder {
+    /// The best encoder this CPU runs.
+    pub fn detect() -> Self {
+        [BlockEncoder::Avx512, BlockEncoder::Avx2]
+            .into_iter()
+            .find(|e| e.is_supported())
+            .unwrap_or(BlockEncoder::Scalar)
+    }
+
+    /// Whether this CPU has the encoder's instructions.
+    pub fn is_supported(self) -> bool {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            BlockEncoder::Avx512 => simd::supported(),
+            #[cfg(target_arch = "x86_64")]
+            BlockEncoder::Avx2 => simd_avx2::supported(),
+            #[cfg(not(target_arch = "x86_64"))]
+            BlockEncoder::Avx512 | BlockEncoder::Avx2 => false,
+            BlockEncoder::Scalar => true,
+        }
+    }
+}
+
 impl NeuralModel {
     /// A model from its parts (what a file holds), checked against `config`
     /// ([`validate`](Self::validate)).
@@ -622,21 +661,12 @@ impl NeuralModel {
         assert_eq!(queries.len(), out.len(), "eval_batch: one output per query");
         assert_eq!(source.channels(), self.config.u_channels, "positional source channel count");
         const CHUNK: usize = 64 * LANES;
-        #[cfg(target_arch = "x86_64")]
-        let simd = simd::supported();
+        let encoder = BlockEncoder::detect();
         queries.par_chunks(CHUNK).zip(out.par_chunks_mut(CHUNK)).for_each_init(
             || (Activations::new(&self.mlp), BlockTaps::default()),
             |(acts, taps), (qs, os)| {
                 for (qb, ob) in qs.chunks(LANES).zip(os.chunks_mut(LANES)) {
-                    #[cfg(target_arch = "x86_64")]
-                    if simd {
-                        // SAFETY: `simd::supported()` checked AVX-512F and FMA.
-                        unsafe { simd::fill_block(self, source, qb, acts) };
-                    } else {
-                        self.fill_block(source, qb, acts, taps);
-                    }
-                    #[cfg(not(target_arch = "x86_64"))]
-                    self.fill_block(source, qb, acts, taps);
+                    self.fill_block_with(encoder, source, qb, acts, taps);
                     forward(acts);
                     let o = acts.output();
                     for (l, dst) in ob.iter_mut().enumerate() {
@@ -645,6 +675,31 @@ impl NeuralModel {
                 }
             },
         );
+    }
+
+    /// The MLP input rows of one block (1..=[`LANES`] queries, a short block repeating its
+    /// last) by `encoder`.
+    ///
+    /// # Panics
+    /// If this CPU lacks the encoder's instructions (take it from [`BlockEncoder::detect`]).
+    fn fill_block_with(
+        &self,
+        encoder: BlockEncoder,
+        source: &dyn PositionalFeatures,
+        qs: &[Query],
+        acts: &mut Activations,
+        taps: &mut BlockTaps,
+    ) {
+        assert!(encoder.is_supported(), "block encoder {encoder:?} needs instructions this CPU lacks");
+        match encoder {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the assertion above checked AVX-512F and FMA.
+            BlockEncoder::Avx512 => unsafe { simd::fill_block(self, source, qs, acts) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the assertion above checked AVX2 and FMA.
+            BlockEncoder::Avx2 => unsafe { simd_avx2::fill_block(self, source, qs, acts) },
+            _ => self.fill_block(source, qs, acts, taps),
+        }
     }
 
     /// The MLP input rows of one block.

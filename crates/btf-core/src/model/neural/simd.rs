@@ -48,7 +48,7 @@ pub fn supported() -> bool {
 }
 
 /// Coefficients of atan(t) / t as a polynomial in t^2 on [0, 1] (lowest first).
-const ATAN: [f32; 9] = [
+pub(super) const ATAN: [f32; 9] = [
     1.0,
     -0.333_330_93,
     0.199_930_49,
@@ -244,10 +244,10 @@ fn fetch8(data: &[f32], t: &Taps16, rows: &mut [Lane]) {
     }
 }
 
-/// The MLP input rows of one block (see the module doc); `qs` holds 1..=16 queries, a short
-/// block repeating its last.
-#[target_feature(enable = "avx512f,fma")]
-pub(super) fn fill_block(m: &NeuralModel, source: &dyn PositionalFeatures, qs: &[Query], acts: &mut Activations) {
+/// A block's queries as rows of lanes: view x, y, z, light x, y, z, the positional fraction's
+/// u and v (a short block repeats its last query).
+#[inline]
+pub(super) fn block_queries(qs: &[Query]) -> [Lane; 8] {
     let mut q = [[0.0f32; LANES]; 8];
     for l in 0..LANES {
         let x = &qs[l.min(qs.len() - 1)];
@@ -256,20 +256,31 @@ pub(super) fn fill_block(m: &NeuralModel, source: &dyn PositionalFeatures, qs: &
             row[l] = val;
         }
     }
-    let [vx, vy, vz, lx, ly, lz, fu, fv] = q.each_ref().map(|r| load(r));
+    q
+}
+
+/// The positional features of each lane by the scalar `positional_features` into `rows` (one
+/// per channel): where the source is not a tiled plane or the model has the parallax offset.
+pub(super) fn scalar_positional(m: &NeuralModel, source: &dyn PositionalFeatures, qs: &[Query], rows: &mut [Lane]) {
+    let mut f = [0.0f32; crate::model::plane::MAX_CHANNELS];
+    for l in 0..LANES {
+        m.positional_features(source, &qs[l.min(qs.len() - 1)], &mut f);
+        for (row, v) in rows.iter_mut().zip(&f) {
+            row[l] = *v;
+        }
+    }
+}
+
+/// The MLP input rows of one block (see the module doc); `qs` holds 1..=16 queries, a short
+/// block repeating its last.
+#[target_feature(enable = "avx512f,fma")]
+pub(super) fn fill_block(m: &NeuralModel, source: &dyn PositionalFeatures, qs: &[Query], acts: &mut Activations) {
+    let [vx, vy, vz, lx, ly, lz, fu, fv] = block_queries(qs).each_ref().map(|r| load(r));
     let cu = m.config.u_channels;
     let input = acts.input_mut();
     match source.tiled_plane().filter(|_| !m.config.parallax) {
         Some(p) => fetch(p, &taps(p, fu, fv, true), &mut input[..cu]),
-        None => {
-            let mut f = [0.0f32; crate::model::plane::MAX_CHANNELS];
-            for l in 0..LANES {
-                m.positional_features(source, &qs[l.min(qs.len() - 1)], &mut f);
-                for c in 0..cu {
-                    input[c][l] = f[c];
-                }
-            }
-        }
+        None => scalar_positional(m, source, qs, &mut input[..cu]),
     }
     let (ph, pd) = match (&m.plane_h, &m.plane_d) {
         (Some(ph), Some(pd)) => (ph, pd),
@@ -334,7 +345,7 @@ mod tests {
     use glam::{Vec2, Vec3};
 
     use super::*;
-    use crate::model::neural::{BlockTaps, NeuralConfig, TiledPlane};
+    use crate::model::neural::{BlockEncoder, BlockTaps, NeuralConfig, TiledPlane};
     use crate::position::PlanePoint;
     use crate::synth::{SynthMethod, SynthOptions, Synthesizer};
     use crate::{Direction, rng::Rng};
@@ -364,11 +375,10 @@ mod tests {
     }
 
     #[test]
-    fn the_block_encoder_gives_the_scalar_encoders_inputs() {
-        if !supported() {
-            eprintln!("no AVX-512 here: the block encoder is not used");
-            return;
-        }
+    fn the_block_encoders_give_the_scalar_encoders_inputs() {
+        let encoders: Vec<BlockEncoder> =
+            [BlockEncoder::Avx512, BlockEncoder::Avx2].into_iter().filter(|e| e.is_supported()).collect();
+        eprintln!("SIMD block encoders on this CPU: {encoders:?}");
         let qs = queries();
         let tp = NeuralConfig::triple_plane();
         let configs = [
@@ -393,13 +403,19 @@ mod tests {
                 let mut taps = BlockTaps::default();
                 for block in qs.chunks(LANES) {
                     m.fill_block(source, block, &mut a, &mut taps);
-                    // SAFETY: `supported()` checked AVX-512F and FMA.
-                    unsafe { fill_block(&m, source, block, &mut b) };
-                    for (c, (ra, rb)) in a.input_mut().iter().zip(b.input_mut().iter()).enumerate() {
-                        for l in 0..block.len() {
-                            let e = (ra[l] - rb[l]).abs();
-                            worst = worst.max(e);
-                            assert!(e <= ENCODER_TOLERANCE, "config {ci} row {c} lane {l}: {} vs {}", ra[l], rb[l]);
+                    for &e in &encoders {
+                        m.fill_block_with(e, source, block, &mut b, &mut taps);
+                        for (c, (ra, rb)) in a.input_mut().iter().zip(b.input_mut().iter()).enumerate() {
+                            for l in 0..block.len() {
+                                let d = (ra[l] - rb[l]).abs();
+                                worst = worst.max(d);
+                                assert!(
+                                    d <= ENCODER_TOLERANCE,
+                                    "{e:?} config {ci} row {c} lane {l}: {} vs {}",
+                                    ra[l],
+                                    rb[l]
+                                );
+                            }
                         }
                     }
                 }

@@ -1,0 +1,394 @@
+//! The block encoder's AVX2 twin (`simd.rs` is the AVX-512 one, and its module doc the
+//! method): the 16 queries of a block in pairs of ymm registers, for CPUs without AVX-512 (AMD
+//! before Zen 4, most desktop Intel parts). The same operations in the same order as `simd.rs`,
+//! step for step; AVX-512's mask registers become all-ones lanes and blends (a masked division
+//! is the division's lanes kept by the mask, the others replaced), its masked integer add an
+//! AND with the mask. So its inputs agree with the scalar encoder's within the same
+//! [`ENCODER_TOLERANCE`](super::simd::ENCODER_TOLERANCE).
+//!
+//! An 8-channel plane's fetch loads each lane's four texels whole (one ymm register each),
+//! blends them with the lane's broadcast weights, and transposes the two 8 x 8 results (lanes
+//! 0..8 and 8..16) into the channel rows; other channel counts gather.
+
+use std::arch::x86_64::*;
+
+use super::NeuralModel;
+use super::simd::{ATAN, block_queries, scalar_positional};
+use crate::model::PositionalFeatures;
+use crate::model::Query;
+use crate::model::mlp::{Activations, LANES, Lane};
+use crate::model::plane::FeaturePlane;
+use crate::rusinkiewicz::{DEGENERATE_HALF_LENGTH, POLE_SIN_THETA_H};
+
+const _: () = assert!(LANES == 16, "two ymm registers hold one Lane");
+
+/// Whether this CPU runs this encoder (AVX2 and FMA).
+pub(super) fn supported() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}
+
+/// One [`Lane`] of f32 (lanes 0..8, 8..16); a mask holds all-ones lanes where true.
+#[derive(Clone, Copy)]
+struct V(__m256, __m256);
+
+/// One [`Lane`] of i32.
+#[derive(Clone, Copy)]
+struct I(__m256i, __m256i);
+
+/// Lane-wise binary operations of [`V`] (or [`I`]) from their ymm intrinsics.
+macro_rules! pairwise {
+    ($($name:ident: $t:ident = $op:ident;)*) => {$(
+        #[target_feature(enable = "avx2")]
+        #[inline]
+        fn $name(a: $t, b: $t) -> $t {
+            $t($op(a.0, b.0), $op(a.1, b.1))
+        }
+    )*};
+}
+
+pairwise! {
+    add: V = _mm256_add_ps;
+    sub: V = _mm256_sub_ps;
+    mul: V = _mm256_mul_ps;
+    div: V = _mm256_div_ps;
+    min: V = _mm256_min_ps;
+    max: V = _mm256_max_ps;
+    and: V = _mm256_and_ps;
+    xor: V = _mm256_xor_ps;
+    iadd: I = _mm256_add_epi32;
+    imul: I = _mm256_mullo_epi32;
+    imin: I = _mm256_min_epi32;
+    imax: I = _mm256_max_epi32;
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn splat(x: f32) -> V {
+    V(_mm256_set1_ps(x), _mm256_set1_ps(x))
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn isplat(x: i32) -> I {
+    I(_mm256_set1_epi32(x), _mm256_set1_epi32(x))
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn load(l: &Lane) -> V {
+    let (lo, hi) = l.split_at(8);
+    // SAFETY: `lo` and `hi` are 8 readable f32 (32 bytes) each; `loadu` needs no alignment.
+    unsafe { V(_mm256_loadu_ps(lo.as_ptr()), _mm256_loadu_ps(hi.as_ptr())) }
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn store(l: &mut Lane, v: V) {
+    let (lo, hi) = l.split_at_mut(8);
+    // SAFETY: `lo` and `hi` are 8 writable f32 (32 bytes) each; `storeu` needs no alignment.
+    unsafe {
+        _mm256_storeu_ps(lo.as_mut_ptr(), v.0);
+        _mm256_storeu_ps(hi.as_mut_ptr(), v.1);
+    }
+}
+
+/// The lanes where `a P b` (an `_CMP_*` predicate), as a mask.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn cmp<const P: i32>(a: V, b: V) -> V {
+    V(_mm256_cmp_ps::<P>(a.0, b.0), _mm256_cmp_ps::<P>(a.1, b.1))
+}
+
+/// `b` where `mask`, `a` elsewhere (`_mm512_mask_blend_ps(mask, a, b)`).
+#[target_feature(enable = "avx2")]
+#[inline]
+fn blend(mask: V, a: V, b: V) -> V {
+    V(_mm256_blendv_ps(a.0, b.0, mask.0), _mm256_blendv_ps(a.1, b.1, mask.1))
+}
+
+/// Whether any lane of `mask` is set.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn any(mask: V) -> bool {
+    _mm256_movemask_ps(_mm256_or_ps(mask.0, mask.1)) != 0
+}
+
+/// |v|.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn abs(v: V) -> V {
+    and(v, V(_mm256_castsi256_ps(_mm256_set1_epi32(i32::MAX)), _mm256_castsi256_ps(_mm256_set1_epi32(i32::MAX))))
+}
+
+/// -v (the sign bit flipped).
+#[target_feature(enable = "avx2")]
+#[inline]
+fn neg(v: V) -> V {
+    xor(v, splat(-0.0))
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn sqrt(v: V) -> V {
+    V(_mm256_sqrt_ps(v.0), _mm256_sqrt_ps(v.1))
+}
+
+/// a / b where `mask`, `src` elsewhere (`_mm512_mask_div_ps`).
+#[target_feature(enable = "avx2")]
+#[inline]
+fn mask_div(src: V, mask: V, a: V, b: V) -> V {
+    blend(mask, src, div(a, b))
+}
+
+/// a / b where `mask`, 0 elsewhere (`_mm512_maskz_div_ps`).
+#[target_feature(enable = "avx2")]
+#[inline]
+fn maskz_div(mask: V, a: V, b: V) -> V {
+    and(mask, div(a, b))
+}
+
+/// sqrt(x x + y y), summed as `Vec2::length` does.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn length2(x: V, y: V) -> V {
+    sqrt(add(mul(x, x), mul(y, y)))
+}
+
+/// atan(t) for t in [-1, 1] (the polynomial of `simd.rs`, fused as there).
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn atan_unit(t: V) -> V {
+    let s = mul(t, t);
+    let mut p = splat(ATAN[8]);
+    for &c in ATAN[..8].iter().rev() {
+        p = V(_mm256_fmadd_ps(p.0, s.0, _mm256_set1_ps(c)), _mm256_fmadd_ps(p.1, s.1, _mm256_set1_ps(c)));
+    }
+    mul(t, p)
+}
+
+/// `hemisphere_to_plane` of the unit vectors with these x, y (the concentric map's inverse).
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn hemisphere_to_plane(x: V, y: V) -> (V, V) {
+    let r = min(length2(x, y), splat(1.0));
+    let x_major = cmp::<_CMP_GE_OQ>(abs(x), abs(y));
+    let num = blend(x_major, x, y);
+    let den = blend(x_major, y, x);
+    let t = maskz_div(cmp::<_CMP_NEQ_OQ>(den, splat(0.0)), num, den);
+    // sign(den) r: den's sign bit on r (r >= 0).
+    let major = V(
+        _mm256_or_ps(r.0, _mm256_and_ps(den.0, splat(-0.0).0)),
+        _mm256_or_ps(r.1, _mm256_and_ps(den.1, splat(-0.0).1)),
+    );
+    let minor = mul(major, mul(splat(4.0 / std::f32::consts::PI), atan_unit(t)));
+    let a = blend(x_major, minor, major);
+    let b = blend(x_major, major, minor);
+    let clamp = |v: V| min(max(v, splat(-1.0)), splat(1.0));
+    let half = splat(0.5);
+    (add(mul(clamp(a), half), half), add(mul(clamp(b), half), half))
+}
+
+/// Bilinear taps of 16 lanes: the four texels' first-feature offsets and their weights.
+struct Taps16 {
+    offsets: [I; 4],
+    weights: [V; 4],
+}
+
+/// `texel_taps` of 16 lanes (`wrap` for f_U, clamp otherwise), as `simd::taps`.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn taps(plane: &FeaturePlane, u: V, v: V, wrap: bool) -> Taps16 {
+    let (w, h) = (plane.width() as i32, plane.height() as i32);
+    let half = splat(0.5);
+    let px = sub(mul(u, splat(w as f32)), half);
+    let py = sub(mul(v, splat(h as f32)), half);
+    let fl = |p: V| V(_mm256_floor_ps(p.0), _mm256_floor_ps(p.1));
+    let (x0f, y0f) = (fl(px), fl(py));
+    let (fx, fy) = (sub(px, x0f), sub(py, y0f));
+    let cvt = |p: V| I(_mm256_cvttps_epi32(p.0), _mm256_cvttps_epi32(p.1));
+    let (ix, iy) = (cvt(x0f), cvt(y0f));
+    let one = isplat(1);
+    let clamp = |i: I, n: i32| imin(imax(i, isplat(0)), isplat(n - 1));
+    let (x0, x1, y0, y1) = if wrap {
+        // x0 = ix mod w for ix >= -1, x1 = (x0 + 1) mod w; clamped after, so that nothing
+        // (a NaN fraction: ix = i32::MIN) leaves the plane.
+        let wrap0 = |i: I, n: i32| {
+            let below =
+                |i: __m256i| _mm256_and_si256(_mm256_cmpgt_epi32(_mm256_setzero_si256(), i), _mm256_set1_epi32(n));
+            clamp(iadd(i, I(below(i.0), below(i.1))), n)
+        };
+        let wrap1 = |i0: I, n: i32| {
+            let i1 = iadd(i0, one);
+            let keep = |i: __m256i| _mm256_andnot_si256(_mm256_cmpeq_epi32(i, _mm256_set1_epi32(n)), i);
+            I(keep(i1.0), keep(i1.1))
+        };
+        let (x0, y0) = (wrap0(ix, w), wrap0(iy, h));
+        (x0, wrap1(x0, w), y0, wrap1(y0, h))
+    } else {
+        (clamp(ix, w), clamp(iadd(ix, one), w), clamp(iy, h), clamp(iadd(iy, one), h))
+    };
+    let (c, wi) = (isplat(plane.channels() as i32), isplat(w));
+    let off = |x: I, y: I| imul(iadd(imul(y, wi), x), c);
+    let one_f = splat(1.0);
+    let (gx, gy) = (sub(one_f, fx), sub(one_f, fy));
+    Taps16 {
+        offsets: [off(x0, y0), off(x1, y0), off(x0, y1), off(x1, y1)],
+        weights: [mul(gx, gy), mul(fx, gy), mul(gx, fy), mul(fx, fy)],
+    }
+}
+
+/// The bilinear blend of the taps, every channel, into `rows[..channels]` (summed as
+/// `FeaturePlane::fetch`): 8-channel planes by [`fetch8`], others by gathers.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn fetch(plane: &FeaturePlane, t: &Taps16, rows: &mut [Lane]) {
+    let data = plane.data();
+    assert!(data.len() == plane.width() as usize * plane.height() as usize * plane.channels());
+    assert!(data.len() <= i32::MAX as usize, "plane offsets must fit i32 for the gathers");
+    if plane.channels() == 8 {
+        return fetch8(data, t, rows);
+    }
+    for (c, row) in rows[..plane.channels()].iter_mut().enumerate() {
+        let ci = isplat(c as i32);
+        let mut acc = splat(0.0);
+        for k in 0..4 {
+            let idx = iadd(t.offsets[k], ci);
+            // SAFETY: `t` comes from `taps` on this plane (every caller in this file), whose
+            // offsets are (y w + x) C with 0 <= x < w, 0 <= y < h (clamped there; w, h >= 1 by
+            // `FeaturePlane::check`), plus c < C: below w h C = data.len() (asserted above).
+            let v = unsafe {
+                V(_mm256_i32gather_ps::<4>(data.as_ptr(), idx.0), _mm256_i32gather_ps::<4>(data.as_ptr(), idx.1))
+            };
+            acc = add(acc, mul(t.weights[k], v));
+        }
+        store(row, acc);
+    }
+}
+
+/// [`fetch`] of an 8-channel plane (see the module doc).
+#[target_feature(enable = "avx2")]
+#[inline]
+fn fetch8(data: &[f32], t: &Taps16, rows: &mut [Lane]) {
+    let mut off = [[0i32; LANES]; 4];
+    let mut w = [[0.0f32; LANES]; 4];
+    for k in 0..4 {
+        let (lo, hi) = off[k].split_at_mut(8);
+        // SAFETY: 8 i32 (32 bytes) written to each half, no alignment requirement.
+        unsafe {
+            _mm256_storeu_si256(lo.as_mut_ptr().cast(), t.offsets[k].0);
+            _mm256_storeu_si256(hi.as_mut_ptr().cast(), t.offsets[k].1);
+        }
+        store(&mut w[k], t.weights[k]);
+    }
+    let texel = |o: i32| -> __m256 {
+        let s = &data[o as usize..o as usize + 8];
+        // SAFETY: `s` is 8 readable f32 (32 bytes), no alignment requirement.
+        unsafe { _mm256_loadu_ps(s.as_ptr()) }
+    };
+    for half in 0..2 {
+        // z[i]: the 8 channels of lane 8 half + i.
+        let mut z = [_mm256_setzero_ps(); 8];
+        for (i, zi) in z.iter_mut().enumerate() {
+            let l = 8 * half + i;
+            for k in 0..4 {
+                *zi = _mm256_add_ps(*zi, _mm256_mul_ps(_mm256_set1_ps(w[k][l]), texel(off[k][l])));
+            }
+        }
+        // The 8 x 8 transpose: column c of z is channel c of these 8 lanes.
+        let t = [
+            _mm256_unpacklo_ps(z[0], z[1]),
+            _mm256_unpackhi_ps(z[0], z[1]),
+            _mm256_unpacklo_ps(z[2], z[3]),
+            _mm256_unpackhi_ps(z[2], z[3]),
+            _mm256_unpacklo_ps(z[4], z[5]),
+            _mm256_unpackhi_ps(z[4], z[5]),
+            _mm256_unpacklo_ps(z[6], z[7]),
+            _mm256_unpackhi_ps(z[6], z[7]),
+        ];
+        // Columns (c, c + 4) of rows 0..4 (s[m]) and 4..8 (s[4 + m]), c = 0, 1, 2, 3.
+        let s = [
+            _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+            _mm256_shuffle_ps::<0xEE>(t[0], t[2]),
+            _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+            _mm256_shuffle_ps::<0xEE>(t[1], t[3]),
+            _mm256_shuffle_ps::<0x44>(t[4], t[6]),
+            _mm256_shuffle_ps::<0xEE>(t[4], t[6]),
+            _mm256_shuffle_ps::<0x44>(t[5], t[7]),
+            _mm256_shuffle_ps::<0xEE>(t[5], t[7]),
+        ];
+        for c in 0..4 {
+            let (lo, hi) =
+                (_mm256_permute2f128_ps::<0x20>(s[c], s[4 + c]), _mm256_permute2f128_ps::<0x31>(s[c], s[4 + c]));
+            // SAFETY: each destination is 8 writable f32 (32 bytes) of a row, no alignment
+            // requirement.
+            unsafe {
+                _mm256_storeu_ps(rows[c][8 * half..].as_mut_ptr(), lo);
+                _mm256_storeu_ps(rows[c + 4][8 * half..].as_mut_ptr(), hi);
+            }
+        }
+    }
+}
+
+/// The MLP input rows of one block (`simd::fill_block` in ymm registers); `qs` holds 1..=16
+/// queries, a short block repeating its last.
+#[target_feature(enable = "avx2,fma")]
+pub(super) fn fill_block(m: &NeuralModel, source: &dyn PositionalFeatures, qs: &[Query], acts: &mut Activations) {
+    let [vx, vy, vz, lx, ly, lz, fu, fv] = block_queries(qs).each_ref().map(|r| load(r));
+    let cu = m.config.u_channels;
+    let input = acts.input_mut();
+    match source.tiled_plane().filter(|_| !m.config.parallax) {
+        Some(p) => fetch(p, &taps(p, fu, fv, true), &mut input[..cu]),
+        None => scalar_positional(m, source, qs, &mut input[..cu]),
+    }
+    let (ph, pd) = match (&m.plane_h, &m.plane_d) {
+        (Some(ph), Some(pd)) => (ph, pd),
+        _ => {
+            for (row, v) in input[cu..cu + 4].iter_mut().zip([vx, vy, lx, ly]) {
+                store(row, v);
+            }
+            return;
+        }
+    };
+    // half_diff
+    let (sx, sy, sz) = (add(vx, lx), add(vy, ly), add(vz, lz));
+    let len = sqrt(add(add(mul(sx, sx), mul(sy, sy)), mul(sz, sz)));
+    let ok = cmp::<_CMP_GE_OQ>(len, splat(DEGENERATE_HALF_LENGTH));
+    let hx = maskz_div(ok, sx, len);
+    let hy = maskz_div(ok, sy, len);
+    let hz = mask_div(splat(1.0), ok, sz, len);
+    let sin_h = length2(hx, hy);
+    let off_pole = cmp::<_CMP_GE_OQ>(sin_h, splat(POLE_SIN_THETA_H));
+    let sin_l = length2(lx, ly);
+    let lit = cmp::<_CMP_GT_OQ>(sin_l, splat(0.0));
+    let cos_phi = mask_div(mask_div(splat(1.0), lit, lx, sin_l), off_pole, hx, sin_h);
+    let sin_phi = mask_div(maskz_div(lit, ly, sin_l), off_pole, hy, sin_h);
+    // temp = rotate_z(light, cos_phi, -sin_phi); diff = rotate_y(temp, cos_h, -sin_h)
+    let (ns_phi, ns_h) = (neg(sin_phi), neg(sin_h));
+    let tx = sub(mul(lx, cos_phi), mul(ly, ns_phi));
+    let ty = add(mul(lx, ns_phi), mul(ly, cos_phi));
+    let dx = add(mul(tx, hz), mul(lz, ns_h));
+    let dy = ty;
+
+    let cd = m.config.dir_channels;
+    let (au, av) = hemisphere_to_plane(hx, hy);
+    fetch(ph, &taps(ph, au, av, false), &mut input[cu..cu + cd]);
+    let (bu, bv) = hemisphere_to_plane(dx, dy);
+    let rows_d = &mut input[cu + cd..cu + 2 * cd];
+    fetch(pd, &taps(pd, bu, bv, false), rows_d);
+    let Some(ring) = m.ring_d.as_ref().filter(|_| m.config.pole_blend) else { return };
+    let blend_sin = super::pole::pole_blend_sin(m.config.dir_resolution);
+    let t = min(div(sin_h, splat(blend_sin)), splat(1.0));
+    let w = sub(splat(1.0), mul(mul(t, t), sub(splat(3.0), add(t, t))));
+    let blended = cmp::<_CMP_GT_OQ>(w, splat(0.0));
+    if !any(blended) {
+        return;
+    }
+    let mut r = [[0.0f32; LANES]; crate::model::plane::MAX_CHANNELS];
+    fetch(ring, &taps(ring, length2(dx, dy), splat(0.5), false), &mut r[..cd]);
+    let keep = sub(splat(1.0), w);
+    for (row, rc) in rows_d.iter_mut().zip(&r) {
+        let o = load(row);
+        let mixed = add(mul(keep, o), mul(w, load(rc)));
+        store(row, blend(blended, o, mixed));
+    }
+}
