@@ -148,6 +148,29 @@ impl Default for TrainConfig {
     }
 }
 
+/// `drawn` ordered by texel (row y, then column x; stable: draws of one texel keep their order),
+/// by two counting passes (columns, then rows): O(n + w + h), where a comparison sort of a
+/// 65,536-sample batch was 3-4 % of a training step.
+fn texel_order(drawn: Vec<(SampleIndex, u32)>, w: u32, h: u32) -> Vec<(SampleIndex, u32)> {
+    let pass = |items: Vec<(SampleIndex, u32)>, buckets: u32, key: fn(&SampleIndex) -> u32| {
+        let mut start = vec![0usize; buckets as usize + 1];
+        for (i, _) in &items {
+            start[key(i) as usize + 1] += 1;
+        }
+        for b in 0..buckets as usize {
+            start[b + 1] += start[b];
+        }
+        let mut out = items.clone();
+        for item in items {
+            let b = &mut start[key(&item.0) as usize];
+            out[*b] = item;
+            *b += 1;
+        }
+        out
+    };
+    pass(pass(drawn, w, |i| i.x), h, |i| i.y)
+}
+
 /// How far through its schedules (blur, learning-rate decay) a run is, in [0, 1]: the fraction
 /// of its steps done or, with a time budget, of the budget spent, whichever is larger. Keyed
 /// to steps alone, a run given more steps than its budget reaches would end before its blur
@@ -417,7 +440,7 @@ impl<'a> Trainer<'a> {
         }
         let (w, h) = (self.source.width(), self.source.height());
         let nl = self.source.lights().len() as u32;
-        let mut idx: Vec<(SampleIndex, u32)> = (0..n)
+        let drawn: Vec<(SampleIndex, u32)> = (0..n)
             .map(|_| {
                 let p = pairs[rng.below(pairs.len() as u32) as usize];
                 (SampleIndex { view: p / nl, light: p % nl, x: rng.below(w), y: rng.below(h) }, p)
@@ -427,7 +450,7 @@ impl<'a> Trainer<'a> {
         // but neighbouring samples now read and scatter into neighbouring texels of the planes
         // (at 400^2 x 8 channels f_U and its gradient are 5 MB each, beyond this CPU's caches:
         // random order made fetch and scatter a third of a step) and of a factorised file.
-        idx.sort_unstable_by_key(|(i, _)| i.y * w + i.x);
+        let idx = texel_order(drawn, w, h);
         let only: Vec<SampleIndex> = idx.iter().map(|i| i.0).collect();
         let mut values = vec![Vec3::ZERO; n];
         self.source.sample_batch(&only, &mut values);
@@ -810,6 +833,18 @@ mod tests {
 
     /// The schedules follow the larger of the steps' and the time budget's fraction, so a run the
     /// clock ends is annealed when it ends; without a budget, steps alone.
+    #[test]
+    fn texel_order_sorts_by_row_then_column_and_keeps_every_draw() {
+        let mut r = Rng::new(4);
+        let (w, h) = (7, 5);
+        let drawn: Vec<(SampleIndex, u32)> =
+            (0..500).map(|p| (SampleIndex { view: p, light: 0, x: r.below(w), y: r.below(h) }, p)).collect();
+        let sorted = texel_order(drawn.clone(), w, h);
+        let mut want = drawn;
+        want.sort_by_key(|(i, _)| (i.y, i.x)); // stable, as texel_order
+        assert_eq!(sorted, want);
+    }
+
     #[test]
     fn schedules_follow_steps_or_the_clock() {
         assert_eq!(schedule_fraction(50, 100, 1e9, None), 0.5);

@@ -80,6 +80,45 @@ fn f16_bits_to_f32(h: u16) -> f32 {
 /// f16 path (AVX lanes), so both agree to the last bit there.
 #[inline]
 pub(super) fn dot(u: &[f32], v: &[u8], scalar: Precision) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if scalar == Precision::F16 && std::is_x86_feature_detected!("avx") && std::is_x86_feature_detected!("f16c") {
+        // SAFETY: the CPU has AVX and F16C (checked on the line above).
+        return unsafe { dot_f16c(u, v) };
+    }
+    dot_portable(u, v, scalar)
+}
+
+/// [`dot`] of f16 scalars in one ymm register: eight values converted by `vcvtph2ps` (exact,
+/// as [`f16_bits_to_f32`]), multiplied and added without fusing into the same eight lanes and
+/// reduced in the same order as [`dot_portable`], so the same bits. The portable code,
+/// compiled for SSE2, converted by shifts and masks and was a tenth of a training step from a
+/// UBO2014-sized file (`perf record` of `dfmf_train`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx,f16c")]
+fn dot_f16c(u: &[f32], v: &[u8]) -> f32 {
+    use std::arch::x86_64::*;
+    let mut acc = _mm256_setzero_ps();
+    let (uc, vc) = (u.chunks_exact(8), v.chunks_exact(16));
+    let (ur, vr) = (uc.remainder(), vc.remainder());
+    for (a, b) in uc.zip(vc) {
+        // SAFETY: `a` is 8 readable f32 (32 bytes) and `b` 16 readable bytes; the unaligned
+        // loads need no alignment.
+        let (a, b) = unsafe { (_mm256_loadu_ps(a.as_ptr()), _mm_loadu_si128(b.as_ptr().cast())) };
+        acc = _mm256_add_ps(acc, _mm256_mul_ps(a, _mm256_cvtph_ps(b)));
+    }
+    let mut lanes = [0f32; 8];
+    // SAFETY: `lanes` is 8 writable f32 (32 bytes); no alignment requirement.
+    unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), acc) };
+    for (j, (a, b)) in ur.iter().zip(vr.chunks_exact(2)).enumerate() {
+        lanes[j] += a * f16_bits_to_f32(u16::from_le_bytes([b[0], b[1]]));
+    }
+    let s: [f32; 4] = std::array::from_fn(|j| lanes[j] + lanes[j + 4]);
+    (s[0] + s[1]) + (s[2] + s[3])
+}
+
+/// [`dot`] in portable code (the reference; f32 scalars always).
+#[inline]
+fn dot_portable(u: &[f32], v: &[u8], scalar: Precision) -> f32 {
     let mut acc = [0f32; 8];
     match scalar {
         Precision::F16 => {
@@ -121,6 +160,33 @@ mod tests {
             let x = f16::from_bits(h);
             if x.is_finite() {
                 assert_eq!(f16_bits_to_f32(h).to_bits(), x.to_f32().to_bits(), "bits {h:#06x}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_f16c_dot_gives_the_portable_bits() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !(std::is_x86_feature_detected!("avx") && std::is_x86_feature_detected!("f16c")) {
+                eprintln!("no F16C here: the portable dot is the only one");
+                return;
+            }
+            let mut r = crate::rng::Rng::new(5);
+            for k in [1usize, 7, 8, 9, 16, 31, 32, 33, 64, 65, 130] {
+                let u: Vec<f32> = (0..k).map(|_| r.normal()).collect();
+                // Normals, subnormals (6e-8) and both signs of zero among the f16 values.
+                let v: Vec<u16> = (0..k)
+                    .map(|i| match i % 5 {
+                        0 => 0x8000,
+                        1 => (r.below(0x3ff) + 1) as u16 | if i % 2 == 0 { 0x8000 } else { 0 },
+                        _ => f16::from_f32(r.normal() * 100.0).to_bits(),
+                    })
+                    .collect();
+                let bytes: Vec<u8> = v.iter().flat_map(|h| h.to_le_bytes()).collect();
+                // SAFETY: the CPU has AVX and F16C (checked above).
+                let fast = unsafe { dot_f16c(&u, &bytes) };
+                assert_eq!(fast.to_bits(), dot_portable(&u, &bytes, Precision::F16).to_bits(), "k={k}");
             }
         }
     }
