@@ -30,6 +30,16 @@ impl NeuralModel {
     /// Fills the input rows from training-style samples (texel-centre positions, precomputed
     /// direction codes); short blocks repeat their last sample.
     fn encode_samples(&self, samples: &[TrainSample], acts: &mut Activations, taps: &mut BlockTaps) {
+        #[cfg(target_arch = "x86_64")]
+        if !self.config.parallax && super::simd_avx2::supported() {
+            // SAFETY: `supported()` checked AVX2 and FMA.
+            return unsafe { super::simd_avx2::fill_samples(self, samples, acts, taps) };
+        }
+        self.encode_samples_scalar(samples, acts, taps);
+    }
+
+    /// [`NeuralModel::encode_samples`] one lane at a time (the reference, and the parallax path).
+    pub(super) fn encode_samples_scalar(&self, samples: &[TrainSample], acts: &mut Activations, taps: &mut BlockTaps) {
         let cu = self.config.u_channels;
         let mut f = [0.0f32; crate::model::plane::MAX_CHANNELS];
         for l in 0..LANES {

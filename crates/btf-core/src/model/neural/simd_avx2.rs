@@ -9,15 +9,19 @@
 //! An 8-channel plane's fetch loads each lane's four texels whole (one ymm register each),
 //! blends them with the lane's broadcast weights, and transposes the two 8 x 8 results (lanes
 //! 0..8 and 8..16) into the channel rows; other channel counts gather.
+//!
+//! The training encoder ([`fill_samples`]) uses the same taps and fetches on training samples
+//! (texel centres, precomputed direction codes) and keeps each lane's taps for the backward
+//! pass; it runs on every CPU with AVX2 (AVX-512 ones included).
 
 use std::arch::x86_64::*;
 
-use super::NeuralModel;
 use super::simd::{ATAN, block_queries, scalar_positional};
+use super::{BlockTaps, NeuralModel, TrainSample};
 use crate::model::PositionalFeatures;
 use crate::model::Query;
 use crate::model::mlp::{Activations, LANES, Lane};
-use crate::model::plane::FeaturePlane;
+use crate::model::plane::{FeaturePlane, Taps};
 use crate::rusinkiewicz::{DEGENERATE_HALF_LENGTH, POLE_SIN_THETA_H};
 
 const _: () = assert!(LANES == 16, "two ymm registers hold one Lane");
@@ -390,5 +394,163 @@ pub(super) fn fill_block(m: &NeuralModel, source: &dyn PositionalFeatures, qs: &
         let o = load(row);
         let mixed = add(mul(keep, o), mul(w, load(rc)));
         store(row, blend(blended, o, mixed));
+    }
+}
+
+/// Taps of 16 lanes into the per-lane [`Taps`] the backward pass scatters through.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn store_taps(t: &Taps16, out: &mut [Taps; LANES]) {
+    let mut off = [[0i32; LANES]; 4];
+    let mut w = [[0.0f32; LANES]; 4];
+    for k in 0..4 {
+        let (lo, hi) = off[k].split_at_mut(8);
+        // SAFETY: 8 i32 (32 bytes) written to each half, no alignment requirement.
+        unsafe {
+            _mm256_storeu_si256(lo.as_mut_ptr().cast(), t.offsets[k].0);
+            _mm256_storeu_si256(hi.as_mut_ptr().cast(), t.offsets[k].1);
+        }
+        store(&mut w[k], t.weights[k]);
+    }
+    for (l, o) in out.iter_mut().enumerate() {
+        // Offsets are within the plane's data (clamped in `taps`): non-negative.
+        *o = Taps { offsets: std::array::from_fn(|k| off[k][l] as u32), weights: std::array::from_fn(|k| w[k][l]) };
+    }
+}
+
+/// The training encoder (`encode_samples`: texel-centre positions and precomputed direction
+/// codes, the taps kept in `bt` for the backward pass) over one block of 1..=16 samples (a
+/// short block repeating its last), for models without the parallax offset. The same taps and
+/// the same sums in the same order as the scalar code, so the same bits (tested).
+#[target_feature(enable = "avx2,fma")]
+pub(super) fn fill_samples(m: &NeuralModel, samples: &[TrainSample], acts: &mut Activations, bt: &mut BlockTaps) {
+    let mut q = [[0.0f32; LANES]; 8];
+    for l in 0..LANES {
+        let s = &samples[l.min(samples.len() - 1)];
+        let (a, b, r) = (s.code.a, s.code.b, s.code.ring);
+        for (row, v) in q.iter_mut().zip([s.uv.x, s.uv.y, a.x, a.y, b.x, b.y, r.x, r.y]) {
+            row[l] = v;
+        }
+    }
+    let [u, v, ax, ay, bx, by, ring_w, ring_y] = q.each_ref().map(|r| load(r));
+    let cu = m.config.u_channels;
+    let input = acts.input_mut();
+    let tu = taps(&m.plane_u, u, v, true);
+    store_taps(&tu, &mut bt.u);
+    fetch(&m.plane_u, &tu, &mut input[..cu]);
+    let (ph, pd) = match (&m.plane_h, &m.plane_d) {
+        (Some(ph), Some(pd)) => (ph, pd),
+        _ => {
+            for (row, v) in input[cu..cu + 4].iter_mut().zip([ax, ay, bx, by]) {
+                store(row, v);
+            }
+            return;
+        }
+    };
+    let cd = m.config.dir_channels;
+    let th = taps(ph, ax, ay, false);
+    store_taps(&th, &mut bt.h);
+    fetch(ph, &th, &mut input[cu..cu + cd]);
+    let td = taps(pd, bx, by, false);
+    store_taps(&td, &mut bt.d);
+    let rows_d = &mut input[cu + cd..cu + 2 * cd];
+    fetch(pd, &td, rows_d);
+    bt.ring_w = [0.0; LANES];
+    let Some(ring) = m.ring_d.as_ref() else { return };
+    let blended = cmp::<_CMP_GT_OQ>(ring_w, splat(0.0));
+    if !any(blended) {
+        return;
+    }
+    let tr = taps(ring, ring_y, splat(0.5), false);
+    store_taps(&tr, &mut bt.ring);
+    store(&mut bt.ring_w, and(blended, ring_w));
+    let mut r = [[0.0f32; LANES]; crate::model::plane::MAX_CHANNELS];
+    fetch(ring, &tr, &mut r[..cd]);
+    let keep = sub(splat(1.0), ring_w);
+    for (row, rc) in rows_d.iter_mut().zip(&r) {
+        let o = load(row);
+        store(row, blend(blended, o, add(mul(keep, o), mul(ring_w, load(rc)))));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::Vec3;
+
+    use super::*;
+    use crate::model::neural::NeuralConfig;
+    use crate::model::plane::texel_centre;
+    use crate::{Direction, rng::Rng};
+
+    /// Training samples of every kind the encoder branches on: random pairs, mirror pairs (h at
+    /// the pole: the ring blend), grazing pairs; texel centres over the whole plane.
+    fn samples(m: &NeuralModel, w: u32, h: u32) -> Vec<TrainSample> {
+        let mut r = Rng::new(3);
+        let d = |t: f32, p: f32| Direction::from_spherical(t, p).unwrap();
+        (0..200)
+            .map(|i| {
+                let (t, p) = (r.f32() * 1.5, r.f32() * 6.3);
+                let (v, l) = match i % 3 {
+                    0 => (d(t, p), d(r.f32() * 1.5, r.f32() * 6.3)),
+                    1 => (d(t, p), d(t + 0.02 * (r.f32() - 0.5), p + std::f32::consts::PI + 0.02 * r.f32())),
+                    _ => (d(1.57, p), d(1.56, p + 3.0)),
+                };
+                TrainSample {
+                    uv: texel_centre(r.below(w), r.below(h), w, h),
+                    code: m.direction_code(v, l),
+                    slope: glam::Vec2::ZERO,
+                    target: Vec3::ZERO,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_training_encoder_gives_the_scalar_bits_and_taps() {
+        if !supported() {
+            eprintln!("no AVX2 here: the training encoder is the scalar one");
+            return;
+        }
+        let tp = NeuralConfig::triple_plane();
+        let configs = [
+            tp.clone(),
+            tp.to_builder().pole_blend(true).build().unwrap(),
+            tp.to_builder().pole_blend(false).build().unwrap(),
+            tp.to_builder().u_channels(5).dir_channels(3).pole_blend(true).build().unwrap(),
+            NeuralConfig::neumip(),
+        ];
+        for (ci, cfg) in configs.into_iter().enumerate() {
+            let (w, h) = (16, 12);
+            let mut m = NeuralModel::new(cfg, w, h, Vec3::splat(0.3), 4).unwrap();
+            let mut rng = Rng::new(ci as u64);
+            m.edit_plane_values(|p| p.iter_mut().for_each(|v| *v = rng.normal()));
+            m.refresh_ring();
+            let (mut a, mut b) = (Activations::new(&m.mlp), Activations::new(&m.mlp));
+            let (mut ta, mut tb) = (BlockTaps::default(), BlockTaps::default());
+            let mut blended = 0;
+            for block in samples(&m, w, h).chunks(LANES) {
+                m.encode_samples_scalar(block, &mut a, &mut ta);
+                // SAFETY: `supported()` checked AVX2 and FMA.
+                unsafe { fill_samples(&m, block, &mut b, &mut tb) };
+                let bits = |x: &Activations| -> Vec<Vec<u32>> {
+                    x.acts[0].iter().map(|row| row[..block.len()].iter().map(|v| v.to_bits()).collect()).collect()
+                };
+                assert_eq!(bits(&a), bits(&b), "config {ci}: inputs");
+                for l in 0..block.len() {
+                    assert_eq!(ta.u[l], tb.u[l], "config {ci} lane {l}: f_U taps");
+                    if m.plane_h.is_some() {
+                        assert_eq!((ta.h[l], ta.d[l]), (tb.h[l], tb.d[l]), "config {ci} lane {l}: f_H / f_D taps");
+                    }
+                    assert_eq!(ta.ring_w[l].to_bits(), tb.ring_w[l].to_bits(), "config {ci} lane {l}: ring weight");
+                    if ta.ring_w[l] > 0.0 {
+                        blended += 1;
+                        assert_eq!(ta.ring[l], tb.ring[l], "config {ci} lane {l}: ring taps");
+                    }
+                }
+            }
+            if m.ring_d.is_some() {
+                assert!(blended > 0, "config {ci}: no sample in the pole blend");
+            }
+        }
     }
 }
