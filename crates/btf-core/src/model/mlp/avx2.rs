@@ -13,9 +13,10 @@ use super::{Activations, LANES, Lane, Layer, Mlp, MlpGrads};
 
 const _: () = assert!(LANES == 16, "two ymm registers hold one Lane");
 
-/// One Lane in two ymm registers (lanes 0..8, 8..16).
+/// One Lane in two ymm registers (lanes 0..8, 8..16); shared by every AVX2 kernel (the int8
+/// MLP's, the block encoder's).
 #[derive(Clone, Copy)]
-struct V(__m256, __m256);
+pub(crate) struct V(pub(crate) __m256, pub(crate) __m256);
 
 #[target_feature(enable = "avx2")]
 #[inline]
@@ -25,13 +26,13 @@ fn zero() -> V {
 
 #[target_feature(enable = "avx2")]
 #[inline]
-fn splat(s: f32) -> V {
+pub(crate) fn splat(s: f32) -> V {
     V(_mm256_set1_ps(s), _mm256_set1_ps(s))
 }
 
 #[target_feature(enable = "avx2")]
 #[inline]
-fn load(l: &Lane) -> V {
+pub(crate) fn load(l: &Lane) -> V {
     let (lo, hi) = l.split_at(8);
     // SAFETY: `lo` and `hi` are 8 readable f32 (32 bytes) each and `loadu` has no alignment
     // requirement.
@@ -40,7 +41,7 @@ fn load(l: &Lane) -> V {
 
 #[target_feature(enable = "avx2")]
 #[inline]
-fn store(l: &mut Lane, v: V) {
+pub(crate) fn store(l: &mut Lane, v: V) {
     let (lo, hi) = l.split_at_mut(8);
     // SAFETY: `lo` and `hi` are 8 writable f32 (32 bytes) each and `storeu` has no alignment
     // requirement.

@@ -14,6 +14,7 @@
 
 use std::arch::x86_64::*;
 
+use super::avx2::{V, load, store};
 use super::int8::{QMAX, QuantizedLayer, QuantizedMlp};
 use super::{Activations, LANES, Lane};
 
@@ -27,26 +28,6 @@ struct W(__m256i, __m256i);
 #[inline]
 fn zero() -> W {
     W(_mm256_setzero_si256(), _mm256_setzero_si256())
-}
-
-/// A [`Lane`] as two ymm registers of f32.
-#[target_feature(enable = "avx2")]
-#[inline]
-fn load(l: &Lane) -> (__m256, __m256) {
-    let (lo, hi) = l.split_at(8);
-    // SAFETY: `lo` and `hi` are 8 readable f32 (32 bytes) each; `loadu` needs no alignment.
-    unsafe { (_mm256_loadu_ps(lo.as_ptr()), _mm256_loadu_ps(hi.as_ptr())) }
-}
-
-#[target_feature(enable = "avx2")]
-#[inline]
-fn store(l: &mut Lane, v: (__m256, __m256)) {
-    let (lo, hi) = l.split_at_mut(8);
-    // SAFETY: `lo` and `hi` are 8 writable f32 (32 bytes) each; `storeu` needs no alignment.
-    unsafe {
-        _mm256_storeu_ps(lo.as_mut_ptr(), v.0);
-        _mm256_storeu_ps(hi.as_mut_ptr(), v.1);
-    }
 }
 
 /// `v` clamped to [lo, hi] (a NaN becomes `lo`, as in `vnni.rs`), rounded to the nearest
@@ -78,7 +59,7 @@ fn pack_input(rows: &[Lane], inv: &[f32], words: &mut [W]) -> u16 {
     let abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(i32::MAX));
     let inf = _mm256_set1_ps(f32::INFINITY);
     for (i, (row, &inv_i)) in rows.iter().zip(inv).enumerate() {
-        let (x0, x1) = load(row);
+        let V(x0, x1) = load(row);
         let is_finite = |x: __m256| _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(x, abs_mask), inf));
         finite &= (is_finite(x0) | is_finite(x1) << 8) as u16;
         let s = _mm256_set1_ps(inv_i);
@@ -139,7 +120,7 @@ fn rows<const R: usize, const SIGNED: bool>(layer: &QuantizedLayer, j0: usize, x
                 if *relu {
                     (v0, v1) = (_mm256_max_ps(v0, _mm256_setzero_ps()), _mm256_max_ps(v1, _mm256_setzero_ps()));
                 }
-                store(&mut out[j0 + r], (v0, v1));
+                store(&mut out[j0 + r], V(v0, v1));
             }
         }
     }

@@ -469,7 +469,7 @@ fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
 }
 
 #[cfg(target_arch = "x86_64")]
-mod avx2;
+pub(crate) mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 /// A [`Lane`] to and from an AVX-512 register.

@@ -20,6 +20,7 @@ use super::simd::{ATAN, block_queries, scalar_positional};
 use super::{BlockTaps, NeuralModel, TrainSample};
 use crate::model::PositionalFeatures;
 use crate::model::Query;
+use crate::model::mlp::avx2::{V, load, splat, store};
 use crate::model::mlp::{Activations, LANES, Lane};
 use crate::model::plane::{FeaturePlane, Taps};
 use crate::rusinkiewicz::{DEGENERATE_HALF_LENGTH, POLE_SIN_THETA_H};
@@ -31,9 +32,7 @@ pub(super) fn supported() -> bool {
     std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
 }
 
-/// One [`Lane`] of f32 (lanes 0..8, 8..16); a mask holds all-ones lanes where true.
-#[derive(Clone, Copy)]
-struct V(__m256, __m256);
+// A mask is a `V` with all-ones lanes where true.
 
 /// One [`Lane`] of i32.
 #[derive(Clone, Copy)]
@@ -67,33 +66,8 @@ pairwise! {
 
 #[target_feature(enable = "avx2")]
 #[inline]
-fn splat(x: f32) -> V {
-    V(_mm256_set1_ps(x), _mm256_set1_ps(x))
-}
-
-#[target_feature(enable = "avx2")]
-#[inline]
 fn isplat(x: i32) -> I {
     I(_mm256_set1_epi32(x), _mm256_set1_epi32(x))
-}
-
-#[target_feature(enable = "avx2")]
-#[inline]
-fn load(l: &Lane) -> V {
-    let (lo, hi) = l.split_at(8);
-    // SAFETY: `lo` and `hi` are 8 readable f32 (32 bytes) each; `loadu` needs no alignment.
-    unsafe { V(_mm256_loadu_ps(lo.as_ptr()), _mm256_loadu_ps(hi.as_ptr())) }
-}
-
-#[target_feature(enable = "avx2")]
-#[inline]
-fn store(l: &mut Lane, v: V) {
-    let (lo, hi) = l.split_at_mut(8);
-    // SAFETY: `lo` and `hi` are 8 writable f32 (32 bytes) each; `storeu` needs no alignment.
-    unsafe {
-        _mm256_storeu_ps(lo.as_mut_ptr(), v.0);
-        _mm256_storeu_ps(hi.as_mut_ptr(), v.1);
-    }
 }
 
 /// The lanes where `a P b` (an `_CMP_*` predicate), as a mask.
@@ -198,6 +172,26 @@ struct Taps16 {
     weights: [V; 4],
 }
 
+impl Taps16 {
+    /// The offsets and weights as arrays, `[tap][lane]`.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn per_lane(&self) -> ([[i32; LANES]; 4], [[f32; LANES]; 4]) {
+        let mut off = [[0i32; LANES]; 4];
+        let mut w = [[0.0f32; LANES]; 4];
+        for k in 0..4 {
+            let (lo, hi) = off[k].split_at_mut(8);
+            // SAFETY: 8 i32 (32 bytes) written to each half, no alignment requirement.
+            unsafe {
+                _mm256_storeu_si256(lo.as_mut_ptr().cast(), self.offsets[k].0);
+                _mm256_storeu_si256(hi.as_mut_ptr().cast(), self.offsets[k].1);
+            }
+            store(&mut w[k], self.weights[k]);
+        }
+        (off, w)
+    }
+}
+
 /// `texel_taps` of 16 lanes (`wrap` for f_U, clamp otherwise), as `simd::taps`.
 #[target_feature(enable = "avx2")]
 #[inline]
@@ -273,17 +267,7 @@ fn fetch(plane: &FeaturePlane, t: &Taps16, rows: &mut [Lane]) {
 #[target_feature(enable = "avx2")]
 #[inline]
 fn fetch8(data: &[f32], t: &Taps16, rows: &mut [Lane]) {
-    let mut off = [[0i32; LANES]; 4];
-    let mut w = [[0.0f32; LANES]; 4];
-    for k in 0..4 {
-        let (lo, hi) = off[k].split_at_mut(8);
-        // SAFETY: 8 i32 (32 bytes) written to each half, no alignment requirement.
-        unsafe {
-            _mm256_storeu_si256(lo.as_mut_ptr().cast(), t.offsets[k].0);
-            _mm256_storeu_si256(hi.as_mut_ptr().cast(), t.offsets[k].1);
-        }
-        store(&mut w[k], t.weights[k]);
-    }
+    let (off, w) = t.per_lane();
     let texel = |o: i32| -> __m256 {
         let s = &data[o as usize..o as usize + 8];
         // SAFETY: `s` is 8 readable f32 (32 bytes), no alignment requirement.
@@ -387,13 +371,20 @@ pub(super) fn fill_block(m: &NeuralModel, source: &dyn PositionalFeatures, qs: &
     if !any(blended) {
         return;
     }
+    blend_ring(ring, &taps(ring, length2(dx, dy), splat(0.5), false), w, blended, rows_d);
+}
+
+/// `rows` = (1 - w) rows + w R where `mask`, R the ring table's fetch at `t` (the operations of
+/// `pole::blend_ring`).
+#[target_feature(enable = "avx2")]
+#[inline]
+fn blend_ring(ring: &FeaturePlane, t: &Taps16, w: V, mask: V, rows: &mut [Lane]) {
     let mut r = [[0.0f32; LANES]; crate::model::plane::MAX_CHANNELS];
-    fetch(ring, &taps(ring, length2(dx, dy), splat(0.5), false), &mut r[..cd]);
+    fetch(ring, t, &mut r[..rows.len()]);
     let keep = sub(splat(1.0), w);
-    for (row, rc) in rows_d.iter_mut().zip(&r) {
+    for (row, rc) in rows.iter_mut().zip(&r) {
         let o = load(row);
-        let mixed = add(mul(keep, o), mul(w, load(rc)));
-        store(row, blend(blended, o, mixed));
+        store(row, blend(mask, o, add(mul(keep, o), mul(w, load(rc)))));
     }
 }
 
@@ -401,17 +392,7 @@ pub(super) fn fill_block(m: &NeuralModel, source: &dyn PositionalFeatures, qs: &
 #[target_feature(enable = "avx2")]
 #[inline]
 fn store_taps(t: &Taps16, out: &mut [Taps; LANES]) {
-    let mut off = [[0i32; LANES]; 4];
-    let mut w = [[0.0f32; LANES]; 4];
-    for k in 0..4 {
-        let (lo, hi) = off[k].split_at_mut(8);
-        // SAFETY: 8 i32 (32 bytes) written to each half, no alignment requirement.
-        unsafe {
-            _mm256_storeu_si256(lo.as_mut_ptr().cast(), t.offsets[k].0);
-            _mm256_storeu_si256(hi.as_mut_ptr().cast(), t.offsets[k].1);
-        }
-        store(&mut w[k], t.weights[k]);
-    }
+    let (off, w) = t.per_lane();
     for (l, o) in out.iter_mut().enumerate() {
         // Offsets are within the plane's data (clamped in `taps`): non-negative.
         *o = Taps { offsets: std::array::from_fn(|k| off[k][l] as u32), weights: std::array::from_fn(|k| w[k][l]) };
@@ -464,13 +445,7 @@ pub(super) fn fill_samples(m: &NeuralModel, samples: &[TrainSample], acts: &mut 
     let tr = taps(ring, ring_y, splat(0.5), false);
     store_taps(&tr, &mut bt.ring);
     store(&mut bt.ring_w, and(blended, ring_w));
-    let mut r = [[0.0f32; LANES]; crate::model::plane::MAX_CHANNELS];
-    fetch(ring, &tr, &mut r[..cd]);
-    let keep = sub(splat(1.0), ring_w);
-    for (row, rc) in rows_d.iter_mut().zip(&r) {
-        let o = load(row);
-        store(row, blend(blended, o, add(mul(keep, o), mul(ring_w, load(rc)))));
-    }
+    blend_ring(ring, &tr, ring_w, blended, rows_d);
 }
 
 #[cfg(test)]
