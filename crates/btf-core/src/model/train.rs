@@ -831,8 +831,7 @@ mod tests {
         assert_eq!(second.model, whole.model, "resume must reproduce the uninterrupted run");
     }
 
-    /// The schedules follow the larger of the steps' and the time budget's fraction, so a run the
-    /// clock ends is annealed when it ends; without a budget, steps alone.
+    /// The batch's texel order is a stable sort by (row, column) that keeps every draw.
     #[test]
     fn texel_order_sorts_by_row_then_column_and_keeps_every_draw() {
         let mut r = Rng::new(4);
@@ -845,6 +844,8 @@ mod tests {
         assert_eq!(sorted, want);
     }
 
+    /// The schedules follow the larger of the steps' and the time budget's fraction, so a run the
+    /// clock ends is annealed when it ends; without a budget, steps alone.
     #[test]
     fn schedules_follow_steps_or_the_clock() {
         assert_eq!(schedule_fraction(50, 100, 1e9, None), 0.5);
