@@ -311,6 +311,26 @@ impl BtfSamples {
             * 3
     }
 
+    /// Asks the CPU to bring sample `i`'s cache line in (x86_64; nothing elsewhere). A hint
+    /// only: it never faults and changes no value, whatever the index.
+    #[inline]
+    fn prefetch(&self, i: &SampleIndex) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+            let o = self.offset(i.view as usize, i.light as usize, i.x, i.y);
+            let p = match &self.values {
+                SampleValues::F16(v) => v.as_ptr().wrapping_add(o).cast::<i8>(),
+                SampleValues::F32(v) => v.as_ptr().wrapping_add(o).cast::<i8>(),
+            };
+            // SAFETY: SSE is part of x86_64, and a prefetch reads nothing the program sees
+            // (an address outside the buffer is ignored, never dereferenced).
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(p) }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = i;
+    }
+
     /// Writes sample (view, light, x, y). Panics on out-of-range indices.
     pub fn set(&mut self, view: usize, light: usize, x: u32, y: u32, rgb: Vec3) {
         let o = self.offset(view, light, x, y);
@@ -399,7 +419,26 @@ impl SampleSource for BtfSamples {
             SampleValues::F32(v) => Vec3::new(v[o], v[o + 1], v[o + 2]),
         }
     }
+    /// [`SampleSource::sample`] of each, with the sample 16 places on (`PREFETCH_AHEAD`) already
+    /// asked for: a training batch's samples lie at random pairs across the whole array (161 MB
+    /// for 64^2 texels on UBO2003's dome in f16), so nearly every one is a cache miss, and one
+    /// at a time they were 13 % of a training step (perf, Machine B).
+    fn sample_batch(&self, idx: &[SampleIndex], out: &mut [Vec3]) {
+        for i in idx.iter().take(PREFETCH_AHEAD) {
+            self.prefetch(i);
+        }
+        for (k, (o, i)) in out.iter_mut().zip(idx).enumerate() {
+            if let Some(ahead) = idx.get(k + PREFETCH_AHEAD) {
+                self.prefetch(ahead);
+            }
+            *o = self.sample(i.view as usize, i.light as usize, i.x, i.y);
+        }
+    }
 }
+
+/// How far ahead [`BtfSamples`]' batched reads prefetch: enough misses in flight to cover a
+/// memory latency at a few nanoseconds per sample.
+const PREFETCH_AHEAD: usize = 16;
 
 #[cfg(test)]
 mod tests {

@@ -199,14 +199,30 @@ impl FeaturePlane {
 
     /// Adds the gradient of a fetch (d loss / d features = `grad`) into `plane_grad`, a buffer
     /// shaped like this plane's data.
+    ///
+    /// A tap of weight 0 is skipped: it would add only zeros (three of the four taps at a
+    /// texel centre, where every training sample of f_U lies), so no sum changes but the sign
+    /// of a zero, and a non-finite `grad` still reaches the taps that carry the weight.
     #[inline]
     pub fn scatter_grad(&self, taps: &Taps, grad: &[f32], plane_grad: &mut [f32]) {
         let c = self.channels;
         for k in 0..4 {
-            let o = taps.offsets[k] as usize;
             let w = taps.weights[k];
-            for (dst, g) in plane_grad[o..o + c].iter_mut().zip(&grad[..c]) {
-                *dst += w * g;
+            if w == 0.0 {
+                continue;
+            }
+            let o = taps.offsets[k] as usize;
+            if c == 8 {
+                // The default planes' width as fixed-size arrays: two SSE multiply-adds, no loop.
+                let dst: &mut [f32; 8] = (&mut plane_grad[o..o + 8]).try_into().expect("invariant: 8 channels");
+                let g: &[f32; 8] = grad[..8].try_into().expect("invariant: 8 channels");
+                for (d, g) in dst.iter_mut().zip(g) {
+                    *d += w * g;
+                }
+            } else {
+                for (dst, g) in plane_grad[o..o + c].iter_mut().zip(&grad[..c]) {
+                    *dst += w * g;
+                }
             }
         }
     }

@@ -562,22 +562,30 @@ impl<'a> Trainer<'a> {
             }
             b.mg.reduce_into(&mut b.flat);
         });
-        // Reduce in chunk order (deterministic) into the first chunk's buffers.
+        // Reduce in chunk order (deterministic: every value is the same sum in the same order
+        // whatever the threads) into the first chunk's buffers. The plane gradients, as large as
+        // the planes (5 MB each for a 400^2 x 8 f_U), are summed and checked for finite values
+        // in one pass, in parallel over ranges of values.
         let (first, rest) = buffers.split_first_mut().expect("invariant: at least one chunk");
+        let mut planes_finite = true;
+        for g in 0..4 {
+            const RANGE: usize = 1 << 14;
+            planes_finite &= first.pg[g].par_chunks_mut(RANGE).enumerate().all(|(r, a)| {
+                for b in rest.iter() {
+                    a.iter_mut().zip(&b.pg[g][r * RANGE..]).for_each(|(a, x)| *a += x);
+                }
+                a.iter().all(|g| g.is_finite())
+            });
+        }
         for b in rest.iter() {
             first.loss += b.loss;
-            for g in 0..4 {
-                first.pg[g].iter_mut().zip(&b.pg[g]).for_each(|(a, x)| *a += x);
-            }
             first.flat.iter_mut().zip(&b.flat).for_each(|(a, x)| *a += x);
         }
         let loss = first.loss;
         let mut pg = std::mem::take(&mut first.pg);
         let mg = std::mem::take(&mut first.flat);
         let mean_loss = loss / (3 * self.config.batch) as f64;
-        let finite = mean_loss.is_finite()
-            && mg.iter().all(|g| g.is_finite())
-            && pg.iter().all(|p| p.iter().all(|g| g.is_finite()));
+        let finite = mean_loss.is_finite() && mg.iter().all(|g| g.is_finite()) && planes_finite;
         if !finite || mean_loss > 1e3 * self.best_loss.max(1e-6) {
             return Err(Error::Diverged {
                 step: step + 1,

@@ -250,12 +250,74 @@ pub(super) fn forward(mlp: &Mlp, a: &mut Activations) {
     }
 }
 
+/// [`super::transpose_input`] in 8 x 8 blocks of ymm shuffles (rows past the last whole block
+/// and the zero padding one value at a time): the same values, since a transpose only moves
+/// them.
+#[target_feature(enable = "avx2")]
+pub(super) fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
+    let stride = super::wgrad_stride(n_in);
+    let whole = n_in / 8 * 8;
+    for i0 in (0..whole).step_by(8) {
+        for l0 in [0, 8] {
+            let r: [__m256; 8] = std::array::from_fn(|k| {
+                let c: &[f32; 8] = x[i0 + k][l0..l0 + 8].try_into().expect("invariant: 8 lanes");
+                // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
+                unsafe { _mm256_loadu_ps(c.as_ptr()) }
+            });
+            // Pairs of rows interleaved, then quads, then the 128-bit halves exchanged: out[m]
+            // holds lane l0 + m of rows i0..i0 + 8.
+            let t = [
+                _mm256_unpacklo_ps(r[0], r[1]),
+                _mm256_unpackhi_ps(r[0], r[1]),
+                _mm256_unpacklo_ps(r[2], r[3]),
+                _mm256_unpackhi_ps(r[2], r[3]),
+                _mm256_unpacklo_ps(r[4], r[5]),
+                _mm256_unpackhi_ps(r[4], r[5]),
+                _mm256_unpacklo_ps(r[6], r[7]),
+                _mm256_unpackhi_ps(r[6], r[7]),
+            ];
+            let u = [
+                _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+                _mm256_shuffle_ps::<0xEE>(t[0], t[2]),
+                _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+                _mm256_shuffle_ps::<0xEE>(t[1], t[3]),
+                _mm256_shuffle_ps::<0x44>(t[4], t[6]),
+                _mm256_shuffle_ps::<0xEE>(t[4], t[6]),
+                _mm256_shuffle_ps::<0x44>(t[5], t[7]),
+                _mm256_shuffle_ps::<0xEE>(t[5], t[7]),
+            ];
+            let out = [
+                _mm256_permute2f128_ps::<0x20>(u[0], u[4]),
+                _mm256_permute2f128_ps::<0x20>(u[1], u[5]),
+                _mm256_permute2f128_ps::<0x20>(u[2], u[6]),
+                _mm256_permute2f128_ps::<0x20>(u[3], u[7]),
+                _mm256_permute2f128_ps::<0x31>(u[0], u[4]),
+                _mm256_permute2f128_ps::<0x31>(u[1], u[5]),
+                _mm256_permute2f128_ps::<0x31>(u[2], u[6]),
+                _mm256_permute2f128_ps::<0x31>(u[3], u[7]),
+            ];
+            for (m, v) in out.into_iter().enumerate() {
+                let at = (l0 + m) * stride + i0;
+                let c: &mut [f32; 8] = (&mut xt[at..at + 8]).try_into().expect("invariant: a whole chunk");
+                // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.
+                unsafe { _mm256_storeu_ps(c.as_mut_ptr(), v) }
+            }
+        }
+    }
+    for (l, out) in xt[..LANES * stride].chunks_exact_mut(stride).enumerate() {
+        for (o, row) in out[whole..n_in].iter_mut().zip(&x[whole..n_in]) {
+            *o = row[l];
+        }
+        out[n_in..].fill(0.0);
+    }
+}
+
 /// Backward pass over one block (see [`Mlp::backward`]).
 #[target_feature(enable = "avx2,fma")]
 pub(super) fn backward(mlp: &Mlp, a: &Activations, g: &mut MlpGrads) {
     for k in (0..mlp.layers.len()).rev() {
         let (lo, hi) = g.delta.split_at_mut(k + 1);
-        super::transpose_input(&a.acts[k], mlp.layers[k].n_in, &mut g.xt);
+        transpose_input(&a.acts[k], mlp.layers[k].n_in, &mut g.xt);
         layer_backward(
             &mlp.layers[k],
             mlp.relu_after(k),

@@ -734,6 +734,25 @@ mod tests {
         }
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_transpose_gives_the_scalar_transpose() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        for n_in in [1, 3, 8, 13, 16, 24, 27, 32, 40] {
+            let mut r = Rng::new(n_in as u64);
+            let x: Vec<Lane> = (0..n_in).map(|_| std::array::from_fn(|_| r.normal())).collect();
+            let len = LANES * wgrad_stride(n_in);
+            let (mut want, mut got) = (vec![f32::NAN; len], vec![f32::NAN; len]);
+            transpose_input(&x, n_in, &mut want);
+            // SAFETY: AVX2 detected above.
+            unsafe { avx2::transpose_input(&x, n_in, &mut got) };
+            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&want), bits(&got), "n_in {n_in}");
+        }
+    }
+
     #[test]
     fn rejects_bad_widths() {
         assert!(Mlp::new(&[3], Output::Relu, &[], 0).is_err());
