@@ -10,7 +10,9 @@
 //   0  params: GpuEvalParams (uniform)      the model's shape and the synthesis data
 //   2  planes: array<f32> (storage, read)   every feature plane (and the synthesis example)
 //   3  mlp_layers: GpuMlpLayers (uniform)   the MLP's layer table
-//   4  mlp_params: array<f32> (storage)     weights and biases (int8: codes, biases, scales)
+//   4  mlp_params                          weights and biases (int8: codes, biases, scales):
+//      uniform array<vec4<f32>, N> where they fit in 64 KiB (the seed's decoder: 12 KiB), else
+//      storage array<f32> (`ForwardMaterial::mlp_params`, `btf_gpu::MlpParams`)
 //   8  planes_f16: array<u32> (storage)     the planes in binary16 (f16 precision only)
 //   16 shade_params: GpuShadeParams (uniform)  the light's colour
 // and the scene's, group 1 binding 0: gbuffer_params: GpuGBufferParams (view_proj, eye, light,

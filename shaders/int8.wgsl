@@ -30,7 +30,7 @@ fn int8_eval_one(x: ptr<function, Activation>, n_layers: u32, output: u32) {
         for (var b = 0u; b < 4u; b++) {
             let i = 4u * g + b;
             if i < first.n_in {
-                c[b] = i32(round(clamp((*x)[i] * mlp_params[inv_at + i], -INT8_QMAX, INT8_QMAX)));
+                c[b] = i32(round(clamp((*x)[i] * mlp_param(inv_at + i), -INT8_QMAX, INT8_QMAX)));
             }
         }
         codes[g] = pack4xI8(c);
@@ -43,9 +43,9 @@ fn int8_eval_one(x: ptr<function, Activation>, n_layers: u32, output: u32) {
         for (var j = 0u; j < l.n_out; j++) {
             var acc = 0i;
             for (var g = 0u; g < groups; g++) {
-                acc += dot4I8Packed(bitcast<u32>(mlp_params[l.weight_offset + j * groups + g]), codes[g]);
+                acc += dot4I8Packed(bitcast<u32>(mlp_param(l.weight_offset + j * groups + g)), codes[g]);
             }
-            let v = fma(f32(acc), mlp_params[l.bias_offset + l.n_out + j], mlp_params[l.bias_offset + j]);
+            let v = fma(f32(acc), mlp_param(l.bias_offset + l.n_out + j), mlp_param(l.bias_offset + j));
             if !last {
                 // hidden_code: the clamp at 0 is the ReLU; codes 0..=127 are the same as signed bytes.
                 let c = u32(round(clamp(v, 0.0, INT8_QMAX)));

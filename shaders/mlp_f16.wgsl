@@ -25,9 +25,9 @@ fn f16_eval_one(x: ptr<function, Activation>, n_layers: u32, output: u32) {
     for (var k = 0u; k < n_layers; k++) {
         let l = mlp_layers.layers[k];
         for (var j = 0u; j < l.n_out; j++) {
-            var yj = f16(mlp_params[l.bias_offset + j]);
+            var yj = f16(mlp_param(l.bias_offset + j));
             for (var i = 0u; i < l.n_in; i++) {
-                yj += f16(mlp_params[l.weight_offset + j * l.n_in + i]) * a[i];
+                yj += f16(mlp_param(l.weight_offset + j * l.n_in + i)) * a[i];
             }
             if relu_after(k, n_layers, output) {
                 yj = max(yj, 0.0h);

@@ -392,6 +392,11 @@ pub struct EvalRow {
     pub fetch: String,
     /// The texture format of a hardware row.
     pub texture_format: Option<String>,
+    /// Where the MLP's parameters were read from: `uniform` or `storage`
+    /// (`btf_gpu::MlpParams::name`; `none` for PCA, which has no MLP; empty in reports
+    /// written before the choice existed, which read storage).
+    #[serde(default)]
+    pub mlp_memory: String,
     /// The times.
     #[serde(flatten)]
     pub times: RowTimes,

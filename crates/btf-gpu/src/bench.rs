@@ -5,7 +5,10 @@
 //!   each synthesis method), exact f32 and the f16 fast path ([`PlanePrecision::F16`]), the
 //!   hardware-filtered fast path of the tiled plane ([`FetchPath::Hardware`], f32 and f16
 //!   planes), the int8 MLP (`MlpArith::Int8`, f32 planes) and, where the device has
-//!   `SHADER_F16`, the f16 MLP (`MlpArith::F16`) of every source, and PCA. One warm-up call, then `repeat` timed calls: median and min. `ms` is the
+//!   `SHADER_F16`, the f16 MLP (`MlpArith::F16`) of every source, and PCA. The MLP's
+//!   parameters in uniform memory (the default where they fit, [`crate::MlpMemory::Auto`]),
+//!   and for the tiled plane and histogram blending also in a storage buffer
+//!   ([`crate::MlpMemory::Storage`]: the two memories side by side). One warm-up call, then `repeat` timed calls: median and min. `ms` is the
 //!   sum of the compute passes by device timestamps; `wall_ms` adds the upload of the queries,
 //!   the readback and the host's conversions.
 //! - `render` rows: [`Renderer::render`] of the plane scene (the 2 x 2 plane seen from 55
@@ -27,7 +30,9 @@ use btf_core::render::{Camera, Light, RenderSettings};
 use btf_core::synth::{StructureGrid, SynthMethod, SynthOptions, Synthesizer};
 use glam::Vec3;
 
-use crate::{AdapterChoice, EvalOptions, Evaluator, FetchPath, Gpu, GpuError, PlanePrecision, RenderPath, Renderer};
+use crate::{
+    AdapterChoice, EvalOptions, Evaluator, FetchPath, Gpu, GpuError, MlpMemory, PlanePrecision, RenderPath, Renderer,
+};
 use btf_core::model::mlp::MlpArith;
 
 /// The schema of [`GpuBench`].
@@ -90,12 +95,13 @@ pub fn run(
         }
         Ok((t, last.0, last.1))
     };
-    let row = |method: &str, precision: PlanePrecision, fetch: FetchPath, format: Option<String>| EvalRow {
+    let row = |e: &Evaluator, method: &str, precision: PlanePrecision, fetch: FetchPath| EvalRow {
         method: method.into(),
         precision: precision.name().into(),
         mlp: MlpArith::F32.name().into(),
         fetch: fetch.name().into(),
-        texture_format: format,
+        texture_format: e.plane_texture_format().map(|f| format!("{f:?}")),
+        mlp_memory: e.shader_options().mlp_params.name().into(),
         times: RowTimes::from_seconds(&mut [0.0], &mut [0.0], n),
         dispatches: 0,
         max_abs_diff_vs_f32: None,
@@ -117,11 +123,23 @@ pub fn run(
                 times: t.row(n),
                 dispatches,
                 max_abs_diff_vs_f32: diff_vs_f32,
-                ..row(name, precision, FetchPath::Exact, None)
+                ..row(&e, name, precision, FetchPath::Exact)
             });
             if precision == PlanePrecision::F32 {
                 exact = Some(rgb);
             }
+        }
+        if matches!(*name, "tiled" | "histogram") {
+            // The MLP's parameters in a storage buffer beside the default (uniform) row.
+            let opts = EvalOptions::with_precision(PlanePrecision::F32).with_mlp_memory(MlpMemory::Storage);
+            let e = Evaluator::with_options(&gpu, model, synth.as_ref(), opts)?;
+            let (t, rgb, dispatches) = time_eval(&e)?;
+            eval_rows.push(EvalRow {
+                times: t.row(n),
+                dispatches,
+                max_abs_diff_vs_f32: exact.as_ref().map(|x| max_abs_diff(x, &rgb)),
+                ..row(&e, name, PlanePrecision::F32, FetchPath::Exact)
+            });
         }
         // The int8 MLP and, where the device has SHADER_F16, the f16 MLP (f32 planes): every
         // method, against its f32 row.
@@ -138,7 +156,7 @@ pub fn run(
                 dispatches,
                 max_abs_diff_vs_f32: exact.as_ref().map(|x| max_abs_diff(x, &rgb)),
                 mlp: arith.name().into(),
-                ..row(name, PlanePrecision::F32, FetchPath::Exact, None)
+                ..row(&e, name, PlanePrecision::F32, FetchPath::Exact)
             });
         }
         if synth.is_none() {
@@ -146,19 +164,24 @@ pub fn run(
             for precision in precisions {
                 let e = Evaluator::with_options(&gpu, model, None, EvalOptions::new(precision, FetchPath::Hardware))?;
                 let (t, rgb, dispatches) = time_eval(&e)?;
-                let format = e.plane_texture_format().map(|f| format!("{f:?}"));
                 eval_rows.push(EvalRow {
                     times: t.row(n),
                     dispatches,
                     max_abs_diff_vs_f32: exact.as_ref().map(|x| max_abs_diff(x, &rgb)),
-                    ..row(name, precision, FetchPath::Hardware, format)
+                    ..row(&e, name, precision, FetchPath::Hardware)
                 });
             }
         }
     }
     let pca = random_pca(model.plane_u().width(), 11)?;
-    let (t, _, dispatches) = time_eval(&Evaluator::with_pca(&gpu, &pca)?)?;
-    eval_rows.push(EvalRow { times: t.row(n), dispatches, ..row("pca", PlanePrecision::F32, FetchPath::Exact, None) });
+    let e = Evaluator::with_pca(&gpu, &pca)?;
+    let (t, _, dispatches) = time_eval(&e)?;
+    eval_rows.push(EvalRow {
+        times: t.row(n),
+        dispatches,
+        mlp_memory: "none".into(),
+        ..row(&e, "pca", PlanePrecision::F32, FetchPath::Exact)
+    });
 
     let (render_rows, render_error) = match render_rows(&gpu, model, &methods, (w, h), repeat, timestamps) {
         Ok(rows) => (rows, None),
@@ -166,7 +189,13 @@ pub fn run(
     };
     let histogram = eval_rows
         .iter()
-        .find(|r| r.method == "histogram" && r.precision == "f32" && r.mlp == "f32" && r.fetch == "exact")
+        .find(|r| {
+            r.method == "histogram"
+                && r.precision == "f32"
+                && r.mlp == "f32"
+                && r.fetch == "exact"
+                && r.mlp_memory != "storage"
+        })
         .map(|r| r.times.ms_per_1920x1080_median);
     let judged = !gpu.is_software() && timestamps;
     let mut note = String::new();

@@ -63,7 +63,8 @@ use glam::Vec3;
 
 use crate::resources::{Timestamps, buffer_entry, check_size, compute_pipeline, create_module, entry};
 use crate::shaders::{
-    self, Composed, EVAL_WORKGROUP_SIZE, FetchPath, PlanePrecision, PositionalSource, ShaderOptions, binding,
+    self, Composed, EVAL_WORKGROUP_SIZE, FetchPath, MAX_UNIFORM_MLP_BYTES, MlpMemory, MlpParams, PlanePrecision,
+    PositionalSource, ShaderOptions, binding,
 };
 use crate::{Gpu, GpuError, scoped};
 use btf_core::model::mlp::MlpArith;
@@ -91,17 +92,22 @@ pub struct EvalOptions {
     /// needs a device with `wgpu::Features::SHADER_F16`, which [`crate::Gpu::new`] requests where
     /// the adapter has it). Neural models only.
     pub mlp: MlpArith,
+    /// Where the MLP's parameters live: [`MlpMemory::Auto`] (default: uniform memory where
+    /// they fit, [`crate::shaders::MAX_UNIFORM_MLP_BYTES`] and the device's
+    /// `max_uniform_buffer_binding_size`, else a storage buffer), or either forced (for
+    /// `btf bench --gpu`'s comparison).
+    pub mlp_memory: MlpMemory,
 }
 
 impl EvalOptions {
     /// The default options with `precision`.
     pub fn with_precision(precision: PlanePrecision) -> Self {
-        Self { precision, fetch: FetchPath::Exact, mlp: MlpArith::F32 }
+        Self { precision, fetch: FetchPath::Exact, mlp: MlpArith::F32, mlp_memory: MlpMemory::Auto }
     }
 
     /// Options with `precision` and `fetch`.
     pub fn new(precision: PlanePrecision, fetch: FetchPath) -> Self {
-        Self { precision, fetch, mlp: MlpArith::F32 }
+        Self { precision, fetch, mlp: MlpArith::F32, mlp_memory: MlpMemory::Auto }
     }
 
     /// `Ok` unless these options ask for [`FetchPath::Hardware`], which only the evaluator has
@@ -120,6 +126,37 @@ impl EvalOptions {
     /// These options with the MLP in `mlp`.
     pub fn with_mlp(self, mlp: MlpArith) -> Self {
         Self { mlp, ..self }
+    }
+
+    /// These options with the MLP's parameters in `mlp_memory`.
+    pub fn with_mlp_memory(self, mlp_memory: MlpMemory) -> Self {
+        Self { mlp_memory, ..self }
+    }
+}
+
+/// Where `values` MLP parameters are read from under `choice` on `device` (see
+/// [`EvalOptions::mlp_memory`]). Errors: [`MlpMemory::Uniform`] for parameters larger than
+/// the uniform limit ([`GpuError::TooLarge`]).
+fn mlp_params_memory(device: &wgpu::Device, choice: MlpMemory, values: usize) -> Result<MlpParams, GpuError> {
+    let vec4s = values.div_ceil(4);
+    let bytes = 16 * vec4s as u64;
+    let device_limit = device.limits().max_uniform_buffer_binding_size;
+    let limit = MAX_UNIFORM_MLP_BYTES.min(device_limit);
+    let fits = bytes <= limit && vec4s > 0;
+    match choice {
+        MlpMemory::Storage => Ok(MlpParams::Storage),
+        MlpMemory::Auto if !fits => Ok(MlpParams::Storage),
+        MlpMemory::Uniform if !fits => Err(GpuError::TooLarge {
+            what: "the MLP parameters in uniform memory".into(),
+            bytes,
+            limit,
+            limit_name: if device_limit < MAX_UNIFORM_MLP_BYTES {
+                "max_uniform_buffer_binding_size"
+            } else {
+                "btf_gpu::shaders::MAX_UNIFORM_MLP_BYTES"
+            },
+        }),
+        MlpMemory::Auto | MlpMemory::Uniform => Ok(MlpParams::Uniform { vec4s: vec4s as u32 }),
     }
 }
 
@@ -260,8 +297,17 @@ struct Upload<'a> {
     pca: Option<GpuPca>,
 }
 
-/// The layout of group 0: the evaluator's bindings, plus the debug ones when `debug`.
-pub(crate) fn layout_entries(debug: bool) -> Vec<wgpu::BindGroupLayoutEntry> {
+/// The binding type of `mlp_params` in `memory`.
+pub(crate) fn mlp_params_binding_type(memory: MlpParams) -> wgpu::BufferBindingType {
+    match memory {
+        MlpParams::Storage => wgpu::BufferBindingType::Storage { read_only: true },
+        MlpParams::Uniform { .. } => wgpu::BufferBindingType::Uniform,
+    }
+}
+
+/// The layout of group 0: the evaluator's bindings (`mlp_params` in `memory`), plus the debug
+/// ones when `debug`.
+pub(crate) fn layout_entries(debug: bool, memory: MlpParams) -> Vec<wgpu::BindGroupLayoutEntry> {
     let ro = wgpu::BufferBindingType::Storage { read_only: true };
     let rw = wgpu::BufferBindingType::Storage { read_only: false };
     let mut e = vec![
@@ -269,7 +315,7 @@ pub(crate) fn layout_entries(debug: bool) -> Vec<wgpu::BindGroupLayoutEntry> {
         buffer_entry(binding::QUERIES, ro),
         buffer_entry(binding::PLANES, ro),
         buffer_entry(binding::MLP_LAYERS, wgpu::BufferBindingType::Uniform),
-        buffer_entry(binding::MLP_PARAMS, ro),
+        buffer_entry(binding::MLP_PARAMS, mlp_params_binding_type(memory)),
         buffer_entry(binding::OUT_RGB, rw),
     ];
     if debug {
@@ -363,7 +409,8 @@ fn hardware_layout_entries() -> Vec<wgpu::BindGroupLayoutEntry> {
 fn check_upload_sizes(device: &wgpu::Device, up: &Upload<'_>, planes_f16: &[u32]) -> Result<(), GpuError> {
     let f32_bytes = |v: &[f32]| std::mem::size_of_val(v) as u64;
     check_size(device, "the feature planes", f32_bytes(up.planes), true)?;
-    check_size(device, "the MLP parameters", f32_bytes(up.mlp_params), true)?;
+    let in_storage = up.options.mlp_params == MlpParams::Storage;
+    check_size(device, "the MLP parameters", f32_bytes(up.mlp_params), in_storage)?;
     check_size(device, "the f16 feature planes", std::mem::size_of_val(planes_f16) as u64, true)?;
     let Some(t) = &up.textures else { return Ok(()) };
     let l = device.limits();
@@ -432,7 +479,15 @@ fn create_buffers(device: &wgpu::Device, up: &Upload<'_>, planes_f16: &[u32], ch
         queries: empty("queries", (chunk * size_of::<GpuQuery>()) as u64, U::STORAGE | U::COPY_DST),
         planes: init("planes", bytemuck::cast_slice(up.planes), U::STORAGE),
         mlp_layers: init("mlp_layers", bytemuck::bytes_of(&up.layers), U::UNIFORM),
-        mlp_params: init("mlp_params", bytemuck::cast_slice(up.mlp_params), U::STORAGE),
+        mlp_params: match up.options.mlp_params {
+            MlpParams::Storage => init("mlp_params", bytemuck::cast_slice(up.mlp_params), U::STORAGE),
+            MlpParams::Uniform { vec4s } => {
+                // The declared array's whole length, zero past the last parameter.
+                let mut padded = up.mlp_params.to_vec();
+                padded.resize(4 * vec4s as usize, 0.0);
+                init("mlp_params", bytemuck::cast_slice(&padded), U::UNIFORM)
+            }
+        },
         planes_f16: init("planes_f16", bytemuck::cast_slice(planes_f16), U::STORAGE),
         out_rgb: empty("out_rgb", out_bytes, U::STORAGE | U::COPY_SRC),
         readback: empty("readback", out_bytes, U::MAP_READ | U::COPY_DST),
@@ -597,6 +652,7 @@ impl Evaluator {
         options.precision = eval_options.precision;
         options.fetch = eval_options.fetch;
         options.mlp = eval_options.mlp;
+        options.mlp_params = mlp_params_memory(&gpu.device, eval_options.mlp_memory, data.mlp_params.len())?;
         let textures = match eval_options.fetch {
             FetchPath::Exact => None,
             FetchPath::Hardware => {
@@ -649,7 +705,7 @@ impl Evaluator {
             let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                 label: Some(name),
                 entries: &[
-                    layout_entries(false),
+                    layout_entries(false, up.options.mlp_params),
                     vec![buffer_entry(binding::PLANES_F16, wgpu::BufferBindingType::Storage { read_only: true })],
                     if hardware.is_some() { hardware_layout_entries() } else { Vec::new() },
                 ]

@@ -19,22 +19,28 @@ use btf_core::render::GpuShadeParams;
 use btf_core::synth::Synthesizer;
 use glam::Vec3;
 
-use crate::resources::{entry, storage_entry, uniform_entry};
-use crate::shaders::{self, Composed, binding, render_binding};
+use crate::evaluator::mlp_params_binding_type;
+use crate::resources::{buffer_entry, entry, storage_entry, uniform_entry};
+use crate::shaders::{self, Composed, MlpParams, binding, render_binding};
 use crate::{EvalOptions, Evaluator, Gpu, GpuError, scoped};
 
 /// The material's bindings (group 0, the fragment stage): the evaluator's model buffers and the
-/// light's colour, binding by binding as listed in `shaders/forward.wgsl`.
-pub fn forward_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
+/// light's colour, binding by binding as listed in `shaders/forward.wgsl`, with `mlp_params`
+/// in `memory` (a material's own: [`ForwardMaterial::mlp_params`]).
+pub fn forward_layout(device: &wgpu::Device, memory: MlpParams) -> wgpu::BindGroupLayout {
     let fragment = wgpu::ShaderStages::FRAGMENT;
     let storage = |binding| wgpu::BindGroupLayoutEntry { visibility: fragment, ..storage_entry(binding) };
+    let params = wgpu::BindGroupLayoutEntry {
+        visibility: fragment,
+        ..buffer_entry(binding::MLP_PARAMS, mlp_params_binding_type(memory))
+    };
     device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
         label: Some("btf.forward"),
         entries: &[
             uniform_entry(binding::PARAMS, fragment),
             storage(binding::PLANES),
             uniform_entry(binding::MLP_LAYERS, fragment),
-            storage(binding::MLP_PARAMS),
+            params,
             storage(binding::PLANES_F16),
             uniform_entry(render_binding::SHADE_PARAMS, fragment),
         ],
@@ -101,7 +107,7 @@ impl ForwardMaterial {
             let eval_params = uniform("btf.forward.eval_params", bytemuck::bytes_of(&eval));
             let shade = GpuShadeParams { width: 0, height: 0, exposure: 1.0, pad0: 0, color: [1.0, 1.0, 1.0, 0.0] };
             let shade_params = uniform("btf.forward.shade_params", bytemuck::bytes_of(&shade));
-            let layout = forward_layout(device);
+            let layout = forward_layout(device, evaluator.shader_options().mlp_params);
             let bind_group = forward_bind_group(device, &layout, &evaluator, &eval_params, &shade_params);
             ForwardMaterial { evaluator, shade_params, layout, bind_group, queue: gpu.queue.clone() }
         })
@@ -115,6 +121,12 @@ impl ForwardMaterial {
         let mut c = shaders::forward_shader(self.evaluator.shader_options());
         c.push("(caller)", own);
         c
+    }
+
+    /// Where this material's MLP parameters live (uniform memory where they fit, see
+    /// [`EvalOptions::mlp_memory`]): what [`forward_layout`] needs to rebuild its layout.
+    pub fn mlp_params(&self) -> MlpParams {
+        self.evaluator.shader_options().mlp_params
     }
 
     /// Group 0's layout ([`forward_layout`]).

@@ -92,7 +92,7 @@ pub mod timing;
 pub use evaluator::{EvalOptions, Evaluator, Timed, hardware_texture_format};
 pub use forward::{ForwardMaterial, forward_layout};
 pub use renderer::{Frame, RenderPath, Renderer};
-pub use shaders::{FetchPath, PlanePrecision};
+pub use shaders::{FetchPath, MlpMemory, MlpParams, PlanePrecision};
 
 /// The features this crate uses when the adapter has them: GPU timestamps
 /// (`wgpu::Features::TIMESTAMP_QUERY`, for [`Evaluator::eval_timed`] and

@@ -76,13 +76,13 @@ use btf_core::render::{
 use btf_core::synth::Synthesizer;
 use glam::Vec3;
 
-use crate::evaluator::EvalOptions;
+use crate::evaluator::{EvalOptions, mlp_params_binding_type};
 use crate::forward::{forward_bind_group, forward_layout};
 use crate::resources::{
-    Timestamps, check_size, compute_pipeline, create_module, entry, map_read, storage_entry, storage_texture_entry,
-    texture_entry, uniform_entry,
+    Timestamps, buffer_entry, check_size, compute_pipeline, create_module, entry, map_read, storage_entry,
+    storage_texture_entry, texture_entry, uniform_entry,
 };
-use crate::shaders::{self, RENDER_WORKGROUP_SIDE, binding, render_binding};
+use crate::shaders::{self, MlpParams, RENDER_WORKGROUP_SIDE, binding, render_binding};
 use crate::{Evaluator, Gpu, GpuError, scoped};
 
 /// Bytes per pixel of the G-buffer's colour targets (three RGBA32).
@@ -234,8 +234,9 @@ impl Renderer {
                 entries: &[entry(0, &gbuffer_params)],
             });
             let gbuffer_pipeline = gbuffer_pipeline(device, &gbuffer_layout, &gbuffer_module);
-            let forward_layout = forward_layout(device);
-            let shade_layout = shade_layout(device);
+            let memory = evaluator.shader_options().mlp_params;
+            let forward_layout = forward_layout(device, memory);
+            let shade_layout = shade_layout(device, memory);
             let shade_pipeline = compute_pipeline(device, "btf.shade", &shade_layout, &shade_module, "shade_main");
             let tonemap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                 label: Some("btf.tonemap"),
@@ -308,10 +309,19 @@ impl Renderer {
         let evaluator = Evaluator::with_options(&self.gpu, &self.model, synth, options)?;
         let module =
             create_module(&self.gpu.device, &self.gpu.lost, &shaders::shade_shader(evaluator.shader_options()))?;
-        let pipeline = scoped(&self.gpu.device, &self.gpu.lost, "btf.shade: pipeline", || {
-            compute_pipeline(&self.gpu.device, "btf.shade", &self.shade_layout, &module, "shade_main")
+        // The layouts follow where the new evaluator keeps its MLP parameters.
+        let memory = evaluator.shader_options().mlp_params;
+        let d = &self.gpu.device;
+        let (shade, forward, pipeline) = scoped(d, &self.gpu.lost, "btf.shade: pipeline", || {
+            let shade = shade_layout(d, memory);
+            let pipeline = compute_pipeline(d, "btf.shade", &shade, &module, "shade_main");
+            (shade, forward_layout(d, memory), pipeline)
         })?;
-        let old = std::mem::replace(&mut self.evaluator, evaluator);
+        let old = (
+            std::mem::replace(&mut self.evaluator, evaluator),
+            std::mem::replace(&mut self.shade_layout, shade),
+            std::mem::replace(&mut self.forward_layout, forward),
+        );
         // The shading bind group refers to the evaluator's buffers; the targets (and so the
         // views a viewer registered) stay.
         if let Some(t) = &self.targets {
@@ -320,7 +330,7 @@ impl Renderer {
             }) {
                 Ok(group) => self.targets.as_mut().expect("invariant: checked above").shade_bind_group = group,
                 Err(e) => {
-                    self.evaluator = old;
+                    (self.evaluator, self.shade_layout, self.forward_layout) = old;
                     return Err(e);
                 }
             }
@@ -741,7 +751,8 @@ impl Renderer {
     }
 }
 
-fn shade_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
+/// The shading pass's layout, `mlp_params` in `memory`.
+fn shade_layout(device: &wgpu::Device, memory: MlpParams) -> wgpu::BindGroupLayout {
     let float = wgpu::TextureSampleType::Float { filterable: false };
     device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
         label: Some("btf.shade"),
@@ -749,7 +760,7 @@ fn shade_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
             uniform_entry(binding::PARAMS, wgpu::ShaderStages::COMPUTE),
             storage_entry(binding::PLANES),
             uniform_entry(binding::MLP_LAYERS, wgpu::ShaderStages::COMPUTE),
-            storage_entry(binding::MLP_PARAMS),
+            buffer_entry(binding::MLP_PARAMS, mlp_params_binding_type(memory)),
             storage_entry(binding::PLANES_F16),
             uniform_entry(render_binding::SHADE_PARAMS, wgpu::ShaderStages::COMPUTE),
             texture_entry(render_binding::GBUFFER_POS, wgpu::TextureSampleType::Uint),

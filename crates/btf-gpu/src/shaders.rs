@@ -45,7 +45,7 @@
 //! `lookup` and `pca` only into the PCA shader. A test (`every_shader_file_is_in_the_table`)
 //! checks that each file under `shaders/` is named here and composed somewhere.
 //!
-//! Five things are generated here rather than written in a file:
+//! Six things are generated here rather than written in a file:
 //! - `MLP_MAX_WIDTH`, the length of the shader's per-invocation activation arrays: the model's
 //!   widest layer rounded up to a multiple of [`MLP_WIDTH_GRANULE`], at most
 //!   `btf_core::model::mlp::MAX_WIDTH` (256, the CPU's cap, so every model the CPU evaluates the
@@ -75,6 +75,15 @@
 //!   composed, which only a device with `SHADER_F16` accepts; the evaluator refuses the option
 //!   with a clear error elsewhere).
 //!
+//! - `mlp_params` and `mlp_param(i)`, where the MLP's weights and biases are read from
+//!   ([`MlpParams`]): a uniform `array<vec4<f32>, N>` (value i in component i % 4 of element
+//!   i / 4) where they fit in [`MAX_UNIFORM_MLP_BYTES`] and the device's uniform limit, which
+//!   is what the evaluator, the renderer and a forward material choose by default
+//!   ([`MlpMemory::Auto`]; the seed's decoder is 3,011 values, 12 KiB), else a storage
+//!   `array<f32>`. Every invocation reads the same weight at the same time (the loops run over
+//!   the layer table, not over the query), the access GPUs serve from their constant caches.
+//!   Rejected: workgroup memory (each workgroup would first copy the weights, and a fragment
+//!   shader, the forward path, has none).
 //! - `direction_fetch_h` / `direction_fetch_d`, the Triple Plane's f_H and f_D fetches, and
 //!   with them the tiled `positional_fetch` ([`FetchPath`]): the exact 4-tap `fetch` of
 //!   `shaders/plane.wgsl` (the default), or, for the hardware-filtered fast path,
@@ -117,7 +126,8 @@ pub mod binding {
     pub const PLANES: u32 = 2;
     /// `mlp_layers: GpuMlpLayers` (uniform), `shaders/mlp.wgsl`.
     pub const MLP_LAYERS: u32 = 3;
-    /// `mlp_params: array<f32>`, `shaders/mlp.wgsl`.
+    /// `mlp_params`, the MLP's weights: uniform or storage ([`super::MlpParams`]; declared by
+    /// the generated prelude).
     pub const MLP_PARAMS: u32 = 4;
     /// `out_rgb: array<vec4<f32>>` (read-write), `shaders/eval.wgsl`.
     pub const OUT_RGB: u32 = 5;
@@ -341,7 +351,59 @@ pub struct ShaderOptions {
     pub fetch: FetchPath,
     /// The MLP's arithmetic (the generated `mlp_eval`: `mlp_eval_one` or `int8_eval_one`).
     pub mlp: MlpArith,
+    /// Where the MLP's weights are read from (the generated `mlp_params` binding and
+    /// `mlp_param`).
+    pub mlp_params: MlpParams,
 }
+
+/// The memory the MLP's weights and biases (`mlp_params`, binding [`binding::MLP_PARAMS`]) are
+/// read from: the generated declaration and accessor `mlp_param(i)` of the module docs.
+#[non_exhaustive]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum MlpParams {
+    /// A read-only storage buffer, `array<f32>`: any size (what [`ShaderOptions::for_width`]
+    /// gives, and the evaluator's choice when the weights exceed the uniform limit).
+    #[default]
+    Storage,
+    /// A uniform buffer, `array<vec4<f32>, vec4s>` (value i in component i % 4 of element
+    /// i / 4): every invocation of a query reads the same weight at the same time, which is
+    /// what a GPU's uniform (constant) path serves best. At most
+    /// [`MAX_UNIFORM_MLP_BYTES`] and the device's `max_uniform_buffer_binding_size`.
+    Uniform {
+        /// Elements of the array: the parameters' count divided by 4, rounded up.
+        vec4s: u32,
+    },
+}
+
+/// Where a user asks for the MLP's parameters ([`crate::EvalOptions::mlp_memory`]); the
+/// evaluator resolves it to [`MlpParams`].
+#[non_exhaustive]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum MlpMemory {
+    /// Uniform memory where the parameters fit ([`MAX_UNIFORM_MLP_BYTES`] and the device's
+    /// `max_uniform_buffer_binding_size`), else a storage buffer (the default).
+    #[default]
+    Auto,
+    /// A storage buffer, whatever the size.
+    Storage,
+    /// Uniform memory; an error when the parameters do not fit.
+    Uniform,
+}
+
+impl MlpParams {
+    /// `"storage"` or `"uniform"` (as `btf bench --gpu` prints it).
+    pub fn name(self) -> &'static str {
+        match self {
+            MlpParams::Storage => "storage",
+            MlpParams::Uniform { .. } => "uniform",
+        }
+    }
+}
+
+/// The largest MLP (in bytes of `mlp_params`) the evaluator puts in uniform memory: the
+/// 64 KiB every desktop adapter allows (WebGPU's default `max_uniform_buffer_binding_size`);
+/// the seed's 24-32-32-32-3 decoder is 12 KiB.
+pub const MAX_UNIFORM_MLP_BYTES: u64 = 64 << 10;
 
 impl ShaderOptions {
     /// Options for a model whose widest MLP layer (inputs included) has `widest` neurons.
@@ -358,6 +420,7 @@ impl ShaderOptions {
             precision: PlanePrecision::F32,
             fetch: FetchPath::Exact,
             mlp: MlpArith::F32,
+            mlp_params: MlpParams::Storage,
         })
     }
 }
@@ -440,13 +503,33 @@ fn prelude(opts: ShaderOptions) -> String {
          // The source of f_U ({:?}).\n\
          fn positional_fetch(plane_u: GpuPlane, pos: PlanePoint, footprint: f32, out: ptr<function, Activation>, out_offset: u32) {{\n    \
          {positional}\n\
-         }}\n{}{}",
+         }}\n{}{}{}",
         opts.mlp_max_width,
         opts.mlp,
         opts.positional,
+        mlp_param(opts.mlp_params),
         plane_value(opts.precision),
         direction_fetch(opts.fetch)
     )
+}
+
+/// The generated `mlp_params` binding and its accessor `mlp_param(i)`, value `i` of the
+/// parameters (the layout of `btf_core::gpu_layout::neural`).
+fn mlp_param(memory: MlpParams) -> String {
+    match memory {
+        MlpParams::Storage => format!(
+            "// The MLP's parameters: a storage buffer.\n\
+             @group(0) @binding({}) var<storage, read> mlp_params: array<f32>;\n\
+             fn mlp_param(i: u32) -> f32 {{\n    return mlp_params[i];\n}}\n",
+            binding::MLP_PARAMS
+        ),
+        MlpParams::Uniform { vec4s } => format!(
+            "// The MLP's parameters: a uniform buffer, value i in component i % 4 of element i / 4.\n\
+             @group(0) @binding({}) var<uniform> mlp_params: array<vec4<f32>, {vec4s}u>;\n\
+             fn mlp_param(i: u32) -> f32 {{\n    return mlp_params[i >> 2u][i & 3u];\n}}\n",
+            binding::MLP_PARAMS
+        ),
+    }
 }
 
 /// The generated f_H / f_D fetches (and, for the hardware path, the texture bindings).

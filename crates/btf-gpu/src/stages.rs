@@ -77,7 +77,7 @@ impl StageRunner {
         let (layout, pipelines) = scoped(device, &eval.lost, "btf.stage_debug: pipelines", || {
             let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                 label: Some("btf.stage_debug"),
-                entries: &layout_entries(true),
+                entries: &layout_entries(true, eval.options.mlp_params),
             });
             let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some("btf.stage_debug"),

@@ -123,7 +123,10 @@ fn print_gpu(g: &GpuBench) {
     for r in &g.eval {
         let extra = r.max_abs_diff_vs_f32.map_or(String::new(), |d| format!(", vs f32 {d:.1e}"));
         let fetch = r.texture_format.as_ref().map_or(String::new(), |f| format!(" hw {f}"));
-        let precision = if r.mlp == "f32" { r.precision.clone() } else { format!("{} mlp {}", r.precision, r.mlp) };
+        let mut precision = if r.mlp == "f32" { r.precision.clone() } else { format!("{} mlp {}", r.precision, r.mlp) };
+        if r.mlp_memory == "storage" {
+            precision.push_str(" weights in storage");
+        }
         line("eval", &r.method, &precision, fetch, &r.times, extra);
     }
     for r in &g.render {

@@ -122,3 +122,40 @@ fn bad_models_and_lost_devices_are_errors() {
     assert!(gpu.lost_reason().is_some());
     assert!(Evaluator::new(&gpu, &m).is_err(), "building on a lost device");
 }
+
+/// The MLP's parameters from uniform memory (the default where they fit) and from a storage
+/// buffer: the same weights and arithmetic, so the same values within rounding, and either
+/// against the CPU's scalar twin; uniform memory refused, with the limit named, for weights
+/// over it (a 60-channel NeuMIP-like with two 256-wide hidden layers: 333 KB of weights).
+#[test]
+fn mlp_params_in_uniform_or_storage_memory() {
+    use btf_gpu::{EvalOptions, MlpMemory, MlpParams};
+    let Some(gpu) = btf_tests::software_gpu() else { return };
+    let m = NeuralModel::new(NeuralConfig::neumip(), 16, 16, Vec3::splat(0.3), 5).unwrap();
+    let qs = queries(2000, 4);
+    let cpu: Vec<Vec3> = qs.iter().map(|q| m.eval_one(q)).collect();
+    let mut outputs = Vec::new();
+    for memory in [MlpMemory::Auto, MlpMemory::Uniform, MlpMemory::Storage] {
+        let e = Evaluator::with_options(&gpu, &m, None, EvalOptions::default().with_mlp_memory(memory)).unwrap();
+        let want_uniform = memory != MlpMemory::Storage;
+        assert_eq!(matches!(e.shader_options().mlp_params, MlpParams::Uniform { .. }), want_uniform, "{memory:?}");
+        let rgb = e.eval(&qs).unwrap();
+        compare_rgb(&format!("mlp_params_{memory:?}"), &cpu, &rgb).assert_within(NEUMIP_TOLERANCE, &[]);
+        outputs.push(rgb);
+    }
+    let worst = outputs[0].iter().zip(&outputs[2]).map(|(a, b)| (*a - *b).abs().max_element()).fold(0.0, f32::max);
+    assert!(worst <= 1e-6, "uniform and storage weights differ by {worst}");
+
+    let wide = NeuralConfig::neumip().to_builder().u_channels(60).hidden(&[256, 256]).build().unwrap();
+    let w = NeuralModel::new(wide, 4, 4, Vec3::splat(0.3), 1).unwrap();
+    let auto = Evaluator::new(&gpu, &w).unwrap();
+    assert_eq!(auto.shader_options().mlp_params, MlpParams::Storage, "333 KB of weights stay in storage");
+    let forced = Evaluator::with_options(&gpu, &w, None, EvalOptions::default().with_mlp_memory(MlpMemory::Uniform));
+    match forced {
+        Err(GpuError::TooLarge { what, limit, .. }) => {
+            assert!(what.contains("uniform"), "{what}");
+            assert!(limit <= 64 << 10, "{limit}");
+        }
+        other => panic!("uniform memory for 333 KB of weights: {:?}", other.map(|_| ())),
+    }
+}

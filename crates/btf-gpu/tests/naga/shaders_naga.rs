@@ -10,7 +10,7 @@ use btf_core::gpu_layout::{
     GpuPlane, GpuPlanePoint, GpuPyramid, GpuQuery, GpuSynth, MLP_MAX_LAYERS, PLACEMENT_INSIDE, PLACEMENT_WRAP,
     PYRAMID_MAX_LEVELS, REPR_NEUMIP, REPR_TRIPLE_PLANE,
 };
-use btf_gpu::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, PositionalSource, ShaderOptions, binding};
+use btf_gpu::shaders::{self, Composed, EVAL_WORKGROUP_SIZE, MlpParams, PositionalSource, ShaderOptions, binding};
 
 /// Widths that cover the granule rounding, the default model and the cap.
 const WIDTHS: [u32; 3] = [3, 32, 256];
@@ -25,11 +25,17 @@ fn composed() -> Vec<Composed> {
             let o8 = ShaderOptions { mlp: btf_core::model::mlp::MlpArith::Int8, ..o };
             // The f16 MLP (`shaders/mlp_f16.wgsl`, after `enable f16;`).
             let o16 = ShaderOptions { mlp: btf_core::model::mlp::MlpArith::F16, ..o };
+            // The weights in uniform memory (the default where they fit), for each arithmetic.
+            let uniform = |o: ShaderOptions| ShaderOptions { mlp_params: MlpParams::Uniform { vec4s: 753 }, ..o };
             [
                 shaders::eval_shader(o),
                 shaders::stage_debug_shader(o),
                 shaders::eval_shader(o8),
                 shaders::eval_shader(o16),
+                shaders::eval_shader(uniform(o)),
+                shaders::stage_debug_shader(uniform(o)),
+                shaders::eval_shader(uniform(o8)),
+                shaders::eval_shader(uniform(o16)),
             ]
         })
         .collect()

@@ -66,10 +66,17 @@ fn find<'a>(rows: &'a [EvalRow], method: &str, precision: &str) -> &'a EvalRow {
     find_fetch(rows, method, precision, "exact")
 }
 
-/// The eval row of `method`, `precision` and `fetch`.
+/// The eval row of `method`, `precision` and `fetch` (the MLP's parameters where the evaluator
+/// puts them by default).
 fn find_fetch<'a>(rows: &'a [EvalRow], method: &str, precision: &str, fetch: &str) -> &'a EvalRow {
     rows.iter()
-        .find(|r| r.method == method && r.precision == precision && r.fetch == fetch && r.mlp == "f32")
+        .find(|r| {
+            r.method == method
+                && r.precision == precision
+                && r.fetch == fetch
+                && r.mlp == "f32"
+                && r.mlp_memory != "storage"
+        })
         .unwrap_or_else(|| panic!("no {method} {precision} {fetch} row in {rows:?}"))
 }
 
@@ -110,8 +117,20 @@ fn bench_gpu_software_reports_every_method() {
 
     let eval = &g.eval;
     // f32 and f16 planes and the int8 and f16 MLPs per method (lavapipe has SHADER_F16), the
-    // tiled plane's two hardware rows, PCA.
-    assert_eq!(eval.len(), 4 * METHODS.len() + 2 + 1, "{eval:?}");
+    // tiled plane's two hardware rows, the weights in storage for tiled and histogram, PCA.
+    assert_eq!(eval.len(), 4 * METHODS.len() + 2 + 2 + 1, "{eval:?}");
+    for m in ["tiled", "histogram"] {
+        // The same weights from the other memory: the same arithmetic, so the same values.
+        let uniform = find(eval, m, "f32");
+        assert_eq!(uniform.mlp_memory, "uniform", "{uniform:?}");
+        let storage = eval
+            .iter()
+            .find(|r| r.method == m && r.mlp_memory == "storage")
+            .unwrap_or_else(|| panic!("no {m} storage row"));
+        check_times(&storage.times, queries);
+        assert!(storage.max_abs_diff_vs_f32.unwrap() < 1e-5, "{storage:?}");
+    }
+    assert_eq!(find(eval, "pca", "f32").mlp_memory, "none");
     for m in METHODS {
         check_times(&find(eval, m, "f32").times, queries);
         let f16 = find(eval, m, "f16");
