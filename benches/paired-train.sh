@@ -25,8 +25,16 @@ run() { # binary core out
 ratios=()
 for r in $(seq 1 "$rounds"); do
   if [ $((r % 2)) = 1 ]; then ca=0 cb=1; else ca=1 cb=0; fi
-  run "$a" "$ca" "$tmp/a" & run "$b" "$cb" "$tmp/b" & wait
+  run "$a" "$ca" "$tmp/a" &
+  pa=$!
+  run "$b" "$cb" "$tmp/b" &
+  pb=$!
+  wait "$pa" && wait "$pb" || { echo "round $r: a training run failed (try it alone: $a train $data)" >&2; exit 1; }
   sa=$(cat "$tmp/a") sb=$(cat "$tmp/b")
+  if [ -z "$sa" ] || [ -z "$sb" ]; then
+    echo "round $r: no samples/s in a run's output (A: '$sa', B: '$sb')" >&2
+    exit 1
+  fi
   ratio=$(python3 -c "print(f'{$sb / $sa:.3f}')")
   ratios+=("$ratio")
   echo "round $r: A (core $ca) $sa, B (core $cb) $sb M samples/s, B / A $ratio"

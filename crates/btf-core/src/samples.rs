@@ -311,24 +311,15 @@ impl BtfSamples {
             * 3
     }
 
-    /// Asks the CPU to bring sample `i`'s cache line in (x86_64; nothing elsewhere). A hint
-    /// only: it never faults and changes no value, whatever the index.
+    /// Asks the CPU to bring sample `i`'s cache line in ([`prefetch_line`]): a hint only, any
+    /// index.
     #[inline]
     fn prefetch(&self, i: &SampleIndex) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-            let o = self.offset(i.view as usize, i.light as usize, i.x, i.y);
-            let p = match &self.values {
-                SampleValues::F16(v) => v.as_ptr().wrapping_add(o).cast::<i8>(),
-                SampleValues::F32(v) => v.as_ptr().wrapping_add(o).cast::<i8>(),
-            };
-            // SAFETY: SSE is part of x86_64, and a prefetch reads nothing the program sees
-            // (an address outside the buffer is ignored, never dereferenced).
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(p) }
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = i;
+        let o = self.offset(i.view as usize, i.light as usize, i.x, i.y);
+        prefetch_line(match &self.values {
+            SampleValues::F16(v) => v.as_ptr().wrapping_add(o).cast::<u8>(),
+            SampleValues::F32(v) => v.as_ptr().wrapping_add(o).cast::<u8>(),
+        });
     }
 
     /// Writes sample (view, light, x, y). Panics on out-of-range indices.
@@ -439,6 +430,21 @@ impl SampleSource for BtfSamples {
 /// How far ahead [`BtfSamples`]' batched reads prefetch: enough misses in flight to cover a
 /// memory latency at a few nanoseconds per sample.
 const PREFETCH_AHEAD: usize = 16;
+
+/// A cache prefetch hint for the line holding `p` (x86-64; a no-op elsewhere), for sources
+/// whose batched reads know their next addresses (dense samples, a DFMF file's factor rows).
+/// Prefetches do not fault and do not read memory architecturally, so any address is fine.
+#[inline(always)]
+pub(crate) fn prefetch_line(p: *const u8) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        // SAFETY: a prefetch is a hint: it never dereferences `p` architecturally and cannot fault.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(p as *const i8) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
+}
 
 #[cfg(test)]
 mod tests {

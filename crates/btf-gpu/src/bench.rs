@@ -31,7 +31,8 @@ use btf_core::synth::{StructureGrid, SynthMethod, SynthOptions, Synthesizer};
 use glam::Vec3;
 
 use crate::{
-    AdapterChoice, EvalOptions, Evaluator, FetchPath, Gpu, GpuError, MlpMemory, PlanePrecision, RenderPath, Renderer,
+    AdapterChoice, EvalOptions, Evaluator, FetchPath, Gpu, GpuError, MlpMemory, MlpParams, PlanePrecision, RenderPath,
+    Renderer,
 };
 use btf_core::model::mlp::MlpArith;
 
@@ -110,8 +111,10 @@ pub fn run(
     let mut max_abs_diff_vs_cpu = None;
     for (name, synth) in &methods {
         let mut exact: Option<Vec<Vec3>> = None;
+        let mut default_memory = MlpParams::Storage;
         for precision in precisions {
             let e = Evaluator::with_options(&gpu, model, synth.as_ref(), EvalOptions::with_precision(precision))?;
+            default_memory = e.shader_options().mlp_params;
             let (t, rgb, dispatches) = time_eval(&e)?;
             let diff_vs_f32 = exact.as_ref().map(|x| max_abs_diff(x, &rgb));
             if *name == "tiled" && precision == PlanePrecision::F32 {
@@ -129,33 +132,27 @@ pub fn run(
                 exact = Some(rgb);
             }
         }
-        if matches!(*name, "tiled" | "histogram") {
-            // The MLP's parameters in a storage buffer beside the default (uniform) row.
-            let opts = EvalOptions::with_precision(PlanePrecision::F32).with_mlp_memory(MlpMemory::Storage);
-            let e = Evaluator::with_options(&gpu, model, synth.as_ref(), opts)?;
-            let (t, rgb, dispatches) = time_eval(&e)?;
-            eval_rows.push(EvalRow {
-                times: t.row(n),
-                dispatches,
-                max_abs_diff_vs_f32: exact.as_ref().map(|x| max_abs_diff(x, &rgb)),
-                ..row(&e, name, PlanePrecision::F32, FetchPath::Exact)
-            });
+        // Against the f32 row, f32 planes: the MLP's parameters in a storage buffer beside the
+        // default uniform ones (tiled and histogram; not when the default is storage already),
+        // the int8 MLP and, where the device has SHADER_F16, the f16 MLP (every method). The
+        // default rows come first: a lookup by method, precision, MLP and fetch finds them.
+        let base = EvalOptions::with_precision(PlanePrecision::F32);
+        let mut variants = Vec::new();
+        if matches!(*name, "tiled" | "histogram") && default_memory != MlpParams::Storage {
+            variants.push(base.with_mlp_memory(MlpMemory::Storage));
         }
-        // The int8 MLP and, where the device has SHADER_F16, the f16 MLP (f32 planes): every
-        // method, against its f32 row.
-        let has_f16 = gpu.device.features().contains(wgpu::Features::SHADER_F16);
-        for arith in [MlpArith::Int8, MlpArith::F16] {
-            if arith == MlpArith::F16 && !has_f16 {
-                continue;
-            }
-            let opts = EvalOptions::with_precision(PlanePrecision::F32).with_mlp(arith);
+        variants.push(base.with_mlp(MlpArith::Int8));
+        if gpu.device.features().contains(wgpu::Features::SHADER_F16) {
+            variants.push(base.with_mlp(MlpArith::F16));
+        }
+        for opts in variants {
             let e = Evaluator::with_options(&gpu, model, synth.as_ref(), opts)?;
             let (t, rgb, dispatches) = time_eval(&e)?;
             eval_rows.push(EvalRow {
                 times: t.row(n),
                 dispatches,
                 max_abs_diff_vs_f32: exact.as_ref().map(|x| max_abs_diff(x, &rgb)),
-                mlp: arith.name().into(),
+                mlp: opts.mlp.name().into(),
                 ..row(&e, name, PlanePrecision::F32, FetchPath::Exact)
             });
         }
@@ -189,13 +186,7 @@ pub fn run(
     };
     let histogram = eval_rows
         .iter()
-        .find(|r| {
-            r.method == "histogram"
-                && r.precision == "f32"
-                && r.mlp == "f32"
-                && r.fetch == "exact"
-                && r.mlp_memory != "storage"
-        })
+        .find(|r| r.method == "histogram" && r.precision == "f32" && r.mlp == "f32" && r.fetch == "exact")
         .map(|r| r.times.ms_per_1920x1080_median);
     let judged = !gpu.is_software() && timestamps;
     let mut note = String::new();

@@ -1,8 +1,10 @@
 //! The compute evaluator: batches of queries -> RGB with a model, on any wgpu adapter.
 //!
 //! [`Evaluator::new`] packs a neural model (`btf_core::gpu_layout::GpuNeuralData`), uploads its
-//! planes and MLP as storage buffers of f32 and builds the pipeline of the composed shader
-//! ([`crate::shaders::eval_shader`], entry `eval_main`, one query per invocation).
+//! planes as a storage buffer of f32 and its MLP's parameters as a uniform array where they fit
+//! (else a storage buffer: [`MlpParams`], [`EvalOptions::mlp_memory`]) and builds the
+//! pipeline of the composed shader ([`crate::shaders::eval_shader`], entry `eval_main`, one
+//! query per invocation).
 //! [`Evaluator::with_synthesis`] does the same with f_U synthesized by a
 //! `btf_core::synth::Synthesizer`, any of its five methods (its derived data, or the quilt,
 //! appended to the planes buffer). [`Evaluator::with_pca`] uploads a PCA-K model

@@ -20,7 +20,8 @@
 //!   optionally as binary16 ([`f16_bits`]); the buffers above stay.
 //! - `mlp_layers` ([`GpuMlpLayers`], a small uniform: every invocation reads the same entries,
 //!   which hardware GPUs broadcast from their constant caches; on lavapipe it measured the same
-//!   as a storage table) and `mlp_params` (storage): per layer the weights (`[n_out][n_in]`
+//!   as a storage table) and `mlp_params` (a uniform `array<vec4<f32>, N>` where it fits, else
+//!   storage: `btf_gpu::MlpParams`): per layer the weights (`[n_out][n_in]`
 //!   row-major, as [`Layer::weight`](crate::model::mlp::Layer::weight)) then the biases.
 //! - `queries` ([`GpuQuery`] per query) in, one `vec4<f32>` (RGB, 0) per query out.
 //! - A synthesis method's derived data ([`GpuSynth::pack`]: pyramids, LUT rows, PCA mean and

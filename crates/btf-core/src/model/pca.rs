@@ -22,7 +22,7 @@ use super::plane::{Addressing, FeaturePlane};
 use super::{BtfModel, Query, Repr};
 use crate::direction::DirectionSet;
 use crate::error::{Error, Result};
-use crate::formats::dfmf::svd::{Gaussian, gram, orthonormalize_columns, symmetric_eigen};
+use crate::formats::dfmf::svd::{Gaussian, gram, range_finder, symmetric_eigen};
 use crate::lookup::{direction_weights, direction_weights_excluding};
 use crate::samples::SampleSource;
 
@@ -34,7 +34,7 @@ pub const MAX_PCA_VALUES: u64 = 1 << 29;
 /// Extra random directions of the range finder.
 const OVERSAMPLING: usize = 8;
 /// Power iterations of the range finder.
-const POWER_ITERATIONS: usize = 2;
+const POWER_ITERATIONS: u32 = 2;
 
 /// A fitted PCA representation.
 #[derive(Clone, Debug, PartialEq)]
@@ -334,20 +334,20 @@ impl PcaModel {
                 mean[pair][c] = *s as f32;
             }
             let x = Centred { x, mu: &mu, n, m };
-            // Range finder: Y = X Omega, then power iterations Y = X (X^T Y).
+            // Range finder on this channel alone: Q = orth(X Omega) and power iterations, then
+            // B = Q^T X (p x m) as its transpose Bt = X^T Q (m x p); B B^T = Bt^T Bt (p x p).
             let mut g = Gaussian::new(seed ^ ((c as u64 + 1) * 0x9E37));
             let omega: Vec<f64> = (0..m * p).map(|_| g.sample()).collect();
-            let mut y = x.times(&omega, p);
-            orthonormalize_columns(&mut y, n, p);
-            for _ in 0..POWER_ITERATIONS {
-                let mut z = x.transposed_times(&y, p);
-                orthonormalize_columns(&mut z, m, p);
-                y = x.times(&z, p);
-                orthonormalize_columns(&mut y, n, p);
-            }
-            // B = Q^T X (p x m) as its transpose Bt = X^T Q (m x p); B B^T = Bt^T Bt (p x p).
-            let bt = x.transposed_times(&y, p);
-            let (eval, evec) = symmetric_eigen(&gram(&bt, p), p);
+            let (_, bt) = range_finder::<std::convert::Infallible>(
+                &[omega],
+                (n, m, p),
+                POWER_ITERATIONS,
+                |a| Ok(vec![x.times(&a[0], p)]),
+                |a| Ok(vec![x.transposed_times(&a[0], p)]),
+            )
+            .unwrap_or_else(|e| match e {});
+            let bt = &bt[0];
+            let (eval, evec) = symmetric_eigen(&gram(bt, p), p);
             // Right singular vectors V[:, kk] = Bt evec[:, kk] / s_kk (m x k); coefficients = X V.
             let mut v = vec![0.0f64; m * k];
             for kk in 0..k {

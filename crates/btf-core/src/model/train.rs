@@ -565,7 +565,8 @@ impl<'a> Trainer<'a> {
         // Reduce in chunk order (deterministic: every value is the same sum in the same order
         // whatever the threads) into the first chunk's buffers. The plane gradients, as large as
         // the planes (5 MB each for a 400^2 x 8 f_U), are summed and checked for finite values
-        // in one pass, in parallel over ranges of values.
+        // in one pass, in parallel over ranges of values (a non-finite range may stop the pass
+        // early: the step then fails and the buffers are dropped).
         let (first, rest) = buffers.split_first_mut().expect("invariant: at least one chunk");
         let mut planes_finite = true;
         for g in 0..4 {
@@ -574,7 +575,7 @@ impl<'a> Trainer<'a> {
                 for b in rest.iter() {
                     a.iter_mut().zip(&b.pg[g][r * RANGE..]).for_each(|(a, x)| *a += x);
                 }
-                a.iter().all(|g| g.is_finite())
+                a.iter().all(|v| v.is_finite())
             });
         }
         for b in rest.iter() {

@@ -5,7 +5,13 @@
 
 use crate::common::{HostLayout, bindings, check_layouts, host_layout, owned_bindings, u32_constant, validate};
 use btf_core::render::{GpuGBufferParams, GpuShadeParams, LIGHT_DIRECTIONAL, LIGHT_POINT};
-use btf_gpu::shaders::{self, PositionalSource, RENDER_WORKGROUP_SIDE, ShaderOptions, binding, render_binding};
+use btf_gpu::shaders::{
+    self, MlpParams, PositionalSource, RENDER_WORKGROUP_SIDE, ShaderOptions, binding, render_binding,
+};
+
+/// Where the renderer and a forward material read the MLP's weights: a storage buffer, and the
+/// uniform array they use by default where the weights fit (the default decoder's 753 vec4s).
+const MEMORIES: [MlpParams; 2] = [MlpParams::Storage, MlpParams::Uniform { vec4s: 753 }];
 
 #[test]
 fn gbuffer_shader_validates_and_matches_the_host() {
@@ -24,9 +30,9 @@ fn shade_params_layout() -> HostLayout {
 
 #[test]
 fn shade_shader_validates_for_every_positional_source() {
-    for positional in PositionalSource::ALL {
+    for (positional, mlp_params) in PositionalSource::ALL.into_iter().flat_map(|p| MEMORIES.map(|m| (p, m))) {
         for width in [3, 32, 256] {
-            let o = ShaderOptions { positional, ..ShaderOptions::for_width(width).unwrap() };
+            let o = ShaderOptions { positional, mlp_params, ..ShaderOptions::for_width(width).unwrap() };
             let m = validate(&shaders::shade_shader(o));
             let e = m.entry_points.iter().find(|e| e.name == "shade_main").expect("shade_main");
             assert_eq!(e.workgroup_size, [RENDER_WORKGROUP_SIDE, RENDER_WORKGROUP_SIDE, 1]);
@@ -55,9 +61,9 @@ fn shade_shader_validates_for_every_positional_source() {
 /// `forward_layout` binds; `planes_f16` is declared for f16 planes only) and the scene's uniforms alone in group 1.
 #[test]
 fn forward_shader_validates_with_the_documented_bindings() {
-    for positional in PositionalSource::ALL {
+    for (positional, mlp_params) in PositionalSource::ALL.into_iter().flat_map(|p| MEMORIES.map(|m| (p, m))) {
         for mlp in [btf_core::model::mlp::MlpArith::F32, btf_core::model::mlp::MlpArith::Int8] {
-            let o = ShaderOptions { positional, mlp, ..ShaderOptions::for_width(32).unwrap() };
+            let o = ShaderOptions { positional, mlp, mlp_params, ..ShaderOptions::for_width(32).unwrap() };
             let m = validate(&shaders::forward_shader(o));
             for entry in ["gbuffer_vs", "forward_fs"] {
                 assert!(m.entry_points.iter().any(|e| e.name == entry), "{positional:?}: no {entry}");

@@ -66,17 +66,11 @@ fn find<'a>(rows: &'a [EvalRow], method: &str, precision: &str) -> &'a EvalRow {
     find_fetch(rows, method, precision, "exact")
 }
 
-/// The eval row of `method`, `precision` and `fetch` (the MLP's parameters where the evaluator
-/// puts them by default).
+/// The eval row of `method`, `precision` and `fetch` (the first: the MLP's parameters where
+/// the evaluator puts them by default; a row with them forced into storage follows it).
 fn find_fetch<'a>(rows: &'a [EvalRow], method: &str, precision: &str, fetch: &str) -> &'a EvalRow {
     rows.iter()
-        .find(|r| {
-            r.method == method
-                && r.precision == precision
-                && r.fetch == fetch
-                && r.mlp == "f32"
-                && r.mlp_memory != "storage"
-        })
+        .find(|r| r.method == method && r.precision == precision && r.fetch == fetch && r.mlp == "f32")
         .unwrap_or_else(|| panic!("no {method} {precision} {fetch} row in {rows:?}"))
 }
 

@@ -70,7 +70,7 @@ use rayon::prelude::*;
 
 use crate::direction::DirectionSet;
 use crate::error::{Error, Result};
-use crate::samples::{BtfMeta, Precision, SampleIndex, SampleSource};
+use crate::samples::{BtfMeta, Precision, SampleIndex, SampleSource, prefetch_line};
 use decode::{decode_into, dot};
 
 pub use colour::{COLOUR_EPS, ColourModel, MAX_CHROMA_RATIO, MAX_LOG_LUMINANCE, YUV_TO_RGB, rgb_to_yuv_matrix};
@@ -301,20 +301,6 @@ impl DfmfFile {
 
 /// How many samples ahead a batch prefetches.
 const PREFETCH_AHEAD: usize = 8;
-
-/// A cache prefetch hint for the line holding `p` (x86-64; a no-op elsewhere). Prefetches do
-/// not fault and do not read memory architecturally, so any address is fine.
-#[inline(always)]
-fn prefetch_line(p: *const u8) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        // SAFETY: a prefetch is a hint: it never dereferences `p` architecturally and cannot fault.
-        unsafe { _mm_prefetch::<_MM_HINT_T0>(p as *const i8) };
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = p;
-}
 
 impl SampleSource for DfmfFile {
     fn views(&self) -> &DirectionSet {

@@ -1,11 +1,13 @@
-//! The small dense linear algebra of the DFMF writer, in f64 and in our own code (no LAPACK):
-//! Gaussian test matrices, column orthonormalisation and a symmetric eigensolver.
+//! The small dense linear algebra of the truncated SVDs (the DFMF writer's and the PCA-K
+//! baseline's, `model/pca.rs`), in f64 and in our own code (no LAPACK): Gaussian test matrices,
+//! column orthonormalisation, a symmetric eigensolver and the randomized range finder that
+//! strings them together.
 //!
-//! The writer's truncated SVD is the randomized range finder of Halko, Martinsson and Tropp
-//! (2011) with power iterations; it only needs products with the big matrix (streamed from the
-//! source) plus these three pieces on matrices with p <= K + oversampling columns. Rejected: a
-//! Gram matrix of the rows (22,801^2 for UBO2014, 4 GB in f64) and Lanczos (many more passes
-//! over a source that may be expensive to evaluate).
+//! Both SVDs are the randomized range finder of Halko, Martinsson and Tropp (2011) with power
+//! iterations ([`range_finder`]); it only needs products with the big matrix (streamed from the
+//! source, or from a matrix in memory) plus these pieces on matrices with p <= K + oversampling
+//! columns. Rejected: a Gram matrix of the rows (22,801^2 for UBO2014, 4 GB in f64) and Lanczos
+//! (many more passes over a source that may be expensive to evaluate).
 
 /// A seeded source of standard normal numbers (SplitMix64 + Box-Muller): deterministic on
 /// every platform, no wall-clock randomness.
@@ -89,6 +91,36 @@ pub fn orthonormalize_columns(a: &mut [f64], n: usize, p: usize) {
             row[j] = if dependent { 0.0 } else { row[j] / nj };
         }
     }
+}
+
+/// Per channel, a row-major matrix of f64 ([`range_finder`]'s inputs and outputs).
+pub type Channels = Vec<Vec<f64>>;
+
+/// The randomized range finder with `power_iterations` power iterations, for several n x m
+/// matrices A_c at once (the colour channels, one pass over the source for all of them), each
+/// known only through its products: `times(X)` gives every A_c X_c (X_c: m x p, row-major) and
+/// `transposed_times(Y)` every A_c^T Y_c (Y_c: n x p). Starts from `omega` (the Gaussian X_c)
+/// and returns (Q, Z): each Q_c n x p with orthonormal columns spanning A_c's dominant range
+/// (Q = orth(A omega), then Q = orth(A orth(A^T Q)) per iteration), and Z_c = A_c^T Q_c
+/// (m x p), from whose Gram matrix ([`gram`], [`symmetric_eigen`]) the truncated SVD follows.
+pub fn range_finder<E>(
+    omega: &[Vec<f64>],
+    (n, m, p): (usize, usize, usize),
+    power_iterations: u32,
+    mut times: impl FnMut(&[Vec<f64>]) -> Result<Channels, E>,
+    mut transposed_times: impl FnMut(&[Vec<f64>]) -> Result<Channels, E>,
+) -> Result<(Channels, Channels), E> {
+    let orth = |a: &mut Channels, rows: usize| a.iter_mut().for_each(|c| orthonormalize_columns(c, rows, p));
+    let mut q = times(omega)?;
+    orth(&mut q, n);
+    for _ in 0..power_iterations {
+        let mut z = transposed_times(&q)?;
+        orth(&mut z, m);
+        q = times(&z)?;
+        orth(&mut q, n);
+    }
+    let z = transposed_times(&q)?;
+    Ok((q, z))
 }
 
 /// Eigen-decomposition of the symmetric row-major `p x p` matrix `a` by cyclic Jacobi rotations.

@@ -23,7 +23,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use half::f16;
 use rayon::prelude::*;
 
-use super::svd::{Gaussian, gram, orthonormalize_columns, symmetric_eigen};
+use super::svd::{Gaussian, gram, range_finder, symmetric_eigen};
 use super::{ColourModel, MAX_COMPONENTS, META_FIXED_BYTES, SIGNATURE};
 use crate::Progress;
 use crate::error::{Error, Result};
@@ -567,10 +567,10 @@ impl Tally<'_> {
 /// squared Frobenius norms of A_c.
 fn row_pass<S: SampleSource + ?Sized>(
     m: &Matrix<S>,
-    x: &[Vec<f64>; 3],
+    x: &[Vec<f64>],
     p: usize,
     tally: &Tally,
-) -> Result<([Vec<f64>; 3], [f64; 3])> {
+) -> Result<(Vec<Vec<f64>>, [f64; 3])> {
     let results: Vec<([Vec<f64>; 3], [f64; 3])> = (0..m.rows)
         .into_par_iter()
         .map_init(
@@ -594,7 +594,7 @@ fn row_pass<S: SampleSource + ?Sized>(
             },
         )
         .collect::<Result<_>>()?;
-    let mut y: [Vec<f64>; 3] = std::array::from_fn(|_| Vec::with_capacity(m.rows * p));
+    let mut y: Vec<Vec<f64>> = (0..3).map(|_| Vec::with_capacity(m.rows * p)).collect();
     let mut norm = [0.0; 3];
     for (yr, nr) in results {
         for c in 0..3 {
@@ -606,12 +606,7 @@ fn row_pass<S: SampleSource + ?Sized>(
 }
 
 /// Z_c = A_c^T Q_c (Q_c: rows x p), parallel over blocks of columns.
-fn col_pass<S: SampleSource + ?Sized>(
-    m: &Matrix<S>,
-    q: &[Vec<f64>; 3],
-    p: usize,
-    tally: &Tally,
-) -> Result<[Vec<f64>; 3]> {
+fn col_pass<S: SampleSource + ?Sized>(m: &Matrix<S>, q: &[Vec<f64>], p: usize, tally: &Tally) -> Result<Vec<Vec<f64>>> {
     const BLOCK: usize = 256;
     let blocks: Vec<Range<usize>> = (0..m.cols).step_by(BLOCK).map(|s| s..(s + BLOCK).min(m.cols)).collect();
     let parts: Vec<[Vec<f64>; 3]> = blocks
@@ -640,7 +635,7 @@ fn col_pass<S: SampleSource + ?Sized>(
             },
         )
         .collect::<Result<_>>()?;
-    let mut z: [Vec<f64>; 3] = std::array::from_fn(|_| Vec::with_capacity(m.cols * p));
+    let mut z: Vec<Vec<f64>> = (0..3).map(|_| Vec::with_capacity(m.cols * p)).collect();
     for part in parts {
         for c in 0..3 {
             z[c].extend_from_slice(&part[c]);
@@ -742,19 +737,24 @@ pub fn factorize<S: SampleSource + ?Sized>(
         m.cache = Some(cache);
     }
 
-    // Range finder: Q = orth(A X), then power iterations Q = orth(A orth(A^T Q)).
+    // Range finder over the three channels at once (each pass reads the source once): Q and
+    // B^T = A^T Q (cols x p); the SVD of B through the eigenvectors of B B^T = Z^T Z. Every row
+    // pass also sums the channels' squared norms (the same each time; the first is kept).
     let mut rng = Gaussian::new(opts.seed);
-    let x: [Vec<f64>; 3] = std::array::from_fn(|_| (0..cols * p).map(|_| rng.sample()).collect());
-    let (mut q, norms) = row_pass(&m, &x, p, &tally)?;
-    q.iter_mut().for_each(|qc| orthonormalize_columns(qc, rows, p));
-    for _ in 0..opts.power_iterations {
-        let mut z = col_pass(&m, &q, p, &tally)?;
-        z.iter_mut().for_each(|zc| orthonormalize_columns(zc, cols, p));
-        q = row_pass(&m, &z, p, &tally)?.0;
-        q.iter_mut().for_each(|qc| orthonormalize_columns(qc, rows, p));
-    }
-    // B^T = A^T Q (cols x p); SVD of B through the eigenvectors of B B^T = Z^T Z.
-    let z = col_pass(&m, &q, p, &tally)?;
+    let x: Vec<Vec<f64>> = (0..3).map(|_| (0..cols * p).map(|_| rng.sample()).collect()).collect();
+    let mut norms = None;
+    let (q, z) = range_finder(
+        &x,
+        (rows, cols, p),
+        opts.power_iterations,
+        |x| {
+            let (y, n) = row_pass(&m, x, p, &tally)?;
+            norms.get_or_insert(n);
+            Ok(y)
+        },
+        |q| col_pass(&m, q, p, &tally),
+    )?;
+    let norms = norms.expect("invariant: the range finder makes at least one row pass");
     let mut channels = Vec::with_capacity(3);
     let mut singular: [Vec<f64>; 3] = Default::default();
     let mut residual = [0.0; 3];

@@ -250,7 +250,44 @@ pub(super) fn forward(mlp: &Mlp, a: &mut Activations) {
     }
 }
 
-/// [`super::transpose_input`] in 8 x 8 blocks of ymm shuffles (rows past the last whole block
+/// The 8 x 8 transpose of eight ymm rows: element i of output m is element m of row i. Pairs
+/// of rows interleaved, then quads, then the 128-bit halves exchanged (24 shuffles); shared by
+/// the backward pass's input transpose and the encoder's 8-channel fetch.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(crate) fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
+    let t = [
+        _mm256_unpacklo_ps(r[0], r[1]),
+        _mm256_unpackhi_ps(r[0], r[1]),
+        _mm256_unpacklo_ps(r[2], r[3]),
+        _mm256_unpackhi_ps(r[2], r[3]),
+        _mm256_unpacklo_ps(r[4], r[5]),
+        _mm256_unpackhi_ps(r[4], r[5]),
+        _mm256_unpacklo_ps(r[6], r[7]),
+        _mm256_unpackhi_ps(r[6], r[7]),
+    ];
+    // Columns (c, c + 4) of rows 0..4 (u[c]) and 4..8 (u[4 + c]), c = 0, 1, 2, 3.
+    let u = [
+        _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+        _mm256_shuffle_ps::<0xEE>(t[0], t[2]),
+        _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+        _mm256_shuffle_ps::<0xEE>(t[1], t[3]),
+        _mm256_shuffle_ps::<0x44>(t[4], t[6]),
+        _mm256_shuffle_ps::<0xEE>(t[4], t[6]),
+        _mm256_shuffle_ps::<0x44>(t[5], t[7]),
+        _mm256_shuffle_ps::<0xEE>(t[5], t[7]),
+    ];
+    std::array::from_fn(|m| {
+        let c = m % 4;
+        if m < 4 {
+            _mm256_permute2f128_ps::<0x20>(u[c], u[4 + c])
+        } else {
+            _mm256_permute2f128_ps::<0x31>(u[c], u[4 + c])
+        }
+    })
+}
+
+/// [`super::transpose_input`] in 8 x 8 blocks of ymm shuffles ([`transpose8`]) (rows past the last whole block
 /// and the zero padding one value at a time): the same values, since a transpose only moves
 /// them.
 #[target_feature(enable = "avx2")]
@@ -264,39 +301,8 @@ pub(super) fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
                 // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
                 unsafe { _mm256_loadu_ps(c.as_ptr()) }
             });
-            // Pairs of rows interleaved, then quads, then the 128-bit halves exchanged: out[m]
-            // holds lane l0 + m of rows i0..i0 + 8.
-            let t = [
-                _mm256_unpacklo_ps(r[0], r[1]),
-                _mm256_unpackhi_ps(r[0], r[1]),
-                _mm256_unpacklo_ps(r[2], r[3]),
-                _mm256_unpackhi_ps(r[2], r[3]),
-                _mm256_unpacklo_ps(r[4], r[5]),
-                _mm256_unpackhi_ps(r[4], r[5]),
-                _mm256_unpacklo_ps(r[6], r[7]),
-                _mm256_unpackhi_ps(r[6], r[7]),
-            ];
-            let u = [
-                _mm256_shuffle_ps::<0x44>(t[0], t[2]),
-                _mm256_shuffle_ps::<0xEE>(t[0], t[2]),
-                _mm256_shuffle_ps::<0x44>(t[1], t[3]),
-                _mm256_shuffle_ps::<0xEE>(t[1], t[3]),
-                _mm256_shuffle_ps::<0x44>(t[4], t[6]),
-                _mm256_shuffle_ps::<0xEE>(t[4], t[6]),
-                _mm256_shuffle_ps::<0x44>(t[5], t[7]),
-                _mm256_shuffle_ps::<0xEE>(t[5], t[7]),
-            ];
-            let out = [
-                _mm256_permute2f128_ps::<0x20>(u[0], u[4]),
-                _mm256_permute2f128_ps::<0x20>(u[1], u[5]),
-                _mm256_permute2f128_ps::<0x20>(u[2], u[6]),
-                _mm256_permute2f128_ps::<0x20>(u[3], u[7]),
-                _mm256_permute2f128_ps::<0x31>(u[0], u[4]),
-                _mm256_permute2f128_ps::<0x31>(u[1], u[5]),
-                _mm256_permute2f128_ps::<0x31>(u[2], u[6]),
-                _mm256_permute2f128_ps::<0x31>(u[3], u[7]),
-            ];
-            for (m, v) in out.into_iter().enumerate() {
+            // out[m] holds lane l0 + m of rows i0..i0 + 8.
+            for (m, v) in transpose8(r).into_iter().enumerate() {
                 let at = (l0 + m) * stride + i0;
                 let c: &mut [f32; 8] = (&mut xt[at..at + 8]).try_into().expect("invariant: a whole chunk");
                 // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.

@@ -108,6 +108,21 @@ fn rows<const R: usize, const SIGNED: bool>(layer: &QuantizedLayer, j0: usize, x
         (_mm256_fmadd_ps(_mm256_cvtepi32_ps(acc[r].0), a, b), _mm256_fmadd_ps(_mm256_cvtepi32_ps(acc[r].1), a, b))
     };
     match to {
+        To::Codes(next) if R == 4 && j0.is_multiple_of(4) => {
+            // Four rows fill one word: its four codes (0..=127, so no byte mask) shifted into
+            // place in registers and stored once, as the VNNI kernel does.
+            let mut word = zero();
+            for r in 0..R {
+                let (v0, v1) = value(r);
+                let c = W(round_clamped(v0, 0.0, QMAX), round_clamped(v1, 0.0, QMAX));
+                let shift = _mm_cvtsi32_si128(8 * r as i32);
+                word = W(
+                    _mm256_or_si256(word.0, _mm256_sll_epi32(c.0, shift)),
+                    _mm256_or_si256(word.1, _mm256_sll_epi32(c.1, shift)),
+                );
+            }
+            next[j0 / 4] = word;
+        }
         To::Codes(next) => {
             for r in 0..R {
                 let (v0, v1) = value(r);

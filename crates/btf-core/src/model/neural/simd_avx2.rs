@@ -20,7 +20,7 @@ use super::simd::{ATAN, block_queries, scalar_positional};
 use super::{BlockTaps, NeuralModel, TrainSample};
 use crate::model::PositionalFeatures;
 use crate::model::Query;
-use crate::model::mlp::avx2::{V, load, splat, store};
+use crate::model::mlp::avx2::{V, load, splat, store, transpose8};
 use crate::model::mlp::{Activations, LANES, Lane};
 use crate::model::plane::{FeaturePlane, Taps};
 use crate::rusinkiewicz::{DEGENERATE_HALF_LENGTH, POLE_SIN_THETA_H};
@@ -282,37 +282,11 @@ fn fetch8(data: &[f32], t: &Taps16, rows: &mut [Lane]) {
                 *zi = _mm256_add_ps(*zi, _mm256_mul_ps(_mm256_set1_ps(w[k][l]), texel(off[k][l])));
             }
         }
-        // The 8 x 8 transpose: column c of z is channel c of these 8 lanes.
-        let t = [
-            _mm256_unpacklo_ps(z[0], z[1]),
-            _mm256_unpackhi_ps(z[0], z[1]),
-            _mm256_unpacklo_ps(z[2], z[3]),
-            _mm256_unpackhi_ps(z[2], z[3]),
-            _mm256_unpacklo_ps(z[4], z[5]),
-            _mm256_unpackhi_ps(z[4], z[5]),
-            _mm256_unpacklo_ps(z[6], z[7]),
-            _mm256_unpackhi_ps(z[6], z[7]),
-        ];
-        // Columns (c, c + 4) of rows 0..4 (s[m]) and 4..8 (s[4 + m]), c = 0, 1, 2, 3.
-        let s = [
-            _mm256_shuffle_ps::<0x44>(t[0], t[2]),
-            _mm256_shuffle_ps::<0xEE>(t[0], t[2]),
-            _mm256_shuffle_ps::<0x44>(t[1], t[3]),
-            _mm256_shuffle_ps::<0xEE>(t[1], t[3]),
-            _mm256_shuffle_ps::<0x44>(t[4], t[6]),
-            _mm256_shuffle_ps::<0xEE>(t[4], t[6]),
-            _mm256_shuffle_ps::<0x44>(t[5], t[7]),
-            _mm256_shuffle_ps::<0xEE>(t[5], t[7]),
-        ];
-        for c in 0..4 {
-            let (lo, hi) =
-                (_mm256_permute2f128_ps::<0x20>(s[c], s[4 + c]), _mm256_permute2f128_ps::<0x31>(s[c], s[4 + c]));
+        // The 8 x 8 transpose: output c is channel c of these 8 lanes.
+        for (c, v) in transpose8(z).into_iter().enumerate() {
             // SAFETY: each destination is 8 writable f32 (32 bytes) of a row, no alignment
             // requirement.
-            unsafe {
-                _mm256_storeu_ps(rows[c][8 * half..].as_mut_ptr(), lo);
-                _mm256_storeu_ps(rows[c + 4][8 * half..].as_mut_ptr(), hi);
-            }
+            unsafe { _mm256_storeu_ps(rows[c][8 * half..].as_mut_ptr(), v) }
         }
     }
 }
