@@ -415,15 +415,33 @@ impl SampleSource for BtfSamples {
     /// for 64^2 texels on UBO2003's dome in f16), so nearly every one is a cache miss, and one
     /// at a time they were 13 % of a training step (perf, Machine B).
     fn sample_batch(&self, idx: &[SampleIndex], out: &mut [Vec3]) {
-        for i in idx.iter().take(PREFETCH_AHEAD) {
-            self.prefetch(i);
+        read_prefetched(
+            idx,
+            out,
+            PREFETCH_AHEAD,
+            |i| self.prefetch(i),
+            |i| self.sample(i.view as usize, i.light as usize, i.x, i.y),
+        );
+    }
+}
+
+/// `out[k] = read(&idx[k])` in order, with `prefetch` asked for the sample `ahead` places on
+/// (and for the first `ahead` before the first read): the batched read of sources whose
+/// random batches are bound by memory latency (dense samples, a DFMF file's factor rows).
+#[inline]
+pub(crate) fn read_prefetched<T>(
+    idx: &[SampleIndex],
+    out: &mut [T],
+    ahead: usize,
+    prefetch: impl Fn(&SampleIndex),
+    read: impl Fn(&SampleIndex) -> T,
+) {
+    idx.iter().take(ahead).for_each(&prefetch);
+    for (k, (o, i)) in out.iter_mut().zip(idx).enumerate() {
+        if let Some(next) = idx.get(k + ahead) {
+            prefetch(next);
         }
-        for (k, (o, i)) in out.iter_mut().zip(idx).enumerate() {
-            if let Some(ahead) = idx.get(k + PREFETCH_AHEAD) {
-                self.prefetch(ahead);
-            }
-            *o = self.sample(i.view as usize, i.light as usize, i.x, i.y);
-        }
+        *o = read(i);
     }
 }
 

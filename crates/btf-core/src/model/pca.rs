@@ -338,14 +338,13 @@ impl PcaModel {
             // B = Q^T X (p x m) as its transpose Bt = X^T Q (m x p); B B^T = Bt^T Bt (p x p).
             let mut g = Gaussian::new(seed ^ ((c as u64 + 1) * 0x9E37));
             let omega: Vec<f64> = (0..m * p).map(|_| g.sample()).collect();
-            let (_, bt) = range_finder::<std::convert::Infallible>(
+            let (_, bt) = range_finder(
                 &[omega],
                 (n, m, p),
                 POWER_ITERATIONS,
-                |a| Ok(vec![x.times(&a[0], p)]),
+                |a| Ok::<_, Error>(vec![x.times(&a[0], p)]),
                 |a| Ok(vec![x.transposed_times(&a[0], p)]),
-            )
-            .unwrap_or_else(|e| match e {});
+            )?;
             let bt = &bt[0];
             let (eval, evec) = symmetric_eigen(&gram(bt, p), p);
             // Right singular vectors V[:, kk] = Bt evec[:, kk] / s_kk (m x k); coefficients = X V.

@@ -70,7 +70,7 @@ use rayon::prelude::*;
 
 use crate::direction::DirectionSet;
 use crate::error::{Error, Result};
-use crate::samples::{BtfMeta, Precision, SampleIndex, SampleSource, prefetch_line};
+use crate::samples::{BtfMeta, Precision, SampleIndex, SampleSource, prefetch_line, read_prefetched};
 use decode::{decode_into, dot};
 
 pub use colour::{COLOUR_EPS, ColourModel, MAX_CHROMA_RATIO, MAX_LOG_LUMINANCE, YUV_TO_RGB, rgb_to_yuv_matrix};
@@ -266,12 +266,13 @@ impl DfmfFile {
     /// Fills `out` for `idx` serially, prefetching the factor rows of the sample
     /// [`PREFETCH_AHEAD`] places ahead (random batches are bound by memory latency).
     fn batch_serial(&self, idx: &[SampleIndex], out: &mut [Vec3]) {
-        for (n, (o, i)) in out.iter_mut().zip(idx).enumerate() {
-            if let Some(next) = idx.get(n + PREFETCH_AHEAD) {
-                self.prefetch(next);
-            }
-            *o = self.sample(i.view as usize, i.light as usize, i.x, i.y);
-        }
+        read_prefetched(
+            idx,
+            out,
+            PREFETCH_AHEAD,
+            |i| self.prefetch(i),
+            |i| self.sample(i.view as usize, i.light as usize, i.x, i.y),
+        );
     }
 
     /// Hints the cache to load the factor rows of sample `i` (never faults, any index).

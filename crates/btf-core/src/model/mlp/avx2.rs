@@ -287,9 +287,9 @@ pub(crate) fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
     })
 }
 
-/// [`super::transpose_input`] in 8 x 8 blocks of ymm shuffles ([`transpose8`]) (rows past the last whole block
-/// and the zero padding one value at a time): the same values, since a transpose only moves
-/// them.
+/// [`super::transpose_input`] in 8 x 8 blocks of ymm shuffles ([`transpose8`]; rows past the
+/// last whole block and the zero padding one value at a time): the same values, since a
+/// transpose only moves them.
 #[target_feature(enable = "avx2")]
 pub(super) fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
     let stride = super::wgrad_stride(n_in);
