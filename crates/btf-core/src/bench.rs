@@ -7,14 +7,19 @@
 //! - **Inference**: [`BtfModel::eval_batch`] of `queries` random queries (uniform positions,
 //!   views and lights up to 74.5 degrees, seed 5) through the paper's Triple Plane
 //!   (8 + 8 + 8 -> 32 -> 32 -> 32 -> 3 on a 64 x 64 positional plane, randomly initialised:
-//!   the cost depends on the shape, not the weights), fastest of `repeat`; then the same
+//!   the cost depends on the shape, not the weights), fastest of `repeat` (every row's batch
+//!   once per round, round robin, so that a drifting host moves all rows alike); then the same
 //!   queries with the MLP in 8 bits ([`Int8Neural`], the best [`Int8Kernel`](crate::model::mlp::int8::Int8Kernel) here), with its
 //!   relative RMS difference from the f32 outputs on these queries (the accuracy cost on
 //!   trained models, in dB on test pairs, is measured by `btf eval --mlp int8` and tabled in
-//!   docs/BENCHMARKS.md).
+//!   docs/BENCHMARKS.md); then both again with the feature planes in binary16
+//!   ([`NeuralModel::with_f16_planes`]: 16 bytes per 8-channel texel instead of 32), each with
+//!   its difference from the f32 row (`btf eval --planes f16` for trained models). The
+//!   positional plane is [`BENCH_PLANE_SIZE`] a side unless `plane_size` says otherwise: at
+//!   UBO2014's 400, f_U is 5.1 MB in f32, beyond a core's L2.
 //! - **Training**: one Adam step (sample, forward, loss, backward, plane scatter, update; no
-//!   blur) of `batch` samples of the procedural leather on the UBO2003 dome, after one warm-up
-//!   step, fastest of `repeat`.
+//!   blur) of `batch` samples of the procedural leather (64^2, whatever `plane_size` says) on
+//!   the UBO2003 dome, after one warm-up step, fastest of `repeat`.
 //!
 //! # The GPU figures
 //!
@@ -94,10 +99,11 @@ pub const FRAME_QUERIES: f64 = 1920.0 * 1080.0;
 
 /// The model every bench times: what a fresh `btf train` makes (the paper's Triple Plane shape
 /// with [`crate::model::job::FRESH_OUTPUT`] and the pole blend; the parallax offset when
-/// `parallax`), randomly initialised with seed 1.
-pub fn bench_model(parallax: bool) -> Result<NeuralModel> {
+/// `parallax`) on a `plane_size` x `plane_size` positional plane ([`BENCH_PLANE_SIZE`] unless
+/// asked), randomly initialised with seed 1.
+pub fn bench_model(parallax: bool, plane_size: u32) -> Result<NeuralModel> {
     let config = crate::model::job::NeuralOverrides { parallax: Some(parallax), ..Default::default() }.fresh()?;
-    NeuralModel::new(config, BENCH_PLANE_SIZE, BENCH_PLANE_SIZE, Vec3::splat(0.2), 1)
+    NeuralModel::new(config, plane_size, plane_size, Vec3::splat(0.2), 1)
 }
 
 /// `n` random queries: uniform positions in the example, views and lights with polar angles
@@ -159,6 +165,8 @@ pub struct CpuBenchConfig {
     pub repeat: usize,
     /// The model with the parallax offset.
     pub parallax: bool,
+    /// Side of the model's positional plane, texels ([`BENCH_PLANE_SIZE`] by default).
+    pub plane_size: u32,
 }
 
 /// `btf bench --json`: the CPU figures, and the GPU's when asked for.
@@ -172,7 +180,24 @@ pub struct BenchReport {
     pub inference: InferenceBench,
     /// CPU inference with the int8 MLP.
     pub inference_int8: InferenceBench,
+    /// CPU inference with the feature planes in f16: the f32 MLP, then the int8 one (empty in
+    /// reports written before it was measured).
+    #[serde(default)]
+    pub inference_f16_planes: Vec<InferenceBench>,
     /// CPU training.
+    pub training: TrainingBench,
+}
+
+/// The CPU half of [`BenchReport`], what [`cpu_bench`] measures.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CpuBench {
+    /// f32 planes, f32 MLP.
+    pub inference: InferenceBench,
+    /// f32 planes, int8 MLP.
+    pub inference_int8: InferenceBench,
+    /// f16 planes: the f32 MLP, then the int8 one.
+    pub inference_f16_planes: Vec<InferenceBench>,
+    /// Training.
     pub training: TrainingBench,
 }
 
@@ -193,9 +218,23 @@ pub struct InferenceBench {
     pub mlp_gflops: f64,
     /// The MLP's arithmetic and kernel, e.g. `f32 (Avx512)`, `int8 (Vnni)`.
     pub mlp: String,
-    /// Int8 rows: the relative RMS difference of the outputs from the f32 row's, on these
-    /// queries.
+    /// The feature planes' precision: `f32` or `f16` (`f32` in reports written before).
+    #[serde(default = "f32_name")]
+    pub planes: String,
+    /// Side of the positional plane, texels ([`BENCH_PLANE_SIZE`] in reports written before).
+    #[serde(default = "default_plane_size")]
+    pub plane_size: u32,
+    /// Rows other than f32 planes with the f32 MLP: the relative RMS difference of the outputs
+    /// from that row's, on these queries.
     pub relative_rms_vs_f32: Option<f64>,
+}
+
+fn f32_name() -> String {
+    "f32".into()
+}
+
+fn default_plane_size() -> u32 {
+    BENCH_PLANE_SIZE
 }
 
 /// CPU training throughput.
@@ -224,45 +263,65 @@ fn fastest(repeat: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     Ok(best)
 }
 
-/// The CPU half of [`BenchReport`]: f32 inference, int8 inference, training.
-pub fn cpu_bench(cfg: &CpuBenchConfig) -> Result<(InferenceBench, InferenceBench, TrainingBench)> {
-    let model = bench_model(cfg.parallax)?;
+/// The CPU half of [`BenchReport`]: f32 and int8 inference on f32 and f16 planes, training.
+pub fn cpu_bench(cfg: &CpuBenchConfig) -> Result<CpuBench> {
+    let model = bench_model(cfg.parallax, cfg.plane_size)?;
+    let half = model.with_f16_planes()?;
     let with = if cfg.parallax { " with the parallax offset (2 positional fetches)" } else { "" };
     let macs = model.mlp().macs() as f64;
     let queries = random_queries(cfg.queries, 5);
-    let what =
-        format!("Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3{with}, full query (Rusinkiewicz, plane fetches, MLP)");
-    let inference = |seconds: f64, mlp: String, relative_rms_vs_f32: Option<f64>| {
-        let qps = cfg.queries as f64 / seconds;
-        InferenceBench {
-            what: what.clone(),
-            parallax: cfg.parallax,
-            queries: cfg.queries,
-            seconds,
-            queries_per_s: qps,
-            mlp_gflops: qps * macs * 2.0 / 1e9,
-            mlp,
-            relative_rms_vs_f32,
+    let size = cfg.plane_size;
+    let what = format!(
+        "Triple Plane 8+8+8 -> 32 -> 32 -> 32 -> 3{with}, {size}x{size} f_U, full query (Rusinkiewicz, plane \
+         fetches, MLP)"
+    );
+    let (f32_row, int8_row, f16_rows) = {
+        let (int8, int8_half) = (Int8Neural::new(&model), Int8Neural::new(&half));
+        let (f32_mlp, int8_mlp) = (format!("f32 ({:?})", Kernel::detect()), format!("int8 ({:?})", int8.kernel()));
+        // f32 planes and MLP first: the reference the other rows' outputs are compared with.
+        let rows: [(&dyn BtfModel, &str, &str); 4] = [
+            (&model, &f32_mlp, "f32"),
+            (&int8, &int8_mlp, "f32"),
+            (&half, &f32_mlp, "f16"),
+            (&int8_half, &int8_mlp, "f16"),
+        ];
+        // Round robin, the fastest of `repeat` per row: a host whose speed drifts over seconds
+        // (shared cloud cores) moves every row alike.
+        let mut outs = vec![vec![Vec3::ZERO; queries.len()]; rows.len()];
+        let mut best = [f64::MAX; 4];
+        for _ in 0..cfg.repeat.max(1) {
+            for ((m, _, _), (out, b)) in rows.iter().zip(outs.iter_mut().zip(&mut best)) {
+                let t = Instant::now();
+                m.eval_batch(&queries, out);
+                *b = b.min(t.elapsed().as_secs_f64());
+            }
         }
+        let inference = rows.iter().zip(&outs).zip(best).enumerate().map(|(i, (((_, mlp, planes), out), seconds))| {
+            let relative_rms_vs_f32 = (i > 0).then(|| {
+                let (err, mag) = outs[0].iter().zip(out).fold((0.0f64, 0.0f64), |(e, m), (a, b)| {
+                    (e + (*a - *b).length_squared() as f64, m + a.length_squared() as f64)
+                });
+                (err / mag.max(f64::MIN_POSITIVE)).sqrt()
+            });
+            let qps = cfg.queries as f64 / seconds;
+            InferenceBench {
+                what: what.clone(),
+                parallax: cfg.parallax,
+                queries: cfg.queries,
+                seconds,
+                queries_per_s: qps,
+                mlp_gflops: qps * macs * 2.0 / 1e9,
+                mlp: mlp.to_string(),
+                planes: planes.to_string(),
+                plane_size: size,
+                relative_rms_vs_f32,
+            }
+        });
+        let mut inference: Vec<InferenceBench> = inference.collect();
+        let f16_rows = inference.split_off(2);
+        let int8_row = inference.pop().expect("4 rows");
+        (inference.pop().expect("4 rows"), int8_row, f16_rows)
     };
-    let mut out = vec![Vec3::ZERO; queries.len()];
-    let best_inf = fastest(cfg.repeat, || {
-        model.eval_batch(&queries, &mut out);
-        Ok(())
-    })?;
-    let f32_row = inference(best_inf, format!("f32 ({:?})", Kernel::detect()), None);
-    let int8 = Int8Neural::new(&model);
-    let mut out8 = vec![Vec3::ZERO; queries.len()];
-    let best_int8 = fastest(cfg.repeat, || {
-        int8.eval_batch(&queries, &mut out8);
-        Ok(())
-    })?;
-    let (err, mag) = out.iter().zip(&out8).fold((0.0f64, 0.0f64), |(e, m), (a, b)| {
-        (e + (*a - *b).length_squared() as f64, m + a.length_squared() as f64)
-    });
-    let int8_row =
-        inference(best_int8, format!("int8 ({:?})", int8.kernel()), Some((err / mag.max(f64::MIN_POSITIVE)).sqrt()));
-    drop(int8);
 
     let src = crate::generate::ProceduralBtf::new(
         crate::generate::Material::Leather,
@@ -274,21 +333,24 @@ pub fn cpu_bench(cfg: &CpuBenchConfig) -> Result<(InferenceBench, InferenceBench
     let dense = crate::generate::generate(&src, crate::Precision::F16, &crate::no_progress)?;
     let train_cfg =
         TrainConfig { steps: 1 << 30, batch: cfg.batch, blur_start: 0.0, validate_every: 0, ..TrainConfig::default() };
-    let mut trainer = Trainer::new(&dense, model, train_cfg, None)?;
+    // Training always on the 64^2 leather: a dense copy at 400^2 would be 6.3 GB.
+    drop(model);
+    let mut trainer = Trainer::new(&dense, bench_model(cfg.parallax, BENCH_PLANE_SIZE)?, train_cfg, None)?;
     trainer.train_step()?; // warm-up
     let best_train = fastest(cfg.repeat, || trainer.train_step().map(|_| ()))?;
     let sps = cfg.batch as f64 / best_train;
-    Ok((
-        f32_row,
-        int8_row,
-        TrainingBench {
+    Ok(CpuBench {
+        inference: f32_row,
+        inference_int8: int8_row,
+        inference_f16_planes: f16_rows,
+        training: TrainingBench {
             what: "one Adam step: sample, forward, L1, backward, plane scatter, update (no blur)".into(),
             batch: cfg.batch,
             seconds_per_step: best_train,
             samples_per_s: sps,
             mlp_gflops_fwd_bwd: sps * macs * 6.0 / 1e9,
         },
-    ))
+    })
 }
 
 /// `btf bench --gpu`: the schema `btf.bench.gpu/1`, filled by btf-gpu.

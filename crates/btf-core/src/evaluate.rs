@@ -80,9 +80,10 @@ pub struct Accuracy {
     pub dssim: Option<f64>,
     /// Mean LDR-FLIP over the slices.
     pub flip: Option<f64>,
-    /// Bytes of parameters (f32).
+    /// Bytes of the parameters as evaluated (`BtfModel::stored_bytes`: f32 unless a reduced
+    /// precision was asked for).
     pub model_bytes: u64,
-    /// Parameters (stored values): `model_bytes / 4`.
+    /// Parameters (stored values, `BtfModel::parameters`).
     pub parameters: u64,
     /// Bytes of the model file, when judged from one (`btf eval`).
     pub file_bytes: Option<u64>,
@@ -406,7 +407,7 @@ pub fn evaluate(model: &dyn BtfModel, src: &dyn SampleSource, heldout: &[u32], o
         dssim: mean(|m| m.dssim),
         flip: mean(|m| m.flip),
         model_bytes: model.stored_bytes(),
-        parameters: model.stored_bytes() / 4,
+        parameters: model.parameters(),
         file_bytes: None,
         upper_bound: false,
         macs_per_query: model.macs_per_query(),

@@ -1,4 +1,4 @@
-//! Rounding without libm calls.
+//! Rounding: `floor` without libm calls, and to IEEE binary16.
 //!
 //! The crate builds for baseline x86-64 (SSE2), where `f32::floor` is a call to libm's `floorf`
 //! (`roundss` needs SSE4.1): in the plane fetches and the generator's grids that call measured
@@ -25,6 +25,22 @@ pub(crate) fn floor(x: f32) -> f32 {
 #[inline(always)]
 pub(crate) fn floor2(v: Vec2) -> Vec2 {
     Vec2::new(floor(v.x), floor(v.y))
+}
+
+/// The largest finite IEEE binary16 value.
+pub const F16_MAX: f32 = 65504.0;
+
+/// `values` as IEEE binary16 bits, each rounded to nearest (ties to even): a normal value moves
+/// by at most 2^-11 of itself, a subnormal one (below 2^-14) by at most 2^-25. Errors on a
+/// non-finite value or one beyond [`F16_MAX`] in magnitude, naming the index and `what` holds
+/// it and saying what to do `instead`, rather than storing infinity.
+pub(crate) fn f16_bits(values: &[f32], what: &str, instead: &str) -> crate::Result<Vec<u16>> {
+    if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !(v.is_finite() && v.abs() <= F16_MAX)) {
+        return Err(crate::Error::InvalidArgument(format!(
+            "value {v} at index {i} of {what} is outside f16's range (|x| <= {F16_MAX}); {instead}"
+        )));
+    }
+    Ok(values.iter().map(|&v| half::f16::from_f32(v).to_bits()).collect())
 }
 
 /// The first value of `v` that is NaN or infinite, with its index.

@@ -287,30 +287,8 @@ impl PositionalSource {
 }
 
 /// How the feature planes are stored and read (the generated `plane_value`, see the module
-/// docs).
-#[non_exhaustive]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum PlanePrecision {
-    /// f32 storage, the 4 taps of every fetch weighted in f32: the exact path, equal to the
-    /// CPU within rounding (the default).
-    #[default]
-    F32,
-    /// Feature planes stored as binary16 (two per u32, unpacked to f32 by `unpack2x16float`),
-    /// arithmetic in f32: half the plane memory traffic, each stored value moved by at most
-    /// 2^-11 of itself. Its measured accuracy cost is in docs/BENCHMARKS.md
-    /// (`tests/tests/gpu_f16.rs`).
-    F16,
-}
-
-impl PlanePrecision {
-    /// `"f32"` or `"f16"` (as `btf bench --gpu` prints it).
-    pub fn name(self) -> &'static str {
-        match self {
-            PlanePrecision::F32 => "f32",
-            PlanePrecision::F16 => "f16",
-        }
-    }
-}
+/// docs); defined beside its CPU twin, `FeaturePlane::to_f16`.
+pub use btf_core::model::plane::PlanePrecision;
 
 /// How the feature planes' bilinear fetches are computed (the generated `direction_fetch_h`,
 /// `direction_fetch_d` and tiled `positional_fetch`, see the module docs).

@@ -43,6 +43,11 @@ pub(crate) struct BenchArgs {
     /// fetch per query, and its gradient in training.
     #[arg(long)]
     parallax: bool,
+    /// Side of the model's positional plane f_U, texels (64 by default; UBO2014's materials
+    /// are 400: 5.1 MB of f32 features, what the f16 planes' rows halve). Training stays on the
+    /// 64 x 64 leather.
+    #[arg(long, default_value_t = btf_core::bench::BENCH_PLANE_SIZE, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    plane_size: u32,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -60,44 +65,56 @@ pub(crate) fn run(a: BenchArgs) -> Result<()> {
         batch: a.batch as usize,
         repeat: a.repeat as usize,
         parallax: a.parallax,
+        plane_size: a.plane_size,
     };
-    let (inference, inference_int8, training) = cpu_bench(&cfg)?;
+    let cpu = cpu_bench(&cfg)?;
     let gpu = if a.gpu {
         let choice =
             if a.software { btf_gpu::AdapterChoice::Software } else { btf_gpu::AdapterChoice::HighPerformance };
-        Some(btf_gpu::bench::run(&bench_model(a.parallax)?, a.size, cfg.repeat, choice)?)
+        Some(btf_gpu::bench::run(&bench_model(a.parallax, a.plane_size)?, a.size, cfg.repeat, choice)?)
     } else {
         None
     };
-    let r = BenchReport { gpu, machine: Machine::detect(), inference, inference_int8, training };
+    let r = BenchReport {
+        gpu,
+        machine: Machine::detect(),
+        inference: cpu.inference,
+        inference_int8: cpu.inference_int8,
+        inference_f16_planes: cpu.inference_f16_planes,
+        training: cpu.training,
+    };
     if a.json {
         return crate::print_stdout(&format!("{}\n", serde_json::to_string_pretty(&r)?));
     }
     if let Some(g) = &r.gpu {
         print_gpu(g);
     }
-    crate::print_stdout(&format!(
-        "[cpu] {} ({} threads, MLP kernel {}, encoder {})\n  inference: {:.2} M queries/s ({} queries in {:.3} s; MLP {} {:.1} GFLOP/s)\n  inference: {:.2} M queries/s ({} queries in {:.3} s; MLP {} {:.1} GOP/s; outputs {:.2} % RMS from f32's)\n  training:  {:.2} M samples/s (batch {} in {:.3} s; MLP fwd+bwd {:.1} GFLOP/s)\n",
-        r.machine.cpu,
-        r.machine.threads,
-        r.machine.kernel,
-        r.machine.encoder,
-        r.inference.queries_per_s / 1e6,
-        r.inference.queries,
-        r.inference.seconds,
-        r.inference.mlp,
-        r.inference.mlp_gflops,
-        r.inference_int8.queries_per_s / 1e6,
-        r.inference_int8.queries,
-        r.inference_int8.seconds,
-        r.inference_int8.mlp,
-        r.inference_int8.mlp_gflops,
-        100.0 * r.inference_int8.relative_rms_vs_f32.unwrap_or(f64::NAN),
+    let mut text = format!(
+        "[cpu] {} ({} threads, MLP kernel {}, encoder {}; {}x{} f_U)\n",
+        r.machine.cpu, r.machine.threads, r.machine.kernel, r.machine.encoder, a.plane_size, a.plane_size
+    );
+    for i in std::iter::once(&r.inference).chain([&r.inference_int8]).chain(&r.inference_f16_planes) {
+        let ops = if i.mlp.starts_with("int8") { "GOP/s" } else { "GFLOP/s" };
+        let vs =
+            i.relative_rms_vs_f32.map_or(String::new(), |d| format!("; outputs {:.3} % RMS from f32's", 100.0 * d));
+        text += &format!(
+            "  inference: {:.2} M queries/s ({} queries in {:.3} s; {} planes, MLP {} {:.1} {ops}{vs})\n",
+            i.queries_per_s / 1e6,
+            i.queries,
+            i.seconds,
+            i.planes,
+            i.mlp,
+            i.mlp_gflops
+        );
+    }
+    text += &format!(
+        "  training:  {:.2} M samples/s (batch {} in {:.3} s; MLP fwd+bwd {:.1} GFLOP/s)\n",
         r.training.samples_per_s / 1e6,
         r.training.batch,
         r.training.seconds_per_step,
         r.training.mlp_gflops_fwd_bwd
-    ))
+    );
+    crate::print_stdout(&text)
 }
 
 /// The human-readable report of the GPU bench (stderr, before the CPU's lines on stdout).

@@ -9,6 +9,7 @@ use btf_core::evaluate::{EvalOptions, evaluate_model, evaluate_off_dome};
 use btf_core::image::Tonemap;
 use btf_core::model::file::load_any;
 use btf_core::model::mlp::MlpArith;
+use btf_core::model::plane::PlanePrecision;
 use btf_core::source::DataSpec;
 use btf_core::split::PairSet;
 use clap::Args;
@@ -56,6 +57,11 @@ pub(crate) struct EvalArgs {
     /// accuracy the path costs; neural models only.
     #[arg(long, value_enum, default_value_t = MlpArith::F32)]
     mlp: MlpArith,
+    /// The feature planes' precision: f32 (as trained) or f16 (every plane value rounded to
+    /// binary16, as the GPU's f16 planes; the CPU's block encoders then read 16 bytes per
+    /// 8-channel texel). Combines with --mlp. Neural models only.
+    #[arg(long, value_enum, default_value_t = PlanePrecision::F32)]
+    planes: PlanePrecision,
 }
 
 pub(crate) fn run(a: EvalArgs) -> Result<()> {
@@ -64,14 +70,23 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
         btf_core::model::file::AnyModel::Neural(m) => Some(m),
         _ => None,
     };
-    if a.mlp != MlpArith::F32 && neural.is_none() {
-        anyhow::bail!(
-            "--mlp {} needs a neural model; {} is a {}",
-            a.mlp.name(),
-            a.model.display(),
-            model.as_model().repr().name()
-        );
+    for (flag, value, default) in [("--mlp", a.mlp.name(), "f32"), ("--planes", a.planes.name(), "f32")] {
+        if value != default && neural.is_none() {
+            anyhow::bail!(
+                "{flag} {value} needs a neural model; {} is a {}",
+                a.model.display(),
+                model.as_model().repr().name()
+            );
+        }
     }
+    let half_planes = match (neural, a.planes) {
+        (Some(m), PlanePrecision::F16) => {
+            eprintln!("the feature planes in f16 (every value rounded to binary16)");
+            Some(m.with_f16_planes()?)
+        }
+        _ => None,
+    };
+    let neural = half_planes.as_ref().or(neural);
     let int8 = match (neural, a.mlp) {
         (Some(m), MlpArith::Int8) => Some(btf_core::model::neural::Int8Neural::new(m)),
         _ => None,
@@ -92,7 +107,10 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
             eprintln!("the MLP in f16 (binary16 weights, inputs, products and sums; emulated on the CPU)");
             h
         }
-        _ => model.as_model(),
+        _ => match &half_planes {
+            Some(h) => h,
+            None => model.as_model(),
+        },
     };
     let src = DataSpec::parse(&a.data)?.open()?;
     let opts = EvalOptions {

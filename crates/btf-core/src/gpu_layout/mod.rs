@@ -137,7 +137,7 @@ pub struct GpuEvalParams {
 }
 
 /// The largest finite IEEE binary16 value: what [`pack_f16_pairs`] accepts in magnitude.
-pub const F16_MAX: f32 = 65504.0;
+pub use crate::num::F16_MAX;
 
 /// The f16 copy of the `planes` buffer for the evaluator's f16 fast path
 /// (`btf_gpu::PlanePrecision::F16`): value `i` as IEEE binary16 (rounded to nearest, ties to
@@ -150,13 +150,8 @@ pub const F16_MAX: f32 = 65504.0;
 /// Errors on a non-finite value or one beyond [`F16_MAX`] in magnitude (saying which index),
 /// rather than storing infinity.
 pub fn pack_f16_pairs(values: &[f32]) -> Result<Vec<u32>> {
-    if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !(v.is_finite() && v.abs() <= F16_MAX)) {
-        return Err(Error::InvalidArgument(format!(
-            "value {v} at index {i} of the feature planes is outside f16's range (|x| <= {F16_MAX}); use the exact              f32 path"
-        )));
-    }
-    let half = |v: f32| half::f16::from_f32(v).to_bits() as u32;
-    Ok(values.chunks(2).map(|p| half(p[0]) | (p.get(1).map_or(0, |&v| half(v)) << 16)).collect())
+    let half = crate::num::f16_bits(values, "the feature planes", "use the exact f32 path")?;
+    Ok(half.chunks(2).map(|p| p[0] as u32 | (p.get(1).map_or(0, |&v| v as u32) << 16)).collect())
 }
 
 /// The texels of `plane` (located in `planes`) as the layers of a 2D array texture of RGBA
@@ -191,13 +186,7 @@ pub fn plane_texture_layers(planes: &[f32], plane: GpuPlane) -> Result<(Vec<[f32
 /// `values` as IEEE binary16 bits (rounded to nearest, ties to even), for Rgba16Float textures
 /// of the hardware-filtered path. Errors as [`pack_f16_pairs`] on what f16 cannot hold.
 pub fn f16_bits(values: &[f32]) -> Result<Vec<u16>> {
-    if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !(v.is_finite() && v.abs() <= F16_MAX)) {
-        return Err(Error::InvalidArgument(format!(
-            "value {v} at index {i} of a feature texture is outside f16's range (|x| <= {F16_MAX}); use f32 textures \
-             or the exact path"
-        )));
-    }
-    Ok(values.iter().map(|&v| half::f16::from_f32(v).to_bits()).collect())
+    crate::num::f16_bits(values, "a feature texture", "use f32 textures or the exact path")
 }
 
 pub(crate) fn u32_index(n: usize, what: &str) -> Result<u32> {

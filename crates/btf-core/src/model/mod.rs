@@ -95,8 +95,14 @@ impl Repr {
 pub trait BtfModel: Sync {
     /// Evaluates `queries` into `out` (same length), multi-threaded.
     fn eval_batch(&self, queries: &[Query], out: &mut [Vec3]);
-    /// Bytes of parameters the representation stores (f32).
+    /// Bytes of the parameters as the representation stores them (f32, unless a reduced
+    /// precision says otherwise: int8 or f16 MLP weights, f16 planes).
     fn stored_bytes(&self) -> u64;
+    /// Parameters (stored values), whatever their precision; `stored_bytes / 4` unless the
+    /// representation says otherwise.
+    fn parameters(&self) -> u64 {
+        self.stored_bytes() / 4
+    }
     /// The representation.
     fn repr(&self) -> Repr;
     /// Multiply-adds per query spent in dense layers (0 for PCA's dot products, which are

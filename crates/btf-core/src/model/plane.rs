@@ -63,16 +63,50 @@ impl Addressing {
     }
 }
 
+/// How the feature planes are stored and read at evaluation: f32 as trained, or binary16
+/// ([`FeaturePlane::to_f16`] on the CPU, `btf eval --planes f16`, `btf bench`; on the GPU
+/// `btf_gpu::PlanePrecision`, this type, and the generated `plane_value`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum PlanePrecision {
+    /// f32 storage, the 4 taps of every fetch weighted in f32: the exact path (the default).
+    #[default]
+    F32,
+    /// Values stored as binary16, arithmetic in f32: half the plane memory traffic, each stored
+    /// value moved by at most 2^-11 of itself (on the GPU two per u32, unpacked by
+    /// `unpack2x16float`; on the CPU widened by `vcvtph2ps`). Its measured accuracy cost is in
+    /// docs/BENCHMARKS.md (`tests/tests/cross/gpu_f16.rs` on the GPU).
+    F16,
+}
+
+impl PlanePrecision {
+    /// `"f32"` or `"f16"` (as `btf bench` prints it).
+    pub fn name(self) -> &'static str {
+        match self {
+            PlanePrecision::F32 => "f32",
+            PlanePrecision::F16 => "f16",
+        }
+    }
+}
+
 /// The most features a plane texel may carry.
 pub const MAX_CHANNELS: usize = 64;
 
 /// A width x height grid of `channels` f32 features, stored row-major with channels innermost.
+///
+/// A plane made by [`FeaturePlane::to_f16`] also holds its values as binary16 bits
+/// ([`FeaturePlane::f16_bits`]): its f32 values are then exactly the f16 ones, the scalar paths
+/// read them, and the block encoders' 8-channel fetch reads the bits (16 bytes per texel instead
+/// of 32 through the caches; `vcvtph2ps` widens them exactly, so both give the same features).
+/// Any edit through [`FeaturePlane::data_mut`] drops the bits.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FeaturePlane {
     width: u32,
     height: u32,
     channels: usize,
     data: Vec<f32>,
+    half: Option<Vec<u16>>,
 }
 
 /// The four texels and weights of one bilinear fetch.
@@ -89,7 +123,7 @@ impl FeaturePlane {
     pub fn zeros(width: u32, height: u32, channels: usize) -> Result<Self> {
         Self::check(width, height, channels)?;
         let n = width as usize * height as usize * channels;
-        Ok(Self { width, height, channels, data: crate::samples::try_zeroed(n)? })
+        Ok(Self { width, height, channels, data: crate::samples::try_zeroed(n)?, half: None })
     }
 
     /// A plane around existing data (row-major, channels innermost).
@@ -101,7 +135,29 @@ impl FeaturePlane {
         if let Some(i) = data.iter().position(|v| !v.is_finite()) {
             return Err(Error::NonFinite { what: format!("feature plane value #{i}"), value: data[i] });
         }
-        Ok(Self { width, height, channels, data })
+        Ok(Self { width, height, channels, data, half: None })
+    }
+
+    /// This plane with every value rounded to IEEE binary16 (nearest, ties to even: a normal
+    /// value moves by at most 2^-11 of itself), holding the f16 bits beside the rounded f32
+    /// values (see the type's doc): the CPU twin of the GPU's f16 planes
+    /// (`btf_gpu::PlanePrecision::F16`). Errors on a value beyond f16's range (|x| > 65504).
+    pub fn to_f16(&self) -> Result<Self> {
+        let what = format!("a {}x{}x{} feature plane", self.width, self.height, self.channels);
+        let bits = crate::num::f16_bits(&self.data, &what, "keep the planes in f32")?;
+        let data = bits.iter().map(|&b| half::f16::from_bits(b).to_f32()).collect();
+        Ok(Self { data, half: Some(bits), ..*self })
+    }
+
+    /// The values as binary16 bits, when the plane was made by [`FeaturePlane::to_f16`] and not
+    /// edited since.
+    pub fn f16_bits(&self) -> Option<&[u16]> {
+        self.half.as_deref()
+    }
+
+    /// Bytes per stored value: 2 with f16 bits, else 4.
+    pub fn bytes_per_value(&self) -> usize {
+        if self.half.is_some() { 2 } else { 4 }
     }
 
     fn check(width: u32, height: u32, channels: usize) -> Result<()> {
@@ -130,8 +186,9 @@ impl FeaturePlane {
     pub fn data(&self) -> &[f32] {
         &self.data
     }
-    /// The data, mutable.
+    /// The data, mutable. Drops the f16 bits, if any (they would no longer match).
     pub fn data_mut(&mut self) -> &mut [f32] {
+        self.half = None;
         &mut self.data
     }
 
@@ -271,6 +328,7 @@ pub fn blur(plane: &FeaturePlane, sigma: f32, addressing: Addressing) -> Feature
     }
     let k = gaussian(sigma);
     let tmp = pass(&plane.data, plane.width, plane.height, plane.channels, &k, addressing, true, false);
+    out.half = None;
     out.data = pass(&tmp, plane.width, plane.height, plane.channels, &k, addressing, false, false);
     out
 }
@@ -367,6 +425,33 @@ mod tests {
     fn ramp(w: u32, h: u32, c: usize) -> FeaturePlane {
         let data = (0..w * h).flat_map(|i| (0..c).map(move |ch| (i * 10 + ch as u32) as f32)).collect();
         FeaturePlane::from_data(w, h, c, data).unwrap()
+    }
+
+    /// `to_f16` rounds every value to binary16 (within 2^-11 of itself, subnormals within
+    /// 2^-25), keeps the bits of exactly those values, halves the bytes per value; an edit or a
+    /// blur drops the bits; a value f16 cannot hold is an error naming the plane.
+    #[test]
+    fn f16_planes_hold_rounded_values_and_their_bits() {
+        let mut rng = crate::rng::Rng::new(3);
+        let mut values: Vec<f32> = (0..96).map(|_| rng.normal() * 10.0).collect();
+        values[..4].copy_from_slice(&[0.0, -0.0, 1e-6, 65504.0]);
+        let p = FeaturePlane::from_data(4, 3, 8, values.clone()).unwrap();
+        let h = p.to_f16().unwrap();
+        assert_eq!((h.width(), h.height(), h.channels(), h.bytes_per_value(), p.bytes_per_value()), (4, 3, 8, 2, 4));
+        let bits = h.f16_bits().unwrap();
+        for ((&v, &r), &b) in values.iter().zip(h.data()).zip(bits) {
+            assert_eq!(half::f16::from_bits(b).to_f32().to_bits(), r.to_bits());
+            assert!((v - r).abs() <= (v.abs() * 2f32.powi(-11)).max(2f32.powi(-25)), "{v} -> {r}");
+        }
+        assert!(h.to_f16().unwrap() == h, "rounding twice changes nothing");
+        let mut edited = h.clone();
+        edited.data_mut()[0] = 0.5;
+        assert!(edited.f16_bits().is_none() && edited.bytes_per_value() == 4);
+        assert!(blur(&h, 1.0, Addressing::Wrap).f16_bits().is_none());
+        assert!(blur(&h, 0.0, Addressing::Wrap).f16_bits().is_some(), "no blur, the same values");
+        values[50] = 7e4;
+        let e = FeaturePlane::from_data(4, 3, 8, values).unwrap().to_f16().unwrap_err().to_string();
+        assert!(e.contains("index 50") && e.contains("4x3x8 feature plane") && e.contains("65504"), "{e}");
     }
 
     #[test]

@@ -148,7 +148,19 @@ fn eval_query_and_pca() {
     assert!((a - b).abs() < 0.5, "int8 MLP: {b} dB against f32's {a}");
     assert_eq!(f32_eval["heldout_pairs"], int8_eval["heldout_pairs"]);
     assert!(int8_eval["model_bytes"].as_u64().unwrap() < f32_eval["model_bytes"].as_u64().unwrap());
+    assert_eq!(int8_eval["parameters"], f32_eval["parameters"], "int8 stores as many values, in fewer bytes");
     fails(&["eval", s(&pca), data, "--mlp", "int8"], "needs a neural model");
+    // The planes in f16: every value within 2^-11 of itself, so within a hundredth of a dB
+    // (measured at most 0.0004 dB on trained models, docs/BENCHMARKS.md), about half the bytes
+    // (the planes are most of them), with the int8 MLP too.
+    let (half, both) = (json(&["--planes", "f16"]), json(&["--planes", "f16", "--mlp", "int8"]));
+    let c = half["psnr_db"].as_f64().unwrap();
+    assert!((a - c).abs() < 0.01, "f16 planes: {c} dB against f32's {a}");
+    let (full, halved) = (f32_eval["model_bytes"].as_u64().unwrap(), half["model_bytes"].as_u64().unwrap());
+    assert!(halved < full && 2 * halved > full, "{halved} bytes against {full}");
+    assert!(both["model_bytes"].as_u64().unwrap() < halved);
+    assert_eq!(half["parameters"], f32_eval["parameters"]);
+    fails(&["eval", s(&pca), data, "--planes", "f16"], "--planes f16 needs a neural model");
     let text = ok(&["eval", s(&m), data, "--slices", "0"]);
     assert!(text.contains("worst test pairs") && text.contains("% of the squared error"), "{text}");
     assert!(!text.contains("UPPER BOUND"), "{text}");
@@ -370,4 +382,30 @@ fn bench_reports_cpu_throughput() {
     assert_eq!(p["inference"]["parallax"], true);
     assert!(p["inference"]["what"].as_str().unwrap().contains("parallax"), "{}", p["inference"]["what"]);
     assert!(p["training"]["samples_per_s"].as_f64().unwrap() > 0.0);
+    // The f16 planes' rows (f32 and int8 MLP), at UBO2014's plane size when asked.
+    let rows = r["inference_f16_planes"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for (row, mlp) in rows.iter().zip(["f32", "int8"]) {
+        assert_eq!(row["planes"], "f16");
+        assert!(row["mlp"].as_str().unwrap().starts_with(mlp), "{}", row["mlp"]);
+        assert!(row["queries_per_s"].as_f64().unwrap() > 0.0);
+    }
+    assert!(rows[0]["relative_rms_vs_f32"].as_f64().unwrap() < 1e-3, "f16 planes alone: {}", rows[0]);
+    assert_eq!(r["inference"]["planes"], "f32");
+    let big: serde_json::Value = serde_json::from_str(&ok(&[
+        "bench",
+        "--json",
+        "--queries",
+        "4096",
+        "--batch",
+        "1024",
+        "--repeat",
+        "1",
+        "--plane-size",
+        "400",
+    ]))
+    .unwrap();
+    assert_eq!(big["inference"]["plane_size"], 400);
+    assert!(big["inference"]["what"].as_str().unwrap().contains("400x400 f_U"), "{}", big["inference"]["what"]);
+    fails(&["bench", "--plane-size", "0"], "--plane-size");
 }

@@ -32,7 +32,7 @@ impl NeuralModel {
     fn encode_samples(&self, samples: &[TrainSample], acts: &mut Activations, taps: &mut BlockTaps) {
         #[cfg(target_arch = "x86_64")]
         if !self.config.parallax && super::simd_avx2::supported() {
-            // SAFETY: `supported()` checked AVX2 and FMA.
+            // SAFETY: `supported()` checked AVX2, FMA and F16C.
             return unsafe { super::simd_avx2::fill_samples(self, samples, acts, taps) };
         }
         self.encode_samples_scalar(samples, acts, taps);

@@ -497,6 +497,29 @@ impl NeuralModel {
         self.refresh_ring();
     }
 
+    /// This model with its feature planes in binary16 ([`FeaturePlane::to_f16`]: f_U, f_H, f_D
+    /// and the ring table R, which stays the f32 f_D's ring means rounded, as the GPU's f16
+    /// planes hold it): the CPU twin of `btf_gpu::PlanePrecision::F16`, what f16 planes cost
+    /// in accuracy (`btf eval --planes f16`) and gain in speed (`btf bench`: the block encoders
+    /// read 16 bytes per 8-channel texel). The MLP stays f32 ([`Int8Neural`] over this model
+    /// for both). Errors on a plane value beyond f16's range (|x| > 65504).
+    pub fn with_f16_planes(&self) -> Result<Self> {
+        let half = |p: &Option<FeaturePlane>| p.as_ref().map(FeaturePlane::to_f16).transpose();
+        Ok(Self {
+            config: self.config.clone(),
+            plane_u: self.plane_u.to_f16()?,
+            plane_h: half(&self.plane_h)?,
+            plane_d: half(&self.plane_d)?,
+            mlp: self.mlp.clone(),
+            ring_d: half(&self.ring_d)?,
+        })
+    }
+
+    /// Whether the feature planes are held in binary16 ([`NeuralModel::with_f16_planes`]).
+    pub fn has_f16_planes(&self) -> bool {
+        self.plane_u.f16_bits().is_some()
+    }
+
     /// The values of f_U, to change in place.
     pub fn plane_u_values_mut(&mut self) -> &mut [f32] {
         self.plane_u.data_mut()
@@ -693,10 +716,10 @@ impl NeuralModel {
         assert!(encoder.is_supported(), "block encoder {encoder:?} needs instructions this CPU lacks");
         match encoder {
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: the assertion above checked AVX-512F and FMA.
+            // SAFETY: the assertion above checked AVX-512F, FMA and F16C.
             BlockEncoder::Avx512 => unsafe { simd::fill_block(self, source, qs, acts) },
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: the assertion above checked AVX2 and FMA.
+            // SAFETY: the assertion above checked AVX2, FMA and F16C.
             BlockEncoder::Avx2 => unsafe { simd_avx2::fill_block(self, source, qs, acts) },
             _ => self.fill_block(source, qs, acts, taps),
         }
@@ -824,6 +847,9 @@ impl BtfModel for Int8Neural<'_> {
     fn stored_bytes(&self) -> u64 {
         self.model.stored_bytes() - 4 * self.model.mlp.param_count() as u64 + self.mlp.bytes() as u64
     }
+    fn parameters(&self) -> u64 {
+        self.model.parameters()
+    }
     fn repr(&self) -> Repr {
         self.model.repr()
     }
@@ -860,6 +886,9 @@ impl BtfModel for HalfNeural<'_> {
     fn stored_bytes(&self) -> u64 {
         self.model.stored_bytes() - 4 * self.model.mlp.param_count() as u64 + self.mlp.bytes() as u64
     }
+    fn parameters(&self) -> u64 {
+        self.model.parameters()
+    }
     fn repr(&self) -> Repr {
         self.model.repr()
     }
@@ -873,10 +902,17 @@ impl BtfModel for NeuralModel {
         self.eval_batch_with(&TiledPlane(&self.plane_u), queries, out)
     }
     fn stored_bytes(&self) -> u64 {
-        let planes = self.plane_u.data().len()
-            + self.plane_h.as_ref().map_or(0, |p| p.data().len())
-            + self.plane_d.as_ref().map_or(0, |p| p.data().len());
-        4 * (planes + self.mlp.param_count()) as u64
+        let bytes = |p: &FeaturePlane| (p.data().len() * p.bytes_per_value()) as u64;
+        let planes =
+            bytes(&self.plane_u) + self.plane_h.as_ref().map_or(0, bytes) + self.plane_d.as_ref().map_or(0, bytes);
+        planes + 4 * self.mlp.param_count() as u64
+    }
+    fn parameters(&self) -> u64 {
+        let values = |p: &FeaturePlane| p.data().len() as u64;
+        values(&self.plane_u)
+            + self.plane_h.as_ref().map_or(0, values)
+            + self.plane_d.as_ref().map_or(0, values)
+            + self.mlp.param_count() as u64
     }
     fn repr(&self) -> Repr {
         self.config.repr

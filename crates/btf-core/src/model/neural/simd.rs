@@ -12,7 +12,8 @@
 //!   from atan in f32, libm's `atan2f` is within one ulp, 6e-8 at pi/4).
 //! - Bilinear taps (`texel_taps`: clamp for f_H / f_D and the ring table, wrap for f_U, whose
 //!   query fractions are in [0, 1)) and the fetches, summed in the scalar fetch's order: an
-//!   8-channel plane (the paper's) by whole-texel loads and a transpose (`fetch8`), others by
+//!   8-channel plane (the paper's) by whole-texel loads and a transpose (`fetch8`; a plane's
+//!   f16 bits, `FeaturePlane::to_f16`, by 16-byte loads widened by `vcvtph2ps`), others by
 //!   gathers. Texel coordinates are clamped into the plane first, so no input (NaN included)
 //!   reads outside it.
 //!
@@ -42,9 +43,12 @@ const _: () = assert!(LANES == 16, "one zmm register holds one Lane");
 /// scale the difference with their side.
 pub const ENCODER_TOLERANCE: f32 = 1e-4;
 
-/// Whether this CPU runs the block encoder (AVX-512F and FMA).
+/// Whether this CPU runs the block encoder (AVX-512F, FMA and F16C, which every AVX-512 CPU
+/// has).
 pub fn supported() -> bool {
-    std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
+    std::is_x86_feature_detected!("avx512f")
+        && std::is_x86_feature_detected!("fma")
+        && std::is_x86_feature_detected!("f16c")
 }
 
 /// Coefficients of atan(t) / t as a polynomial in t^2 on [0, 1] (lowest first).
@@ -158,15 +162,35 @@ fn taps(plane: &FeaturePlane, u: __m512, v: __m512, wrap: bool) -> Taps16 {
 }
 
 /// The bilinear blend of the taps, every channel, into `rows[..channels]` (summed as
-/// `FeaturePlane::fetch`): 8-channel planes by [`fetch8`], others by gathers.
-#[target_feature(enable = "avx512f")]
+/// `FeaturePlane::fetch`): 8-channel planes by [`fetch8`] (from the plane's f16 bits when it has
+/// them), others by gathers.
+#[target_feature(enable = "avx512f,f16c")]
 #[inline]
 fn fetch(plane: &FeaturePlane, t: &Taps16, rows: &mut [Lane]) {
     let data = plane.data();
     assert!(data.len() == plane.width() as usize * plane.height() as usize * plane.channels());
     assert!(data.len() <= i32::MAX as usize, "plane offsets must fit i32 for the gathers");
     if plane.channels() == 8 {
-        return fetch8(data, t, rows);
+        return match plane.f16_bits() {
+            Some(bits) => fetch8(
+                |o| {
+                    let s = &bits[o..o + 8];
+                    // SAFETY: `s` is 8 readable u16 (16 bytes), no alignment requirement.
+                    _mm256_cvtph_ps(unsafe { _mm_loadu_si128(s.as_ptr().cast()) })
+                },
+                t,
+                rows,
+            ),
+            None => fetch8(
+                |o| {
+                    let s = &data[o..o + 8];
+                    // SAFETY: `s` is 8 readable f32 (32 bytes), no alignment requirement.
+                    unsafe { _mm256_loadu_ps(s.as_ptr()) }
+                },
+                t,
+                rows,
+            ),
+        };
     }
     for (c, row) in rows[..plane.channels()].iter_mut().enumerate() {
         let ci = _mm512_set1_epi32(c as i32);
@@ -185,10 +209,11 @@ fn fetch(plane: &FeaturePlane, t: &Taps16, rows: &mut [Lane]) {
 
 /// [`fetch`] of an 8-channel plane: each lane's four texels are loaded whole (256 bits each,
 /// two lanes per register), blended, and the 16 x 8 result transposed into the 8 rows
-/// (sixteen gathers of 16 values per row cost about 4x more here: load ports).
-#[target_feature(enable = "avx512f")]
+/// (sixteen gathers of 16 values per row cost about 4x more here: load ports). `texel(o)` loads
+/// the 8 channels at data offset `o` (from f32 values or f16 bits: the same numbers).
+#[target_feature(enable = "avx512f,f16c")]
 #[inline]
-fn fetch8(data: &[f32], t: &Taps16, rows: &mut [Lane]) {
+fn fetch8(texel: impl Fn(usize) -> __m256, t: &Taps16, rows: &mut [Lane]) {
     let mut off = [[0i32; LANES]; 4];
     let mut w = [[0.0f32; LANES]; 4];
     for k in 0..4 {
@@ -197,11 +222,6 @@ fn fetch8(data: &[f32], t: &Taps16, rows: &mut [Lane]) {
         store(&mut w[k], t.weights[k]);
     }
     let weights = w.each_ref().map(|x| load(x));
-    let texel = |o: i32| -> __m256 {
-        let s = &data[o as usize..o as usize + 8];
-        // SAFETY: `s` is 8 readable f32 (32 bytes), no alignment requirement.
-        unsafe { _mm256_loadu_ps(s.as_ptr()) }
-    };
     // Z_i = (lane 2i's 8 channels, lane 2i + 1's), channel pairs interleaved:
     // (c0 of 2i, c0 of 2i + 1, c1 of 2i, ...), as 8 f64-sized pairs.
     let interleave = _mm512_setr_epi32(0, 8, 1, 9, 2, 10, 3, 11, 4, 12, 5, 13, 6, 14, 7, 15);
@@ -211,10 +231,10 @@ fn fetch8(data: &[f32], t: &Taps16, rows: &mut [Lane]) {
         let spread = _mm512_setr_epi32(a, a, a, a, a, a, a, a, b, b, b, b, b, b, b, b);
         let mut acc = _mm512_setzero_ps();
         for k in 0..4 {
-            let lo = _mm512_castps256_ps512(texel(off[k][2 * i]));
+            let lo = _mm512_castps256_ps512(texel(off[k][2 * i] as usize));
             let both = _mm512_castpd_ps(_mm512_insertf64x4::<1>(
                 _mm512_castps_pd(lo),
-                _mm256_castps_pd(texel(off[k][2 * i + 1])),
+                _mm256_castps_pd(texel(off[k][2 * i + 1] as usize)),
             ));
             acc = _mm512_add_ps(acc, _mm512_mul_ps(_mm512_permutexvar_ps(spread, weights[k]), both));
         }
@@ -273,7 +293,7 @@ pub(super) fn scalar_positional(m: &NeuralModel, source: &dyn PositionalFeatures
 
 /// The MLP input rows of one block (see the module doc); `qs` holds 1..=16 queries, a short
 /// block repeating its last.
-#[target_feature(enable = "avx512f,fma")]
+#[target_feature(enable = "avx512f,fma,f16c")]
 pub(super) fn fill_block(m: &NeuralModel, source: &dyn PositionalFeatures, qs: &[Query], acts: &mut Activations) {
     let [vx, vy, vz, lx, ly, lz, fu, fv] = block_queries(qs).each_ref().map(|r| load(r));
     let cu = m.config.u_channels;
@@ -422,5 +442,50 @@ mod tests {
             }
         }
         eprintln!("largest input difference {worst:e}");
+    }
+
+    /// A model with f16 planes (`with_f16_planes`) is read from its bits by the 8-channel
+    /// fetches: every SIMD encoder gives the very inputs it gives from the same values held as
+    /// f32 (`vcvtph2ps` is exact), with the tiled plane and with a synthesis source.
+    #[test]
+    fn f16_planes_read_from_their_bits_give_the_f32_values_inputs() {
+        let encoders: Vec<BlockEncoder> =
+            [BlockEncoder::Avx512, BlockEncoder::Avx2].into_iter().filter(|e| e.is_supported()).collect();
+        let qs = queries();
+        let tp = NeuralConfig::triple_plane();
+        for (ci, cfg) in
+            [tp.to_builder().pole_blend(true).build().unwrap(), NeuralConfig::neumip()].into_iter().enumerate()
+        {
+            let mut m = NeuralModel::new(cfg, 16, 12, Vec3::splat(0.3), 4).unwrap();
+            let mut rng = Rng::new(40 + ci as u64);
+            m.edit_plane_values(|p| p.iter_mut().for_each(|v| *v = rng.normal()));
+            let half = m.with_f16_planes().unwrap();
+            assert!(half.has_f16_planes() && !m.has_f16_planes());
+            // The same values without the bits: data_mut drops them.
+            let mut plain = half.clone();
+            plain.plane_u.data_mut();
+            for p in [plain.plane_h.as_mut(), plain.plane_d.as_mut(), plain.ring_d.as_mut()].into_iter().flatten() {
+                p.data_mut();
+            }
+            assert!(!plain.has_f16_planes());
+            let synth = Synthesizer::new(half.plane_u.clone(), SynthOptions::new(SynthMethod::Histogram)).unwrap();
+            let tiled = TiledPlane(&half.plane_u);
+            let sources: [&dyn PositionalFeatures; 2] = [&tiled, &synth];
+            for source in sources {
+                let (mut a, mut b) = (Activations::new(&m.mlp), Activations::new(&m.mlp));
+                let mut taps = BlockTaps::default();
+                for block in qs.chunks(LANES) {
+                    for &e in &encoders {
+                        half.fill_block_with(e, source, block, &mut a, &mut taps);
+                        plain.fill_block_with(e, source, block, &mut b, &mut taps);
+                        for (c, (ra, rb)) in a.input_mut().iter().zip(b.input_mut().iter()).enumerate() {
+                            for l in 0..block.len() {
+                                assert_eq!(ra[l].to_bits(), rb[l].to_bits(), "{e:?} config {ci} row {c} lane {l}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 }

@@ -6,8 +6,8 @@
 //! AND with the mask. So its inputs agree with the scalar encoder's within the same
 //! [`ENCODER_TOLERANCE`](super::simd::ENCODER_TOLERANCE).
 //!
-//! An 8-channel plane's fetch loads each lane's four texels whole (one ymm register each),
-//! blends them with the lane's broadcast weights, and transposes the two 8 x 8 results (lanes
+//! An 8-channel plane's fetch loads each lane's four texels whole (one ymm register each; 16
+//! bytes widened by `vcvtph2ps` from a plane's f16 bits, `FeaturePlane::to_f16`), blends them with the lane's broadcast weights, and transposes the two 8 x 8 results (lanes
 //! 0..8 and 8..16) into the channel rows; other channel counts gather.
 //!
 //! The training encoder ([`fill_samples`]) uses the same taps and fetches on training samples
@@ -27,9 +27,11 @@ use crate::rusinkiewicz::{DEGENERATE_HALF_LENGTH, POLE_SIN_THETA_H};
 
 const _: () = assert!(LANES == 16, "two ymm registers hold one Lane");
 
-/// Whether this CPU runs this encoder (AVX2 and FMA).
+/// Whether this CPU runs this encoder (AVX2, FMA and F16C: every AVX2 CPU has the last).
 pub(super) fn supported() -> bool {
-    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    std::is_x86_feature_detected!("avx2")
+        && std::is_x86_feature_detected!("fma")
+        && std::is_x86_feature_detected!("f16c")
 }
 
 // A mask is a `V` with all-ones lanes where true.
@@ -236,15 +238,35 @@ fn taps(plane: &FeaturePlane, u: V, v: V, wrap: bool) -> Taps16 {
 }
 
 /// The bilinear blend of the taps, every channel, into `rows[..channels]` (summed as
-/// `FeaturePlane::fetch`): 8-channel planes by [`fetch8`], others by gathers.
-#[target_feature(enable = "avx2")]
+/// `FeaturePlane::fetch`): 8-channel planes by [`fetch8`] (from the plane's f16 bits when it has
+/// them), others by gathers.
+#[target_feature(enable = "avx2,f16c")]
 #[inline]
 fn fetch(plane: &FeaturePlane, t: &Taps16, rows: &mut [Lane]) {
     let data = plane.data();
     assert!(data.len() == plane.width() as usize * plane.height() as usize * plane.channels());
     assert!(data.len() <= i32::MAX as usize, "plane offsets must fit i32 for the gathers");
     if plane.channels() == 8 {
-        return fetch8(data, t, rows);
+        return match plane.f16_bits() {
+            Some(bits) => fetch8(
+                |o| {
+                    let s = &bits[o..o + 8];
+                    // SAFETY: `s` is 8 readable u16 (16 bytes), no alignment requirement.
+                    _mm256_cvtph_ps(unsafe { _mm_loadu_si128(s.as_ptr().cast()) })
+                },
+                t,
+                rows,
+            ),
+            None => fetch8(
+                |o| {
+                    let s = &data[o..o + 8];
+                    // SAFETY: `s` is 8 readable f32 (32 bytes), no alignment requirement.
+                    unsafe { _mm256_loadu_ps(s.as_ptr()) }
+                },
+                t,
+                rows,
+            ),
+        };
     }
     for (c, row) in rows[..plane.channels()].iter_mut().enumerate() {
         let ci = isplat(c as i32);
@@ -263,23 +285,19 @@ fn fetch(plane: &FeaturePlane, t: &Taps16, rows: &mut [Lane]) {
     }
 }
 
-/// [`fetch`] of an 8-channel plane (see the module doc).
-#[target_feature(enable = "avx2")]
+/// [`fetch`] of an 8-channel plane (see the module doc); `texel(o)` loads the 8 channels at
+/// data offset `o` (from f32 values or f16 bits: the same numbers).
+#[target_feature(enable = "avx2,f16c")]
 #[inline]
-fn fetch8(data: &[f32], t: &Taps16, rows: &mut [Lane]) {
+fn fetch8(texel: impl Fn(usize) -> __m256, t: &Taps16, rows: &mut [Lane]) {
     let (off, w) = t.per_lane();
-    let texel = |o: i32| -> __m256 {
-        let s = &data[o as usize..o as usize + 8];
-        // SAFETY: `s` is 8 readable f32 (32 bytes), no alignment requirement.
-        unsafe { _mm256_loadu_ps(s.as_ptr()) }
-    };
     for half in 0..2 {
         // z[i]: the 8 channels of lane 8 half + i.
         let mut z = [_mm256_setzero_ps(); 8];
         for (i, zi) in z.iter_mut().enumerate() {
             let l = 8 * half + i;
             for k in 0..4 {
-                *zi = _mm256_add_ps(*zi, _mm256_mul_ps(_mm256_set1_ps(w[k][l]), texel(off[k][l])));
+                *zi = _mm256_add_ps(*zi, _mm256_mul_ps(_mm256_set1_ps(w[k][l]), texel(off[k][l] as usize)));
             }
         }
         // The 8 x 8 transpose: output c is channel c of these 8 lanes.
@@ -293,7 +311,7 @@ fn fetch8(data: &[f32], t: &Taps16, rows: &mut [Lane]) {
 
 /// The MLP input rows of one block (`simd::fill_block` in ymm registers); `qs` holds 1..=16
 /// queries, a short block repeating its last.
-#[target_feature(enable = "avx2,fma")]
+#[target_feature(enable = "avx2,fma,f16c")]
 pub(super) fn fill_block(m: &NeuralModel, source: &dyn PositionalFeatures, qs: &[Query], acts: &mut Activations) {
     let [vx, vy, vz, lx, ly, lz, fu, fv] = block_queries(qs).each_ref().map(|r| load(r));
     let cu = m.config.u_channels;
@@ -350,7 +368,7 @@ pub(super) fn fill_block(m: &NeuralModel, source: &dyn PositionalFeatures, qs: &
 
 /// `rows` = (1 - w) rows + w R where `mask`, R the ring table's fetch at `t` (the operations of
 /// `pole::blend_ring`).
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,f16c")]
 #[inline]
 fn blend_ring(ring: &FeaturePlane, t: &Taps16, w: V, mask: V, rows: &mut [Lane]) {
     let mut r = [[0.0f32; LANES]; crate::model::plane::MAX_CHANNELS];
@@ -377,7 +395,7 @@ fn store_taps(t: &Taps16, out: &mut [Taps; LANES]) {
 /// codes, the taps kept in `bt` for the backward pass) over one block of 1..=16 samples (a
 /// short block repeating its last), for models without the parallax offset. The same taps and
 /// the same sums in the same order as the scalar code, so the same bits (tested).
-#[target_feature(enable = "avx2,fma")]
+#[target_feature(enable = "avx2,fma,f16c")]
 pub(super) fn fill_samples(m: &NeuralModel, samples: &[TrainSample], acts: &mut Activations, bt: &mut BlockTaps) {
     let mut q = [[0.0f32; LANES]; 8];
     for l in 0..LANES {
