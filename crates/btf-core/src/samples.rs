@@ -123,6 +123,13 @@ pub trait SampleSource: Sync {
             *o = self.sample(i.view as usize, i.light as usize, i.x, i.y);
         }
     }
+    /// How many lights a random training batch should draw per (texel, view) for this source:
+    /// more than 1 where a sample's cost is mostly per (texel, view) and [`Self::sample_batch`]
+    /// shares it between consecutive indices of one texel and view (the generator's view ray:
+    /// [`crate::generate::ProceduralBtf`]); 1 (independent draws) by default.
+    fn lights_per_view_hint(&self) -> usize {
+        1
+    }
 }
 
 /// The address of one measured sample.

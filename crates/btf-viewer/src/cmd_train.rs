@@ -58,6 +58,12 @@ pub(crate) struct TrainArgs {
     /// Training loss [default: l1].
     #[arg(long, value_enum)]
     loss: Option<Loss>,
+    /// Lights each batch draws per (texel, view): 1 = every sample independent; 0 = the
+    /// data's choice (procedural data: 4, sharing the generator's view ray between them, 1.4x
+    /// the samples per second at 400^2, the same validation PSNR in the same time as measured;
+    /// files: 1) [default: 1].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1024))]
+    lights_per_view: Option<u64>,
     /// Channels of the positional plane [default: 8].
     #[arg(long)]
     u_channels: Option<usize>,
@@ -149,6 +155,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
             blur_start: a.blur,
             loss: a.loss,
             dir_smoothness: a.dir_smoothness,
+            lights_per_view: a.lights_per_view.map(|v| v as usize),
         },
         checkpoint_every: a.checkpoint_every,
         resume: a.resume,

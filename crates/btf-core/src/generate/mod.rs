@@ -78,7 +78,7 @@ use crate::Progress;
 use crate::direction::{Direction, DirectionSet};
 use crate::error::{Error, Result};
 use crate::image::Image;
-use crate::samples::{BtfMeta, BtfSamples, Precision, Quantity, SampleSource, SampleValues};
+use crate::samples::{BtfMeta, BtfSamples, Precision, Quantity, SampleIndex, SampleSource, SampleValues};
 
 use materials::Field;
 use shading::{Grid, OnDemand, Setup};
@@ -486,7 +486,44 @@ impl SampleSource for ProceduralBtf {
         let s = Setup::new(self.views.directions()[view], self.lights.directions()[light], self.relief);
         self.trace(&s, Vec2::new(x as f32 + 0.5, y as f32 + 0.5), true).value
     }
+    /// [`SampleSource::sample`] of each index, with the view ray's hit computed once for each
+    /// run of consecutive indices of one texel and view and shared by their lights (the shadow
+    /// march and the BRDF are all a light adds: `trace` = `view_hit` + `shade_hit`, so the same
+    /// values as one at a time, tested to the bit). The view hit is about 70 % of a sample's
+    /// cost (300 of 420 ns at 64^2, one thread of Machine B), which the trainer's draws share
+    /// ([`SampleSource::lights_per_view_hint`]).
+    fn sample_batch(&self, idx: &[SampleIndex], out: &mut [Vec3]) {
+        let mut k = 0;
+        while k < idx.len() {
+            let i = idx[k];
+            let end = k + idx[k..].iter().take_while(|j| (j.view, j.x, j.y) == (i.view, i.x, i.y)).count();
+            if end - k == 1 {
+                out[k] = self.sample(i.view as usize, i.light as usize, i.x, i.y);
+            } else {
+                let view = self.views.directions()[i.view as usize];
+                let p = Vec2::new(i.x as f32 + 0.5, i.y as f32 + 0.5);
+                let hit = self.view_hit(&Setup::new(view, self.lights.directions()[i.light as usize], self.relief), p);
+                for (o, j) in out[k..end].iter_mut().zip(&idx[k..end]) {
+                    let s = Setup::new(view, self.lights.directions()[j.light as usize], self.relief);
+                    *o = self.shade_hit(&s, p, &hit);
+                }
+            }
+            k = end;
+        }
+    }
+    /// [`LIGHTS_PER_VIEW_HIT`].
+    fn lights_per_view_hint(&self) -> usize {
+        LIGHTS_PER_VIEW_HIT
+    }
 }
+
+/// Lights a training batch draws per (texel, view) of a generated material when the trainer
+/// asks the source (`TrainConfig::lights_per_view` 0), so that [`SampleSource::sample_batch`]
+/// shares the view ray's hit between them: with a hit of about 70 % of a sample's cost, 4
+/// lights per hit make a training step about 1.4x faster at 400^2 (8: 1.5x); the batch then has
+/// a quarter as many (texel, view) as samples, and in the same training time the validation
+/// PSNR came out the same (docs/BENCHMARKS.md, the 400^2 section).
+pub const LIGHTS_PER_VIEW_HIT: usize = 4;
 
 /// Materialises every (view, light, texel) sample of `src` into a dense container, in parallel
 /// over views (each view's hits at every texel computed once, `size^2` x 56 bytes per worker,

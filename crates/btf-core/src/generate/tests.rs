@@ -441,6 +441,39 @@ fn generate_fills_every_slice_and_matches_sample() {
     }
 }
 
+/// `sample_batch` shares the view ray's hit within runs of one texel and view (what the
+/// trainer's grouped draws give it) and returns what `sample` returns one at a time, to the bit:
+/// runs of several lights, single indices, runs broken by another view or texel, the patch's
+/// corners (where the view ray's lookups leave the precomputed grid for the field), every
+/// material.
+#[test]
+fn grouped_sample_batch_gives_the_single_samples_bits() {
+    let dirs = set(&[[0.0, 0.0], [30.0, 0.0], [45.0, 120.0], [60.0, 240.0], [75.0, 60.0], [85.0, 300.0]]);
+    for m in Material::ALL {
+        let src = ProceduralBtf::new(m, 12, dirs.clone(), dirs.clone(), 2).expect("valid");
+        assert_eq!(src.lights_per_view_hint(), LIGHTS_PER_VIEW_HIT);
+        let mut idx = Vec::new();
+        for k in 0..60u32 {
+            let h = noise::hash2(k as i32, 5, 9);
+            let (view, x, y) = ((h % 6), (h >> 4) % 12, (h >> 8) % 12);
+            let (x, y) = match k % 10 {
+                0 => (0, 0),
+                1 => (11, 11),
+                _ => (x, y),
+            };
+            for j in 0..=(k % 4) {
+                idx.push(SampleIndex { view, light: (h >> 12).wrapping_add(j) % 6, x, y });
+            }
+        }
+        let mut out = vec![Vec3::ZERO; idx.len()];
+        src.sample_batch(&idx, &mut out);
+        for (i, o) in idx.iter().zip(&out) {
+            let want = src.sample(i.view as usize, i.light as usize, i.x, i.y);
+            assert_eq!(o.to_array().map(f32::to_bits), want.to_array().map(f32::to_bits), "{m} {i:?}");
+        }
+    }
+}
+
 /// Release-build timing, not a test of a target (speed targets live in benchmarks):
 /// `cargo test --release -p btf-core generate::tests::ns_per_sample -- --ignored --nocapture`.
 #[test]

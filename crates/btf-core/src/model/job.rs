@@ -151,6 +151,8 @@ pub struct TrainOverrides {
     pub loss: Option<Loss>,
     /// The direction planes' roughness prior.
     pub dir_smoothness: Option<f32>,
+    /// Lights per (texel, view) of the training draws (0 = the source's choice).
+    pub lights_per_view: Option<usize>,
 }
 
 impl TrainOverrides {
@@ -184,6 +186,9 @@ impl TrainOverrides {
         if let Some(v) = self.dir_smoothness {
             c.dir_smoothness = v;
         }
+        if let Some(v) = self.lights_per_view {
+            c.lights_per_view = v;
+        }
         c.validate()?;
         Ok(c)
     }
@@ -205,6 +210,7 @@ impl TrainOverrides {
         check("--blur", self.blur_start.map(|v| v.to_string()), config.blur_start.to_string());
         check("--dir-smoothness", self.dir_smoothness.map(|v| v.to_string()), config.dir_smoothness.to_string());
         check("--loss", self.loss.map(|v| v.name().to_string()), config.loss.name().to_string());
+        check("--lights-per-view", self.lights_per_view.map(|v| v.to_string()), config.lights_per_view.to_string());
         out
     }
 }

@@ -323,24 +323,54 @@ pub fn roughness_grad(plane: &FeaturePlane, weight: f32, grad: &mut [f32]) -> f6
 /// it is the transpose, applied by [`blur_adjoint`]).
 pub fn blur(plane: &FeaturePlane, sigma: f32, addressing: Addressing) -> FeaturePlane {
     let mut out = plane.clone();
+    if sigma > 0.0 {
+        blur_into(plane, sigma, addressing, &mut Vec::new(), out.data_mut());
+    }
+    out
+}
+
+/// [`blur`] of `plane`'s values into `out` (as long as the plane's data), the first pass's
+/// values in `scratch` (resized as needed): what a training step calls every step, so that no
+/// plane-sized buffer is allocated (at 400^2 x 8, fresh 5 MB buffers every step cost more in
+/// page faults and unmapping than the blur itself). `sigma <= 0` copies.
+pub fn blur_into(plane: &FeaturePlane, sigma: f32, addressing: Addressing, scratch: &mut Vec<f32>, out: &mut [f32]) {
+    assert_eq!(out.len(), plane.data.len(), "blur_into: the output has the plane's shape");
     if sigma <= 0.0 {
-        return out;
+        out.copy_from_slice(&plane.data);
+        return;
     }
     let k = gaussian(sigma);
-    let tmp = pass(&plane.data, plane.width, plane.height, plane.channels, &k, addressing, true, false);
-    out.half = None;
-    out.data = pass(&tmp, plane.width, plane.height, plane.channels, &k, addressing, false, false);
-    out
+    scratch.resize(plane.data.len(), 0.0);
+    let (w, h, c) = (plane.width, plane.height, plane.channels);
+    pass(&plane.data, scratch, w, h, c, &k, addressing, true, false);
+    pass(scratch, out, w, h, c, &k, addressing, false, false);
 }
 
 /// The adjoint (transpose) of [`blur`] applied to a gradient buffer shaped like `plane`.
 pub fn blur_adjoint(grad: &[f32], plane: &FeaturePlane, sigma: f32, addressing: Addressing) -> Vec<f32> {
+    let mut out = grad.to_vec();
+    blur_adjoint_in_place(&mut out, plane, sigma, addressing, &mut Vec::new());
+    out
+}
+
+/// [`blur_adjoint`] in place, the first pass's values in `scratch` (resized as needed; see
+/// [`blur_into`]). `sigma <= 0` leaves `grad` as it is.
+pub fn blur_adjoint_in_place(
+    grad: &mut [f32],
+    plane: &FeaturePlane,
+    sigma: f32,
+    addressing: Addressing,
+    scratch: &mut Vec<f32>,
+) {
+    assert_eq!(grad.len(), plane.data.len(), "blur_adjoint_in_place: the gradient has the plane's shape");
     if sigma <= 0.0 {
-        return grad.to_vec();
+        return;
     }
     let k = gaussian(sigma);
-    let tmp = pass(grad, plane.width, plane.height, plane.channels, &k, addressing, false, true);
-    pass(&tmp, plane.width, plane.height, plane.channels, &k, addressing, true, true)
+    scratch.resize(grad.len(), 0.0);
+    let (w, h, c) = (plane.width, plane.height, plane.channels);
+    pass(grad, scratch, w, h, c, &k, addressing, false, true);
+    pass(scratch, grad, w, h, c, &k, addressing, true, true);
 }
 
 /// The normalised kernel of `sigma`, radius ceil(3 sigma) but at most [`MAX_KERNEL_RADIUS`]
@@ -374,13 +404,15 @@ fn pass_terms(n: i32, k: &[f32], addressing: Addressing, adjoint: bool) -> Vec<V
     terms
 }
 
-/// One 1D pass along x (`horizontal`) or y. `adjoint` scatters instead of gathering, which is the
-/// transpose for clamped borders (for wrap both coincide). Written as a gather over each output's
-/// terms ([`pass_terms`]: the addressing resolved once per pass, not per tap) and run over rows
-/// in parallel; the sums are the scatter's, in its order.
+/// One 1D pass along x (`horizontal`) or y from `src` into `dst` (same length; overwritten).
+/// `adjoint` scatters instead of gathering, which is the transpose for clamped borders (for
+/// wrap both coincide). Written as a gather over each output's terms ([`pass_terms`]: the
+/// addressing resolved once per pass, not per tap) and run over rows in parallel; the sums are
+/// the scatter's, in its order (from 0, one multiply and one add per term).
 #[allow(clippy::too_many_arguments, reason = "a private helper with one caller pattern")]
 fn pass(
     src: &[f32],
+    dst: &mut [f32],
     w: u32,
     h: u32,
     c: usize,
@@ -388,19 +420,34 @@ fn pass(
     addressing: Addressing,
     horizontal: bool,
     adjoint: bool,
-) -> Vec<f32> {
+) {
     use rayon::prelude::*;
     let (w, h) = (w as usize, h as usize);
     let row = w * c;
-    let mut dst = vec![0.0f32; src.len()];
+    debug_assert_eq!(src.len(), dst.len());
     if horizontal {
         let terms = pass_terms(w as i32, k, addressing, adjoint);
         dst.par_chunks_mut(row).zip(src.par_chunks(row)).for_each(|(out, inp)| {
             for (x, t) in terms.iter().enumerate() {
                 let o = &mut out[x * c..(x + 1) * c];
-                for &(from, kw) in t {
-                    for (v, s) in o.iter_mut().zip(&inp[from * c..(from + 1) * c]) {
-                        *v += kw * s;
+                if c == 8 {
+                    // The default planes' width as fixed-size arrays: two SSE multiplies and
+                    // adds per term, no loop.
+                    let o: &mut [f32; 8] = o.try_into().expect("invariant: 8 channels");
+                    let mut acc = [0.0f32; 8];
+                    for &(from, kw) in t {
+                        let s: &[f32; 8] = inp[from * 8..from * 8 + 8].try_into().expect("invariant: 8 channels");
+                        for (v, s) in acc.iter_mut().zip(s) {
+                            *v += kw * s;
+                        }
+                    }
+                    *o = acc;
+                } else {
+                    o.fill(0.0);
+                    for &(from, kw) in t {
+                        for (v, s) in o.iter_mut().zip(&inp[from * c..(from + 1) * c]) {
+                            *v += kw * s;
+                        }
                     }
                 }
             }
@@ -408,6 +455,7 @@ fn pass(
     } else {
         let terms = pass_terms(h as i32, k, addressing, adjoint);
         dst.par_chunks_mut(row).enumerate().for_each(|(y, out)| {
+            out.fill(0.0);
             for &(from, kw) in &terms[y] {
                 for (v, s) in out.iter_mut().zip(&src[from * row..(from + 1) * row]) {
                     *v += kw * s;
@@ -415,7 +463,6 @@ fn pass(
             }
         });
     }
-    dst
 }
 
 #[cfg(test)]

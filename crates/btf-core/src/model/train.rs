@@ -23,7 +23,7 @@ use rayon::prelude::*;
 
 use super::mlp::{Activations, Kernel, LANES, MlpGrads};
 use super::neural::{BlockTaps, DirectionCode, NeuralModel, TrainSample};
-use super::plane::{Addressing, blur, blur_adjoint};
+use super::plane::{Addressing, blur_adjoint_in_place, blur_into};
 use crate::error::{Error, Result};
 use crate::rng::Rng;
 use crate::samples::{SampleIndex, SampleSource};
@@ -123,6 +123,18 @@ pub struct TrainConfig {
     /// written before it existed).
     #[serde(default)]
     pub dir_smoothness: f32,
+    /// Lights each training batch draws per (texel, view): 1 = every sample independent (the
+    /// default), 0 = the source's choice ([`SampleSource::lights_per_view_hint`]: the generator
+    /// shares its view ray's hit between them, 4; measured sources 1). On the generator at
+    /// 400^2, 4 lights per view hit train 1.4x the samples per second but, the samples
+    /// correlated, reach the same validation PSNR in the same time (docs/BENCHMARKS.md), so
+    /// the default stays independent. Files written before it existed drew independently.
+    #[serde(default = "independent_draws")]
+    pub lights_per_view: usize,
+}
+
+fn independent_draws() -> usize {
+    1
 }
 
 impl Default for TrainConfig {
@@ -144,6 +156,7 @@ impl Default for TrainConfig {
             validation_samples: 1 << 15,
             loss: Loss::L1,
             dir_smoothness: DIR_SMOOTHNESS,
+            lights_per_view: 1,
         }
     }
 }
@@ -199,6 +212,9 @@ impl TrainConfig {
         let bad = |m: String| Err(Error::InvalidArgument(m));
         if self.steps == 0 && self.time_budget_s.is_none() {
             return bad("training needs --steps > 0 or a --time budget".into());
+        }
+        if self.lights_per_view > 1024 {
+            return bad(format!("{} lights per (texel, view) outside 0..=1024", self.lights_per_view));
         }
         if self.batch < LANES || self.batch > 1 << 24 {
             return bad(format!("batch {} outside {LANES}..=16777216", self.batch));
@@ -335,6 +351,10 @@ pub struct Trainer<'a> {
     /// Parallax slope per view.
     slopes: Vec<glam::Vec2>,
     validation: Vec<TrainSample>,
+    /// Lights per (texel, view) of the training draws (`TrainConfig::lights_per_view`
+    /// resolved), and each view's training lights (for draws of more than one).
+    group: usize,
+    view_lights: Vec<Vec<u32>>,
     kernel: Kernel,
     last_val: Option<(f64, f64)>,
     best_loss: f64,
@@ -343,6 +363,11 @@ pub struct Trainer<'a> {
     /// Where checkpoints go, and how often (steps).
     pub checkpoint: Option<(PathBuf, u64)>,
     buffers: Vec<ChunkBuffers>,
+    /// The blurred copy of the model the forward pass reads while the coarse-to-fine blur
+    /// runs, and the blur's scratch: kept across steps, so that no plane-sized buffer is
+    /// allocated per step.
+    blurred: Option<NeuralModel>,
+    blur_scratch: Vec<f32>,
 }
 
 /// Scratch of one chunk of a training step, kept across steps.
@@ -384,6 +409,16 @@ impl<'a> Trainer<'a> {
             .map(|p| model.direction_code(source.views().directions()[p / nl], source.lights().directions()[p % nl]))
             .collect();
         let split = config.split(n_pairs)?;
+        let group = match config.lights_per_view {
+            0 => source.lights_per_view_hint().clamp(1, 1024),
+            g => g,
+        };
+        let mut view_lights = vec![Vec::new(); if group > 1 { nv } else { 0 }];
+        if group > 1 {
+            for &p in &split.train {
+                view_lights[p as usize / nl].push(p % nl as u32);
+            }
+        }
         let state = match resume {
             Some(s) => {
                 let groups = model.param_groups();
@@ -405,15 +440,19 @@ impl<'a> Trainer<'a> {
             codes,
             slopes: source.views().directions().iter().map(|&v| super::neural::parallax_slope(v)).collect(),
             validation: Vec::new(),
+            group,
+            view_lights,
             kernel: Kernel::detect(),
             last_val: None,
             best_loss: f64::INFINITY,
             clock_s: 0.0,
             checkpoint: None,
             buffers: Vec::new(),
+            blurred: None,
+            blur_scratch: Vec::new(),
         };
         t.validation =
-            t.draw(&t.split.validation.clone(), t.config.validation_samples, &mut Rng::new(t.config.seed ^ 0xFA11));
+            t.draw(&t.split.validation.clone(), t.config.validation_samples, 1, &mut Rng::new(t.config.seed ^ 0xFA11));
         Ok(t)
     }
 
@@ -434,18 +473,28 @@ impl<'a> Trainer<'a> {
     }
 
     /// Draws `n` samples (random texel of a random pair from `pairs`).
-    fn draw(&self, pairs: &[u32], n: usize, rng: &mut Rng) -> Vec<TrainSample> {
+    /// `n` random samples of `pairs`, in groups of `group` lights per (texel, view) when
+    /// `group` > 1 (the first pair of a group drawn from `pairs`, the others' lights from its
+    /// view's training lights: `pairs` must then be the training pairs).
+    fn draw(&self, pairs: &[u32], n: usize, group: usize, rng: &mut Rng) -> Vec<TrainSample> {
         if pairs.is_empty() || n == 0 {
             return Vec::new();
         }
         let (w, h) = (self.source.width(), self.source.height());
         let nl = self.source.lights().len() as u32;
-        let drawn: Vec<(SampleIndex, u32)> = (0..n)
-            .map(|_| {
-                let p = pairs[rng.below(pairs.len() as u32) as usize];
-                (SampleIndex { view: p / nl, light: p % nl, x: rng.below(w), y: rng.below(h) }, p)
-            })
-            .collect();
+        let mut drawn: Vec<(SampleIndex, u32)> = Vec::with_capacity(n);
+        while drawn.len() < n {
+            let p = pairs[rng.below(pairs.len() as u32) as usize];
+            let first = SampleIndex { view: p / nl, light: p % nl, x: rng.below(w), y: rng.below(h) };
+            drawn.push((first, p));
+            if group > 1 {
+                let lights = &self.view_lights[first.view as usize];
+                for _ in 1..group.min(n - drawn.len() + 1) {
+                    let light = lights[rng.below(lights.len() as u32) as usize];
+                    drawn.push((SampleIndex { light, ..first }, first.view * nl + light));
+                }
+            }
+        }
         // The same draws in texel order: the batch (and so its summed gradient) is the same set,
         // but neighbouring samples now read and scatter into neighbouring texels of the planes
         // (at 400^2 x 8 channels f_U and its gradient are 5 MB each, beyond this CPU's caches:
@@ -501,20 +550,29 @@ impl<'a> Trainer<'a> {
         let per_chunk = self.config.batch.div_ceil(chunks);
         let step = self.state.step;
         let sigma = self.current_blur();
-        let blurred;
+        let mut blurred = self.blurred.take();
+        let mut scratch = std::mem::take(&mut self.blur_scratch);
         let fwd: &NeuralModel = if sigma > 0.0 {
-            let mut m = self.model.clone();
-            m.plane_u = blur(&self.model.plane_u, sigma, Addressing::Wrap);
+            // The model with blurred planes, written into the copy kept from the last step
+            // (made again when there is none or the planes' shapes changed).
+            let m = match &mut blurred {
+                Some(m)
+                    if m.config == self.model.config && m.plane_u.data().len() == self.model.plane_u.data().len() =>
+                {
+                    m.mlp.clone_from(&self.model.mlp);
+                    m
+                }
+                _ => blurred.insert(self.model.clone()),
+            };
+            blur_into(&self.model.plane_u, sigma, Addressing::Wrap, &mut scratch, m.plane_u.data_mut());
             let sd = self.direction_blur(sigma);
-            if let Some(p) = &self.model.plane_h {
-                m.plane_h = Some(blur(p, sd, Addressing::Clamp));
-            }
-            if let Some(p) = &self.model.plane_d {
-                m.plane_d = Some(blur(p, sd, Addressing::Clamp));
+            for (src, dst) in [(&self.model.plane_h, &mut m.plane_h), (&self.model.plane_d, &mut m.plane_d)] {
+                if let (Some(p), Some(q)) = (src, dst.as_mut()) {
+                    blur_into(p, sd, Addressing::Clamp, &mut scratch, q.data_mut());
+                }
             }
             m.refresh_ring();
-            blurred = m;
-            &blurred
+            m
         } else {
             &self.model
         };
@@ -543,7 +601,7 @@ impl<'a> Trainer<'a> {
         buffers.par_iter_mut().enumerate().for_each(|(c, b)| {
             let n = per_chunk.min(this.config.batch.saturating_sub(c * per_chunk));
             let mut rng = Rng::stream(this.config.seed, step * chunks as u64 + c as u64);
-            let samples = this.draw(&this.split.train, n, &mut rng);
+            let samples = this.draw(&this.split.train, n, this.group, &mut rng);
             b.mg.clear();
             b.pg.iter_mut().for_each(|p| p.fill(0.0));
             b.flat.fill(0.0);
@@ -604,15 +662,17 @@ impl<'a> Trainer<'a> {
             rest[0].fill(0.0);
         }
         if sigma > 0.0 {
-            pg[0] = blur_adjoint(&pg[0], &self.model.plane_u, sigma, Addressing::Wrap);
+            blur_adjoint_in_place(&mut pg[0], &self.model.plane_u, sigma, Addressing::Wrap, &mut scratch);
             let sd = self.direction_blur(sigma);
             if let Some(p) = &self.model.plane_h {
-                pg[1] = blur_adjoint(&pg[1], p, sd, Addressing::Clamp);
+                blur_adjoint_in_place(&mut pg[1], p, sd, Addressing::Clamp, &mut scratch);
             }
             if let Some(p) = &self.model.plane_d {
-                pg[2] = blur_adjoint(&pg[2], p, sd, Addressing::Clamp);
+                blur_adjoint_in_place(&mut pg[2], p, sd, Addressing::Clamp, &mut scratch);
             }
         }
+        self.blurred = blurred;
+        self.blur_scratch = scratch;
         if self.config.dir_smoothness > 0.0 {
             let w = self.config.dir_smoothness;
             if let Some(p) = &self.model.plane_h {
@@ -841,6 +901,54 @@ mod tests {
     }
 
     /// The batch's texel order is a stable sort by (row, column) that keeps every draw.
+    /// The draws' grouping: a generated material's batch comes in runs of
+    /// `LIGHTS_PER_VIEW_HIT` samples of one texel and view (so its `sample_batch` shares the
+    /// view ray's hit), each a training pair, after the texel order too; a dense source (or
+    /// `lights_per_view` 1) draws independently, as before; the validation set does not depend
+    /// on it.
+    #[test]
+    fn draws_group_lights_per_texel_and_view_where_the_source_asks() {
+        let dirs = crate::DirectionSet::ubo2003();
+        let src =
+            crate::generate::ProceduralBtf::new(crate::generate::Material::Leather, 16, dirs.clone(), dirs, 1).unwrap();
+        let model = || NeuralModel::new(NeuralConfig::triple_plane(), 16, 16, Vec3::splat(0.2), 1).unwrap();
+        let config = |g| TrainConfig { steps: 4, batch: 256, lights_per_view: g, ..TrainConfig::default() };
+        let grouped = Trainer::new(&src, model(), config(0), None).unwrap();
+        let single = Trainer::new(&src, model(), config(1), None).unwrap();
+        let g = crate::generate::LIGHTS_PER_VIEW_HIT;
+        assert_eq!((grouped.group, single.group), (g, 1));
+        assert_eq!(grouped.validation, single.validation);
+        let draws = grouped.draw(&grouped.split.train, 400, grouped.group, &mut Rng::new(3));
+        assert_eq!(draws.len(), 400);
+        // Runs of one texel (uv) and view (slope) of length g, but for one short run (400 is
+        // not a multiple of 4 * whatever coincides).
+        let mut runs = Vec::new();
+        let mut k = 0;
+        while k < draws.len() {
+            let n = draws[k..].iter().take_while(|s| s.uv == draws[k].uv && s.slope == draws[k].slope).count();
+            runs.push(n);
+            k += n;
+        }
+        assert!(runs.iter().filter(|&&n| n % g != 0).count() <= 1, "{runs:?}");
+        let codes: std::collections::HashSet<_> =
+            grouped.split.train.iter().map(|&p| format!("{:?}", grouped.codes[p as usize])).collect();
+        assert!(draws.iter().all(|s| codes.contains(&format!("{:?}", s.code))), "a draw off the training pairs");
+        let one = single.draw(&single.split.train, 400, single.group, &mut Rng::new(3));
+        let same_texel_and_view = one.windows(2).filter(|w| w[0].uv == w[1].uv && w[0].slope == w[1].slope).count();
+        assert!(same_texel_and_view < 10, "independent draws repeat a texel and view {same_texel_and_view} times");
+        assert_eq!(
+            Trainer::new(
+                &data(),
+                NeuralModel::new(NeuralConfig::triple_plane(), 8, 8, Vec3::splat(0.2), 1).unwrap(),
+                config(0),
+                None
+            )
+            .unwrap()
+            .group,
+            1
+        );
+    }
+
     #[test]
     fn texel_order_sorts_by_row_then_column_and_keeps_every_draw() {
         let mut r = Rng::new(4);
