@@ -360,25 +360,17 @@ fn briefly_trained_models_keep_every_channel_alive() {
 
 #[test]
 fn bench_reports_cpu_throughput() {
-    let r: serde_json::Value =
-        serde_json::from_str(&ok(&["bench", "--json", "--queries", "4096", "--batch", "1024", "--repeat", "1"]))
-            .unwrap();
+    let bench = |extra: &[&str]| -> serde_json::Value {
+        let mut args = vec!["bench", "--json", "--queries", "4096", "--batch", "1024", "--repeat", "1"];
+        args.extend_from_slice(extra);
+        serde_json::from_str(&ok(&args)).unwrap()
+    };
+    let r = bench(&[]);
     assert!(r["inference"]["queries_per_s"].as_f64().unwrap() > 0.0);
     assert!(r["training"]["samples_per_s"].as_f64().unwrap() > 0.0);
     assert!(r["gpu"].is_null(), "no --gpu, no GPU rows: {}", r["gpu"]);
     assert_eq!(r["inference"]["parallax"], false);
-    let p: serde_json::Value = serde_json::from_str(&ok(&[
-        "bench",
-        "--json",
-        "--queries",
-        "4096",
-        "--batch",
-        "1024",
-        "--repeat",
-        "1",
-        "--parallax",
-    ]))
-    .unwrap();
+    let p = bench(&["--parallax"]);
     assert_eq!(p["inference"]["parallax"], true);
     assert!(p["inference"]["what"].as_str().unwrap().contains("parallax"), "{}", p["inference"]["what"]);
     assert!(p["training"]["samples_per_s"].as_f64().unwrap() > 0.0);
@@ -392,19 +384,7 @@ fn bench_reports_cpu_throughput() {
     }
     assert!(rows[0]["relative_rms_vs_f32"].as_f64().unwrap() < 1e-3, "f16 planes alone: {}", rows[0]);
     assert_eq!(r["inference"]["planes"], "f32");
-    let big: serde_json::Value = serde_json::from_str(&ok(&[
-        "bench",
-        "--json",
-        "--queries",
-        "4096",
-        "--batch",
-        "1024",
-        "--repeat",
-        "1",
-        "--plane-size",
-        "400",
-    ]))
-    .unwrap();
+    let big = bench(&["--plane-size", "400"]);
     assert_eq!(big["inference"]["plane_size"], 400);
     assert!(big["inference"]["what"].as_str().unwrap().contains("400x400 f_U"), "{}", big["inference"]["what"]);
     fails(&["bench", "--plane-size", "0"], "--plane-size");

@@ -27,6 +27,7 @@
 use std::arch::x86_64::*;
 
 use super::NeuralModel;
+use super::simd_avx2::{texel8_f16, texel8_f32};
 use crate::model::mlp::{Activations, LANES, Lane};
 use crate::model::plane::FeaturePlane;
 use crate::model::{PositionalFeatures, Query};
@@ -172,24 +173,8 @@ fn fetch(plane: &FeaturePlane, t: &Taps16, rows: &mut [Lane]) {
     assert!(data.len() <= i32::MAX as usize, "plane offsets must fit i32 for the gathers");
     if plane.channels() == 8 {
         return match plane.f16_bits() {
-            Some(bits) => fetch8(
-                |o| {
-                    let s = &bits[o..o + 8];
-                    // SAFETY: `s` is 8 readable u16 (16 bytes), no alignment requirement.
-                    _mm256_cvtph_ps(unsafe { _mm_loadu_si128(s.as_ptr().cast()) })
-                },
-                t,
-                rows,
-            ),
-            None => fetch8(
-                |o| {
-                    let s = &data[o..o + 8];
-                    // SAFETY: `s` is 8 readable f32 (32 bytes), no alignment requirement.
-                    unsafe { _mm256_loadu_ps(s.as_ptr()) }
-                },
-                t,
-                rows,
-            ),
+            Some(bits) => fetch8(|o| texel8_f16(bits, o), t, rows),
+            None => fetch8(|o| texel8_f32(data, o), t, rows),
         };
     }
     for (c, row) in rows[..plane.channels()].iter_mut().enumerate() {

@@ -248,24 +248,8 @@ fn fetch(plane: &FeaturePlane, t: &Taps16, rows: &mut [Lane]) {
     assert!(data.len() <= i32::MAX as usize, "plane offsets must fit i32 for the gathers");
     if plane.channels() == 8 {
         return match plane.f16_bits() {
-            Some(bits) => fetch8(
-                |o| {
-                    let s = &bits[o..o + 8];
-                    // SAFETY: `s` is 8 readable u16 (16 bytes), no alignment requirement.
-                    _mm256_cvtph_ps(unsafe { _mm_loadu_si128(s.as_ptr().cast()) })
-                },
-                t,
-                rows,
-            ),
-            None => fetch8(
-                |o| {
-                    let s = &data[o..o + 8];
-                    // SAFETY: `s` is 8 readable f32 (32 bytes), no alignment requirement.
-                    unsafe { _mm256_loadu_ps(s.as_ptr()) }
-                },
-                t,
-                rows,
-            ),
+            Some(bits) => fetch8(|o| texel8_f16(bits, o), t, rows),
+            None => fetch8(|o| texel8_f32(data, o), t, rows),
         };
     }
     for (c, row) in rows[..plane.channels()].iter_mut().enumerate() {
@@ -283,6 +267,25 @@ fn fetch(plane: &FeaturePlane, t: &Taps16, rows: &mut [Lane]) {
         }
         store(row, acc);
     }
+}
+
+/// The 8 channels at offset `o` of an 8-channel plane's f32 values, one ymm register (also the
+/// AVX-512 encoder's loader).
+#[target_feature(enable = "avx")]
+#[inline]
+pub(super) fn texel8_f32(data: &[f32], o: usize) -> __m256 {
+    let s = &data[o..o + 8];
+    // SAFETY: `s` is 8 readable f32 (32 bytes), no alignment requirement.
+    unsafe { _mm256_loadu_ps(s.as_ptr()) }
+}
+
+/// [`texel8_f32`] from the plane's f16 bits: 16 bytes widened exactly by `vcvtph2ps`.
+#[target_feature(enable = "avx,f16c")]
+#[inline]
+pub(super) fn texel8_f16(bits: &[u16], o: usize) -> __m256 {
+    let s = &bits[o..o + 8];
+    // SAFETY: `s` is 8 readable u16 (16 bytes), no alignment requirement.
+    _mm256_cvtph_ps(unsafe { _mm_loadu_si128(s.as_ptr().cast()) })
 }
 
 /// [`fetch`] of an 8-channel plane (see the module doc); `texel(o)` loads the 8 channels at
