@@ -317,10 +317,9 @@ pub fn cpu_bench(cfg: &CpuBenchConfig) -> Result<CpuBench> {
                 relative_rms_vs_f32,
             }
         });
-        let mut inference: Vec<InferenceBench> = inference.collect();
-        let f16_rows = inference.split_off(2);
-        let int8_row = inference.pop().expect("4 rows");
-        (inference.pop().expect("4 rows"), int8_row, f16_rows)
+        let [f32_row, int8_row, f16_f32, f16_int8]: [InferenceBench; 4] =
+            inference.collect::<Vec<_>>().try_into().expect("invariant: one row per variant");
+        (f32_row, int8_row, vec![f16_f32, f16_int8])
     };
 
     let src = crate::generate::ProceduralBtf::new(

@@ -107,10 +107,7 @@ pub(crate) fn run(a: EvalArgs) -> Result<()> {
             eprintln!("the MLP in f16 (binary16 weights, inputs, products and sums; emulated on the CPU)");
             h
         }
-        _ => match &half_planes {
-            Some(h) => h,
-            None => model.as_model(),
-        },
+        _ => half_planes.as_ref().map_or(model.as_model(), |h| h),
     };
     let src = DataSpec::parse(&a.data)?.open()?;
     let opts = EvalOptions {

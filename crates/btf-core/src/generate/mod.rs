@@ -497,16 +497,12 @@ impl SampleSource for ProceduralBtf {
         while k < idx.len() {
             let i = idx[k];
             let end = k + idx[k..].iter().take_while(|j| (j.view, j.x, j.y) == (i.view, i.x, i.y)).count();
-            if end - k == 1 {
-                out[k] = self.sample(i.view as usize, i.light as usize, i.x, i.y);
-            } else {
-                let view = self.views.directions()[i.view as usize];
-                let p = Vec2::new(i.x as f32 + 0.5, i.y as f32 + 0.5);
-                let hit = self.view_hit(&Setup::new(view, self.lights.directions()[i.light as usize], self.relief), p);
-                for (o, j) in out[k..end].iter_mut().zip(&idx[k..end]) {
-                    let s = Setup::new(view, self.lights.directions()[j.light as usize], self.relief);
-                    *o = self.shade_hit(&s, p, &hit);
-                }
+            let view = self.views.directions()[i.view as usize];
+            let p = Vec2::new(i.x as f32 + 0.5, i.y as f32 + 0.5);
+            let hit = self.view_hit(&Setup::new(view, self.lights.directions()[i.light as usize], self.relief), p);
+            for (o, j) in out[k..end].iter_mut().zip(&idx[k..end]) {
+                let s = Setup::new(view, self.lights.directions()[j.light as usize], self.relief);
+                *o = self.shade_hit(&s, p, &hit);
             }
             k = end;
         }

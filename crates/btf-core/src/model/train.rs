@@ -413,8 +413,9 @@ impl<'a> Trainer<'a> {
             0 => source.lights_per_view_hint().clamp(1, 1024),
             g => g,
         };
-        let mut view_lights = vec![Vec::new(); if group > 1 { nv } else { 0 }];
+        let mut view_lights = Vec::new();
         if group > 1 {
+            view_lights = vec![Vec::new(); nv];
             for &p in &split.train {
                 view_lights[p as usize / nl].push(p % nl as u32);
             }
@@ -472,8 +473,7 @@ impl<'a> Trainer<'a> {
         &self.split
     }
 
-    /// Draws `n` samples (random texel of a random pair from `pairs`).
-    /// `n` random samples of `pairs`, in groups of `group` lights per (texel, view) when
+    /// `n` random samples (a random texel of a random pair of `pairs`), in groups of `group` lights per (texel, view) when
     /// `group` > 1 (the first pair of a group drawn from `pairs`, the others' lights from its
     /// view's training lights: `pairs` must then be the training pairs).
     fn draw(&self, pairs: &[u32], n: usize, group: usize, rng: &mut Rng) -> Vec<TrainSample> {
@@ -900,7 +900,6 @@ mod tests {
         assert_eq!(second.model, whole.model, "resume must reproduce the uninterrupted run");
     }
 
-    /// The batch's texel order is a stable sort by (row, column) that keeps every draw.
     /// The draws' grouping: a generated material's batch comes in runs of
     /// `LIGHTS_PER_VIEW_HIT` samples of one texel and view (so its `sample_batch` shares the
     /// view ray's hit), each a training pair, after the texel order too; a dense source (or
@@ -949,6 +948,7 @@ mod tests {
         );
     }
 
+    /// The batch's texel order is a stable sort by (row, column) that keeps every draw.
     #[test]
     fn texel_order_sorts_by_row_then_column_and_keeps_every_draw() {
         let mut r = Rng::new(4);

@@ -487,6 +487,12 @@ impl NeuralModel {
         };
     }
 
+    /// The trained feature planes: f_U, then f_H and f_D where the representation has them
+    /// (not the ring table R, which is derived).
+    fn planes(&self) -> impl Iterator<Item = &FeaturePlane> {
+        [Some(&self.plane_u), self.plane_h.as_ref(), self.plane_d.as_ref()].into_iter().flatten()
+    }
+
     /// Changes the values of the model's feature planes in place, one call of `f` per plane
     /// (f_U, then f_H and f_D where the representation has them); their shapes stay, and what
     /// is derived from them (the ring table R) is rebuilt after.
@@ -902,17 +908,11 @@ impl BtfModel for NeuralModel {
         self.eval_batch_with(&TiledPlane(&self.plane_u), queries, out)
     }
     fn stored_bytes(&self) -> u64 {
-        let bytes = |p: &FeaturePlane| (p.data().len() * p.bytes_per_value()) as u64;
-        let planes =
-            bytes(&self.plane_u) + self.plane_h.as_ref().map_or(0, bytes) + self.plane_d.as_ref().map_or(0, bytes);
-        planes + 4 * self.mlp.param_count() as u64
+        let planes: usize = self.planes().map(|p| p.data().len() * p.bytes_per_value()).sum();
+        (planes + 4 * self.mlp.param_count()) as u64
     }
     fn parameters(&self) -> u64 {
-        let values = |p: &FeaturePlane| p.data().len() as u64;
-        values(&self.plane_u)
-            + self.plane_h.as_ref().map_or(0, values)
-            + self.plane_d.as_ref().map_or(0, values)
-            + self.mlp.param_count() as u64
+        (self.planes().map(|p| p.data().len()).sum::<usize>() + self.mlp.param_count()) as u64
     }
     fn repr(&self) -> Repr {
         self.config.repr

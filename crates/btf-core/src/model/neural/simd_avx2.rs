@@ -7,8 +7,9 @@
 //! [`ENCODER_TOLERANCE`](super::simd::ENCODER_TOLERANCE).
 //!
 //! An 8-channel plane's fetch loads each lane's four texels whole (one ymm register each; 16
-//! bytes widened by `vcvtph2ps` from a plane's f16 bits, `FeaturePlane::to_f16`), blends them with the lane's broadcast weights, and transposes the two 8 x 8 results (lanes
-//! 0..8 and 8..16) into the channel rows; other channel counts gather.
+//! bytes widened by `vcvtph2ps` from a plane's f16 bits, `FeaturePlane::to_f16`), blends them
+//! with the lane's broadcast weights, and transposes the two 8 x 8 results (lanes 0..8 and
+//! 8..16) into the channel rows; other channel counts gather.
 //!
 //! The training encoder ([`fill_samples`]) uses the same taps and fetches on training samples
 //! (texel centres, precomputed direction codes) and keeps each lane's taps for the backward
