@@ -14,7 +14,11 @@
 #
 # Environment: MATERIALS (default "leather carpet bricks"), REPRS (default "triple-plane
 # neumip"), SIZE (default 400), BTF (a `btf` binary), EVAL_ONLY=1 (judge the models a previous
-# run left in target/bench-scale400/ again, no training).
+# run left in target/bench-scale400/ again, no training), DFMF=FILE.btf (train from that DFMF
+# file instead of the generator, the real-data path: e.g. `btf convert
+# procedural:bricks:400:ubo151:1 bricks.btf`, a generated material standing in for a measured
+# one; MATERIALS then names its one row, the test pairs are the file's, and there is no
+# off-dome set and no PCA / SH row).
 # Writes target/bench-scale400/ and prints a Markdown table.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -33,16 +37,18 @@ fi
 echo "| material | representation | budget | test PSNR dB | off-dome PSNR dB | steps | M samples/s | peak RSS MB |"
 echo "|---|---|---|---|---|---|---|---|"
 for m in $materials; do
-  data="procedural:$m:$size:ubo151:1"
+  data=${DFMF:-procedural:$m:$size:ubo151:1}
+  tag=$([ -n "${DFMF:-}" ] && echo "-dfmf" || true)
   for repr in $reprs; do
     for budget in $budgets; do
-      model="$out/$m-$repr-$budget.safetensors"
+      model="$out/$m$tag-$repr-$budget.safetensors"
       if [ "${EVAL_ONLY:-0}" != 1 ]; then
         /usr/bin/time -f "%M" -o "$model.rss" \
           $btf train "$data" -o "$model" --repr "$repr" --time "$budget" --steps 1000000 \
           --checkpoint-every 0 >/dev/null 2>"$model.train.log"
       fi
-      $btf eval "$model" "$data" --json --off-dome 100 --slices 2 --max-samples 262144 > "$model.json"
+      $btf eval "$model" "$data" --json $([ -z "${DFMF:-}" ] && echo "--off-dome 100") --slices 2 \
+        --max-samples 262144 > "$model.json"
       python3 -c '
 import json, struct, sys
 f, m, repr_, budget, rss_kb = sys.argv[1:6]
@@ -52,12 +58,14 @@ with open(f, "rb") as h:
     n = struct.unpack("<Q", h.read(8))[0]
     meta = json.loads(h.read(n))["__metadata__"]
 st = json.loads(meta["training"]).get("status") or {}
-row = [m, repr_, budget, "%.2f" % r["recorded"]["psnr_db"], "%.2f" % r["off_dome"]["psnr_db"],
+rec, off = (r["recorded"], r["off_dome"]) if "off_dome" in r else (r, None)
+row = [m, repr_, budget, "%.2f" % rec["psnr_db"], "%.2f" % off["psnr_db"] if off else "-",
        str(st.get("step", "-")), "%.2f" % (st.get("samples_per_s", 0) / 1e6), str(int(rss_kb) // 1024)]
 print("| " + " | ".join(row) + " |")
 ' "$model" "$m" "$repr" "$budget" "$(cat "$model.rss")"
     done
   done
+  [ -n "${DFMF:-}" ] && continue
   for repr in pca sh; do
     if ! $btf train "$data" -o "$out/$m-$repr.safetensors" --repr "$repr" >/dev/null 2>"$out/$m-$repr.train.log"; then
       echo "| $m | $repr | - | does not fit: $(tail -1 "$out/$m-$repr.train.log" | sed 's/|/ /g') | | | | |"

@@ -60,6 +60,12 @@
 //! - A tileable patch by default, the `rand` crate, or a `sin()` hash: measured patches are not
 //!   tileable (seams are part of what tiling must face), and seeded integer hashing is
 //!   deterministic across machines and portable to WGSL.
+//! - Keeping each (texel, view)'s view-ray hit depth across a training run (4 bytes a cell, 97
+//!   MB at 400^2 on UBO2014's dome; the hit follows from its depth without the march, the same
+//!   bits): measured 2026-12-18 on Machine B, a kept depth saves less than a third of a sample
+//!   (bricks 128^2: 455 against 643 ns; the shadow march and BRDF remain), a first draw costs
+//!   more (the store), and five minutes of bricks at 400^2 on one thread took 1.07x the steps to
+//!   the same validation PSNR (38.47 against 38.49 dB) at twice the resident memory: not kept.
 
 mod materials;
 mod noise;

@@ -11,7 +11,7 @@
 use glam::{Vec2, Vec3};
 
 use super::{BlockTaps, DirectionCode, NeuralModel, PARALLAX_MAX_HEIGHT, parallax_shift};
-use crate::model::mlp::{Activations, Kernel, LANES, MlpGrads};
+use crate::model::mlp::{Activations, Kernel, LANES, Lane, MlpGrads};
 use crate::model::plane::Addressing;
 
 impl NeuralModel {
@@ -92,7 +92,6 @@ impl NeuralModel {
         plane_grads: &mut [Vec<f32>; 4],
     ) -> f64 {
         let n = samples.len();
-        let cu = self.config.u_channels;
         self.encode_samples(samples, acts, taps);
         self.mlp.forward(kernel, acts);
         let mut loss = 0.0f64;
@@ -128,7 +127,37 @@ impl NeuralModel {
             }
         }
         self.mlp.backward(kernel, acts, mlp_grads);
-        let gin = mlp_grads.input_grad();
+        self.scatter_samples(n, mlp_grads.input_grad(), taps, plane_grads);
+        loss
+    }
+
+    /// The MLP's input gradient `gin` of a block's first `n` lanes back into the planes'
+    /// gradients through the taps the encoder kept: the AVX2 scatter for 8-channel planes
+    /// without the parallax offset (the default models), else [`Self::scatter_samples_scalar`];
+    /// the same sums either way.
+    fn scatter_samples(&self, n: usize, gin: &[Lane], taps: &BlockTaps, plane_grads: &mut [Vec<f32>; 4]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.config.u_channels == 8
+            && (self.plane_h.is_none() || self.config.dir_channels == 8)
+            && !self.config.parallax
+            && super::simd_avx2::supported()
+        {
+            // SAFETY: `supported()` checked AVX2 (with FMA and F16C).
+            return unsafe { super::simd_avx2::scatter_samples(self, n, gin, taps, plane_grads) };
+        }
+        self.scatter_samples_scalar(n, gin, taps, plane_grads);
+    }
+
+    /// [`Self::scatter_samples`] one lane and channel at a time (the reference, and the path of
+    /// the parallax offset and other channel counts).
+    pub(super) fn scatter_samples_scalar(
+        &self,
+        n: usize,
+        gin: &[Lane],
+        taps: &BlockTaps,
+        plane_grads: &mut [Vec<f32>; 4],
+    ) {
+        let cu = self.config.u_channels;
         let mut gf = [0.0f32; crate::model::plane::MAX_CHANNELS];
         for l in 0..n {
             for c in 0..cu {
@@ -166,7 +195,6 @@ impl NeuralModel {
                 pd.scatter_grad(&taps.d[l], &gf[..cd], &mut plane_grads[2]);
             }
         }
-        loss
     }
 }
 

@@ -444,6 +444,65 @@ pub(super) fn fill_samples(m: &NeuralModel, samples: &[TrainSample], acts: &mut 
     blend_ring(ring, &tr, ring_w, blended, rows_d);
 }
 
+/// One 8-channel gradient `g` scattered through `t`'s taps into `grad` (a buffer shaped like
+/// the plane's data): [`FeaturePlane::scatter_grad`] with the texel's channels in one ymm
+/// register, the same `grad += w * g` (a multiply, then an add) per tap, zero weights skipped.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn scatter8(t: &Taps, g: __m256, grad: &mut [f32]) {
+    for (&o, &w) in t.offsets.iter().zip(&t.weights) {
+        if w == 0.0 {
+            continue;
+        }
+        let dst: &mut [f32; 8] = (&mut grad[o as usize..o as usize + 8]).try_into().expect("invariant: 8 channels");
+        // SAFETY: `dst` is 8 readable and writable f32; `loadu` / `storeu` need no alignment.
+        unsafe {
+            let sum = _mm256_add_ps(_mm256_loadu_ps(dst.as_ptr()), _mm256_mul_ps(_mm256_set1_ps(w), g));
+            _mm256_storeu_ps(dst.as_mut_ptr(), sum);
+        }
+    }
+}
+
+/// The training encoder's adjoint for 8-channel planes, models without the parallax offset:
+/// the MLP's input gradient `gin` (one row per input, as [`fill_samples`] wrote them: f_U's
+/// channels, then f_H's and f_D's when the model has them) of the block's first `n` lanes
+/// scattered into `grads` (f_U, f_H, f_D and the ring table's data-shaped buffers) through the
+/// taps `bt` kept, the pole blend's share w of f_D's gradient into the ring table's. Lane by
+/// lane and tap by tap in the scalar scatter's order with its operations (a lane's f_D gradient
+/// times 1 - w and w), so the same sums to the bit (tested); each group of 8 rows transposed 8
+/// x 8 (lanes 0..8, then 8..16) so that a lane's channels are one register.
+#[target_feature(enable = "avx2")]
+pub(super) fn scatter_samples(m: &NeuralModel, n: usize, gin: &[Lane], bt: &BlockTaps, grads: &mut [Vec<f32>; 4]) {
+    debug_assert!(m.config.u_channels == 8 && !m.config.parallax);
+    let dirs = m.plane_h.is_some() && m.plane_d.is_some();
+    let groups = if dirs { 3 } else { 1 };
+    let mut cols = [[_mm256_setzero_ps(); LANES]; 3];
+    for (g, out) in cols.iter_mut().enumerate().take(groups) {
+        for l0 in [0, 8] {
+            let rows: [__m256; 8] = std::array::from_fn(|c| {
+                let lanes: &[f32; 8] = gin[g * 8 + c][l0..l0 + 8].try_into().expect("invariant: 8 lanes");
+                // SAFETY: `lanes` is 8 readable f32 and `loadu` has no alignment requirement.
+                unsafe { _mm256_loadu_ps(lanes.as_ptr()) }
+            });
+            out[l0..l0 + 8].copy_from_slice(&transpose8(rows));
+        }
+    }
+    for l in 0..n.min(LANES) {
+        scatter8(&bt.u[l], cols[0][l], &mut grads[0]);
+        if !dirs {
+            continue;
+        }
+        scatter8(&bt.h[l], cols[1][l], &mut grads[1]);
+        let mut g = cols[2][l];
+        let w = bt.ring_w[l];
+        if w > 0.0 && m.ring_d.is_some() {
+            scatter8(&bt.ring[l], _mm256_mul_ps(_mm256_set1_ps(w), g), &mut grads[3]);
+            g = _mm256_mul_ps(g, _mm256_set1_ps(1.0 - w));
+        }
+        scatter8(&bt.d[l], g, &mut grads[2]);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use glam::Vec3;
@@ -521,6 +580,58 @@ mod tests {
             }
             if m.ring_d.is_some() {
                 assert!(blended > 0, "config {ci}: no sample in the pole blend");
+            }
+        }
+    }
+
+    /// The AVX2 scatter gives the scalar scatter's plane gradients to the bit: the Triple Plane
+    /// with and without the pole blend (the ring table's share), NeuMIP-like; whole and short
+    /// blocks; texel centres (one weighted f_U tap) and positions between them (four); summed
+    /// twice into the same buffers, so onto gradients already there.
+    #[test]
+    fn the_training_scatter_gives_the_scalar_bits() {
+        if !supported() {
+            eprintln!("no AVX2 here: the training scatter is the scalar one");
+            return;
+        }
+        let tp = NeuralConfig::triple_plane();
+        let configs = [tp.to_builder().pole_blend(true).build().unwrap(), tp, NeuralConfig::neumip()];
+        for (ci, cfg) in configs.into_iter().enumerate() {
+            let (w, h) = (16, 12);
+            let mut m = NeuralModel::new(cfg, w, h, Vec3::splat(0.3), 4).unwrap();
+            let mut rng = Rng::new(ci as u64 + 10);
+            m.edit_plane_values(|p| p.iter_mut().for_each(|v| *v = rng.normal()));
+            m.refresh_ring();
+            let mut all = samples(&m, w, h);
+            for s in all.iter_mut().skip(1).step_by(2) {
+                s.uv += glam::Vec2::new(0.3 / w as f32, -0.2 / h as f32);
+            }
+            let zeros = || {
+                let len = |p: Option<&crate::model::plane::FeaturePlane>| p.map_or(0, |p| p.data().len());
+                [
+                    vec![0.0f32; m.plane_u.data().len()],
+                    vec![0.0; len(m.plane_h.as_ref())],
+                    vec![0.0; len(m.plane_d.as_ref())],
+                    vec![0.0; len(m.ring_d.as_ref())],
+                ]
+            };
+            let (mut simd, mut scalar) = (zeros(), zeros());
+            let mut acts = Activations::new(&m.mlp);
+            let mut taps = BlockTaps::default();
+            for (b, block) in all.chunks(LANES).enumerate() {
+                let block = if b % 3 == 2 { &block[..5] } else { block };
+                m.encode_samples_scalar(block, &mut acts, &mut taps);
+                let gin: Vec<Lane> = (0..m.mlp.n_in()).map(|_| std::array::from_fn(|_| rng.normal())).collect();
+                for _ in 0..2 {
+                    // SAFETY: `supported()` checked AVX2.
+                    unsafe { scatter_samples(&m, block.len(), &gin, &taps, &mut simd) };
+                    m.scatter_samples_scalar(block.len(), &gin, &taps, &mut scalar);
+                }
+            }
+            for (g, (a, b)) in simd.iter().zip(&scalar).enumerate() {
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(a), bits(b), "config {ci}: gradient buffer {g}");
+                assert_eq!(a.iter().any(|v| *v != 0.0), !a.is_empty(), "config {ci}: buffer {g} received nothing");
             }
         }
     }
