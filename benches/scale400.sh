@@ -36,9 +36,11 @@ else
 fi
 echo "| material | representation | budget | test PSNR dB | off-dome PSNR dB | steps | M samples/s | peak RSS MB |"
 echo "|---|---|---|---|---|---|---|---|"
+# From a DFMF file: its model files tagged, and no off-dome set (the generator is not there).
+tag=${DFMF:+-dfmf}
+off_dome=$([ -n "${DFMF:-}" ] || echo "--off-dome 100")
 for m in $materials; do
   data=${DFMF:-procedural:$m:$size:ubo151:1}
-  tag=$([ -n "${DFMF:-}" ] && echo "-dfmf" || true)
   for repr in $reprs; do
     for budget in $budgets; do
       model="$out/$m$tag-$repr-$budget.safetensors"
@@ -47,8 +49,7 @@ for m in $materials; do
           $btf train "$data" -o "$model" --repr "$repr" --time "$budget" --steps 1000000 \
           --checkpoint-every 0 >/dev/null 2>"$model.train.log"
       fi
-      $btf eval "$model" "$data" --json $([ -z "${DFMF:-}" ] && echo "--off-dome 100") --slices 2 \
-        --max-samples 262144 > "$model.json"
+      $btf eval "$model" "$data" --json $off_dome --slices 2 --max-samples 262144 > "$model.json"
       python3 -c '
 import json, struct, sys
 f, m, repr_, budget, rss_kb = sys.argv[1:6]

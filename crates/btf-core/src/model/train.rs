@@ -473,9 +473,10 @@ impl<'a> Trainer<'a> {
         &self.split
     }
 
-    /// `n` random samples (a random texel of a random pair of `pairs`), in groups of `group` lights per (texel, view) when
-    /// `group` > 1 (the first pair of a group drawn from `pairs`, the others' lights from its
-    /// view's training lights: `pairs` must then be the training pairs).
+    /// `n` random samples (a random texel of a random pair of `pairs`), in groups of `group`
+    /// lights per (texel, view) when `group` > 1 (the first pair of a group drawn from `pairs`,
+    /// the others' lights from its view's training lights: `pairs` must then be the training
+    /// pairs).
     fn draw(&self, pairs: &[u32], n: usize, group: usize, rng: &mut Rng) -> Vec<TrainSample> {
         if pairs.is_empty() || n == 0 {
             return Vec::new();

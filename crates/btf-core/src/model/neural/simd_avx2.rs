@@ -473,8 +473,8 @@ fn scatter8(t: &Taps, g: __m256, grad: &mut [f32]) {
 /// x 8 (lanes 0..8, then 8..16) so that a lane's channels are one register.
 #[target_feature(enable = "avx2")]
 pub(super) fn scatter_samples(m: &NeuralModel, n: usize, gin: &[Lane], bt: &BlockTaps, grads: &mut [Vec<f32>; 4]) {
-    debug_assert!(m.config.u_channels == 8 && !m.config.parallax);
     let dirs = m.plane_h.is_some() && m.plane_d.is_some();
+    debug_assert!(m.config.u_channels == 8 && (!dirs || m.config.dir_channels == 8) && !m.config.parallax);
     let groups = if dirs { 3 } else { 1 };
     let mut cols = [[_mm256_setzero_ps(); LANES]; 3];
     for (g, out) in cols.iter_mut().enumerate().take(groups) {
