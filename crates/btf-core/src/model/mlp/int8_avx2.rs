@@ -9,8 +9,9 @@
 //! the VNNI kernel's unsigned r + 128 (2 x 255 x 127 would saturate): its signed codes r go in
 //! as |r| (`vpabsb`, once per group and block) against each weight with r's sign
 //! (`vpsignb`, which also zeroes the weight where r = 0); the hidden codes are 0..=127 already.
-//! Then alpha_j sum + beta_j in one fused multiply-add and the next layer's codes, as in
-//! `vnni.rs`.
+//! Then alpha_j sum + beta_j in one fused multiply-add, as in `vnni.rs`, and the next layer's
+//! codes four rows at a time: clamped above in f32, rounded by one conversion, then packed
+//! with saturation to bytes (which clamps below) and shuffled into each query's word.
 
 use std::arch::x86_64::*;
 
@@ -51,6 +52,33 @@ fn put(words: &mut [W], i: usize, c: W) {
     w.1 = _mm256_or_si256(w.1, _mm256_sll_epi32(_mm256_and_si256(c.1, byte), shift));
 }
 
+/// Four rows' codes of eight queries (i32 lanes, in range or, for the hidden codes,
+/// anywhere below it) as one word per query, row `r` in byte `r`: saturating packs to i16
+/// and to bytes (`SIGNED`: i8, else u8, which sends the negatives and `vcvtps2dq`'s
+/// 0x8000_0000 to 0), then one byte shuffle, as the packs interleave rows by 128-bit lane.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn word4<const SIGNED: bool>(c0: __m256i, c1: __m256i, c2: __m256i, c3: __m256i) -> __m256i {
+    let (a, b) = (_mm256_packs_epi32(c0, c1), _mm256_packs_epi32(c2, c3));
+    let bytes = if SIGNED { _mm256_packs_epi16(a, b) } else { _mm256_packus_epi16(a, b) };
+    // Each 128-bit lane holds rows 0, 1, 2, 3 of its four queries in turn: gather each
+    // query's four bytes into its word.
+    let order = _mm256_setr_epi8(
+        0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15, 0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15,
+    );
+    _mm256_shuffle_epi8(bytes, order)
+}
+
+/// A hidden code from alpha sum + beta: clamped above in f32 (`vminps` keeps a NaN, its
+/// second operand), rounded by `vcvtps2dq` (the default rounding, to nearest, ties to even,
+/// as Rust leaves MXCSR), clamped below by [`word4`]'s unsigned pack (NaN's 0x8000_0000 to
+/// 0, as [`hidden_code`](super::int8::hidden_code)).
+#[target_feature(enable = "avx2")]
+#[inline]
+fn hidden4(v: __m256) -> __m256i {
+    _mm256_cvtps_epi32(_mm256_min_ps(_mm256_set1_ps(QMAX), v))
+}
+
 /// The first layer's signed input codes r, packed into `words` (zeroed, one per four rows);
 /// the lanes whose inputs are all finite.
 #[target_feature(enable = "avx2")]
@@ -58,12 +86,26 @@ fn pack_input(rows: &[Lane], inv: &[f32], words: &mut [W]) -> u16 {
     let mut finite = u16::MAX;
     let abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(i32::MAX));
     let inf = _mm256_set1_ps(f32::INFINITY);
-    for (i, (row, &inv_i)) in rows.iter().zip(inv).enumerate() {
-        let V(x0, x1) = load(row);
+    let mut code = |i: usize| {
+        let V(x0, x1) = load(&rows[i]);
         let is_finite = |x: __m256| _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_and_ps(x, abs_mask), inf));
         finite &= (is_finite(x0) | is_finite(x1) << 8) as u16;
-        let s = _mm256_set1_ps(inv_i);
-        let r = W(round_clamped(_mm256_mul_ps(x0, s), -QMAX, QMAX), round_clamped(_mm256_mul_ps(x1, s), -QMAX, QMAX));
+        let s = _mm256_set1_ps(inv[i]);
+        // Clamped in f32 (a NaN becomes -127, `vmaxps`'s second operand; its lane is not
+        // finite anyway), then rounded as `hidden4`.
+        let c = |x: __m256| {
+            let v = _mm256_max_ps(_mm256_mul_ps(x, s), _mm256_set1_ps(-QMAX));
+            _mm256_cvtps_epi32(_mm256_min_ps(v, _mm256_set1_ps(QMAX)))
+        };
+        W(c(x0), c(x1))
+    };
+    let whole = rows.len() / 4;
+    for (g, word) in words[..whole].iter_mut().enumerate() {
+        let [a, b, c, d] = [code(4 * g), code(4 * g + 1), code(4 * g + 2), code(4 * g + 3)];
+        *word = W(word4::<true>(a.0, b.0, c.0, d.0), word4::<true>(a.1, b.1, c.1, d.1));
+    }
+    for i in 4 * whole..rows.len() {
+        let r = code(i);
         put(words, i, r);
     }
     finite
@@ -109,19 +151,12 @@ fn rows<const R: usize, const SIGNED: bool>(layer: &QuantizedLayer, j0: usize, x
     };
     match to {
         To::Codes(next) if R == 4 && j0.is_multiple_of(4) => {
-            // Four rows fill one word: its four codes (0..=127, so no byte mask) shifted into
-            // place in registers and stored once, as the VNNI kernel does.
-            let mut word = zero();
-            for r in 0..R {
-                let (v0, v1) = value(r);
-                let c = W(round_clamped(v0, 0.0, QMAX), round_clamped(v1, 0.0, QMAX));
-                let shift = _mm_cvtsi32_si128(8 * r as i32);
-                word = W(
-                    _mm256_or_si256(word.0, _mm256_sll_epi32(c.0, shift)),
-                    _mm256_or_si256(word.1, _mm256_sll_epi32(c.1, shift)),
-                );
-            }
-            next[j0 / 4] = word;
+            // Four rows fill one word: packed and shuffled in registers, stored once.
+            let (a, b, c, d) = (value(0), value(1), value(2), value(3));
+            let half = |a: __m256, b: __m256, c: __m256, d: __m256| {
+                word4::<false>(hidden4(a), hidden4(b), hidden4(c), hidden4(d))
+            };
+            next[j0 / 4] = W(half(a.0, b.0, c.0, d.0), half(a.1, b.1, c.1, d.1));
         }
         To::Codes(next) => {
             for r in 0..R {
