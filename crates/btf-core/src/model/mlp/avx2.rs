@@ -181,6 +181,40 @@ fn wgrad_rows<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[
     }
 }
 
+/// [`wgrad_rows`] over two chunks at once, inputs `i0..i0 + 16` of rows `j0..j0 + R` (R <= 4):
+/// two loads and R broadcasts per lane for 2 R multiply-adds, where one chunk of 8 rows needs 8
+/// broadcasts for 8. Each gradient still sums its lanes in order onto itself: the same bits.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn wgrad_rows2<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[Lane], xt: &[f32], gw: &mut [f32]) {
+    let chunk = |v: &[f32], at: usize| -> __m256 {
+        let c: &[f32; 8] = v[at..at + 8].try_into().expect("invariant: a whole chunk");
+        // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
+        unsafe { _mm256_loadu_ps(c.as_ptr()) }
+    };
+    let mut acc = [[_mm256_setzero_ps(); 2]; R];
+    for r in 0..R {
+        let at = (j0 + r) * stride + i0;
+        acc[r] = [chunk(gw, at), chunk(gw, at + 8)];
+    }
+    let d = &delta_out[j0..j0 + R];
+    for (l, xl) in xt[..LANES * stride].chunks_exact(stride).enumerate() {
+        let (x0, x1) = (chunk(xl, i0), chunk(xl, i0 + 8));
+        for r in 0..R {
+            let dv = _mm256_set1_ps(d[r][l]);
+            acc[r] = [_mm256_fmadd_ps(dv, x0, acc[r][0]), _mm256_fmadd_ps(dv, x1, acc[r][1])];
+        }
+    }
+    for r in 0..R {
+        let at = (j0 + r) * stride + i0;
+        for (h, v) in acc[r].into_iter().enumerate() {
+            let c: &mut [f32; 8] = (&mut gw[at + 8 * h..at + 8 * h + 8]).try_into().expect("invariant: a whole chunk");
+            // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.
+            unsafe { _mm256_storeu_ps(c.as_mut_ptr(), v) }
+        }
+    }
+}
+
 /// One layer's backward pass over a block: masks `delta_out` by the ReLU (post-activation
 /// `y` > 0, in place), accumulates the bias gradient lanes and the weight gradient (`gw`,
 /// [n_out][stride], from the transposed input `xt`, [LANES][stride]), writes `delta_in`.
@@ -222,7 +256,22 @@ pub(super) fn layer_backward(
         _ => delta_in_cols::<3>(layer, i, delta_out, delta_in),
     }
     let stride = super::wgrad_stride(n_in);
-    for i0 in (0..stride).step_by(8) {
+    // Chunks in pairs while two remain (rows four at a time), then a last chunk alone.
+    let pairs = stride / 16 * 16;
+    for i0 in (0..pairs).step_by(16) {
+        let mut j = 0;
+        while n_out - j >= 4 {
+            wgrad_rows2::<4>(j, i0, stride, delta_out, xt, gw);
+            j += 4;
+        }
+        match n_out - j {
+            0 => {}
+            1 => wgrad_rows2::<1>(j, i0, stride, delta_out, xt, gw),
+            2 => wgrad_rows2::<2>(j, i0, stride, delta_out, xt, gw),
+            _ => wgrad_rows2::<3>(j, i0, stride, delta_out, xt, gw),
+        }
+    }
+    for i0 in (pairs..stride).step_by(8) {
         let mut j = 0;
         while n_out - j >= 8 {
             wgrad_rows::<8>(j, i0, stride, delta_out, xt, gw);
