@@ -205,7 +205,8 @@ pub fn checked_scalar_count(
     usize::try_from(n).map_err(|_| Error::InvalidSize("sample count exceeds usize".into()))
 }
 
-/// Allocates `n` zeroed values, reporting failure instead of aborting.
+/// Allocates `n` zeroed values, reporting failure instead of aborting; a large buffer is
+/// offered transparent huge pages first ([`advise_huge_pages`]).
 pub(crate) fn try_zeroed<T: Clone + Default>(n: usize) -> Result<Vec<T>> {
     let mut v = Vec::new();
     v.try_reserve_exact(n).map_err(|_| {
@@ -215,8 +216,37 @@ pub(crate) fn try_zeroed<T: Clone + Default>(n: usize) -> Result<Vec<T>> {
             n as u64 * size_of::<T>() as u64
         ))
     })?;
+    advise_huge_pages(v.spare_capacity_mut());
     v.resize(n, T::default());
     Ok(v)
+}
+
+/// Asks Linux to back `buf`'s whole 2 MiB pages with transparent huge pages
+/// (`madvise(MADV_HUGEPAGE)`), before they are first touched: a training batch reads samples
+/// at random all over a dense container (154 MB for 64^2 texels on UBO2003's dome), and with 4
+/// KiB pages nearly every read misses the TLB. Measured on a Zen 1 EPYC: random 6-byte reads of
+/// a 154 MB buffer, prefetched 16 ahead, 31 ns each with 4 KiB pages and 15 ns with 2 MiB
+/// ones. A hint only: ignored where the kernel has THP off ("never"), on other systems, and
+/// for buffers under 4 MiB; the values are the same either way.
+pub(crate) fn advise_huge_pages<T>(buf: &mut [T]) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let (start, len) = (buf.as_mut_ptr() as usize, std::mem::size_of_val(buf));
+        if len < 2 * HUGE {
+            return;
+        }
+        let (lo, hi) = (start.next_multiple_of(HUGE), (start + len) / HUGE * HUGE);
+        if hi > lo {
+            // SAFETY: [lo, hi) lies inside `buf`, memory this process owns (mapped by its
+            // allocator); MADV_HUGEPAGE changes only how the kernel backs those pages, never
+            // their contents or mapping, and its failure (e.g. EINVAL where THP is compiled out)
+            // leaves them as they were, so its result is ignored.
+            unsafe { libc::madvise(lo as *mut libc::c_void, hi - lo, libc::MADV_HUGEPAGE) };
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = buf;
 }
 
 /// A dense BTF: every (view, light, texel) sample in memory.
@@ -497,6 +527,17 @@ mod tests {
         assert!(matches!(e, Err(Error::InvalidSize(_))));
         let e = BtfSamples::zeros(d.clone(), d, MAX_SIDE + 1, 1, Precision::F16, BtfMeta::new("x"));
         assert!(matches!(e, Err(Error::InvalidSize(_))));
+    }
+
+    #[test]
+    fn huge_page_hints_leave_the_values_alone() {
+        // Large enough for whole 2 MiB pages, and a slice that starts off any page boundary.
+        let mut v: Vec<f16> = try_zeroed(5 << 20).unwrap();
+        assert!(v.iter().all(|x| x.to_bits() == 0));
+        v.iter_mut().enumerate().for_each(|(i, x)| *x = f16::from_f32((i % 1000) as f32));
+        advise_huge_pages(&mut v[3..]);
+        advise_huge_pages(&mut v[..10]); // too small: nothing asked
+        assert!(v.iter().enumerate().all(|(i, x)| x.to_f32() == (i % 1000) as f32));
     }
 
     #[test]

@@ -157,9 +157,21 @@ impl TensorFile {
     pub fn f32(&self, name: &str, expected_shape: Option<&[usize]>) -> Result<(Vec<usize>, Vec<f32>)> {
         let v = self.view(name)?;
         self.check_shape(name, v.shape(), expected_shape)?;
+        // Allocated by `try_zeroed`: a failed allocation is an error, and a large tensor (a dense
+        // sample container) gets huge pages for its random reads.
         let data: Vec<f32> = match v.dtype() {
-            Dtype::F32 => bytemuck::pod_collect_to_vec(v.data()),
-            Dtype::F16 => bytemuck::pod_collect_to_vec::<u8, f16>(v.data()).into_iter().map(f16::to_f32).collect(),
+            Dtype::F32 => {
+                let mut data = crate::samples::try_zeroed(v.data().len() / 4)?;
+                bytemuck::cast_slice_mut::<f32, u8>(&mut data).copy_from_slice(v.data());
+                data
+            }
+            Dtype::F16 => {
+                let mut data = crate::samples::try_zeroed(v.data().len() / 2)?;
+                for (x, b) in data.iter_mut().zip(v.data().chunks_exact(2)) {
+                    *x = f16::from_le_bytes([b[0], b[1]]).to_f32();
+                }
+                data
+            }
             d => {
                 return Err(Error::format(&self.path, format!("tensor '{name}' has dtype {d:?}, expected F32 or F16")));
             }
@@ -180,7 +192,8 @@ impl TensorFile {
         if v.dtype() != Dtype::F16 {
             return Err(Error::format(&self.path, format!("tensor '{name}' has dtype {:?}, expected F16", v.dtype())));
         }
-        let data: Vec<f16> = bytemuck::pod_collect_to_vec(v.data());
+        let mut data: Vec<f16> = crate::samples::try_zeroed(v.data().len() / 2)?;
+        bytemuck::cast_slice_mut::<f16, u8>(&mut data).copy_from_slice(v.data());
         if let Some(i) = data.iter().position(|x| !x.is_finite()) {
             return Err(Error::NonFinite {
                 what: format!("{}: tensor '{name}' element {i}", self.path.display()),
