@@ -1,6 +1,6 @@
 //! The AVX2 + FMA kernels: two ymm registers per [`Lane`], the same blocking as the AVX-512 kernels
 //! scaled to 16 registers (4 output neurons forward, 4 input rows for d loss / d input, the
-//! weight gradient in chunks of 8 inputs).
+//! weight gradient in pairs of 8-input chunks, 4 rows at a time, and a last odd chunk alone).
 
 #![allow(
     clippy::needless_range_loop,
