@@ -168,7 +168,7 @@ impl TensorFile {
             Dtype::F16 => {
                 let mut data = crate::samples::try_zeroed(v.data().len() / 2)?;
                 for (x, b) in data.iter_mut().zip(v.data().chunks_exact(2)) {
-                    *x = f16::from_le_bytes([b[0], b[1]]).to_f32();
+                    *x = f16::from_ne_bytes([b[0], b[1]]).to_f32(); // native order, as the copies beside it
                 }
                 data
             }

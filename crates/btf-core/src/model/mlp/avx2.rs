@@ -1,6 +1,6 @@
 //! The AVX2 + FMA kernels: two ymm registers per [`Lane`], the same blocking as the AVX-512 kernels
 //! scaled to 16 registers (4 output neurons forward, 4 input rows for d loss / d input, the
-//! weight gradient in pairs of 8-input chunks, 4 rows at a time, and a last odd chunk alone).
+//! weight gradient 16 inputs (two ymm chunks) and 4 rows at a time).
 
 #![allow(
     clippy::needless_range_loop,
@@ -12,6 +12,7 @@ use std::arch::x86_64::*;
 use super::{Activations, LANES, Lane, Layer, Mlp, MlpGrads};
 
 const _: () = assert!(LANES == 16, "two ymm registers hold one Lane");
+const _: () = assert!(super::WGRAD_CHUNK.is_multiple_of(16), "the weight gradient takes 16 inputs at a time");
 
 /// One Lane in two ymm registers (lanes 0..8, 8..16); shared by every AVX2 kernel (the int8
 /// MLP's, the block encoder's).
@@ -152,41 +153,12 @@ fn delta_in_cols<const C: usize>(layer: &Layer, i0: usize, delta_out: &[Lane], d
     }
 }
 
-/// Weight-gradient rows `j0..j0 + R`, inputs `i0..i0 + 8`: g[j][i] += sum over lanes l of
-/// delta_out[j][l] * xt[l][i], summed in lane order.
+/// Weight-gradient rows `j0..j0 + R` (R <= 4), inputs `i0..i0 + 16` (two ymm chunks): g[j][i]
+/// += sum over lanes l of delta_out[j][l] * xt[l][i], summed in lane order onto the stored
+/// value; two loads and R broadcasts per lane for 2 R multiply-adds.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 fn wgrad_rows<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[Lane], xt: &[f32], gw: &mut [f32]) {
-    let chunk = |v: &[f32], at: usize| -> __m256 {
-        let c: &[f32; 8] = v[at..at + 8].try_into().expect("invariant: a whole chunk");
-        // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
-        unsafe { _mm256_loadu_ps(c.as_ptr()) }
-    };
-    let mut acc = [_mm256_setzero_ps(); R];
-    for r in 0..R {
-        acc[r] = chunk(gw, (j0 + r) * stride + i0);
-    }
-    let d = &delta_out[j0..j0 + R];
-    for l in 0..LANES {
-        let xv = chunk(xt, l * stride + i0);
-        for r in 0..R {
-            acc[r] = _mm256_fmadd_ps(_mm256_set1_ps(d[r][l]), xv, acc[r]);
-        }
-    }
-    for r in 0..R {
-        let at = (j0 + r) * stride + i0;
-        let c: &mut [f32; 8] = (&mut gw[at..at + 8]).try_into().expect("invariant: a whole chunk");
-        // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.
-        unsafe { _mm256_storeu_ps(c.as_mut_ptr(), acc[r]) }
-    }
-}
-
-/// [`wgrad_rows`] over two chunks at once, inputs `i0..i0 + 16` of rows `j0..j0 + R` (R <= 4):
-/// two loads and R broadcasts per lane for 2 R multiply-adds, where one chunk of 8 rows needs 8
-/// broadcasts for 8. Each gradient still sums its lanes in order onto itself: the same bits.
-#[target_feature(enable = "avx2,fma")]
-#[inline]
-fn wgrad_rows2<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[Lane], xt: &[f32], gw: &mut [f32]) {
     let chunk = |v: &[f32], at: usize| -> __m256 {
         let c: &[f32; 8] = v[at..at + 8].try_into().expect("invariant: a whole chunk");
         // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
@@ -256,36 +228,17 @@ pub(super) fn layer_backward(
         _ => delta_in_cols::<3>(layer, i, delta_out, delta_in),
     }
     let stride = super::wgrad_stride(n_in);
-    // Chunks in pairs while two remain (rows four at a time), then a last chunk alone.
-    let pairs = stride / 16 * 16;
-    for i0 in (0..pairs).step_by(16) {
+    for i0 in (0..stride).step_by(16) {
         let mut j = 0;
         while n_out - j >= 4 {
-            wgrad_rows2::<4>(j, i0, stride, delta_out, xt, gw);
+            wgrad_rows::<4>(j, i0, stride, delta_out, xt, gw);
             j += 4;
-        }
-        match n_out - j {
-            0 => {}
-            1 => wgrad_rows2::<1>(j, i0, stride, delta_out, xt, gw),
-            2 => wgrad_rows2::<2>(j, i0, stride, delta_out, xt, gw),
-            _ => wgrad_rows2::<3>(j, i0, stride, delta_out, xt, gw),
-        }
-    }
-    for i0 in (pairs..stride).step_by(8) {
-        let mut j = 0;
-        while n_out - j >= 8 {
-            wgrad_rows::<8>(j, i0, stride, delta_out, xt, gw);
-            j += 8;
         }
         match n_out - j {
             0 => {}
             1 => wgrad_rows::<1>(j, i0, stride, delta_out, xt, gw),
             2 => wgrad_rows::<2>(j, i0, stride, delta_out, xt, gw),
-            3 => wgrad_rows::<3>(j, i0, stride, delta_out, xt, gw),
-            4 => wgrad_rows::<4>(j, i0, stride, delta_out, xt, gw),
-            5 => wgrad_rows::<5>(j, i0, stride, delta_out, xt, gw),
-            6 => wgrad_rows::<6>(j, i0, stride, delta_out, xt, gw),
-            _ => wgrad_rows::<7>(j, i0, stride, delta_out, xt, gw),
+            _ => wgrad_rows::<3>(j, i0, stride, delta_out, xt, gw),
         }
     }
 }
