@@ -107,6 +107,17 @@ pub(crate) fn run(a: BenchArgs) -> Result<()> {
             i.mlp_gflops
         );
     }
+    let int8_vs_f32 = r.inference_int8.queries_per_s / r.inference.queries_per_s;
+    if int8_vs_f32 < 0.97 {
+        // Where int8 buys no speed, say so: which MLP to pick on this CPU is what a user reads
+        // this report for (docs/BENCHMARKS.md, Machine C: without VNNI both MLPs can share one
+        // multiply bound).
+        text += &format!(
+            "  note: on this CPU the MLP in {} runs at {int8_vs_f32:.2}x the f32 one: use f32 here unless int8's \
+             own outputs are wanted\n",
+            r.inference_int8.mlp
+        );
+    }
     text += &format!(
         "  training:  {:.2} M samples/s (batch {} in {:.3} s; MLP fwd+bwd {:.1} GFLOP/s)\n",
         r.training.samples_per_s / 1e6,
