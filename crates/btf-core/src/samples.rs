@@ -236,14 +236,13 @@ pub(crate) fn advise_huge_pages<T>(buf: &mut [T]) {
         if len < 2 * HUGE {
             return;
         }
+        // At least 2 HUGE bytes hold at least one whole aligned page: lo < hi.
         let (lo, hi) = (start.next_multiple_of(HUGE), (start + len) / HUGE * HUGE);
-        if hi > lo {
-            // SAFETY: [lo, hi) lies inside `buf`, memory this process owns (mapped by its
-            // allocator); MADV_HUGEPAGE changes only how the kernel backs those pages, never
-            // their contents or mapping, and its failure (e.g. EINVAL where THP is compiled out)
-            // leaves them as they were, so its result is ignored.
-            unsafe { libc::madvise(lo as *mut libc::c_void, hi - lo, libc::MADV_HUGEPAGE) };
-        }
+        // SAFETY: [lo, hi) lies inside `buf`, memory this process owns (mapped by its
+        // allocator); MADV_HUGEPAGE changes only how the kernel backs those pages, never their
+        // contents or mapping, and its failure (e.g. EINVAL where THP is compiled out) leaves
+        // them as they were, so its result is ignored.
+        unsafe { libc::madvise(lo as *mut libc::c_void, hi - lo, libc::MADV_HUGEPAGE) };
     }
     #[cfg(not(target_os = "linux"))]
     let _ = buf;
