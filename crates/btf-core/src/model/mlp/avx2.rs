@@ -1,6 +1,9 @@
 //! The AVX2 + FMA kernels: two ymm registers per [`Lane`], the same blocking as the AVX-512 kernels
 //! scaled to 16 registers (4 output neurons forward, 4 input rows for d loss / d input, the
-//! weight gradient 16 inputs (two ymm chunks) and 4 rows at a time).
+//! weight gradient 16 inputs (two ymm chunks) and 4 rows at a time, a last chunk of at most 8
+//! inputs 8 wide). In the backward pass each delta takes its ReLU mask and joins its bias
+//! gradient as the layer above stores it, and the input transpose exchanges 128-bit halves by
+//! its loads: every value as the plain order computes it (the same bits).
 
 #![allow(
     clippy::needless_range_loop,
@@ -135,10 +138,40 @@ pub(super) fn layer_forward(layer: &Layer, input: &[Lane], output: &mut [Lane], 
     }
 }
 
-/// Input rows `i0..i0 + C` of d loss / d input: delta_in[i] = sum_j weight[j][i] * delta_out[j].
+/// Where a layer's d loss / d input goes on to: the layer below's output, whose ReLU mask
+/// (its post-activation `y` > 0, where `relu`) the delta takes and whose per-lane bias
+/// gradient `gb` it is added to, as the delta is stored (one pass over the rows fewer).
+struct Below<'a> {
+    relu: bool,
+    y: &'a [Lane],
+    gb: &'a mut [Lane],
+}
+
+/// Masks delta `dv` of row `i` by the ReLU of `below` (not (y <= 0), as the Baseline's test:
+/// a NaN activation keeps its delta) and adds it to the row's bias gradient lanes.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn mask_and_bias(relu: bool, y: &Lane, gb: &mut Lane, mut dv: V) -> V {
+    if relu {
+        let (yv, z) = (load(y), _mm256_setzero_ps());
+        let live = V(_mm256_cmp_ps::<_CMP_NLE_UQ>(yv.0, z), _mm256_cmp_ps::<_CMP_NLE_UQ>(yv.1, z));
+        dv = V(_mm256_and_ps(live.0, dv.0), _mm256_and_ps(live.1, dv.1));
+    }
+    store(gb, add(load(gb), dv));
+    dv
+}
+
+/// Input rows `i0..i0 + C` of d loss / d input: delta_in[i] = sum_j weight[j][i] * delta_out[j],
+/// masked and summed into the bias gradient of the layer `below` where there is one.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-fn delta_in_cols<const C: usize>(layer: &Layer, i0: usize, delta_out: &[Lane], delta_in: &mut [Lane]) {
+fn delta_in_cols<const C: usize>(
+    layer: &Layer,
+    i0: usize,
+    delta_out: &[Lane],
+    delta_in: &mut [Lane],
+    below: &mut Option<Below>,
+) {
     let mut di = [zero(); C];
     for (d, wrow) in delta_out[..layer.n_out].iter().zip(layer.weight.chunks_exact(layer.n_in)) {
         let d = load(d);
@@ -149,7 +182,11 @@ fn delta_in_cols<const C: usize>(layer: &Layer, i0: usize, delta_out: &[Lane], d
     }
     let out = &mut delta_in[i0..i0 + C];
     for c in 0..C {
-        store(&mut out[c], di[c]);
+        let v = match below {
+            Some(b) => mask_and_bias(b.relu, &b.y[i0 + c], &mut b.gb[i0 + c], di[c]),
+            None => di[c],
+        };
+        store(&mut out[c], v);
     }
 }
 
@@ -187,48 +224,65 @@ fn wgrad_rows<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[
     }
 }
 
-/// One layer's backward pass over a block: masks `delta_out` by the ReLU (post-activation
-/// `y` > 0, in place), accumulates the bias gradient lanes and the weight gradient (`gw`,
-/// [n_out][stride], from the transposed input `xt`, [LANES][stride]), writes `delta_in`.
-#[allow(clippy::too_many_arguments, reason = "the hot kernel takes its buffers explicitly")]
+/// Weight-gradient rows `j0..j0 + R` (R <= 8), inputs `i0..i0 + 8` (one ymm chunk): the last
+/// 8 inputs of a layer whose width is 8 past a multiple of 16 (the first layer's 24), which
+/// [`wgrad_rows`] would take with 8 zero columns; each gradient summed as there.
 #[target_feature(enable = "avx2,fma")]
-pub(super) fn layer_backward(
+#[inline]
+fn wgrad_rows8<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[Lane], xt: &[f32], gw: &mut [f32]) {
+    let chunk = |v: &[f32], at: usize| -> __m256 {
+        let c: &[f32; 8] = v[at..at + 8].try_into().expect("invariant: a whole chunk");
+        // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
+        unsafe { _mm256_loadu_ps(c.as_ptr()) }
+    };
+    let mut acc = [_mm256_setzero_ps(); R];
+    for r in 0..R {
+        acc[r] = chunk(gw, (j0 + r) * stride + i0);
+    }
+    let d = &delta_out[j0..j0 + R];
+    for (l, xl) in xt[..LANES * stride].chunks_exact(stride).enumerate() {
+        let x = chunk(xl, i0);
+        for r in 0..R {
+            acc[r] = _mm256_fmadd_ps(_mm256_set1_ps(d[r][l]), x, acc[r]);
+        }
+    }
+    for r in 0..R {
+        let at = (j0 + r) * stride + i0;
+        let c: &mut [f32; 8] = (&mut gw[at..at + 8]).try_into().expect("invariant: a whole chunk");
+        // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.
+        unsafe { _mm256_storeu_ps(c.as_mut_ptr(), acc[r]) }
+    }
+}
+
+/// One layer's backward pass over a block, from its delta `delta_out` (already masked by its
+/// ReLU and summed into its bias gradient): accumulates the weight gradient (`gw`,
+/// [n_out][stride], from the transposed input `xt`, [LANES][stride]) and writes `delta_in`
+/// (masked and summed into the bias gradient of the layer `below`, where there is one).
+#[target_feature(enable = "avx2,fma")]
+fn layer_backward(
     layer: &Layer,
-    relu: bool,
     xt: &[f32],
-    y: &[Lane],
-    delta_out: &mut [Lane],
+    delta_out: &[Lane],
     delta_in: &mut [Lane],
     gw: &mut [f32],
-    gb: &mut [Lane],
+    mut below: Option<Below>,
 ) {
     let (n_in, n_out) = (layer.n_in, layer.n_out);
-    let z = _mm256_setzero_ps();
-    for ((d, y), b) in delta_out[..n_out].iter_mut().zip(&y[..n_out]).zip(&mut gb[..n_out]) {
-        let mut dv = load(d);
-        if relu {
-            // Not (y <= 0), as the Baseline's test: a NaN activation keeps its delta.
-            let yv = load(y);
-            let live = V(_mm256_cmp_ps::<_CMP_NLE_UQ>(yv.0, z), _mm256_cmp_ps::<_CMP_NLE_UQ>(yv.1, z));
-            dv = V(_mm256_and_ps(live.0, dv.0), _mm256_and_ps(live.1, dv.1));
-            store(d, dv);
-        }
-        store(b, add(load(b), dv));
-    }
-    let delta_out = &*delta_out;
     let mut i = 0;
     while n_in - i >= 4 {
-        delta_in_cols::<4>(layer, i, delta_out, delta_in);
+        delta_in_cols::<4>(layer, i, delta_out, delta_in, &mut below);
         i += 4;
     }
     match n_in - i {
         0 => {}
-        1 => delta_in_cols::<1>(layer, i, delta_out, delta_in),
-        2 => delta_in_cols::<2>(layer, i, delta_out, delta_in),
-        _ => delta_in_cols::<3>(layer, i, delta_out, delta_in),
+        1 => delta_in_cols::<1>(layer, i, delta_out, delta_in, &mut below),
+        2 => delta_in_cols::<2>(layer, i, delta_out, delta_in, &mut below),
+        _ => delta_in_cols::<3>(layer, i, delta_out, delta_in, &mut below),
     }
     let stride = super::wgrad_stride(n_in);
-    for i0 in (0..stride).step_by(16) {
+    // Whole 16-input chunks; a last chunk of at most 8 inputs (zero columns past n_in) 8 wide.
+    let wide = if stride - n_in >= 8 { stride - 16 } else { stride };
+    for i0 in (0..wide).step_by(16) {
         let mut j = 0;
         while n_out - j >= 4 {
             wgrad_rows::<4>(j, i0, stride, delta_out, xt, gw);
@@ -239,6 +293,23 @@ pub(super) fn layer_backward(
             1 => wgrad_rows::<1>(j, i0, stride, delta_out, xt, gw),
             2 => wgrad_rows::<2>(j, i0, stride, delta_out, xt, gw),
             _ => wgrad_rows::<3>(j, i0, stride, delta_out, xt, gw),
+        }
+    }
+    if wide < stride {
+        let mut j = 0;
+        while n_out - j >= 8 {
+            wgrad_rows8::<8>(j, wide, stride, delta_out, xt, gw);
+            j += 8;
+        }
+        match n_out - j {
+            0 => {}
+            1 => wgrad_rows8::<1>(j, wide, stride, delta_out, xt, gw),
+            2 => wgrad_rows8::<2>(j, wide, stride, delta_out, xt, gw),
+            3 => wgrad_rows8::<3>(j, wide, stride, delta_out, xt, gw),
+            4 => wgrad_rows8::<4>(j, wide, stride, delta_out, xt, gw),
+            5 => wgrad_rows8::<5>(j, wide, stride, delta_out, xt, gw),
+            6 => wgrad_rows8::<6>(j, wide, stride, delta_out, xt, gw),
+            _ => wgrad_rows8::<7>(j, wide, stride, delta_out, xt, gw),
         }
     }
 }
@@ -253,8 +324,9 @@ pub(super) fn forward(mlp: &Mlp, a: &mut Activations) {
 }
 
 /// The 8 x 8 transpose of eight ymm rows: element i of output m is element m of row i. Pairs
-/// of rows interleaved, then quads, then the 128-bit halves exchanged (24 shuffles); shared by
-/// the backward pass's input transpose and the encoder's 8-channel fetch.
+/// of rows interleaved, then quads, then the 128-bit halves exchanged (24 shuffles): for rows
+/// already in registers (the encoder's 8-channel fetch; [`transpose8_rows`] takes rows from
+/// memory).
 #[target_feature(enable = "avx2")]
 #[inline]
 pub(crate) fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
@@ -289,22 +361,55 @@ pub(crate) fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
     })
 }
 
-/// [`super::transpose_input`] in 8 x 8 blocks of ymm shuffles ([`transpose8`]; rows past the
-/// last whole block and the zero padding one value at a time): the same values, since a
-/// transpose only moves them.
+/// The 8 x 8 transpose of rows `rows[0..8]`' lanes `l0..l0 + 8`, returned as eight ymm (output m
+/// holds lane l0 + m of the eight rows). The 128-bit halves are exchanged by the loads: each
+/// register is built from two 4-lane loads (rows i and i + 4, `vinsertf128` from memory), so
+/// only in-lane shuffles follow (16, where [`transpose8`] takes 24, 8 of them the cross-lane
+/// `vperm2f128` that Zen 1 runs at a third of the rate): the same values, since a transpose
+/// only moves them.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn transpose8_rows(rows: &[Lane], l0: usize) -> [__m256; 8] {
+    let half = |row: &Lane, at: usize| -> __m128 {
+        let c: &[f32; 4] = row[at..at + 4].try_into().expect("invariant: 4 lanes");
+        // SAFETY: `c` is 4 readable f32 and `loadu` has no alignment requirement.
+        unsafe { _mm_loadu_ps(c.as_ptr()) }
+    };
+    // r[k]: lanes l0..l0 + 4 of rows k (low half) and k + 4 (high half) for k < 4, lanes
+    // l0 + 4..l0 + 8 of rows k - 4 and k for k >= 4.
+    let r: [__m256; 8] = std::array::from_fn(|k| {
+        let (i, at) = if k < 4 { (k, l0) } else { (k - 4, l0 + 4) };
+        _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(half(&rows[i], at)), half(&rows[i + 4], at))
+    });
+    // In-lane 4 x 4 transposes of r[0..4] and r[4..8]: output m < 4 holds lane l0 + m of rows
+    // 0..4 (low) and 4..8 (high); m >= 4 lane l0 + m.
+    let quad = |q: [__m256; 4]| -> [__m256; 4] {
+        let t0 = _mm256_unpacklo_ps(q[0], q[1]);
+        let t1 = _mm256_unpackhi_ps(q[0], q[1]);
+        let t2 = _mm256_unpacklo_ps(q[2], q[3]);
+        let t3 = _mm256_unpackhi_ps(q[2], q[3]);
+        [
+            _mm256_shuffle_ps::<0x44>(t0, t2),
+            _mm256_shuffle_ps::<0xEE>(t0, t2),
+            _mm256_shuffle_ps::<0x44>(t1, t3),
+            _mm256_shuffle_ps::<0xEE>(t1, t3),
+        ]
+    };
+    let (a, b) = (quad([r[0], r[1], r[2], r[3]]), quad([r[4], r[5], r[6], r[7]]));
+    [a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]]
+}
+
+/// [`super::transpose_input`] in 8 x 8 blocks ([`transpose8_rows`]; rows past the last whole
+/// block and the zero padding one value at a time): the same values, since a transpose only
+/// moves them.
 #[target_feature(enable = "avx2")]
 pub(super) fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
     let stride = super::wgrad_stride(n_in);
     let whole = n_in / 8 * 8;
     for i0 in (0..whole).step_by(8) {
         for l0 in [0, 8] {
-            let r: [__m256; 8] = std::array::from_fn(|k| {
-                let c: &[f32; 8] = x[i0 + k][l0..l0 + 8].try_into().expect("invariant: 8 lanes");
-                // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
-                unsafe { _mm256_loadu_ps(c.as_ptr()) }
-            });
             // out[m] holds lane l0 + m of rows i0..i0 + 8.
-            for (m, v) in transpose8(r).into_iter().enumerate() {
+            for (m, v) in transpose8_rows(&x[i0..i0 + 8], l0).into_iter().enumerate() {
                 let at = (l0 + m) * stride + i0;
                 let c: &mut [f32; 8] = (&mut xt[at..at + 8]).try_into().expect("invariant: a whole chunk");
                 // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.
@@ -320,22 +425,26 @@ pub(super) fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
     }
 }
 
-/// Backward pass over one block (see [`Mlp::backward`]).
+/// Backward pass over one block (see [`Mlp::backward`]). The output layer's delta is masked
+/// (an [`super::Output::Relu`]) and summed into its bias gradient first; every lower layer's
+/// as the layer above writes it.
 #[target_feature(enable = "avx2,fma")]
 pub(super) fn backward(mlp: &Mlp, a: &Activations, g: &mut MlpGrads) {
-    for k in (0..mlp.layers.len()).rev() {
+    let n = mlp.layers.len();
+    let relu = mlp.relu_after(n - 1);
+    for ((d, y), b) in g.delta[n].iter_mut().zip(&a.acts[n]).zip(&mut g.bias[n - 1]) {
+        let dv = mask_and_bias(relu, y, b, load(d));
+        store(d, dv);
+    }
+    for k in (0..n).rev() {
         let (lo, hi) = g.delta.split_at_mut(k + 1);
-        transpose_input(&a.acts[k], mlp.layers[k].n_in, &mut g.xt);
-        layer_backward(
-            &mlp.layers[k],
-            mlp.relu_after(k),
-            &g.xt,
-            &a.acts[k + 1],
-            &mut hi[0],
-            &mut lo[k],
-            &mut g.weight[k],
-            &mut g.bias[k],
-        );
+        let layer = &mlp.layers[k];
+        transpose_input(&a.acts[k], layer.n_in, &mut g.xt);
+        let below = match k {
+            0 => None,
+            _ => Some(Below { relu: mlp.relu_after(k - 1), y: &a.acts[k], gb: &mut g.bias[k - 1] }),
+        };
+        layer_backward(layer, &g.xt, &hi[0], &mut lo[k], &mut g.weight[k], below);
     }
 }
 
