@@ -164,24 +164,53 @@ impl Default for TrainConfig {
 /// `drawn` ordered by texel (row y, then column x; stable: draws of one texel keep their order),
 /// by two counting passes (columns, then rows): O(n + w + h), where a comparison sort of a
 /// 65,536-sample batch was 3-4 % of a training step.
-fn texel_order(drawn: Vec<(SampleIndex, u32)>, w: u32, h: u32) -> Vec<(SampleIndex, u32)> {
-    let pass = |items: Vec<(SampleIndex, u32)>, buckets: u32, key: fn(&SampleIndex) -> u32| {
-        let mut start = vec![0usize; buckets as usize + 1];
-        for (i, _) in &items {
-            start[key(i) as usize + 1] += 1;
-        }
-        for b in 0..buckets as usize {
-            start[b + 1] += start[b];
-        }
-        let mut out = items.clone();
-        for item in items {
-            let b = &mut start[key(&item.0) as usize];
-            out[*b] = item;
-            *b += 1;
-        }
-        out
-    };
-    pass(pass(drawn, w, |i| i.x), h, |i| i.y)
+#[cfg(test)]
+fn texel_order(mut drawn: Vec<(SampleIndex, u32)>, w: u32, h: u32) -> Vec<(SampleIndex, u32)> {
+    texel_order_in_place(&mut drawn, &mut Vec::new(), &mut Vec::new(), w, h);
+    drawn
+}
+
+/// [`texel_order`] of `items` in place, through the buffers `tmp` and `start` (kept by the
+/// caller from step to step: a batch's few MB freshly allocated every step cost page faults).
+fn texel_order_in_place(
+    items: &mut Vec<(SampleIndex, u32)>,
+    tmp: &mut Vec<(SampleIndex, u32)>,
+    start: &mut Vec<usize>,
+    w: u32,
+    h: u32,
+) {
+    let mut pass =
+        |from: &[(SampleIndex, u32)], to: &mut Vec<(SampleIndex, u32)>, buckets: u32, key: fn(&SampleIndex) -> u32| {
+            start.clear();
+            start.resize(buckets as usize + 1, 0);
+            for (i, _) in from {
+                start[key(i) as usize + 1] += 1;
+            }
+            for b in 0..buckets as usize {
+                start[b + 1] += start[b];
+            }
+            to.clear();
+            to.extend_from_slice(from);
+            for item in from {
+                let b = &mut start[key(&item.0) as usize];
+                to[*b] = *item;
+                *b += 1;
+            }
+        };
+    pass(items, tmp, w, |i| i.x);
+    pass(tmp, items, h, |i| i.y);
+}
+
+/// What one draw of a batch writes, kept by a chunk from step to step.
+#[derive(Debug, Default)]
+struct DrawBuffers {
+    drawn: Vec<(SampleIndex, u32)>,
+    tmp: Vec<(SampleIndex, u32)>,
+    start: Vec<usize>,
+    only: Vec<SampleIndex>,
+    values: Vec<Vec3>,
+    /// The drawn batch.
+    samples: Vec<TrainSample>,
 }
 
 /// How far through its schedules (blur, learning-rate decay) a run is, in [0, 1]: the fraction
@@ -372,6 +401,7 @@ pub struct Trainer<'a> {
 
 /// Scratch of one chunk of a training step, kept across steps.
 struct ChunkBuffers {
+    draw: DrawBuffers,
     acts: Activations,
     taps: BlockTaps,
     mg: MlpGrads,
@@ -478,12 +508,22 @@ impl<'a> Trainer<'a> {
     /// the others' lights from its view's training lights: `pairs` must then be the training
     /// pairs).
     fn draw(&self, pairs: &[u32], n: usize, group: usize, rng: &mut Rng) -> Vec<TrainSample> {
+        let mut b = DrawBuffers::default();
+        self.draw_into(pairs, n, group, rng, &mut b);
+        b.samples
+    }
+
+    /// [`Self::draw`] into `b.samples`, through buffers kept from the last draw.
+    fn draw_into(&self, pairs: &[u32], n: usize, group: usize, rng: &mut Rng, b: &mut DrawBuffers) {
+        b.samples.clear();
         if pairs.is_empty() || n == 0 {
-            return Vec::new();
+            return;
         }
         let (w, h) = (self.source.width(), self.source.height());
         let nl = self.source.lights().len() as u32;
-        let mut drawn: Vec<(SampleIndex, u32)> = Vec::with_capacity(n);
+        let drawn = &mut b.drawn;
+        drawn.clear();
+        drawn.reserve(n);
         while drawn.len() < n {
             let p = pairs[rng.below(pairs.len() as u32) as usize];
             let first = SampleIndex { view: p / nl, light: p % nl, x: rng.below(w), y: rng.below(h) };
@@ -500,19 +540,18 @@ impl<'a> Trainer<'a> {
         // but neighbouring samples now read and scatter into neighbouring texels of the planes
         // (at 400^2 x 8 channels f_U and its gradient are 5 MB each, beyond this CPU's caches:
         // random order made fetch and scatter a third of a step) and of a factorised file.
-        let idx = texel_order(drawn, w, h);
-        let only: Vec<SampleIndex> = idx.iter().map(|i| i.0).collect();
-        let mut values = vec![Vec3::ZERO; n];
-        self.source.sample_batch(&only, &mut values);
-        idx.iter()
-            .zip(values)
-            .map(|((i, p), target)| TrainSample {
-                uv: super::plane::texel_centre(i.x, i.y, w, h),
-                code: self.codes[*p as usize],
-                slope: self.slopes[(*p / nl) as usize],
-                target,
-            })
-            .collect()
+        texel_order_in_place(drawn, &mut b.tmp, &mut b.start, w, h);
+        b.only.clear();
+        b.only.extend(drawn.iter().map(|i| i.0));
+        b.values.clear();
+        b.values.resize(n, Vec3::ZERO);
+        self.source.sample_batch(&b.only, &mut b.values);
+        b.samples.extend(drawn.iter().zip(&b.values).map(|((i, p), &target)| TrainSample {
+            uv: super::plane::texel_centre(i.x, i.y, w, h),
+            code: self.codes[*p as usize],
+            slope: self.slopes[(*p / nl) as usize],
+            target,
+        }));
     }
 
     fn progress_fraction(&self) -> f32 {
@@ -590,6 +629,7 @@ impl<'a> Trainer<'a> {
         if buffers.len() != chunks || buffers[0].pg[0].len() != sizes[0] {
             buffers = (0..chunks)
                 .map(|_| ChunkBuffers {
+                    draw: DrawBuffers::default(),
                     acts: Activations::new(&fwd.mlp),
                     taps: BlockTaps::default(),
                     mg: MlpGrads::new(&fwd.mlp),
@@ -602,12 +642,12 @@ impl<'a> Trainer<'a> {
         buffers.par_iter_mut().enumerate().for_each(|(c, b)| {
             let n = per_chunk.min(this.config.batch.saturating_sub(c * per_chunk));
             let mut rng = Rng::stream(this.config.seed, step * chunks as u64 + c as u64);
-            let samples = this.draw(&this.split.train, n, this.group, &mut rng);
+            this.draw_into(&this.split.train, n, this.group, &mut rng, &mut b.draw);
             b.mg.clear();
             b.pg.iter_mut().for_each(|p| p.fill(0.0));
             b.flat.fill(0.0);
             b.loss = 0.0;
-            for block in samples.chunks(LANES) {
+            for block in b.draw.samples.chunks(LANES) {
                 b.loss += fwd.train_block(
                     kernel,
                     this.config.loss,

@@ -281,7 +281,7 @@ fn layer_backward(
     }
     let stride = super::wgrad_stride(n_in);
     // Whole 16-input chunks; a last chunk of at most 8 inputs (zero columns past n_in) 8 wide.
-    let wide = if stride - n_in >= 8 { stride - 16 } else { stride };
+    let wide = if read_width(n_in) < stride { stride - 16 } else { stride };
     for i0 in (0..wide).step_by(16) {
         let mut j = 0;
         while n_out - j >= 4 {
@@ -400,8 +400,8 @@ fn transpose8_rows(rows: &[Lane], l0: usize) -> [__m256; 8] {
 }
 
 /// [`super::transpose_input`] in 8 x 8 blocks ([`transpose8_rows`]; rows past the last whole
-/// block and the zero padding one value at a time): the same values, since a transpose only
-/// moves them.
+/// block and the zero padding one value at a time), up to [`read_width`] columns (the first
+/// layer's 24 inputs: no padding to write): the same values, since a transpose only moves them.
 #[target_feature(enable = "avx2")]
 pub(super) fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
     let stride = super::wgrad_stride(n_in);
@@ -417,12 +417,27 @@ pub(super) fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
             }
         }
     }
+    let read = read_width(n_in);
+    if whole == read {
+        return;
+    }
     for (l, out) in xt[..LANES * stride].chunks_exact_mut(stride).enumerate() {
         for (o, row) in out[whole..n_in].iter_mut().zip(&x[whole..n_in]) {
             *o = row[l];
         }
-        out[n_in..].fill(0.0);
+        for o in &mut out[n_in..read] {
+            *o = 0.0;
+        }
     }
+}
+
+/// The columns of the transposed input (and of the weight gradient) that [`layer_backward`]
+/// reads for a layer of `n_in` inputs: whole 16-input chunks, the last one 8 wide where 8 or
+/// more of its columns would be padding. [`transpose_input`] writes these (the padding among
+/// them zero) and leaves the rest of the row as it was.
+pub(super) fn read_width(n_in: usize) -> usize {
+    let stride = super::wgrad_stride(n_in);
+    if stride - n_in >= 8 { stride - 8 } else { stride }
 }
 
 /// Backward pass over one block (see [`Mlp::backward`]). The output layer's delta is masked

@@ -748,8 +748,17 @@ mod tests {
             transpose_input(&x, n_in, &mut want);
             // SAFETY: AVX2 detected above.
             unsafe { avx2::transpose_input(&x, n_in, &mut got) };
-            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&want), bits(&got), "n_in {n_in}");
+            // The columns the AVX2 backward pass reads (its zero padding included); the rest
+            // of each row is left as it was (NaN here).
+            let read = avx2::read_width(n_in);
+            let bits = |v: &[f32], cols: std::ops::Range<usize>| {
+                v.chunks_exact(wgrad_stride(n_in))
+                    .flat_map(|r| &r[cols.clone()])
+                    .map(|f| f.to_bits())
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&want, 0..read), bits(&got, 0..read), "n_in {n_in}");
+            assert!(bits(&got, read..wgrad_stride(n_in)).iter().all(|&b| f32::from_bits(b).is_nan()), "n_in {n_in}");
         }
     }
 

@@ -34,6 +34,7 @@
 //! Files record the rule (`config.pole_blend`); older files have none and evaluate as before.
 
 use glam::{Vec2, Vec3};
+use rayon::prelude::*;
 
 use crate::concentric::disk_to_square;
 use crate::model::plane::{Addressing, FeaturePlane, Taps};
@@ -65,12 +66,23 @@ pub fn ring_coord(diff: Vec3) -> Vec2 {
     Vec2::new(diff.truncate().length(), 0.5)
 }
 
-/// Plane coordinates in f_D of ring point `m` of `samples` on the ring of radius `rho`.
-#[inline]
-fn ring_point(rho: f32, m: u32, samples: u32) -> Vec2 {
-    let phi = std::f32::consts::TAU * (m as f32 + 0.5) / samples as f32;
-    let (s, c) = phi.sin_cos();
-    disk_to_square(Vec2::new(c, s) * rho) * 0.5 + 0.5
+/// The unit vectors of the `samples` ring points, point m at azimuth 2 pi (m + 0.5) / samples:
+/// the same for every entry of the table.
+fn ring_directions(samples: u32) -> Vec<Vec2> {
+    (0..samples)
+        .map(|m| {
+            let phi = std::f32::consts::TAU * (m as f32 + 0.5) / samples as f32;
+            let (s, c) = phi.sin_cos();
+            Vec2::new(c, s)
+        })
+        .collect()
+}
+
+/// The taps in f_D of every ring point of ring-table entry `i` of `n` (the ring of radius
+/// [`entry_radius`]), in point order.
+fn entry_taps(plane_d: &FeaturePlane, dirs: &[Vec2], i: u32, n: u32) -> impl Iterator<Item = Taps> {
+    let rho = entry_radius(i, n);
+    dirs.iter().map(move |&u| plane_d.taps(disk_to_square(u * rho) * 0.5 + 0.5, Addressing::Clamp))
 }
 
 /// The radius of ring-table entry `i` of `n`.
@@ -80,50 +92,49 @@ fn entry_radius(i: u32, n: u32) -> f32 {
 }
 
 /// R: the ring means of `plane_d`, a plane of `plane_d.width()` x 1 texels with its channels.
+/// The entries in parallel (each the same sum in the same order whatever the threads).
 pub fn ring_table(plane_d: &FeaturePlane) -> FeaturePlane {
     let n = plane_d.width();
     let c = plane_d.channels();
-    let samples = RING_SAMPLES_PER_ENTRY * n;
+    let dirs = ring_directions(RING_SAMPLES_PER_ENTRY * n);
     let mut table =
         FeaturePlane::zeros(n, 1, c).expect("invariant: the table has f_D's width and channels, both valid");
-    let mut f = [0.0f32; crate::model::plane::MAX_CHANNELS];
-    let inv = 1.0 / samples as f32;
-    for i in 0..n {
-        let rho = entry_radius(i, n);
+    let inv = 1.0 / dirs.len() as f32;
+    table.data_mut().par_chunks_mut(c).enumerate().for_each(|(i, row)| {
+        let mut f = [0.0f32; crate::model::plane::MAX_CHANNELS];
         let mut sum = [0.0f32; crate::model::plane::MAX_CHANNELS];
-        for m in 0..samples {
-            plane_d.fetch(&plane_d.taps(ring_point(rho, m, samples), Addressing::Clamp), &mut f[..c]);
+        for taps in entry_taps(plane_d, &dirs, i as u32, n) {
+            plane_d.fetch(&taps, &mut f[..c]);
             for k in 0..c {
                 sum[k] += f[k];
             }
         }
-        let row = &mut table.data_mut()[i as usize * c..(i as usize + 1) * c];
         for k in 0..c {
             row[k] = sum[k] * inv;
         }
-    }
+    });
     table
 }
 
 /// The adjoint of [`ring_table`]: adds to `grad_d` (f_D-shaped) what a gradient `grad_table`
-/// (table-shaped) on R means for f_D.
+/// (table-shaped) on R means for f_D. The ring points' taps are found in parallel, the
+/// scatter runs in entry and point order (the same sums whatever the threads).
 pub fn ring_table_adjoint(plane_d: &FeaturePlane, grad_table: &[f32], grad_d: &mut [f32]) {
     let n = plane_d.width();
     let c = plane_d.channels();
-    let samples = RING_SAMPLES_PER_ENTRY * n;
-    let inv = 1.0 / samples as f32;
+    let dirs = ring_directions(RING_SAMPLES_PER_ENTRY * n);
+    let inv = 1.0 / dirs.len() as f32;
+    let live: Vec<u32> =
+        (0..n).filter(|&i| grad_table[i as usize * c..(i as usize + 1) * c].iter().any(|v| *v != 0.0)).collect();
+    let taps: Vec<Vec<Taps>> = live.par_iter().map(|&i| entry_taps(plane_d, &dirs, i, n).collect()).collect();
     let mut g = [0.0f32; crate::model::plane::MAX_CHANNELS];
-    for i in 0..n {
+    for (&i, entry) in live.iter().zip(&taps) {
         let row = &grad_table[i as usize * c..(i as usize + 1) * c];
-        if row.iter().all(|v| *v == 0.0) {
-            continue;
-        }
         for k in 0..c {
             g[k] = row[k] * inv;
         }
-        let rho = entry_radius(i, n);
-        for m in 0..samples {
-            plane_d.scatter_grad(&plane_d.taps(ring_point(rho, m, samples), Addressing::Clamp), &g[..c], grad_d);
+        for t in entry {
+            plane_d.scatter_grad(t, &g[..c], grad_d);
         }
     }
 }

@@ -476,24 +476,29 @@ pub(super) fn scatter_samples(m: &NeuralModel, n: usize, gin: &[Lane], bt: &Bloc
     let dirs = m.plane_h.is_some() && m.plane_d.is_some();
     debug_assert!(m.config.u_channels == 8 && (!dirs || m.config.dir_channels == 8) && !m.config.parallax);
     let groups = if dirs { 3 } else { 1 };
-    let mut cols = [[_mm256_setzero_ps(); LANES]; 3];
-    for (g, out) in cols.iter_mut().enumerate().take(groups) {
-        for l0 in [0, 8] {
+    // cols[g][l / 8][l % 8]: lane l's 8 gradients of group g (f_U, f_H, f_D); groups the model
+    // lacks stay zero (built, not zeroed first: a zeroed 1.5 KB array was a memset a block).
+    let cols: [[[__m256; 8]; 2]; 3] = std::array::from_fn(|g| {
+        std::array::from_fn(|h| {
+            if g >= groups {
+                return [_mm256_setzero_ps(); 8];
+            }
             let rows: [__m256; 8] = std::array::from_fn(|c| {
-                let lanes: &[f32; 8] = gin[g * 8 + c][l0..l0 + 8].try_into().expect("invariant: 8 lanes");
+                let lanes: &[f32; 8] = gin[g * 8 + c][8 * h..8 * h + 8].try_into().expect("invariant: 8 lanes");
                 // SAFETY: `lanes` is 8 readable f32 and `loadu` has no alignment requirement.
                 unsafe { _mm256_loadu_ps(lanes.as_ptr()) }
             });
-            out[l0..l0 + 8].copy_from_slice(&transpose8(rows));
-        }
-    }
+            transpose8(rows)
+        })
+    });
     for l in 0..n.min(LANES) {
-        scatter8(&bt.u[l], cols[0][l], &mut grads[0]);
+        let (h, k) = (l / 8, l % 8);
+        scatter8(&bt.u[l], cols[0][h][k], &mut grads[0]);
         if !dirs {
             continue;
         }
-        scatter8(&bt.h[l], cols[1][l], &mut grads[1]);
-        let mut g = cols[2][l];
+        scatter8(&bt.h[l], cols[1][h][k], &mut grads[1]);
+        let mut g = cols[2][h][k];
         let w = bt.ring_w[l];
         if w > 0.0 && m.ring_d.is_some() {
             scatter8(&bt.ring[l], _mm256_mul_ps(_mm256_set1_ps(w), g), &mut grads[3]);
