@@ -397,6 +397,9 @@ pub struct Trainer<'a> {
     /// allocated per step.
     blurred: Option<NeuralModel>,
     blur_scratch: Vec<f32>,
+    /// The pole's ring points' taps in f_D (its shape's, found at the first step that needs
+    /// them): every step's ring table and its adjoint go through them.
+    ring_taps: Option<crate::model::neural::pole::RingTaps>,
 }
 
 /// Scratch of one chunk of a training step, kept across steps.
@@ -481,6 +484,7 @@ impl<'a> Trainer<'a> {
             buffers: Vec::new(),
             blurred: None,
             blur_scratch: Vec::new(),
+            ring_taps: None,
         };
         t.validation =
             t.draw(&t.split.validation.clone(), t.config.validation_samples, 1, &mut Rng::new(t.config.seed ^ 0xFA11));
@@ -592,6 +596,11 @@ impl<'a> Trainer<'a> {
         let sigma = self.current_blur();
         let mut blurred = self.blurred.take();
         let mut scratch = std::mem::take(&mut self.blur_scratch);
+        let ring_taps = match (self.ring_taps.take(), &self.model.plane_d) {
+            (Some(t), Some(pd)) if t.fits(pd) => Some(t),
+            (_, Some(pd)) if self.model.config.pole_blend() => Some(crate::model::neural::pole::RingTaps::new(pd)),
+            _ => None,
+        };
         let fwd: &NeuralModel = if sigma > 0.0 {
             // The model with blurred planes, written into the copy kept from the last step
             // (made again when there is none or the planes' shapes changed).
@@ -611,7 +620,7 @@ impl<'a> Trainer<'a> {
                     blur_into(p, sd, Addressing::Clamp, &mut scratch, q.data_mut());
                 }
             }
-            m.refresh_ring();
+            m.refresh_ring_with(ring_taps.as_ref());
             m
         } else {
             &self.model
@@ -699,7 +708,12 @@ impl<'a> Trainer<'a> {
         {
             // The ring table's gradient back to f_D, through the ring points it averages.
             let (d, rest) = pg.split_at_mut(3);
-            crate::model::neural::pole::ring_table_adjoint(pd, &rest[0], &mut d[2]);
+            match &ring_taps {
+                Some(t) if t.fits(pd) => {
+                    crate::model::neural::pole::ring_table_adjoint_with(pd, t, &rest[0], &mut d[2])
+                }
+                _ => crate::model::neural::pole::ring_table_adjoint(pd, &rest[0], &mut d[2]),
+            }
             rest[0].fill(0.0);
         }
         if sigma > 0.0 {
@@ -741,7 +755,8 @@ impl<'a> Trainer<'a> {
         let mut params = self.model.mlp.params();
         self.state.adam[g].update(&mut params, &mg, lr_m, t);
         self.model.mlp.set_params(&params)?;
-        self.model.refresh_ring();
+        self.model.refresh_ring_with(ring_taps.as_ref());
+        self.ring_taps = ring_taps;
         self.state.step = t;
         if pg[0].len() == sizes[0] && pg[1].len() == sizes[1] && pg[2].len() == sizes[2] && pg[3].len() == sizes[3] {
             buffers[0].pg = pg;

@@ -481,8 +481,17 @@ impl NeuralModel {
     /// Rebuilds R from f_D ([`pole::ring_table`]); call after changing f_D's values (the
     /// constructors and the trainer do).
     pub fn refresh_ring(&mut self) {
+        self.refresh_ring_with(None);
+    }
+
+    /// [`Self::refresh_ring`] through the ring points' taps where given and they fit f_D's
+    /// shape ([`pole::RingTaps`]: a trainer keeps them), found afresh otherwise.
+    pub fn refresh_ring_with(&mut self, taps: Option<&pole::RingTaps>) {
         self.ring_d = match (&self.plane_d, self.config.pole_blend) {
-            (Some(pd), true) => Some(pole::ring_table(pd)),
+            (Some(pd), true) => Some(match taps {
+                Some(t) if t.fits(pd) => pole::ring_table_with(pd, t),
+                _ => pole::ring_table(pd),
+            }),
             _ => None,
         };
     }

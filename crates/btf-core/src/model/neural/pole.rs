@@ -91,20 +91,63 @@ fn entry_radius(i: u32, n: u32) -> f32 {
     (i as f32 + 0.5) / n as f32
 }
 
+/// The taps in f_D of every ring point of every ring-table entry (entry i's points at
+/// `i * points..`): what [`ring_table`] fetches and its adjoint scatters through. They depend
+/// on f_D's shape alone, so a trainer finds them once and keeps them (`RING_SAMPLES_PER_ENTRY`
+/// n^2 taps of 32 bytes: 128 KB for the default 32-texel f_D), where each step's table
+/// otherwise found them again (a concentric map and an atan2 a point).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RingTaps {
+    shape: (u32, u32, usize),
+    points: usize,
+    taps: Vec<Taps>,
+}
+
+impl RingTaps {
+    /// The taps for `plane_d`'s shape, found in parallel over entries.
+    pub fn new(plane_d: &FeaturePlane) -> Self {
+        let n = plane_d.width();
+        let dirs = ring_directions(RING_SAMPLES_PER_ENTRY * n);
+        let points = dirs.len();
+        let mut taps = vec![Taps { offsets: [0; 4], weights: [0.0; 4] }; n as usize * points];
+        taps.par_chunks_mut(points.max(1)).enumerate().for_each(|(i, row)| {
+            for (t, p) in row.iter_mut().zip(entry_taps(plane_d, &dirs, i as u32, n)) {
+                *t = p;
+            }
+        });
+        Self { shape: (plane_d.width(), plane_d.height(), plane_d.channels()), points, taps }
+    }
+
+    /// Whether these are `plane_d`'s taps (its shape).
+    pub fn fits(&self, plane_d: &FeaturePlane) -> bool {
+        self.shape == (plane_d.width(), plane_d.height(), plane_d.channels())
+    }
+
+    /// Entry `i`'s points' taps.
+    fn entry(&self, i: usize) -> &[Taps] {
+        &self.taps[i * self.points..(i + 1) * self.points]
+    }
+}
+
 /// R: the ring means of `plane_d`, a plane of `plane_d.width()` x 1 texels with its channels.
-/// The entries in parallel (each the same sum in the same order whatever the threads).
 pub fn ring_table(plane_d: &FeaturePlane) -> FeaturePlane {
+    ring_table_with(plane_d, &RingTaps::new(plane_d))
+}
+
+/// [`ring_table`] through taps found before (`taps` must fit `plane_d`: [`RingTaps::fits`]).
+/// The entries in parallel (each the same sum in the same order whatever the threads).
+pub fn ring_table_with(plane_d: &FeaturePlane, taps: &RingTaps) -> FeaturePlane {
+    debug_assert!(taps.fits(plane_d));
     let n = plane_d.width();
     let c = plane_d.channels();
-    let dirs = ring_directions(RING_SAMPLES_PER_ENTRY * n);
     let mut table =
         FeaturePlane::zeros(n, 1, c).expect("invariant: the table has f_D's width and channels, both valid");
-    let inv = 1.0 / dirs.len() as f32;
+    let inv = 1.0 / taps.points as f32;
     table.data_mut().par_chunks_mut(c).enumerate().for_each(|(i, row)| {
         let mut f = [0.0f32; crate::model::plane::MAX_CHANNELS];
         let mut sum = [0.0f32; crate::model::plane::MAX_CHANNELS];
-        for taps in entry_taps(plane_d, &dirs, i as u32, n) {
-            plane_d.fetch(&taps, &mut f[..c]);
+        for t in taps.entry(i) {
+            plane_d.fetch(t, &mut f[..c]);
             for k in 0..c {
                 sum[k] += f[k];
             }
@@ -117,23 +160,26 @@ pub fn ring_table(plane_d: &FeaturePlane) -> FeaturePlane {
 }
 
 /// The adjoint of [`ring_table`]: adds to `grad_d` (f_D-shaped) what a gradient `grad_table`
-/// (table-shaped) on R means for f_D. The ring points' taps are found in parallel, the
-/// scatter runs in entry and point order (the same sums whatever the threads).
+/// (table-shaped) on R means for f_D.
 pub fn ring_table_adjoint(plane_d: &FeaturePlane, grad_table: &[f32], grad_d: &mut [f32]) {
-    let n = plane_d.width();
+    ring_table_adjoint_with(plane_d, &RingTaps::new(plane_d), grad_table, grad_d);
+}
+
+/// [`ring_table_adjoint`] through taps found before (`taps` must fit `plane_d`), in entry and
+/// point order.
+pub fn ring_table_adjoint_with(plane_d: &FeaturePlane, taps: &RingTaps, grad_table: &[f32], grad_d: &mut [f32]) {
+    debug_assert!(taps.fits(plane_d));
     let c = plane_d.channels();
-    let dirs = ring_directions(RING_SAMPLES_PER_ENTRY * n);
-    let inv = 1.0 / dirs.len() as f32;
-    let live: Vec<u32> =
-        (0..n).filter(|&i| grad_table[i as usize * c..(i as usize + 1) * c].iter().any(|v| *v != 0.0)).collect();
-    let taps: Vec<Vec<Taps>> = live.par_iter().map(|&i| entry_taps(plane_d, &dirs, i, n).collect()).collect();
+    let inv = 1.0 / taps.points as f32;
     let mut g = [0.0f32; crate::model::plane::MAX_CHANNELS];
-    for (&i, entry) in live.iter().zip(&taps) {
-        let row = &grad_table[i as usize * c..(i as usize + 1) * c];
+    for (i, row) in grad_table.chunks_exact(c).enumerate().take(plane_d.width() as usize) {
+        if row.iter().all(|v| *v == 0.0) {
+            continue;
+        }
         for k in 0..c {
             g[k] = row[k] * inv;
         }
-        for t in entry {
+        for t in taps.entry(i) {
             plane_d.scatter_grad(t, &g[..c], grad_d);
         }
     }
@@ -189,6 +235,22 @@ mod tests {
         assert!(b[0] < 0.05 * p[0] && b[1] < 0.15 * p[1], "blended {b:?} against plain {p:?}");
         assert!(b[0] < b[1] && b[1] < b[2] && b[2] < b[3], "blended: {b:?}");
         assert!((b[4] - p[4]).abs() < 1e-9, "outside the blend: {} vs {}", b[4], p[4]);
+    }
+
+    #[test]
+    fn kept_ring_taps_serve_only_their_shape() {
+        let mut m = model(true);
+        let want = m.ring_d().unwrap().clone();
+        let pd = m.plane_d().unwrap().clone();
+        let kept = RingTaps::new(&pd);
+        assert!(kept.fits(&pd));
+        m.refresh_ring_with(Some(&kept));
+        assert_eq!(m.ring_d().unwrap(), &want);
+        // Taps of another shape do not fit; the model then finds its own.
+        let other = RingTaps::new(&FeaturePlane::zeros(pd.width() + 1, pd.height() + 1, pd.channels()).unwrap());
+        assert!(!other.fits(&pd));
+        m.refresh_ring_with(Some(&other));
+        assert_eq!(m.ring_d().unwrap(), &want);
     }
 
     #[test]
