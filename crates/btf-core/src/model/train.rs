@@ -161,17 +161,18 @@ impl Default for TrainConfig {
     }
 }
 
-/// `drawn` ordered by texel (row y, then column x; stable: draws of one texel keep their order),
-/// by two counting passes (columns, then rows): O(n + w + h), where a comparison sort of a
-/// 65,536-sample batch was 3-4 % of a training step.
+/// [`texel_order_in_place`] into a new vector (for tests).
 #[cfg(test)]
 fn texel_order(mut drawn: Vec<(SampleIndex, u32)>, w: u32, h: u32) -> Vec<(SampleIndex, u32)> {
     texel_order_in_place(&mut drawn, &mut Vec::new(), &mut Vec::new(), w, h);
     drawn
 }
 
-/// [`texel_order`] of `items` in place, through the buffers `tmp` and `start` (kept by the
-/// caller from step to step: a batch's few MB freshly allocated every step cost page faults).
+/// `items` ordered by texel (row y, then column x; stable: draws of one texel keep their
+/// order), by two counting passes (columns, then rows): O(n + w + h), where a comparison sort
+/// of a 65,536-sample batch was 3-4 % of a training step. In place, through the buffers `tmp`
+/// and `start` (kept by the caller from step to step: a batch's few MB freshly allocated every
+/// step cost page faults).
 fn texel_order_in_place(
     items: &mut Vec<(SampleIndex, u32)>,
     tmp: &mut Vec<(SampleIndex, u32)>,

@@ -147,8 +147,9 @@ struct Below<'a> {
     gb: &'a mut [Lane],
 }
 
-/// Masks delta `dv` of row `i` by the ReLU of `below` (not (y <= 0), as the Baseline's test:
-/// a NaN activation keeps its delta) and adds it to the row's bias gradient lanes.
+/// Masks a row's delta `dv` by its ReLU where `relu` (post-activation `y` > 0; not (y <= 0),
+/// as the Baseline's test: a NaN activation keeps its delta) and adds it to the row's bias
+/// gradient lanes `gb`.
 #[target_feature(enable = "avx2")]
 #[inline]
 fn mask_and_bias(relu: bool, y: &Lane, gb: &mut Lane, mut dv: V) -> V {
@@ -224,9 +225,10 @@ fn wgrad_rows<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[
     }
 }
 
-/// Weight-gradient rows `j0..j0 + R` (R <= 8), inputs `i0..i0 + 8` (one ymm chunk): the last
-/// 8 inputs of a layer whose width is 8 past a multiple of 16 (the first layer's 24), which
-/// [`wgrad_rows`] would take with 8 zero columns; each gradient summed as there.
+/// Weight-gradient rows `j0..j0 + R` (R <= 8), inputs `i0..i0 + 8` (one ymm chunk): a layer's
+/// last chunk where it holds 1 to 8 real inputs (the first layer's 24: inputs 16..24), which
+/// [`wgrad_rows`] would take 16 wide with 8 or more zero columns; each gradient summed as
+/// there.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 fn wgrad_rows8<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[Lane], xt: &[f32], gw: &mut [f32]) {
@@ -326,7 +328,7 @@ pub(super) fn forward(mlp: &Mlp, a: &mut Activations) {
 /// The 8 x 8 transpose of eight ymm rows: element i of output m is element m of row i. Pairs
 /// of rows interleaved, then quads, then the 128-bit halves exchanged (24 shuffles): for rows
 /// already in registers (the encoder's 8-channel fetch; [`transpose8_rows`] takes rows from
-/// memory).
+/// memory: the backward pass's input and the training scatter's gradients).
 #[target_feature(enable = "avx2")]
 #[inline]
 pub(crate) fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
@@ -369,7 +371,7 @@ pub(crate) fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
 /// only moves them.
 #[target_feature(enable = "avx2")]
 #[inline]
-fn transpose8_rows(rows: &[Lane], l0: usize) -> [__m256; 8] {
+pub(crate) fn transpose8_rows(rows: &[Lane], l0: usize) -> [__m256; 8] {
     let half = |row: &Lane, at: usize| -> __m128 {
         let c: &[f32; 4] = row[at..at + 4].try_into().expect("invariant: 4 lanes");
         // SAFETY: `c` is 4 readable f32 and `loadu` has no alignment requirement.

@@ -396,7 +396,8 @@ fn wgrad_stride(n_in: usize) -> usize {
 #[derive(Clone, Debug)]
 pub struct MlpGrads {
     /// Per layer, d loss / d weight, [n_out][wgrad_stride(n_in)] (the padding columns stay 0:
-    /// the transposed input's padding is zero).
+    /// the Baseline and AVX-512 kernels add the transposed input's zero padding there, the
+    /// AVX2 kernel never writes them).
     weight: Vec<Vec<f32>>,
     /// Per layer, its n_in.
     n_in: Vec<usize>,
@@ -404,7 +405,9 @@ pub struct MlpGrads {
     bias: Vec<Vec<Lane>>,
     /// Scratch: d loss / d activation rows per layer.
     delta: Vec<Vec<Lane>>,
-    /// Scratch: one layer's input transposed, [LANES][wgrad_stride(n_in)] (padding zeroed).
+    /// Scratch: one layer's input transposed, [LANES][wgrad_stride(n_in)] (the padding zeroed
+    /// where the kernel reads it: all of it for the Baseline and AVX-512 kernels, up to
+    /// `avx2::read_width` for the AVX2 one; past that a wider layer's values may stay).
     xt: Vec<f32>,
 }
 
@@ -740,7 +743,7 @@ mod tests {
         if !std::arch::is_x86_feature_detected!("avx2") {
             return;
         }
-        for n_in in [1, 3, 8, 13, 16, 24, 27, 32, 40] {
+        for n_in in [1, 3, 8, 13, 16, 17, 22, 24, 27, 32, 40] {
             let mut r = Rng::new(n_in as u64);
             let x: Vec<Lane> = (0..n_in).map(|_| std::array::from_fn(|_| r.normal())).collect();
             let len = LANES * wgrad_stride(n_in);

@@ -136,8 +136,11 @@ pub fn ring_table(plane_d: &FeaturePlane) -> FeaturePlane {
 
 /// [`ring_table`] through taps found before (`taps` must fit `plane_d`: [`RingTaps::fits`]).
 /// The entries in parallel (each the same sum in the same order whatever the threads).
+///
+/// # Panics
+/// If `taps` are another shape's.
 pub fn ring_table_with(plane_d: &FeaturePlane, taps: &RingTaps) -> FeaturePlane {
-    debug_assert!(taps.fits(plane_d));
+    assert!(taps.fits(plane_d), "ring taps of another f_D shape");
     let n = plane_d.width();
     let c = plane_d.channels();
     let mut table =
@@ -167,8 +170,11 @@ pub fn ring_table_adjoint(plane_d: &FeaturePlane, grad_table: &[f32], grad_d: &m
 
 /// [`ring_table_adjoint`] through taps found before (`taps` must fit `plane_d`), in entry and
 /// point order.
+///
+/// # Panics
+/// If `taps` are another shape's.
 pub fn ring_table_adjoint_with(plane_d: &FeaturePlane, taps: &RingTaps, grad_table: &[f32], grad_d: &mut [f32]) {
-    debug_assert!(taps.fits(plane_d));
+    assert!(taps.fits(plane_d), "ring taps of another f_D shape");
     let c = plane_d.channels();
     let inv = 1.0 / taps.points as f32;
     let mut g = [0.0f32; crate::model::plane::MAX_CHANNELS];
@@ -249,6 +255,8 @@ mod tests {
         // Taps of another shape do not fit; the model then finds its own.
         let other = RingTaps::new(&FeaturePlane::zeros(pd.width() + 1, pd.height() + 1, pd.channels()).unwrap());
         assert!(!other.fits(&pd));
+        let fewer = FeaturePlane::zeros(pd.width(), pd.height(), pd.channels() - 1).unwrap();
+        assert!(!RingTaps::new(&fewer).fits(&pd), "the channel count is part of the shape");
         m.refresh_ring_with(Some(&other));
         assert_eq!(m.ring_d().unwrap(), &want);
     }
