@@ -326,9 +326,9 @@ pub(super) fn forward(mlp: &Mlp, a: &mut Activations) {
 }
 
 /// The 8 x 8 transpose of eight ymm rows: element i of output m is element m of row i. Pairs
-/// of rows interleaved, then quads, then the 128-bit halves exchanged (24 shuffles): for rows
-/// already in registers (the encoder's 8-channel fetch; [`transpose8_rows`] takes rows from
-/// memory: the backward pass's input and the training scatter's gradients).
+/// of rows interleaved, then quads, then the 128-bit halves exchanged (24 shuffles): the
+/// encoder's 8-channel fetch and the training scatter's gradient rows ([`transpose8_rows`], for
+/// the backward pass's input, exchanges the halves by its loads instead).
 #[target_feature(enable = "avx2")]
 #[inline]
 pub(crate) fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
@@ -371,7 +371,7 @@ pub(crate) fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
 /// only moves them.
 #[target_feature(enable = "avx2")]
 #[inline]
-pub(crate) fn transpose8_rows(rows: &[Lane], l0: usize) -> [__m256; 8] {
+fn transpose8_rows(rows: &[Lane], l0: usize) -> [__m256; 8] {
     let half = |row: &Lane, at: usize| -> __m128 {
         let c: &[f32; 4] = row[at..at + 4].try_into().expect("invariant: 4 lanes");
         // SAFETY: `c` is 4 readable f32 and `loadu` has no alignment requirement.

@@ -21,7 +21,7 @@ use super::simd::{ATAN, block_queries, scalar_positional};
 use super::{BlockTaps, NeuralModel, TrainSample};
 use crate::model::PositionalFeatures;
 use crate::model::Query;
-use crate::model::mlp::avx2::{V, load, splat, store, transpose8, transpose8_rows};
+use crate::model::mlp::avx2::{V, load, splat, store, transpose8};
 use crate::model::mlp::{Activations, LANES, Lane};
 use crate::model::plane::{FeaturePlane, Taps};
 use crate::rusinkiewicz::{DEGENERATE_HALF_LENGTH, POLE_SIN_THETA_H};
@@ -483,7 +483,13 @@ pub(super) fn scatter_samples(m: &NeuralModel, n: usize, gin: &[Lane], bt: &Bloc
             if g >= groups {
                 return [_mm256_setzero_ps(); 8];
             }
-            transpose8_rows(&gin[g * 8..g * 8 + 8], 8 * h)
+            let rows: [__m256; 8] = std::array::from_fn(|c| {
+                let lanes: &[f32; 8] = gin[g * 8 + c][8 * h..8 * h + 8].try_into().expect("invariant: 8 lanes");
+                // SAFETY: `lanes` is 8 readable f32 and `loadu` has no alignment requirement.
+                unsafe { _mm256_loadu_ps(lanes.as_ptr()) }
+            });
+            // Not `transpose8_rows`: its 128-bit loads measured 0.98x in training here.
+            transpose8(rows)
         })
     });
     for l in 0..n.min(LANES) {
