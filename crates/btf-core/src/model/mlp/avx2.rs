@@ -55,6 +55,24 @@ pub(crate) fn store(l: &mut Lane, v: V) {
     }
 }
 
+/// The 8 f32 of `v` from `at` (a weight-gradient or transposed-input chunk).
+#[target_feature(enable = "avx2")]
+#[inline]
+fn load8(v: &[f32], at: usize) -> __m256 {
+    let c: &[f32; 8] = v[at..at + 8].try_into().expect("invariant: a whole chunk");
+    // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
+    unsafe { _mm256_loadu_ps(c.as_ptr()) }
+}
+
+/// [`load8`]'s store: `x` into the 8 f32 of `v` from `at`.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn store8(v: &mut [f32], at: usize, x: __m256) {
+    let c: &mut [f32; 8] = (&mut v[at..at + 8]).try_into().expect("invariant: a whole chunk");
+    // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.
+    unsafe { _mm256_storeu_ps(c.as_mut_ptr(), x) }
+}
+
 /// s * b + c, fused, for a scalar s broadcast once.
 #[target_feature(enable = "avx2,fma")]
 #[inline]
@@ -197,19 +215,14 @@ fn delta_in_cols<const C: usize>(
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 fn wgrad_rows<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[Lane], xt: &[f32], gw: &mut [f32]) {
-    let chunk = |v: &[f32], at: usize| -> __m256 {
-        let c: &[f32; 8] = v[at..at + 8].try_into().expect("invariant: a whole chunk");
-        // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
-        unsafe { _mm256_loadu_ps(c.as_ptr()) }
-    };
     let mut acc = [[_mm256_setzero_ps(); 2]; R];
     for r in 0..R {
         let at = (j0 + r) * stride + i0;
-        acc[r] = [chunk(gw, at), chunk(gw, at + 8)];
+        acc[r] = [load8(gw, at), load8(gw, at + 8)];
     }
     let d = &delta_out[j0..j0 + R];
     for (l, xl) in xt[..LANES * stride].chunks_exact(stride).enumerate() {
-        let (x0, x1) = (chunk(xl, i0), chunk(xl, i0 + 8));
+        let (x0, x1) = (load8(xl, i0), load8(xl, i0 + 8));
         for r in 0..R {
             let dv = _mm256_set1_ps(d[r][l]);
             acc[r] = [_mm256_fmadd_ps(dv, x0, acc[r][0]), _mm256_fmadd_ps(dv, x1, acc[r][1])];
@@ -217,11 +230,8 @@ fn wgrad_rows<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[
     }
     for r in 0..R {
         let at = (j0 + r) * stride + i0;
-        for (h, v) in acc[r].into_iter().enumerate() {
-            let c: &mut [f32; 8] = (&mut gw[at + 8 * h..at + 8 * h + 8]).try_into().expect("invariant: a whole chunk");
-            // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.
-            unsafe { _mm256_storeu_ps(c.as_mut_ptr(), v) }
-        }
+        store8(gw, at, acc[r][0]);
+        store8(gw, at + 8, acc[r][1]);
     }
 }
 
@@ -232,27 +242,19 @@ fn wgrad_rows<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[
 #[target_feature(enable = "avx2,fma")]
 #[inline]
 fn wgrad_rows8<const R: usize>(j0: usize, i0: usize, stride: usize, delta_out: &[Lane], xt: &[f32], gw: &mut [f32]) {
-    let chunk = |v: &[f32], at: usize| -> __m256 {
-        let c: &[f32; 8] = v[at..at + 8].try_into().expect("invariant: a whole chunk");
-        // SAFETY: `c` is 8 readable f32 and `loadu` has no alignment requirement.
-        unsafe { _mm256_loadu_ps(c.as_ptr()) }
-    };
     let mut acc = [_mm256_setzero_ps(); R];
     for r in 0..R {
-        acc[r] = chunk(gw, (j0 + r) * stride + i0);
+        acc[r] = load8(gw, (j0 + r) * stride + i0);
     }
     let d = &delta_out[j0..j0 + R];
     for (l, xl) in xt[..LANES * stride].chunks_exact(stride).enumerate() {
-        let x = chunk(xl, i0);
+        let x = load8(xl, i0);
         for r in 0..R {
             acc[r] = _mm256_fmadd_ps(_mm256_set1_ps(d[r][l]), x, acc[r]);
         }
     }
     for r in 0..R {
-        let at = (j0 + r) * stride + i0;
-        let c: &mut [f32; 8] = (&mut gw[at..at + 8]).try_into().expect("invariant: a whole chunk");
-        // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.
-        unsafe { _mm256_storeu_ps(c.as_mut_ptr(), acc[r]) }
+        store8(gw, (j0 + r) * stride + i0, acc[r]);
     }
 }
 
@@ -281,9 +283,10 @@ fn layer_backward(
         2 => delta_in_cols::<2>(layer, i, delta_out, delta_in, &mut below),
         _ => delta_in_cols::<3>(layer, i, delta_out, delta_in, &mut below),
     }
-    let stride = super::wgrad_stride(n_in);
-    // Whole 16-input chunks; a last chunk of at most 8 inputs (zero columns past n_in) 8 wide.
-    let wide = if read_width(n_in) < stride { stride - 16 } else { stride };
+    let (stride, read) = (super::wgrad_stride(n_in), read_width(n_in));
+    // Whole 16-input chunks up to `wide`; past it a last chunk of at most 8 inputs (zero
+    // columns past n_in) 8 wide, where `read` ends 8 short of a whole chunk.
+    let wide = read / 16 * 16;
     for i0 in (0..wide).step_by(16) {
         let mut j = 0;
         while n_out - j >= 4 {
@@ -297,7 +300,7 @@ fn layer_backward(
             _ => wgrad_rows::<3>(j, i0, stride, delta_out, xt, gw),
         }
     }
-    if wide < stride {
+    if wide < read {
         let mut j = 0;
         while n_out - j >= 8 {
             wgrad_rows8::<8>(j, wide, stride, delta_out, xt, gw);
@@ -412,10 +415,7 @@ pub(super) fn transpose_input(x: &[Lane], n_in: usize, xt: &mut [f32]) {
         for l0 in [0, 8] {
             // out[m] holds lane l0 + m of rows i0..i0 + 8.
             for (m, v) in transpose8_rows(&x[i0..i0 + 8], l0).into_iter().enumerate() {
-                let at = (l0 + m) * stride + i0;
-                let c: &mut [f32; 8] = (&mut xt[at..at + 8]).try_into().expect("invariant: a whole chunk");
-                // SAFETY: `c` is 8 writable f32 and `storeu` has no alignment requirement.
-                unsafe { _mm256_storeu_ps(c.as_mut_ptr(), v) }
+                store8(xt, (l0 + m) * stride + i0, v);
             }
         }
     }
