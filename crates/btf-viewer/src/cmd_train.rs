@@ -164,7 +164,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
     let pb = progress::bar(0, "train");
     let input = a.input.clone();
     let outcome = btf_core::model::job::run(&job, &mut |e| match e {
-        JobEvent::Started { repr, source, validation_pairs, test_pairs, from_step, total_steps, threads } => {
+        JobEvent::Started { repr, source, validation_pairs, test_pairs, from_step, total_steps, threads, chunks } => {
             if from_step > 0 {
                 pb.suspend(|| {
                     eprintln!("resuming from {} at step {from_step}", checkpoint_path(&job.output).display())
@@ -172,7 +172,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
             }
             pb.suspend(|| {
                 eprintln!(
-                    "[cpu] training {repr} on {input} ({}x{}, {} x {} directions; {validation_pairs} validation and {test_pairs} test pairs held out), {threads} threads, kernel {:?}",
+                    "[cpu] training {repr} on {input} ({}x{}, {} x {} directions; {validation_pairs} validation and {test_pairs} test pairs held out), {threads} threads ({chunks} chunks a step), kernel {:?}",
                     source.width(),
                     source.height(),
                     source.views().len(),

@@ -268,8 +268,10 @@ pub enum JobEvent<'a> {
         from_step: u64,
         /// Steps planned.
         total_steps: u64,
-        /// Threads (= chunks per step).
+        /// Threads of the pool the steps run on.
         threads: usize,
+        /// Chunks each step is cut into ([`TrainConfig::chunks`], resolved; 1 for PCA and SH).
+        chunks: usize,
     },
     /// A step's status (neural models).
     Step(&'a TrainStatus),
@@ -339,6 +341,7 @@ pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcom
                 from_step: 0,
                 total_steps: 1,
                 threads: rayon::current_num_threads(),
+                chunks: 1,
             });
             let mut training = TrainingRecord {
                 split: Some(split.record()),
@@ -400,7 +403,9 @@ pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcom
                 )?;
                 (model, config, None)
             };
-            let mut trainer = Trainer::new(src.as_ref(), model, config.clone(), state)?;
+            let mut trainer = Trainer::new(src.as_ref(), model, config, state)?;
+            // The configuration as run (its chunk count resolved), as the files record it.
+            let config = trainer.config().clone();
             trainer.checkpoint = Some((ckpt.clone(), job.checkpoint_every));
             on(JobEvent::Started {
                 repr: trainer.model.config().repr().name(),
@@ -409,7 +414,8 @@ pub fn run(job: &TrainJob, on: &mut dyn FnMut(JobEvent<'_>)) -> Result<JobOutcom
                 test_pairs: trainer.split().test.len(),
                 from_step: trainer.step(),
                 total_steps: config.steps,
-                threads: config.chunks,
+                threads: rayon::current_num_threads(),
+                chunks: config.chunks,
             });
             let split = trainer.split().clone();
             let info_for = |status: Option<&TrainStatus>| ModelInfo {

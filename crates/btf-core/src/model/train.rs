@@ -2,10 +2,11 @@
 //!
 //! One step: draw a minibatch of (texel, measured view-light pair) samples from the training
 //! pairs; evaluate the model on (optionally blurred) planes; L1 loss; backpropagate by hand
-//! through the MLP into the planes; Adam. Written for speed: the batch is cut into one chunk per
-//! thread, each chunk runs the blocked SIMD kernels of [`super::mlp`] with its own gradient
-//! buffers (no per-sample allocation), and the chunks' gradients are reduced in chunk order, so a
-//! run is deterministic for a given seed and thread count.
+//! through the MLP into the planes; Adam. Written for speed: the batch is cut into chunks (a few
+//! per thread where their buffers are cheap, so that work stealing evens out unequal cores:
+//! [`auto_chunks`]), each chunk runs the blocked SIMD kernels of [`super::mlp`] with its own
+//! gradient buffers (no per-sample allocation), and the chunks' gradients are reduced in chunk
+//! order, so a run is deterministic for a given seed and chunk count (recorded in the model).
 //!
 //! Schedule: the learning rates decay exponentially from their start values to
 //! `final_lr_ratio` times them over the run. Coarse to fine: the planes are blurred by a Gaussian
@@ -108,7 +109,12 @@ pub struct TrainConfig {
     pub validation_fraction: f32,
     /// Seed of initialisation, sampling and the held-out split.
     pub seed: u64,
-    /// Chunks per step (= threads used); fixes the reduction order.
+    /// Chunks per step: each draws its samples from its own seeded stream into its own
+    /// gradient buffers, and the chunks' gradients are summed in chunk order, so a run is the
+    /// same for a given seed and chunk count whatever the threads. 0 (the default) =
+    /// [`auto_chunks`] for the model and this machine's threads, resolved when training starts
+    /// ([`Trainer::config`]); model files and checkpoints record the count used, and a resume
+    /// keeps it.
     pub chunks: usize,
     /// Validate every this many steps (and at the end).
     pub validate_every: u64,
@@ -151,7 +157,7 @@ impl Default for TrainConfig {
             holdout_fraction: crate::split::TEST_FRACTION,
             validation_fraction: crate::split::VALIDATION_FRACTION,
             seed: 1,
-            chunks: rayon::current_num_threads().max(1),
+            chunks: 0,
             validate_every: 250,
             validation_samples: 1 << 15,
             loss: Loss::L1,
@@ -275,11 +281,36 @@ impl TrainConfig {
         if !(0.0..1.0).contains(&self.holdout_fraction) {
             return bad("holdout fraction must be in [0, 1)".into());
         }
-        if self.chunks == 0 || self.chunks > 1024 {
-            return bad("chunks must be 1..=1024".into());
+        if self.chunks > MAX_CHUNKS {
+            return bad(format!("{} chunks per step (at most {MAX_CHUNKS}; 0 = automatic)", self.chunks));
         }
         Ok(())
     }
+}
+
+/// The most chunks a step is cut into ([`TrainConfig::chunks`]).
+pub const MAX_CHUNKS: usize = 1024;
+
+/// Chunks per step at most per thread ([`auto_chunks`]).
+pub const CHUNKS_PER_THREAD: usize = 4;
+
+/// The chunk count [`TrainConfig::chunks`] = 0 resolves to, for `threads` threads, `batch`
+/// samples per step and `grad_values` gradient values per chunk (the planes' and the MLP's:
+/// each chunk zeroes and sums its own every step). Up to [`CHUNKS_PER_THREAD`] chunks per thread,
+/// so that rayon's work stealing evens out threads that run at different speeds (a shared
+/// host's cores, a hybrid CPU's performance and efficiency cores): with one chunk per thread a
+/// step waits for its slowest thread, and on Machine C (two vCPUs of a shared host) 300 steps
+/// of the dense leather 64^2 averaged 2.10 M samples/s with 2 chunks against 2.37 with 8
+/// (docs/BENCHMARKS.md). Each extra chunk's buffers cost about `grad_values / (900 batch)` of a
+/// step there (9 % for two more at the 400^2 f_U of UBO2014's materials, batch 32,768), so
+/// chunks are added only while the extra ones cost under about 3 %, and only while each chunk
+/// keeps 1,024 samples or more. Never fewer chunks than threads (up to [`MAX_CHUNKS`]).
+pub fn auto_chunks(threads: usize, batch: usize, grad_values: usize) -> usize {
+    let threads = threads.clamp(1, MAX_CHUNKS);
+    // Extra chunks e cost e * grad_values / (900 batch) <= 3 %: e <= 27 batch / grad_values.
+    let cheap = 1 + 27 * batch / (threads * grad_values.max(1));
+    let full = batch / (threads * 1024);
+    threads * cheap.min(full).clamp(1, CHUNKS_PER_THREAD).min(MAX_CHUNKS / threads)
 }
 
 /// Adam (Kingma and Ba 2015) state of one parameter group.
@@ -423,8 +454,13 @@ impl<'a> Trainer<'a> {
         config: TrainConfig,
         resume: Option<OptimizerState>,
     ) -> Result<Self> {
+        let mut config = config;
         config.validate()?;
         model.validate()?;
+        if config.chunks == 0 {
+            let grads = model.param_groups().iter().map(|g| g.1).sum::<usize>();
+            config.chunks = auto_chunks(rayon::current_num_threads(), config.batch, grads);
+        }
         if model.plane_u.width() != source.width() || model.plane_u.height() != source.height() {
             return Err(Error::ShapeMismatch(format!(
                 "model plane is {}x{}, data is {}x{}",
@@ -490,6 +526,11 @@ impl<'a> Trainer<'a> {
         t.validation =
             t.draw(&t.split.validation.clone(), t.config.validation_samples, 1, &mut Rng::new(t.config.seed ^ 0xFA11));
         Ok(t)
+    }
+
+    /// The configuration this trainer runs (its chunk count resolved: never 0).
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
     }
 
     /// Steps done so far.
@@ -918,6 +959,63 @@ mod tests {
         assert_eq!(a, b, "same seed and chunk count must give the same model");
         let (c, _) = train(4, 2, 12);
         assert_ne!(a, c);
+    }
+
+    #[test]
+    fn automatic_chunks_balance_threads_while_their_buffers_are_cheap() {
+        // The default Triple Plane's gradient values per chunk at 64^2 and UBO2014's 400^2.
+        let grads = |size: u32| {
+            NeuralModel::new(NeuralConfig::triple_plane(), size, size, Vec3::splat(0.2), 1)
+                .unwrap()
+                .param_groups()
+                .iter()
+                .map(|g| g.1)
+                .sum::<usize>()
+        };
+        let (small, seed_scale) = (grads(64), grads(400));
+        // 64^2: every thread takes several chunks (work stealing evens out slow cores).
+        assert_eq!(auto_chunks(2, 1 << 15, small), 2 * CHUNKS_PER_THREAD);
+        assert_eq!(auto_chunks(2, 1 << 16, small), 2 * CHUNKS_PER_THREAD);
+        // 400^2: one chunk per thread (each extra one's 5 MB buffers would cost ~4.5 % a step).
+        assert_eq!(auto_chunks(2, 1 << 15, seed_scale), 2);
+        assert_eq!(auto_chunks(16, 1 << 16, seed_scale), 16);
+        // Between: extra chunks while they cost under ~3 % of a step.
+        let mid = auto_chunks(2, 1 << 15, grads(160));
+        assert!(2 < mid && mid < 2 * CHUNKS_PER_THREAD, "{mid} chunks at 160^2");
+        // Small batches keep 1,024 samples a chunk, never fewer chunks than threads.
+        assert_eq!(auto_chunks(2, 4096, small), 2 * 2);
+        assert_eq!(auto_chunks(4, 256, small), 4);
+        assert_eq!(auto_chunks(0, 1 << 15, small), CHUNKS_PER_THREAD);
+        assert_eq!(auto_chunks(5000, 1 << 24, small), MAX_CHUNKS);
+        assert!(auto_chunks(3, 1 << 16, 0) <= 3 * CHUNKS_PER_THREAD);
+    }
+
+    #[test]
+    fn automatic_chunks_resolve_when_training_starts() {
+        let src = data();
+        let cfg =
+            NeuralConfigBuilder { hidden: vec![16, 16], ..NeuralConfig::triple_plane().to_builder() }.build().unwrap();
+        let model = || NeuralModel::new(cfg.clone(), 8, 8, Vec3::splat(0.2), 2).unwrap();
+        let tc = |chunks| TrainConfig {
+            steps: 3,
+            batch: 4096,
+            chunks,
+            seed: 2,
+            validate_every: 0,
+            ..TrainConfig::default()
+        };
+        assert_eq!(TrainConfig::default().chunks, 0, "automatic by default");
+        let mut auto = Trainer::new(&src, model(), tc(0), None).unwrap();
+        let grads = auto.model.param_groups().iter().map(|g| g.1).sum::<usize>();
+        let resolved = auto_chunks(rayon::current_num_threads(), 4096, grads);
+        assert_eq!(auto.config().chunks, resolved);
+        // The resolved count trains the model that count gives when asked for.
+        let mut explicit = Trainer::new(&src, model(), tc(resolved), None).unwrap();
+        auto.run(&mut |_| {}, &mut |_| Ok(())).unwrap();
+        explicit.run(&mut |_| {}, &mut |_| Ok(())).unwrap();
+        assert_eq!(auto.model, explicit.model);
+        let err = TrainConfig { chunks: MAX_CHUNKS + 1, ..TrainConfig::default() }.validate().unwrap_err();
+        assert!(err.to_string().contains("chunks"), "{err}");
     }
 
     /// A smooth BTF is learned: held-out PSNR (peak 1) after 600 steps of 4,096 samples.
