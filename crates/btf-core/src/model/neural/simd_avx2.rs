@@ -467,45 +467,46 @@ fn scatter8(t: &Taps, g: __m256, grad: &mut [f32]) {
 /// the MLP's input gradient `gin` (one row per input, as [`fill_samples`] wrote them: f_U's
 /// channels, then f_H's and f_D's when the model has them) of the block's first `n` lanes
 /// scattered into `grads` (f_U, f_H, f_D and the ring table's data-shaped buffers) through the
-/// taps `bt` kept, the pole blend's share w of f_D's gradient into the ring table's. Lane by
-/// lane and tap by tap in the scalar scatter's order with its operations (a lane's f_D gradient
-/// times 1 - w and w), so the same sums to the bit (tested); each group of 8 rows transposed 8
-/// x 8 (lanes 0..8, then 8..16) so that a lane's channels are one register.
+/// taps `bt` kept, the pole blend's share w of f_D's gradient into the ring table's. Each
+/// buffer gets the block's lanes in order, tap by tap, with the scalar scatter's operations (a
+/// lane's f_D gradient times 1 - w and w), so the same sums to the bit (tested); the buffers
+/// are filled one after another (each group of 8 rows transposed 8 x 8, lanes 0..8, then
+/// 8..16, so that a lane's channels are one register), which keeps no block-sized array of
+/// transposed gradients (its copy was 1.7 % of a training step).
 #[target_feature(enable = "avx2")]
 pub(super) fn scatter_samples(m: &NeuralModel, n: usize, gin: &[Lane], bt: &BlockTaps, grads: &mut [Vec<f32>; 4]) {
     let dirs = m.plane_h.is_some() && m.plane_d.is_some();
     debug_assert!(m.config.u_channels == 8 && (!dirs || m.config.dir_channels == 8) && !m.config.parallax);
     let groups = if dirs { 3 } else { 1 };
-    // cols[g][l / 8][l % 8]: lane l's 8 gradients of group g (f_U, f_H, f_D); groups the model
-    // lacks stay zero (built, not zeroed first: a zeroed 1.5 KB array was a memset a block).
-    let cols: [[[__m256; 8]; 2]; 3] = std::array::from_fn(|g| {
-        std::array::from_fn(|h| {
-            if g >= groups {
-                return [_mm256_setzero_ps(); 8];
-            }
+    let n = n.min(LANES);
+    // Group by group (f_U, f_H, f_D: each into its own buffers, so every buffer still gets its
+    // lanes in order), 8 lanes at a time: cols[k] holds lane 8 h + k's 8 gradients of the group.
+    for g in 0..groups {
+        for h in 0..n.div_ceil(8) {
             let rows: [__m256; 8] = std::array::from_fn(|c| {
                 let lanes: &[f32; 8] = gin[g * 8 + c][8 * h..8 * h + 8].try_into().expect("invariant: 8 lanes");
                 // SAFETY: `lanes` is 8 readable f32 and `loadu` has no alignment requirement.
                 unsafe { _mm256_loadu_ps(lanes.as_ptr()) }
             });
             // Not `transpose8_rows`: its 128-bit loads measured 0.98x in training here.
-            transpose8(rows)
-        })
-    });
-    for l in 0..n.min(LANES) {
-        let (h, k) = (l / 8, l % 8);
-        scatter8(&bt.u[l], cols[0][h][k], &mut grads[0]);
-        if !dirs {
-            continue;
+            let cols = transpose8(rows);
+            for (k, &col) in cols.iter().enumerate().take(n - 8 * h) {
+                let l = 8 * h + k;
+                match g {
+                    0 => scatter8(&bt.u[l], col, &mut grads[0]),
+                    1 => scatter8(&bt.h[l], col, &mut grads[1]),
+                    _ => {
+                        let mut col = col;
+                        let w = bt.ring_w[l];
+                        if w > 0.0 && m.ring_d.is_some() {
+                            scatter8(&bt.ring[l], _mm256_mul_ps(_mm256_set1_ps(w), col), &mut grads[3]);
+                            col = _mm256_mul_ps(col, _mm256_set1_ps(1.0 - w));
+                        }
+                        scatter8(&bt.d[l], col, &mut grads[2]);
+                    }
+                }
+            }
         }
-        scatter8(&bt.h[l], cols[1][h][k], &mut grads[1]);
-        let mut g = cols[2][h][k];
-        let w = bt.ring_w[l];
-        if w > 0.0 && m.ring_d.is_some() {
-            scatter8(&bt.ring[l], _mm256_mul_ps(_mm256_set1_ps(w), g), &mut grads[3]);
-            g = _mm256_mul_ps(g, _mm256_set1_ps(1.0 - w));
-        }
-        scatter8(&bt.d[l], g, &mut grads[2]);
     }
 }
 
