@@ -169,7 +169,7 @@ impl Default for TrainConfig {
 
 /// [`texel_order_in_place`] into a new vector (for tests).
 #[cfg(test)]
-fn texel_order(mut drawn: Vec<(SampleIndex, u32)>, w: u32, h: u32) -> Vec<(SampleIndex, u32)> {
+fn texel_order(mut drawn: Vec<SampleIndex>, w: u32, h: u32) -> Vec<SampleIndex> {
     texel_order_in_place(&mut drawn, &mut Vec::new(), &mut Vec::new(), w, h);
     drawn
 }
@@ -180,30 +180,30 @@ fn texel_order(mut drawn: Vec<(SampleIndex, u32)>, w: u32, h: u32) -> Vec<(Sampl
 /// and `start` (kept by the caller from step to step: a batch's few MB freshly allocated every
 /// step cost page faults).
 fn texel_order_in_place(
-    items: &mut Vec<(SampleIndex, u32)>,
-    tmp: &mut Vec<(SampleIndex, u32)>,
+    items: &mut Vec<SampleIndex>,
+    tmp: &mut Vec<SampleIndex>,
     start: &mut Vec<usize>,
     w: u32,
     h: u32,
 ) {
-    let mut pass =
-        |from: &[(SampleIndex, u32)], to: &mut Vec<(SampleIndex, u32)>, buckets: u32, key: fn(&SampleIndex) -> u32| {
-            start.clear();
-            start.resize(buckets as usize + 1, 0);
-            for (i, _) in from {
-                start[key(i) as usize + 1] += 1;
-            }
-            for b in 0..buckets as usize {
-                start[b + 1] += start[b];
-            }
-            to.clear();
-            to.extend_from_slice(from);
-            for item in from {
-                let b = &mut start[key(&item.0) as usize];
-                to[*b] = *item;
-                *b += 1;
-            }
-        };
+    let mut pass = |from: &[SampleIndex], to: &mut Vec<SampleIndex>, buckets: u32, key: fn(&SampleIndex) -> u32| {
+        start.clear();
+        start.resize(buckets as usize + 1, 0);
+        for i in from {
+            start[key(i) as usize + 1] += 1;
+        }
+        for b in 0..buckets as usize {
+            start[b + 1] += start[b];
+        }
+        // Every place of `to` is written below (a permutation of `from`): sized, not copied.
+        to.truncate(from.len());
+        to.resize(from.len(), SampleIndex { view: 0, light: 0, x: 0, y: 0 });
+        for item in from {
+            let b = &mut start[key(item) as usize];
+            to[*b] = *item;
+            *b += 1;
+        }
+    };
     pass(items, tmp, w, |i| i.x);
     pass(tmp, items, h, |i| i.y);
 }
@@ -211,10 +211,10 @@ fn texel_order_in_place(
 /// What one draw of a batch writes, kept by a chunk from step to step.
 #[derive(Debug, Default)]
 struct DrawBuffers {
-    drawn: Vec<(SampleIndex, u32)>,
-    tmp: Vec<(SampleIndex, u32)>,
+    /// The draws (a draw's pair is `view * lights + light`).
+    drawn: Vec<SampleIndex>,
+    tmp: Vec<SampleIndex>,
     start: Vec<usize>,
-    only: Vec<SampleIndex>,
     values: Vec<Vec3>,
     /// The drawn batch.
     samples: Vec<TrainSample>,
@@ -573,12 +573,12 @@ impl<'a> Trainer<'a> {
         while drawn.len() < n {
             let p = pairs[rng.below(pairs.len() as u32) as usize];
             let first = SampleIndex { view: p / nl, light: p % nl, x: rng.below(w), y: rng.below(h) };
-            drawn.push((first, p));
+            drawn.push(first);
             if group > 1 {
                 let lights = &self.view_lights[first.view as usize];
                 for _ in 1..group.min(n - drawn.len() + 1) {
                     let light = lights[rng.below(lights.len() as u32) as usize];
-                    drawn.push((SampleIndex { light, ..first }, first.view * nl + light));
+                    drawn.push(SampleIndex { light, ..first });
                 }
             }
         }
@@ -587,15 +587,13 @@ impl<'a> Trainer<'a> {
         // (at 400^2 x 8 channels f_U and its gradient are 5 MB each, beyond this CPU's caches:
         // random order made fetch and scatter a third of a step) and of a factorised file.
         texel_order_in_place(drawn, &mut b.tmp, &mut b.start, w, h);
-        b.only.clear();
-        b.only.extend(drawn.iter().map(|i| i.0));
         b.values.clear();
         b.values.resize(n, Vec3::ZERO);
-        self.source.sample_batch(&b.only, &mut b.values);
-        b.samples.extend(drawn.iter().zip(&b.values).map(|((i, p), &target)| TrainSample {
+        self.source.sample_batch(drawn, &mut b.values);
+        b.samples.extend(drawn.iter().zip(&b.values).map(|(i, &target)| TrainSample {
             uv: super::plane::texel_centre(i.x, i.y, w, h),
-            code: self.codes[*p as usize],
-            slope: self.slopes[(*p / nl) as usize],
+            code: self.codes[(i.view * nl + i.light) as usize],
+            slope: self.slopes[i.view as usize],
             target,
         }));
     }
@@ -1108,11 +1106,11 @@ mod tests {
     fn texel_order_sorts_by_row_then_column_and_keeps_every_draw() {
         let mut r = Rng::new(4);
         let (w, h) = (7, 5);
-        let drawn: Vec<(SampleIndex, u32)> =
-            (0..500).map(|p| (SampleIndex { view: p, light: 0, x: r.below(w), y: r.below(h) }, p)).collect();
+        let drawn: Vec<SampleIndex> =
+            (0..500).map(|p| SampleIndex { view: p, light: 0, x: r.below(w), y: r.below(h) }).collect();
         let sorted = texel_order(drawn.clone(), w, h);
         let mut want = drawn;
-        want.sort_by_key(|(i, _)| (i.y, i.x)); // stable, as texel_order
+        want.sort_by_key(|i| (i.y, i.x)); // stable, as texel_order
         assert_eq!(sorted, want);
     }
 
