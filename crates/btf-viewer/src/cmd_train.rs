@@ -64,6 +64,14 @@ pub(crate) struct TrainArgs {
     /// files: 1) [default: 1].
     #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1024))]
     lights_per_view: Option<u64>,
+    /// Chunks each step is cut into: each draws its samples from its own seeded stream into its
+    /// own gradient buffers, summed in chunk order, so the same seed and chunk count train the
+    /// same model on any machine, whatever its threads. 0 = automatic: up to 4 per thread where
+    /// their buffers are cheap (small planes), so that a slower core takes fewer; 1 per thread
+    /// at UBO2014's 400^2 (the count used is printed and recorded in the model; a resume keeps
+    /// the checkpoint's) [default: 0].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1024))]
+    chunks: Option<u64>,
     /// Channels of the positional plane [default: 8].
     #[arg(long)]
     u_channels: Option<usize>,
@@ -156,6 +164,7 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
             loss: a.loss,
             dir_smoothness: a.dir_smoothness,
             lights_per_view: a.lights_per_view.map(|v| v as usize),
+            chunks: a.chunks.map(|v| v as usize),
         },
         checkpoint_every: a.checkpoint_every,
         resume: a.resume,
@@ -172,11 +181,13 @@ pub(crate) fn run(a: TrainArgs) -> Result<()> {
             }
             pb.suspend(|| {
                 eprintln!(
-                    "[cpu] training {repr} on {input} ({}x{}, {} x {} directions; {validation_pairs} validation and {test_pairs} test pairs held out), {threads} threads ({chunks} chunks a step), kernel {:?}",
+                    "[cpu] training {repr} on {input} ({}x{}, {} x {} directions; {validation_pairs} validation and {test_pairs} test pairs held out), {threads} thread{} ({chunks} chunk{} a step), kernel {:?}",
                     source.width(),
                     source.height(),
                     source.views().len(),
                     source.lights().len(),
+                    if threads == 1 { "" } else { "s" },
+                    if chunks == 1 { "" } else { "s" },
                     btf_core::model::mlp::Kernel::detect()
                 )
             });

@@ -153,6 +153,8 @@ pub struct TrainOverrides {
     pub dir_smoothness: Option<f32>,
     /// Lights per (texel, view) of the training draws (0 = the source's choice).
     pub lights_per_view: Option<usize>,
+    /// Chunks per step ([`TrainConfig::chunks`]; 0 = automatic, and on resume the checkpoint's).
+    pub chunks: Option<usize>,
 }
 
 impl TrainOverrides {
@@ -189,6 +191,9 @@ impl TrainOverrides {
         if let Some(v) = self.lights_per_view {
             c.lights_per_view = v;
         }
+        if let Some(v) = self.chunks.filter(|&v| v > 0) {
+            c.chunks = v;
+        }
         c.validate()?;
         Ok(c)
     }
@@ -211,6 +216,8 @@ impl TrainOverrides {
         check("--dir-smoothness", self.dir_smoothness.map(|v| v.to_string()), config.dir_smoothness.to_string());
         check("--loss", self.loss.map(|v| v.name().to_string()), config.loss.name().to_string());
         check("--lights-per-view", self.lights_per_view.map(|v| v.to_string()), config.lights_per_view.to_string());
+        // 0 (automatic) resumes with the checkpoint's count.
+        check("--chunks", self.chunks.filter(|&v| v > 0).map(|v| v.to_string()), config.chunks.to_string());
         out
     }
 }
@@ -472,5 +479,16 @@ mod tests {
         assert_eq!(t.conflicts(&base).len(), 1);
         assert_eq!(t.apply(&base).unwrap().steps, 5);
         assert!(NeuralOverrides { u_channels: Some(0), ..Default::default() }.fresh().is_err());
+        // The chunk count: given, it is the configuration's and a checkpoint's other count is a
+        // conflict; 0 (automatic) keeps the base's and conflicts with nothing.
+        let ckpt = TrainConfig { chunks: 8, ..TrainConfig::default() };
+        let four = TrainOverrides { chunks: Some(4), ..Default::default() };
+        assert_eq!(four.apply(&base).unwrap().chunks, 4);
+        let e = four.conflicts(&ckpt);
+        assert!(e.len() == 1 && e[0].contains("--chunks"), "{e:?}");
+        let auto = TrainOverrides { chunks: Some(0), ..Default::default() };
+        assert_eq!(auto.apply(&ckpt).unwrap().chunks, 8);
+        assert!(auto.conflicts(&ckpt).is_empty());
+        assert!(TrainOverrides { chunks: Some(2000), ..Default::default() }.apply(&base).is_err());
     }
 }

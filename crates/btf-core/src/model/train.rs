@@ -989,6 +989,32 @@ mod tests {
     }
 
     #[test]
+    fn the_chunk_count_not_the_threads_fixes_the_model() {
+        let src = data();
+        let cfg =
+            NeuralConfigBuilder { hidden: vec![16, 16], ..NeuralConfig::triple_plane().to_builder() }.build().unwrap();
+        let on = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let model = NeuralModel::new(cfg.clone(), 8, 8, Vec3::splat(0.2), 6).unwrap();
+                let tc = TrainConfig {
+                    steps: 4,
+                    batch: 4096,
+                    chunks: 3,
+                    seed: 6,
+                    validate_every: 0,
+                    ..TrainConfig::default()
+                };
+                let mut t = Trainer::new(&src, model, tc, None).unwrap();
+                t.run(&mut |_| {}, &mut |_| Ok(())).unwrap();
+                t.model
+            })
+        };
+        assert_eq!(on(1), on(2), "3 chunks on one thread and on two");
+        assert_eq!(on(2), on(5));
+    }
+
+    #[test]
     fn automatic_chunks_resolve_when_training_starts() {
         let src = data();
         let cfg =
