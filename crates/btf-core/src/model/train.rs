@@ -746,14 +746,11 @@ impl<'a> Trainer<'a> {
         if let Some(pd) = &fwd.plane_d
             && !pg[3].is_empty()
         {
-            // The ring table's gradient back to f_D, through the ring points it averages.
+            // The ring table's gradient back to f_D, through the ring points it averages (a ring
+            // table exists only with the pole blend, for which the step made the taps fit f_D).
+            let t = ring_taps.as_ref().expect("invariant: the pole blend's ring taps were made at the step's start");
             let (d, rest) = pg.split_at_mut(3);
-            match &ring_taps {
-                Some(t) if t.fits(pd) => {
-                    crate::model::neural::pole::ring_table_adjoint_with(pd, t, &rest[0], &mut d[2])
-                }
-                _ => crate::model::neural::pole::ring_table_adjoint(pd, &rest[0], &mut d[2]),
-            }
+            crate::model::neural::pole::ring_table_adjoint_with(pd, t, &rest[0], &mut d[2]);
             rest[0].fill(0.0);
         }
         if sigma > 0.0 {
